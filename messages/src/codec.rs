@@ -18,8 +18,8 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 
 use crate::types::{
-    ControlReply, ControlRequest, Distances, JointState, JointTarget, ObstacleUpdate, PlanRequest,
-    SimEvent, Trajectory,
+    ControlReply, ControlRequest, Distances, FlangeGoal, JointState, JointTarget, NodeStatus,
+    ObstacleUpdate, PlanRequest, SimEvent, Trajectory,
 };
 use crate::validate::ValidationError;
 use crate::{MAX_MESSAGE_BYTES, PROTOCOL_VERSION};
@@ -51,11 +51,15 @@ pub enum MessageKind {
     PlanRequest = 8,
     /// [`Trajectory`].
     Trajectory = 9,
+    /// [`NodeStatus`].
+    NodeStatus = 10,
+    /// [`FlangeGoal`].
+    FlangeGoal = 11,
 }
 
 impl MessageKind {
     /// Every kind, in code order.
-    pub const ALL: [MessageKind; 9] = [
+    pub const ALL: [MessageKind; 11] = [
         MessageKind::JointState,
         MessageKind::Distances,
         MessageKind::SimEvent,
@@ -65,6 +69,8 @@ impl MessageKind {
         MessageKind::ControlReply,
         MessageKind::PlanRequest,
         MessageKind::Trajectory,
+        MessageKind::NodeStatus,
+        MessageKind::FlangeGoal,
     ];
 
     /// The code written in the frame header.
@@ -95,8 +101,8 @@ mod sealed {
 /// A top-level payload: something published or queried on its own key.
 ///
 /// Implemented by [`JointState`], [`Distances`], [`SimEvent`], [`JointTarget`],
-/// [`ObstacleUpdate`], [`ControlRequest`], [`ControlReply`], [`PlanRequest`] and
-/// [`Trajectory`]; sealed.
+/// [`ObstacleUpdate`], [`ControlRequest`], [`ControlReply`], [`PlanRequest`],
+/// [`Trajectory`], [`NodeStatus`] and [`FlangeGoal`]; sealed.
 pub trait Message: Serialize + DeserializeOwned + sealed::Sealed {
     /// The kind code written in the frame header.
     const KIND: MessageKind;
@@ -129,6 +135,8 @@ impl_message!(
     ControlReply,
     PlanRequest,
     Trajectory,
+    NodeStatus,
+    FlangeGoal,
 );
 
 /// Why bytes did not decode into a message. Offsets count bytes from the start of the
@@ -499,12 +507,12 @@ mod tests {
     #[test]
     fn kind_codes_are_stable_and_round_trip() {
         let codes: Vec<u16> = MessageKind::ALL.iter().map(|k| k.code()).collect();
-        assert_eq!(codes, (1..=9).collect::<Vec<u16>>());
+        assert_eq!(codes, (1..=11).collect::<Vec<u16>>());
         for kind in MessageKind::ALL {
             assert_eq!(MessageKind::from_code(kind.code()), Some(kind));
         }
         assert_eq!(MessageKind::from_code(0), None);
-        assert_eq!(MessageKind::from_code(10), None);
+        assert_eq!(MessageKind::from_code(12), None);
         assert_eq!(JointState::KIND, MessageKind::JointState);
         assert_eq!(Distances::KIND.code(), 2);
         assert_eq!(SimEvent::KIND.code(), 3);

@@ -17,7 +17,8 @@
 //! | `zenarm/<robot>/sim/control` | queryable [`ControlRequest`](crate::ControlRequest) -> [`ControlReply`](crate::ControlReply) | sim | CLI, scenarios, optimizer |
 //! | `zenarm/<robot>/optimizer/plan` | queryable [`PlanRequest`](crate::PlanRequest) -> [`Trajectory`](crate::Trajectory) | optimizer | CLI, scenarios |
 //! | `zenarm/<robot>/alive/<node>` | liveliness token | every node | launcher, sim (lockstep) |
-//! | `zenarm/<robot>/reactive/goal` | not yet defined | clients | reactive |
+//! | `zenarm/<robot>/reactive/goal` | [`FlangeGoal`](crate::FlangeGoal) | clients | reactive |
+//! | `zenarm/<robot>/status/<node>` | [`NodeStatus`](crate::NodeStatus) | sim, reactive, optimizer (every tick) | scenario runner, `zenarm watch`, tests |
 
 use crate::validate::{IdError, validate_id};
 
@@ -125,10 +126,22 @@ pub fn alive_all(robot: &str) -> Result<String, KeyError> {
     robot_key(robot, "alive/*")
 }
 
-/// `zenarm/<robot>/reactive/goal`. Goal for the reactive controller, published by
-/// clients and subscribed to by the reactive node. Its payload type is not defined yet.
+/// `zenarm/<robot>/reactive/goal`: [`FlangeGoal`](crate::FlangeGoal)s for the reactive
+/// controller, published by clients and subscribed to by the reactive node.
 pub fn reactive_goal(robot: &str) -> Result<String, KeyError> {
     robot_key(robot, "reactive/goal")
+}
+
+/// `zenarm/<robot>/status/<node>`: [`NodeStatus`](crate::NodeStatus), published by a
+/// node every tick it works (the sim, each controller under its source name).
+pub fn status(robot: &str, node: &str) -> Result<String, KeyError> {
+    robot_key(robot, &format!("status/{}", checked("node", node)?))
+}
+
+/// `zenarm/<robot>/status/*`: wildcard over every [`status`] key; recover the node name
+/// with [`last_segment`].
+pub fn status_all(robot: &str) -> Result<String, KeyError> {
+    robot_key(robot, "status/*")
 }
 
 /// The last `/`-separated segment of `key`, if it is a valid id; `None` otherwise (empty
@@ -200,6 +213,9 @@ mod tests {
         assert_eq!(alive(r, "sim").unwrap(), "zenarm/panda/alive/sim");
         assert_eq!(alive_all(r).unwrap(), "zenarm/panda/alive/*");
         assert_eq!(reactive_goal(r).unwrap(), "zenarm/panda/reactive/goal");
+        assert_eq!(status(r, "sim").unwrap(), "zenarm/panda/status/sim");
+        assert_eq!(status_all(r).unwrap(), "zenarm/panda/status/*");
+        assert!(status(r, "a/b").is_err());
     }
 
     #[test]

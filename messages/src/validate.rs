@@ -12,8 +12,8 @@
 use std::fmt;
 
 use crate::types::{
-    CapsuleDistance, CapsuleState, ControlReply, ControlRequest, Distances, IterationRecord,
-    JointState, JointTarget, ObstacleAction, ObstacleDistances, ObstacleState, ObstacleUpdate,
+    CapsuleDistance, CapsuleState, ControlReply, ControlRequest, Distances, FlangeGoal,
+    IterationRecord, JointState, JointTarget, NodeCondition, NodeStatus, ObstacleAction, ObstacleDistances, ObstacleState, ObstacleUpdate,
     PlanObstacles, PlanRequest, PlanTask, PlanWeights, Pose, Primitive, RejectReason, Shape,
     SimEvent, SimEventKind, SolverStats, TimedWaypoint, Trajectory, WorldSnapshot,
 };
@@ -859,5 +859,28 @@ mod tests {
             "obstacles[0].obstacle_id = \"a/b\" is not a valid id: it has '/' at byte 1; only \
              A-Z a-z 0-9 _ - . are allowed"
         );
+    }
+}
+
+impl FlangeGoal {
+    pub(crate) fn check(&self) -> Result<(), ValidationError> {
+        finite_all(Path::root("position"), &self.position)?;
+        finite_all(Path::root("velocity"), &self.velocity)
+    }
+}
+
+impl NodeStatus {
+    pub(crate) fn check(&self) -> Result<(), ValidationError> {
+        non_negative(Path::root("compute_us"), self.compute_us)?;
+        match &self.condition {
+            NodeCondition::Nominal => {}
+            NodeCondition::Fallback { detail } | NodeCondition::Idle { detail } => {
+                text(Path::root("condition").field("detail"), detail)?;
+            }
+        }
+        if let Some(d) = self.min_distance_m {
+            finite(Path::root("min_distance_m"), d)?;
+        }
+        Ok(())
     }
 }

@@ -423,6 +423,56 @@ fn trajectory_every_status() {
 }
 
 #[test]
+fn flange_goal() {
+    golden(
+        &common::flange_goal(),
+        Bytes::header(11)
+            .array(&[0.5, 0.0, 0.25])
+            .array(&[0.0, 0.125, -1.0]),
+    );
+}
+
+#[test]
+fn node_status_every_condition() {
+    let body = |b: Bytes| b.u32(8).u32(3).some().f64(0.125);
+    golden(
+        &node_status(NodeCondition::Nominal),
+        body(Bytes::header(10).u64(42).f64(12.5).variant(0)),
+    );
+    golden(
+        &node_status(NodeCondition::Fallback {
+            detail: "qp infeasible".into(),
+        }),
+        body(
+            Bytes::header(10)
+                .u64(42)
+                .f64(12.5)
+                .variant(1)
+                .str("qp infeasible"),
+        ),
+    );
+    golden(
+        &node_status(NodeCondition::Idle {
+            detail: "no goal".into(),
+        }),
+        body(Bytes::header(10).u64(42).f64(12.5).variant(2).str("no goal")),
+    );
+    golden(
+        &NodeStatus {
+            min_distance_m: None,
+            ..node_status(NodeCondition::Nominal)
+        },
+        Bytes::header(10)
+            .u64(42)
+            .f64(12.5)
+            .variant(0)
+            .u32(8)
+            .u32(3)
+            .none(),
+    );
+}
+
+#[test]
 fn every_sample_round_trips() {
     for (kind, bytes) in samples() {
         assert_eq!(peek_kind(&bytes), Ok(kind));

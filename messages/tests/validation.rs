@@ -503,3 +503,30 @@ fn trajectory_rules() {
     t.waypoints.clear();
     assert_eq!(t.validate(), Ok(()));
 }
+
+#[test]
+fn flange_goal_rules() {
+    let mut m = flange_goal();
+    m.position[2] = f64::NAN;
+    assert_invalid!(m, ValidationError::NonFinite { field, .. } if field == "position[2]");
+    let mut m = flange_goal();
+    m.velocity[0] = f64::NEG_INFINITY;
+    assert_invalid!(m, ValidationError::NonFinite { field, .. } if field == "velocity[0]");
+}
+
+#[test]
+fn node_status_rules() {
+    let mut m = node_status(NodeCondition::Nominal);
+    m.compute_us = -1.0;
+    assert_invalid!(m, ValidationError::Negative { field, .. } if field == "compute_us");
+    let mut m = node_status(NodeCondition::Nominal);
+    m.min_distance_m = Some(f64::INFINITY);
+    assert_invalid!(m, ValidationError::NonFinite { field, .. } if field == "min_distance_m");
+    let m = node_status(NodeCondition::Fallback {
+        detail: "x".repeat(4097),
+    });
+    assert_invalid!(
+        m,
+        ValidationError::TooLong { field, len: 4097, max: 4096 } if field == "condition.detail"
+    );
+}

@@ -96,6 +96,8 @@ pub fn decode_as(kind: MessageKind, bytes: &[u8]) -> Result<(), DecodeError> {
         MessageKind::ControlReply => decode::<ControlReply>(bytes).map(drop),
         MessageKind::PlanRequest => decode::<PlanRequest>(bytes).map(drop),
         MessageKind::Trajectory => decode::<Trajectory>(bytes).map(drop),
+        MessageKind::NodeStatus => decode::<NodeStatus>(bytes).map(drop),
+        MessageKind::FlangeGoal => decode::<FlangeGoal>(bytes).map(drop),
         other => panic!("no test decoder for {other}"),
     }
 }
@@ -112,6 +114,8 @@ pub fn reencode(kind: MessageKind, bytes: &[u8]) -> Result<Vec<u8>, DecodeError>
         MessageKind::ControlReply => decode::<ControlReply>(bytes).map(|m| encode(&m)),
         MessageKind::PlanRequest => decode::<PlanRequest>(bytes).map(|m| encode(&m)),
         MessageKind::Trajectory => decode::<Trajectory>(bytes).map(|m| encode(&m)),
+        MessageKind::NodeStatus => decode::<NodeStatus>(bytes).map(|m| encode(&m)),
+        MessageKind::FlangeGoal => decode::<FlangeGoal>(bytes).map(|m| encode(&m)),
         other => panic!("no test decoder for {other}"),
     }
 }
@@ -206,6 +210,36 @@ pub fn joint_target() -> JointTarget {
         tick: 9,
         q: vec![0.5, 0.25],
         qd: Some(vec![-1.0, 2.0]),
+    }
+}
+
+pub fn flange_goal() -> FlangeGoal {
+    FlangeGoal {
+        position: [0.5, 0.0, 0.25],
+        velocity: [0.0, 0.125, -1.0],
+    }
+}
+
+pub fn node_conditions() -> Vec<NodeCondition> {
+    vec![
+        NodeCondition::Nominal,
+        NodeCondition::Fallback {
+            detail: "qp infeasible".into(),
+        },
+        NodeCondition::Idle {
+            detail: "no goal".into(),
+        },
+    ]
+}
+
+pub fn node_status(condition: NodeCondition) -> NodeStatus {
+    NodeStatus {
+        tick: 42,
+        compute_us: 12.5,
+        condition,
+        solver_iterations: 8,
+        active_constraints: 3,
+        min_distance_m: Some(0.125),
     }
 }
 
@@ -324,7 +358,11 @@ pub fn samples() -> Vec<(MessageKind, Vec<u8>)> {
         (MessageKind::JointTarget, encode(&joint_target())),
         (MessageKind::ObstacleUpdate, encode(&sphere_update())),
         (MessageKind::PlanRequest, encode(&plan_request())),
+        (MessageKind::FlangeGoal, encode(&flange_goal())),
     ];
+    for condition in node_conditions() {
+        out.push((MessageKind::NodeStatus, encode(&node_status(condition))));
+    }
     for kind in sim_event_kinds() {
         out.push((MessageKind::SimEvent, encode(&sim_event(kind))));
     }
