@@ -13,9 +13,10 @@ use std::fmt;
 
 use crate::types::{
     CapsuleDistance, CapsuleState, ControlReply, ControlRequest, Distances, FlangeGoal,
-    IterationRecord, JointState, JointTarget, NodeCondition, NodeStatus, ObstacleAction, ObstacleDistances, ObstacleState, ObstacleUpdate,
-    PlanObstacles, PlanRequest, PlanTask, PlanWeights, Pose, Primitive, RejectReason, Shape,
-    SimEvent, SimEventKind, SolverStats, TimedWaypoint, Trajectory, WorldSnapshot,
+    IterationRecord, JointState, JointTarget, NodeCondition, NodeStatus, ObstacleAction,
+    ObstacleDistances, ObstacleState, ObstacleUpdate, PlanObstacles, PlanRequest, PlanTask,
+    PlanWeights, Pose, Primitive, RejectReason, Shape, SimEvent, SimEventKind, SolverStats,
+    TimedWaypoint, Trajectory, WorldSnapshot,
 };
 use crate::{
     MAX_CAPSULES, MAX_COMPOUND_PARTS, MAX_HISTORY, MAX_ID_BYTES, MAX_JOINTS, MAX_LINKS,

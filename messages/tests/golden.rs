@@ -455,7 +455,13 @@ fn node_status_every_condition() {
         &node_status(NodeCondition::Idle {
             detail: "no goal".into(),
         }),
-        body(Bytes::header(10).u64(42).f64(12.5).variant(2).str("no goal")),
+        body(
+            Bytes::header(10)
+                .u64(42)
+                .f64(12.5)
+                .variant(2)
+                .str("no goal"),
+        ),
     );
     golden(
         &NodeStatus {

@@ -10,7 +10,10 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+pub mod reactive;
 pub mod scenario;
+
+pub use reactive::{QpConfig, ReactiveConfig, ReactiveStrategy, SeedConfig};
 
 /// Why a configuration could not be used.
 #[derive(Debug, thiserror::Error)]
@@ -54,6 +57,8 @@ pub struct Config {
     pub ik: IkConfig,
     /// The sim node.
     pub sim: SimConfig,
+    /// The reactive controller node.
+    pub reactive: ReactiveConfig,
     /// Where the file was loaded from (not a TOML key); relative paths inside it are
     /// resolved against its folder.
     #[serde(skip)]
@@ -234,7 +239,7 @@ impl Default for LockstepConfig {
 
 const DEFAULTS: &str = "<defaults>";
 
-fn is_key_segment(s: &str) -> bool {
+pub(crate) fn is_key_segment(s: &str) -> bool {
     !s.is_empty()
         && s.len() <= 64
         && s.chars()
@@ -362,6 +367,9 @@ impl Config {
                 format!("{bad:?} is not a key segment"),
             ));
         }
+        self.reactive
+            .check()
+            .map_err(|(field, message)| invalid(&field, message))?;
         Ok(())
     }
 
@@ -433,6 +441,20 @@ mod tests {
             (
                 "[sim.lockstep]\ntimeout_s = 0.0\n",
                 "sim.lockstep.timeout_s",
+            ),
+            ("[reactive]\nsource = \"\"\n", "reactive.source"),
+            ("[reactive.seed]\nbeta = 1.0\n", "reactive.seed.beta"),
+            (
+                "[reactive.qp]\ninfluence_distance_m = 0.01\n",
+                "reactive.qp.influence_distance_m",
+            ),
+            (
+                "[reactive.qp]\nacceleration_scale = 0.0\n",
+                "reactive.qp.acceleration_scale",
+            ),
+            (
+                "[reactive]\ntask = { kind = \"hold\", p = [0.0, nan, 0.0] }\n",
+                "reactive.task.p",
             ),
         ] {
             match Config::from_toml_str(toml, Path::new("bad.toml")) {

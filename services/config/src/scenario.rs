@@ -286,6 +286,93 @@ fn plane_axes(normal: [f64; 3]) -> ([f64; 3], [f64; 3]) {
 }
 
 impl Task {
+    /// Checks the task's values; on failure returns the dotted field (under `prefix`)
+    /// and what is wrong with it.
+    pub fn check(&self, prefix: &str) -> Result<(), (String, String)> {
+        let finite3 = |field: String, v: &[f64; 3]| {
+            if v.iter().all(|x| x.is_finite()) {
+                Ok(())
+            } else {
+                Err((field, format!("{v:?} must be finite")))
+            }
+        };
+        match self {
+            Task::Circle {
+                center,
+                radius_m,
+                omega_rad_s,
+                normal,
+                phase_rad,
+            } => {
+                finite3(format!("{prefix}.center"), center)?;
+                if !(radius_m.is_finite() && *radius_m > 0.0) {
+                    return Err((
+                        format!("{prefix}.radius_m"),
+                        format!("{radius_m} must be finite and > 0"),
+                    ));
+                }
+                finite3(format!("{prefix}.normal"), normal)?;
+                if normal.iter().map(|x| x * x).sum::<f64>() < 1e-18 {
+                    return Err((format!("{prefix}.normal"), "must not be zero".into()));
+                }
+                if !(omega_rad_s.is_finite() && phase_rad.is_finite()) {
+                    return Err((
+                        prefix.to_owned(),
+                        "omega_rad_s and phase_rad must be finite".into(),
+                    ));
+                }
+            }
+            Task::Waypoints { points } => {
+                let field = format!("{prefix}.points");
+                if points.is_empty() {
+                    return Err((field, "needs at least one point".into()));
+                }
+                let mut last = f64::NEG_INFINITY;
+                for (i, p) in points.iter().enumerate() {
+                    if !(p.t_s.is_finite() && p.t_s >= 0.0 && p.t_s > last) {
+                        return Err((
+                            field,
+                            "times must be finite, >= 0 and strictly increasing".into(),
+                        ));
+                    }
+                    last = p.t_s;
+                    finite3(format!("{prefix}.points[{i}].p"), &p.p)?;
+                }
+            }
+            Task::Hold { p } => finite3(format!("{prefix}.p"), p)?,
+        }
+        Ok(())
+    }
+
+    /// The velocity of the flange target at time `t`, m/s (the time derivative of
+    /// [`Task::target`]; for waypoints the slope of the current segment, zero before the
+    /// first and after the last point).
+    pub fn velocity(&self, t: f64) -> [f64; 3] {
+        match self {
+            Task::Circle {
+                radius_m,
+                omega_rad_s,
+                normal,
+                phase_rad,
+                ..
+            } => {
+                let (u, v) = plane_axes(*normal);
+                let (s, c) = (omega_rad_s * t + phase_rad).sin_cos();
+                let k = radius_m * omega_rad_s;
+                std::array::from_fn(|i| k * (c * v[i] - s * u[i]))
+            }
+            Task::Waypoints { points } => match points.iter().position(|p| p.t_s > t) {
+                None | Some(0) => [0.0; 3],
+                Some(i) => {
+                    let (a, b) = (&points[i - 1], &points[i]);
+                    let dt = b.t_s - a.t_s;
+                    std::array::from_fn(|k| (b.p[k] - a.p[k]) / dt)
+                }
+            },
+            Task::Hold { .. } => [0.0; 3],
+        }
+    }
+
     /// The flange target at time `t`, m.
     pub fn target(&self, t: f64) -> [f64; 3] {
         match self {
@@ -451,35 +538,9 @@ impl Scenario {
                 "must be in [0, duration_s)".into(),
             ));
         }
-        match &self.task {
-            Task::Circle {
-                center,
-                radius_m,
-                omega_rad_s,
-                normal,
-                phase_rad,
-            } => {
-                finite3("task.center".into(), center)?;
-                positive("task.radius_m", *radius_m)?;
-                finite3("task.normal".into(), normal)?;
-                if normal.iter().map(|x| x * x).sum::<f64>() < 1e-18 {
-                    return Err(invalid("task.normal".into(), "must not be zero".into()));
-                }
-                if !(omega_rad_s.is_finite() && phase_rad.is_finite()) {
-                    return Err(invalid(
-                        "task".into(),
-                        "omega_rad_s and phase_rad must be finite".into(),
-                    ));
-                }
-            }
-            Task::Waypoints { points } => {
-                times("task.points".into(), &mut points.iter().map(|p| p.t_s))?;
-                for (i, p) in points.iter().enumerate() {
-                    finite3(format!("task.points[{i}].p"), &p.p)?;
-                }
-            }
-            Task::Hold { p } => finite3("task.p".into(), p)?,
-        }
+        self.task
+            .check("task")
+            .map_err(|(field, message)| invalid(field, message))?;
         let mut ids = std::collections::BTreeSet::new();
         for (i, o) in self.obstacles.iter().enumerate() {
             let field = |name: &str| format!("obstacles[{i}].{name}");
@@ -653,6 +714,47 @@ waypoints = [{ t_s = 0.0, q = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785] },
             let p = tilted.target(t);
             assert!((p[0] + p[1]).abs() < 1e-12, "in the plane");
             assert!(((p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() - 0.2).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn task_velocity_is_the_derivative_of_the_target() {
+        let tasks = [
+            Task::Circle {
+                center: [0.1, 0.0, 0.5],
+                radius_m: 0.2,
+                omega_rad_s: 1.5,
+                normal: [1.0, 1.0, 0.5],
+                phase_rad: 0.3,
+            },
+            Task::Waypoints {
+                points: vec![
+                    TimedPoint {
+                        t_s: 0.5,
+                        p: [0.0, 0.0, 0.0],
+                    },
+                    TimedPoint {
+                        t_s: 1.5,
+                        p: [0.2, -0.1, 0.4],
+                    },
+                ],
+            },
+            Task::Hold { p: [0.3, 0.0, 0.2] },
+        ];
+        let h = 1e-6;
+        for task in &tasks {
+            for t in [0.2, 0.9, 1.2, 2.0] {
+                let (a, b) = (task.target(t - h), task.target(t + h));
+                let v = task.velocity(t);
+                for k in 0..3 {
+                    let fd = (b[k] - a[k]) / (2.0 * h);
+                    assert!(
+                        (fd - v[k]).abs() < 1e-6,
+                        "{task:?} t={t} axis {k}: {fd} vs {}",
+                        v[k]
+                    );
+                }
+            }
         }
     }
 

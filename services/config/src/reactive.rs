@@ -1,0 +1,257 @@
+//! The `[reactive]` section: the reactive controller node and its two strategies.
+//!
+//! Every field has its unit in its name or its doc; `config/zenarm.toml` holds the same
+//! defaults with comments. The formulation behind the `qp` parameters is documented in
+//! `services/reactive/README.md`.
+
+use serde::{Deserialize, Serialize};
+
+use crate::scenario::Task;
+
+/// Which controller the reactive node runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ReactiveStrategy {
+    /// The report's lift-IK controller, kept faithfully (defects included) for comparison.
+    Seed,
+    /// The constraint-based velocity QP (Clarabel): whole-arm clearance and joint limits.
+    Qp,
+}
+
+impl ReactiveStrategy {
+    /// The name used on the command line and in metrics.
+    pub fn name(self) -> &'static str {
+        match self {
+            ReactiveStrategy::Seed => "seed",
+            ReactiveStrategy::Qp => "qp",
+        }
+    }
+}
+
+/// The reactive controller node.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReactiveConfig {
+    /// `qp` (default) or `seed`.
+    pub strategy: ReactiveStrategy,
+    /// Command source name: targets go to `cmd/<source>`, status to `status/<source>`.
+    pub source: String,
+    /// What to track until a client sends a `FlangeGoal` (same format as a scenario's
+    /// `[task]`). `None`: hold the flange where it is when the first state arrives.
+    pub task: Option<Task>,
+    /// Stop commanding when no JointState arrived for this long, s of wall time (the
+    /// sim is gone); resume on the next state.
+    pub state_timeout_s: f64,
+    /// The report's controller.
+    pub seed: SeedConfig,
+    /// The QP controller.
+    pub qp: QpConfig,
+}
+
+impl Default for ReactiveConfig {
+    fn default() -> Self {
+        Self {
+            strategy: ReactiveStrategy::Qp,
+            source: "reactive".into(),
+            task: None,
+            state_timeout_s: 0.5,
+            seed: SeedConfig::default(),
+            qp: QpConfig::default(),
+        }
+    }
+}
+
+/// The report's controller: circular target, vertical lift `kappa / (d^2 + eps)` when
+/// the minimum distance is inside the trigger distance, exponential filter, damped least
+/// squares IK from the current configuration without joint limits.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SeedConfig {
+    /// Lift gain kappa, m^3 (the report's `lift_strength`).
+    pub kappa_m3: f64,
+    /// Regulariser of the lift's denominator, m^2.
+    pub eps_m2: f64,
+    /// Lift when the minimum distance over every capsule (base included) is below this,
+    /// m. The report's `fol_r + avoid_dist` = 0.148 + 0.25: it counts the obstacle radius
+    /// a second time, since the distance is already measured from the surface.
+    pub trigger_distance_m: f64,
+    /// Exponential filter weight of the previous target (the report's `beta`).
+    pub beta: f64,
+    /// Damping lambda of the least squares IK, m.
+    pub ik_damping: f64,
+    /// IK iterations per tick (PyBullet's `calculateInverseKinematics` default: 20).
+    pub ik_iterations: u32,
+    /// IK stops early within this residual, m (PyBullet's default: 1e-4).
+    pub ik_tolerance_m: f64,
+}
+
+impl Default for SeedConfig {
+    fn default() -> Self {
+        Self {
+            kappa_m3: 0.02,
+            eps_m2: 1e-6,
+            trigger_distance_m: 0.398,
+            beta: 0.9,
+            ik_damping: 0.05,
+            ik_iterations: 20,
+            ik_tolerance_m: 1e-4,
+        }
+    }
+}
+
+/// The velocity QP solved every tick; see `services/reactive/README.md`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct QpConfig {
+    /// Proportional gain on the flange position error, 1/s.
+    pub position_gain_per_s: f64,
+    /// Cap on the proportional correction's speed, m/s.
+    pub max_correction_m_s: f64,
+    /// Weight of the flange velocity tracking term, (s/m)^2.
+    pub tracking_weight: f64,
+    /// Weight of the posture term (joint velocities towards `robot.home`), (s/rad)^2.
+    pub posture_weight: f64,
+    /// Gain of the posture pull, 1/s.
+    pub posture_gain_per_s: f64,
+    /// Weight of the joint velocity regulariser, (s/rad)^2.
+    pub velocity_weight: f64,
+    /// No capsule may come closer to an obstacle than this, m. A scenario run replaces
+    /// it with the scenario's `safety_distance_m` plus `safety_margin_m`.
+    pub safety_distance_m: f64,
+    /// Added to a scenario's safety distance, m: covers the drive's tracking lag and the
+    /// one-tick delay between measuring and acting.
+    pub safety_margin_m: f64,
+    /// Capsule-obstacle pairs closer than this get a constraint, m.
+    pub influence_distance_m: f64,
+    /// Velocity damper gain xi: the largest approach speed allowed at the influence
+    /// distance, m/s (it falls linearly to 0 at the safety distance).
+    pub damper_gain_m_s: f64,
+    /// Obstacle speeds estimated from the sim's witness points are clamped to this, m/s.
+    pub max_obstacle_speed_m_s: f64,
+    /// Most capsule-obstacle constraints per tick (the closest pairs are kept).
+    pub max_constraints: u32,
+    /// Stay this far inside every joint position limit, rad.
+    pub joint_margin_rad: f64,
+    /// Fraction of the model's joint velocity limits the controller may use.
+    pub velocity_scale: f64,
+    /// Fraction of the model's joint acceleration limits the controller may use.
+    pub acceleration_scale: f64,
+    /// The integrated reference may lead the measured joints by at most this, rad.
+    pub max_lead_rad: f64,
+    /// Solver iteration cap per tick.
+    pub max_iterations: u32,
+    /// Solver tolerance (Clarabel's absolute and relative gap and feasibility).
+    pub tolerance: f64,
+}
+
+impl Default for QpConfig {
+    fn default() -> Self {
+        Self {
+            position_gain_per_s: 20.0,
+            max_correction_m_s: 0.5,
+            tracking_weight: 1.0,
+            posture_weight: 1e-3,
+            posture_gain_per_s: 1.0,
+            velocity_weight: 1e-5,
+            safety_distance_m: 0.05,
+            safety_margin_m: 0.003,
+            influence_distance_m: 0.2,
+            damper_gain_m_s: 0.5,
+            max_obstacle_speed_m_s: 2.0,
+            max_constraints: 24,
+            joint_margin_rad: 0.05,
+            velocity_scale: 0.95,
+            acceleration_scale: 0.9,
+            max_lead_rad: 0.1,
+            max_iterations: 50,
+            tolerance: 1e-7,
+        }
+    }
+}
+
+impl ReactiveConfig {
+    /// Checks every range; on failure the dotted field (under `reactive.`) and why.
+    pub fn check(&self) -> Result<(), (String, String)> {
+        let field = |name: &str| format!("reactive.{name}");
+        if !crate::is_key_segment(&self.source) {
+            return Err((
+                field("source"),
+                format!("{:?} is not a key segment", self.source),
+            ));
+        }
+        if let Some(task) = &self.task {
+            task.check("reactive.task")?;
+        }
+        let s = &self.seed;
+        let q = &self.qp;
+        let positive = [
+            ("state_timeout_s", self.state_timeout_s),
+            ("seed.kappa_m3", s.kappa_m3),
+            ("seed.eps_m2", s.eps_m2),
+            ("seed.ik_damping", s.ik_damping),
+            ("seed.ik_tolerance_m", s.ik_tolerance_m),
+            ("qp.max_correction_m_s", q.max_correction_m_s),
+            ("qp.tracking_weight", q.tracking_weight),
+            ("qp.influence_distance_m", q.influence_distance_m),
+            ("qp.damper_gain_m_s", q.damper_gain_m_s),
+            ("qp.max_lead_rad", q.max_lead_rad),
+            ("qp.tolerance", q.tolerance),
+        ];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err((field(name), format!("{v} must be finite and > 0")));
+            }
+        }
+        let non_negative = [
+            ("seed.trigger_distance_m", s.trigger_distance_m),
+            ("qp.position_gain_per_s", q.position_gain_per_s),
+            ("qp.posture_weight", q.posture_weight),
+            ("qp.posture_gain_per_s", q.posture_gain_per_s),
+            ("qp.velocity_weight", q.velocity_weight),
+            ("qp.safety_distance_m", q.safety_distance_m),
+            ("qp.safety_margin_m", q.safety_margin_m),
+            ("qp.max_obstacle_speed_m_s", q.max_obstacle_speed_m_s),
+            ("qp.joint_margin_rad", q.joint_margin_rad),
+        ];
+        for (name, v) in non_negative {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err((field(name), format!("{v} must be finite and >= 0")));
+            }
+        }
+        for (name, v) in [
+            ("seed.beta", s.beta),
+            ("qp.velocity_scale", q.velocity_scale),
+            ("qp.acceleration_scale", q.acceleration_scale),
+        ] {
+            let ok = if name == "seed.beta" {
+                (0.0..1.0).contains(&v)
+            } else {
+                v > 0.0 && v <= 1.0
+            };
+            if !ok {
+                let range = if name == "seed.beta" {
+                    "[0, 1)"
+                } else {
+                    "(0, 1]"
+                };
+                return Err((field(name), format!("{v} must be in {range}")));
+            }
+        }
+        if q.influence_distance_m <= q.safety_distance_m + q.safety_margin_m {
+            return Err((
+                field("qp.influence_distance_m"),
+                "must exceed safety_distance_m + safety_margin_m".into(),
+            ));
+        }
+        for (name, v) in [
+            ("seed.ik_iterations", s.ik_iterations),
+            ("qp.max_iterations", q.max_iterations),
+            ("qp.max_constraints", q.max_constraints),
+        ] {
+            if v == 0 {
+                return Err((field(name), "must be > 0".into()));
+            }
+        }
+        Ok(())
+    }
+}

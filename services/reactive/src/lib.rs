@@ -1,0 +1,170 @@
+//! zenarm's reactive controllers: one joint target per sim tick, computed from what the
+//! sim published for that tick.
+//!
+//! - [`seed::SeedController`]: the report's controller, faithfully (circular target,
+//!   vertical lift `kappa / (d^2 + eps)` inside a trigger distance, exponential filter,
+//!   damped least squares IK without joint limits). Its defects are kept on purpose:
+//!   they are what the comparison measures.
+//! - [`qp::QpController`] (the default): a velocity QP solved with Clarabel every tick;
+//!   flange velocity tracking with a posture term, velocity dampers between every close
+//!   capsule-obstacle pair, joint position, velocity and acceleration limits, and a
+//!   braking fallback when the problem is infeasible.
+//!
+//! Both are pure cores: [`Controller::step`] takes the tick's [`JointState`], its
+//! [`Distances`] and the [`FlangeTarget`] to reach, and returns the [`JointTarget`]
+//! answering that tick plus a [`StepReport`]. No Zenoh, no clock: the node
+//! ([`node::ReactiveNode`]) times the call and publishes.
+//!
+//! The formulation, its references and its parameters are in `services/reactive/README.md`.
+
+pub mod node;
+pub mod qp;
+pub mod seed;
+
+use nalgebra::Vector3;
+use zenarm_config::{ReactiveConfig, ReactiveStrategy};
+use zenarm_messages::{Distances, JointState, JointTarget};
+use zenarm_model::Robot;
+
+pub use node::{NodeError, ReactiveNode};
+
+/// Where the flange should be at the end of the tick being answered, and how fast that
+/// point moves (feed-forward).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FlangeTarget {
+    /// Position at the end of the tick, world frame, m.
+    pub position: Vector3<f64>,
+    /// Velocity of the target, world frame, m/s.
+    pub velocity: Vector3<f64>,
+}
+
+/// How a tick went, for the node's status.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Condition {
+    /// The controller's problem was solved (or, for `seed`, its IK ran).
+    Nominal,
+    /// The QP was infeasible or the solver failed: braking within the acceleration
+    /// limits. The string says why.
+    Fallback(String),
+}
+
+/// What one tick did besides the target.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepReport {
+    /// How it went.
+    pub condition: Condition,
+    /// Solver (or IK) iterations.
+    pub iterations: u32,
+    /// Constraints in the problem beyond the joint bounds (velocity dampers).
+    pub active_constraints: u32,
+    /// Smallest capsule-obstacle distance in the input, m (`None`: no obstacle).
+    pub min_distance_m: Option<f64>,
+}
+
+/// Why a tick could not be computed at all (the input does not fit the model).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum StepError {
+    /// The state's joint vectors do not fit the robot.
+    #[error("the joint state has {got} joints, the model {expected}")]
+    WrongLength {
+        /// Joints of the model.
+        expected: usize,
+        /// Joints in the state.
+        got: usize,
+    },
+    /// The distances refer to a link or capsule the model does not have.
+    #[error("distances name link {link} of a model with {links} links")]
+    UnknownLink {
+        /// The link index received.
+        link: usize,
+        /// Links of the model.
+        links: usize,
+    },
+}
+
+/// Either strategy behind one interface.
+#[derive(Debug)]
+pub enum Controller {
+    /// The report's controller.
+    Seed(seed::SeedController),
+    /// The QP controller.
+    Qp(Box<qp::QpController>),
+}
+
+impl Controller {
+    /// Builds the configured strategy for `robot`, ticking every `dt` seconds, with
+    /// `home` as the posture the QP pulls towards.
+    pub fn new(robot: Robot, config: &ReactiveConfig, home: &[f64], dt: f64) -> Self {
+        match config.strategy {
+            ReactiveStrategy::Seed => {
+                Controller::Seed(seed::SeedController::new(robot, config.seed.clone()))
+            }
+            ReactiveStrategy::Qp => Controller::Qp(Box::new(qp::QpController::new(
+                robot,
+                config.qp.clone(),
+                home,
+                dt,
+            ))),
+        }
+    }
+
+    /// The strategy's name.
+    pub fn strategy(&self) -> ReactiveStrategy {
+        match self {
+            Controller::Seed(_) => ReactiveStrategy::Seed,
+            Controller::Qp(_) => ReactiveStrategy::Qp,
+        }
+    }
+
+    /// Answers `state` (tick N): the target for the step from tick N to N+1.
+    pub fn step(
+        &mut self,
+        state: &JointState,
+        distances: &Distances,
+        target: &FlangeTarget,
+    ) -> Result<(JointTarget, StepReport), StepError> {
+        match self {
+            Controller::Seed(c) => c.step(state, distances, target),
+            Controller::Qp(c) => c.step(state, distances, target),
+        }
+    }
+
+    /// Forgets everything carried between ticks (after a sim reset or a gap).
+    pub fn reset(&mut self) {
+        match self {
+            Controller::Seed(c) => c.reset(),
+            Controller::Qp(c) => c.reset(),
+        }
+    }
+
+    /// The robot model.
+    pub fn robot(&self) -> &Robot {
+        match self {
+            Controller::Seed(c) => c.robot(),
+            Controller::Qp(c) => c.robot(),
+        }
+    }
+}
+
+/// Smallest distance over every obstacle and capsule.
+pub fn min_distance(distances: &Distances) -> Option<f64> {
+    distances
+        .obstacles
+        .iter()
+        .flat_map(|o| o.capsules.iter().map(|c| c.distance_m))
+        .reduce(f64::min)
+}
+
+fn check_state(robot: &Robot, state: &JointState) -> Result<(), StepError> {
+    let n = robot.dof();
+    for len in [state.q.len(), state.qd.len()] {
+        if len != n {
+            return Err(StepError::WrongLength {
+                expected: n,
+                got: len,
+            });
+        }
+    }
+    Ok(())
+}

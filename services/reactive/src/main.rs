@@ -1,0 +1,61 @@
+//! `zenarm-reactive`: the reactive controller node on its own.
+//!
+//! ```text
+//! zenarm-reactive [--config config/zenarm.toml] [--strategy qp|seed] [--connect tcp/127.0.0.1:7447]
+//! ```
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::Parser;
+use zenarm_config::{Config, ReactiveStrategy};
+use zenarm_reactive::ReactiveNode;
+use zenarm_runtime::{Role, Shutdown, ZenohArgs};
+
+/// The zenarm reactive controller: answers every sim tick with a joint target.
+#[derive(Debug, Parser)]
+#[command(name = "zenarm-reactive", version)]
+struct Args {
+    /// zenarm config file (default: built-in defaults, see config/zenarm.toml).
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Override `reactive.strategy`.
+    #[arg(long, value_parser = ["qp", "seed"])]
+    strategy: Option<String>,
+    /// Override `reactive.source` (the `cmd/<source>` key it publishes on).
+    #[arg(long)]
+    source: Option<String>,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+}
+
+fn main() -> ExitCode {
+    zenarm_runtime::init_logging();
+    match run(Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(args: Args) -> anyhow::Result<()> {
+    let mut config = Config::load_or_default(args.config.as_deref())?;
+    match args.strategy.as_deref() {
+        Some("seed") => config.reactive.strategy = ReactiveStrategy::Seed,
+        Some(_) => config.reactive.strategy = ReactiveStrategy::Qp,
+        None => {}
+    }
+    if let Some(source) = args.source {
+        config.reactive.source = source;
+    }
+    config.validate()?;
+    let node = ReactiveNode::new(&config).context("cannot build the reactive controller")?;
+    let session = zenarm_runtime::open(args.zenoh.to_config(Role::Node)?)?;
+    let shutdown = Shutdown::on_signals()?;
+    node.run(&session, &shutdown)?;
+    zenoh::Wait::wait(session.close()).map_err(|e| anyhow::anyhow!("closing the session: {e}"))?;
+    Ok(())
+}
