@@ -445,8 +445,8 @@ mod tests {
             ("[reactive]\nsource = \"\"\n", "reactive.source"),
             ("[reactive.seed]\nbeta = 1.0\n", "reactive.seed.beta"),
             (
-                "[reactive.qp]\ninfluence_distance_m = 0.01\n",
-                "reactive.qp.influence_distance_m",
+                "[reactive.qp]\ninfluence_band_m = 0.0\n",
+                "reactive.qp.influence_band_m",
             ),
             (
                 "[reactive.qp]\nacceleration_scale = 0.0\n",

@@ -115,14 +115,18 @@ pub struct QpConfig {
     pub posture_gain_per_s: f64,
     /// Weight of the joint velocity regulariser, (s/rad)^2.
     pub velocity_weight: f64,
+    /// Weight of the change of joint velocity from the last command, (s/rad)^2: a
+    /// smoothing term that spreads fast manoeuvres over more ticks.
+    pub smoothing_weight: f64,
     /// No capsule may come closer to an obstacle than this, m. A scenario run replaces
     /// it with the scenario's `safety_distance_m` plus `safety_margin_m`.
     pub safety_distance_m: f64,
     /// Added to a scenario's safety distance, m: covers the drive's tracking lag and the
     /// one-tick delay between measuring and acting.
     pub safety_margin_m: f64,
-    /// Capsule-obstacle pairs closer than this get a constraint, m.
-    pub influence_distance_m: f64,
+    /// Capsule-obstacle pairs closer than the safety distance plus this get a
+    /// constraint, m (the influence distance is `safety_distance_m + influence_band_m`).
+    pub influence_band_m: f64,
     /// Velocity damper gain xi: the largest approach speed allowed at the influence
     /// distance, m/s (it falls linearly to 0 at the safety distance).
     pub damper_gain_m_s: f64,
@@ -132,7 +136,8 @@ pub struct QpConfig {
     pub max_constraints: u32,
     /// Stay this far inside every joint position limit, rad.
     pub joint_margin_rad: f64,
-    /// Fraction of the model's joint velocity limits the controller may use.
+    /// Fraction of the model's joint velocity limits the controller may command (the
+    /// drive overshoots a command by a few percent in fast manoeuvres).
     pub velocity_scale: f64,
     /// Fraction of the model's joint acceleration limits the controller may use.
     pub acceleration_scale: f64,
@@ -147,22 +152,23 @@ pub struct QpConfig {
 impl Default for QpConfig {
     fn default() -> Self {
         Self {
-            position_gain_per_s: 20.0,
-            max_correction_m_s: 0.5,
+            position_gain_per_s: 5.0,
+            max_correction_m_s: 0.4,
             tracking_weight: 1.0,
             posture_weight: 1e-3,
             posture_gain_per_s: 1.0,
             velocity_weight: 1e-5,
+            smoothing_weight: 0.6,
             safety_distance_m: 0.05,
             safety_margin_m: 0.003,
-            influence_distance_m: 0.2,
+            influence_band_m: 0.15,
             damper_gain_m_s: 0.5,
             max_obstacle_speed_m_s: 2.0,
             max_constraints: 24,
             joint_margin_rad: 0.05,
-            velocity_scale: 0.95,
-            acceleration_scale: 0.9,
-            max_lead_rad: 0.1,
+            velocity_scale: 0.8,
+            acceleration_scale: 0.5,
+            max_lead_rad: 0.01,
             max_iterations: 50,
             tolerance: 1e-7,
         }
@@ -192,7 +198,7 @@ impl ReactiveConfig {
             ("seed.ik_tolerance_m", s.ik_tolerance_m),
             ("qp.max_correction_m_s", q.max_correction_m_s),
             ("qp.tracking_weight", q.tracking_weight),
-            ("qp.influence_distance_m", q.influence_distance_m),
+            ("qp.influence_band_m", q.influence_band_m),
             ("qp.damper_gain_m_s", q.damper_gain_m_s),
             ("qp.max_lead_rad", q.max_lead_rad),
             ("qp.tolerance", q.tolerance),
@@ -208,6 +214,7 @@ impl ReactiveConfig {
             ("qp.posture_weight", q.posture_weight),
             ("qp.posture_gain_per_s", q.posture_gain_per_s),
             ("qp.velocity_weight", q.velocity_weight),
+            ("qp.smoothing_weight", q.smoothing_weight),
             ("qp.safety_distance_m", q.safety_distance_m),
             ("qp.safety_margin_m", q.safety_margin_m),
             ("qp.max_obstacle_speed_m_s", q.max_obstacle_speed_m_s),
@@ -236,12 +243,6 @@ impl ReactiveConfig {
                 };
                 return Err((field(name), format!("{v} must be in {range}")));
             }
-        }
-        if q.influence_distance_m <= q.safety_distance_m + q.safety_margin_m {
-            return Err((
-                field("qp.influence_distance_m"),
-                "must exceed safety_distance_m + safety_margin_m".into(),
-            ));
         }
         for (name, v) in [
             ("seed.ik_iterations", s.ik_iterations),

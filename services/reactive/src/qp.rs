@@ -8,9 +8,10 @@
 //!
 //! ```text
 //! minimise   w_t |J_f(q_r) x - v*|^2 + w_p |x - k_p (q_home - q_r)|^2 + w_v |x|^2
+//!            + w_s |x - x_prev|^2
 //! subject to lo <= x <= hi                                  (joint bounds, below)
-//!            n_i^T J_i(q) x <= xi (d_i - d_s) / (d_in - d_s) + n_i^T v_obs,i
-//!                                            (every pair i with d_i < d_in, closest first)
+//!            n_i^T J_i(q) x <= xi (d_i - d_s) / b + n_i^T v_obs,i
+//!                          (every pair i with d_i < d_s + b, the influence distance)
 //! ```
 //!
 //! - Tracking (resolved-rate control, Whitney 1969): `v* = v_target + sat(K_p e)` with
@@ -22,7 +23,7 @@
 //! - Velocity dampers (Faverjon & Tournassoud 1987; Kanoun, Lamiraux & Wieber 2011,
 //!   eq. 9): for a robot point with unit normal `n` towards the obstacle, the distance
 //!   changes as `d' = n^T v_obs - n^T J x`; bounding the approach by
-//!   `xi (d - d_s) / (d_in - d_s)` makes `d` converge at most exponentially to `d_s` and
+//!   `xi (d - d_s) / b` (b = `influence_band_m`) makes `d` converge at most exponentially to `d_s` and
 //!   never cross it in continuous time, and pushes the arm out when `d < d_s`. The
 //!   obstacle's normal speed `n^T v_obs` is estimated from the sim's witness points on
 //!   the obstacle over two ticks: for a convex obstacle the witness slides tangentially,
@@ -30,6 +31,10 @@
 //!   `J` is the Jacobian of the witness point on the robot at the measured joints.
 //!   Pairs on links whose Jacobian is zero along `n` (the fixed base) are skipped: no
 //!   joint velocity can move them.
+//! - Smoothing: `w_s |x - x_prev|^2` penalises the change of velocity between ticks, a
+//!   first-order low-pass on the command that spreads fast manoeuvres (going around an
+//!   obstacle on the path) over more ticks, keeping joint motion above 2 Hz small. It
+//!   costs little in free tracking: the change a smooth task needs per tick is tiny.
 //! - Joint bounds, per joint: the velocity limit, the acceleration limit around the
 //!   previous command (`|x - x_prev| <= a dt`), and the position limits less a margin,
 //!   both as the one-tick bound `(q_max - q_r) / dt` and the braking bound
@@ -221,7 +226,7 @@ impl QpController {
             correction *= c.max_correction_m_s / speed;
         }
         let v_star = target.velocity + correction;
-        let w_reg = c.posture_weight + c.velocity_weight;
+        let w_reg = c.posture_weight + c.velocity_weight + c.smoothing_weight;
         let mut hessian: DMatrix<f64> = jf.transpose() * &jf * c.tracking_weight;
         for i in 0..n {
             hessian[(i, i)] += w_reg;
@@ -230,8 +235,10 @@ impl QpController {
             n,
             (0..n).map(|i| c.posture_gain_per_s * (self.home[i] - q_ref[i])),
         );
-        let linear: DVector<f64> =
-            -(jf.transpose() * v_star * c.tracking_weight + posture * c.posture_weight);
+        let previous = DVector::from_column_slice(&qd_prev);
+        let linear: DVector<f64> = -(jf.transpose() * v_star * c.tracking_weight
+            + posture * c.posture_weight
+            + previous * c.smoothing_weight);
 
         // Joint bounds.
         self.problem.lower.clear();
@@ -286,7 +293,8 @@ impl QpController {
         self.witnesses_next
             .resize_with(distances.obstacles.len(), ObstacleWitnesses::default);
         let safety = c.safety_distance_m;
-        let band = c.influence_distance_m - safety;
+        let band = c.influence_band_m;
+        let influence = safety + band;
         for (o, obstacle) in distances.obstacles.iter().enumerate() {
             let previous = self
                 .witnesses
@@ -294,7 +302,7 @@ impl QpController {
                 .find(|w| w.id == obstacle.obstacle_id)
                 .map(|w| w.points.as_slice());
             for (k, pair) in obstacle.capsules.iter().enumerate() {
-                if pair.distance_m >= c.influence_distance_m {
+                if pair.distance_m >= influence {
                     continue;
                 }
                 let link = usize::from(pair.link_index);

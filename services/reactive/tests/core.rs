@@ -169,8 +169,8 @@ fn run_qp(
 fn qp_tracks_the_free_circle_closely() {
     let (worst, _, fallbacks) = run_qp(240 * 7, |_| Vec::new());
     assert_eq!(fallbacks, 0);
-    // The kinematic loop has no drive lag: the reference itself must be on the circle.
-    assert!(worst < 1e-3, "worst tracking error {worst} m");
+    // The kinematic loop has no drive lag: what is left is the smoothing term's lag.
+    assert!(worst < 2.5e-3, "worst tracking error {worst} m");
 }
 
 #[test]

@@ -21,7 +21,8 @@ use std::time::{Duration, Instant};
 
 use zenarm_config::{Config, TimeMode};
 use zenarm_messages::{
-    ControlReply, ControlRequest, SimEventKind, decode, encode, encode_into, keys,
+    ControlReply, ControlRequest, NodeCondition, NodeStatus, SimEventKind, decode, encode,
+    encode_into, keys,
 };
 use zenarm_model::{ModelError, Robot};
 use zenarm_runtime::Shutdown;
@@ -109,6 +110,11 @@ impl SimNode {
             .declare_publisher(key(keys::events(&robot))?)
             .wait()
             .map_err(zerr)?;
+        let status_pub = session
+            .declare_publisher(key(keys::status(&robot, "sim"))?)
+            .express(true)
+            .wait()
+            .map_err(zerr)?;
 
         let cmd_tx = tx.clone();
         let cmd_robot = robot.clone();
@@ -158,6 +164,7 @@ impl SimNode {
             state: state_pub,
             distances: distances_pub,
             events: events_pub,
+            status: status_pub,
             buffer: Vec::with_capacity(4096),
             control_key: key(keys::control(&robot))?,
             waiting_steps: Vec::new(),
@@ -226,8 +233,11 @@ impl SimNode {
             } else {
                 ticks_since_origin += 1;
             }
+            let started = Instant::now();
             self.core.step();
+            let compute_us = started.elapsed().as_secs_f64() * 1e6;
             out.publish_tick(&mut self.core);
+            out.publish_status(&self.core, compute_us);
         }
     }
 
@@ -255,8 +265,11 @@ impl SimNode {
                 }
                 self.core.record_lockstep_miss();
             }
+            let started = Instant::now();
             self.core.step();
+            let compute_us = started.elapsed().as_secs_f64() * 1e6;
             out.publish_tick(&mut self.core);
+            out.publish_status(&self.core, compute_us);
             waiting_since = Instant::now();
             last_publish = waiting_since;
         }
@@ -316,6 +329,7 @@ struct Outputs {
     state: zenoh::pubsub::Publisher<'static>,
     distances: zenoh::pubsub::Publisher<'static>,
     events: zenoh::pubsub::Publisher<'static>,
+    status: zenoh::pubsub::Publisher<'static>,
     buffer: Vec<u8>,
     control_key: String,
     waiting_steps: Vec<(Query, u64)>,
@@ -345,6 +359,28 @@ impl Outputs {
         encode_into(core.distances(), &mut self.buffer);
         if let Err(e) = self.distances.put(self.buffer.as_slice()).wait() {
             tracing::warn!("cannot publish distances: {e}");
+        }
+    }
+
+    /// The tick's [`NodeStatus`] on `status/sim`: what the step (physics and distance
+    /// queries) cost, after the tick's state is out so it never delays a controller.
+    fn publish_status(&mut self, core: &SimCore, compute_us: f64) {
+        let status = NodeStatus {
+            tick: core.tick(),
+            compute_us,
+            condition: NodeCondition::Nominal,
+            solver_iterations: 0,
+            active_constraints: 0,
+            min_distance_m: core
+                .distances()
+                .obstacles
+                .iter()
+                .flat_map(|o| o.capsules.iter().map(|c| c.distance_m))
+                .reduce(f64::min),
+        };
+        encode_into(&status, &mut self.buffer);
+        if let Err(e) = self.status.put(self.buffer.as_slice()).wait() {
+            tracing::warn!("cannot publish the status: {e}");
         }
     }
 

@@ -27,8 +27,15 @@ pub struct RunRecord {
     pub distances: Vec<Distances>,
     /// Every SimEvent published during the run.
     pub events: Vec<SimEvent>,
-    /// Wall time the strategy spent computing each tick's command, us.
+    /// Wall time the strategy spent computing each tick's command, us (the script: the
+    /// driver's own time; a controller node: the `compute_us` of its statuses).
     pub controller_tick_us: Vec<f64>,
+    /// The sim's `compute_us` (physics step and distances) of ticks 1..=T, us.
+    pub sim_tick_us: Vec<f64>,
+    /// Solver iterations per answered tick, when the strategy has a solver.
+    pub solver_iterations: Vec<f64>,
+    /// Ticks the controller answered with its fallback (`None`: no controller node).
+    pub fallback_ticks: Option<usize>,
     /// Wall time of the whole run, s.
     pub wall_time_s: f64,
 }
@@ -226,12 +233,18 @@ pub fn compute(scenario: &Scenario, strategy: &str, robot: &Robot, record: &RunR
             .count(),
     );
     let mut acc_sq = Vec::new();
+    let mut acc_violations = 0;
     for pair in run.windows(2) {
         let (a, b) = (pair[0].0, pair[1].0);
-        for (va, vb) in a.qd.iter().zip(&b.qd) {
-            acc_sq.push(((vb - va) / dt).powi(2));
+        let mut violated = false;
+        for ((va, vb), l) in a.qd.iter().zip(&b.qd).zip(&limits) {
+            let acc = (vb - va) / dt;
+            acc_sq.push(acc * acc);
+            violated |= acc.abs() > l.acceleration + tolerance;
         }
+        acc_violations += usize::from(violated);
     }
+    put_count(&mut m, "acceleration_limit_violation_ticks", acc_violations);
     put(
         &mut m,
         "joint_acc_rms",
@@ -254,6 +267,28 @@ pub fn compute(scenario: &Scenario, strategy: &str, robot: &Robot, record: &RunR
         &mut m,
         "controller_tick_us_max",
         us.iter().copied().reduce(f64::max),
+    );
+    let sim = &record.sim_tick_us;
+    put(&mut m, "sim_tick_us_p50", percentile(sim, 0.5));
+    put(&mut m, "sim_tick_us_p99", percentile(sim, 0.99));
+    put(
+        &mut m,
+        "sim_tick_us_max",
+        sim.iter().copied().reduce(f64::max),
+    );
+    let it = &record.solver_iterations;
+    put(&mut m, "solver_iterations_p50", percentile(it, 0.5));
+    put(&mut m, "solver_iterations_p99", percentile(it, 0.99));
+    put(
+        &mut m,
+        "solver_iterations_max",
+        it.iter().copied().reduce(f64::max),
+    );
+    m.insert(
+        "fallback_ticks".into(),
+        record
+            .fallback_ticks
+            .map_or(serde_json::Value::Null, |n| (n as u64).into()),
     );
     let count = |f: fn(&SimEventKind) -> bool| record.events.iter().filter(|e| f(&e.kind)).count();
     put_count(

@@ -4,8 +4,11 @@
 //! (loopback, port chosen by the OS), each on its own session, and drives the run as a
 //! Zenoh client: every tick it publishes each obstacle's pose for the next tick (tagged
 //! with that tick: in lockstep the sim waits for them) and, for the built-in `script`
-//! strategy, the scripted joint target answering the tick on `cmd/script`. It records
-//! what the sim publishes and computes the metrics from it ([`metrics`]).
+//! strategy, the scripted joint target answering the tick on `cmd/script`. The `seed`
+//! and `qp` strategies run the reactive node (on `cmd/seed` or `cmd/qp`, tracking the
+//! scenario's task, keeping the scenario's safety distance plus
+//! `reactive.qp.safety_margin_m`). It records what the sim and the controller publish
+//! and computes the metrics from it ([`metrics`]).
 //!
 //! ```text
 //! zenarm scenario run config/scenarios/front-circle-static-sphere.toml --json out.json
@@ -20,12 +23,13 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use zenarm_config::scenario::Scenario;
-use zenarm_config::{Config, TimeMode};
+use zenarm_config::{Config, ReactiveStrategy, TimeMode};
 use zenarm_messages::{
-    Distances, JointState, JointTarget, ObstacleAction, ObstacleUpdate, Pose, SimEvent, decode,
-    encode, keys,
+    Distances, JointState, JointTarget, NodeCondition, NodeStatus, ObstacleAction, ObstacleUpdate,
+    Pose, SimEvent, decode, encode, keys,
 };
 use zenarm_model::Robot;
+use zenarm_reactive::ReactiveNode;
 use zenarm_runtime::{LoopbackNet, Shutdown};
 use zenarm_sim::SimNode;
 use zenoh::Wait;
@@ -38,8 +42,8 @@ use crate::UsageError;
 /// The strategies zenarm knows, and whether this build has them.
 pub const STRATEGIES: [(&str, bool); 4] = [
     ("script", true),
-    ("seed", false),
-    ("qp", false),
+    ("seed", true),
+    ("qp", true),
     ("sqp", false),
 ];
 
@@ -50,6 +54,8 @@ enum Seen {
     State(JointState),
     Distances(Distances),
     Event(SimEvent),
+    SimStatus(NodeStatus),
+    ControllerStatus(NodeStatus),
 }
 
 /// Runs `scenario` under `strategy`; lockstep unless `realtime`.
@@ -75,12 +81,20 @@ pub fn run(
             .into());
         }
     }
-    let script = scenario.script.as_ref().ok_or_else(|| {
-        UsageError(format!(
-            "scenario {:?} has no [script] for the script strategy",
-            scenario.name
-        ))
-    })?;
+    let reactive = match strategy {
+        "seed" => Some(ReactiveStrategy::Seed),
+        "qp" => Some(ReactiveStrategy::Qp),
+        _ => None,
+    };
+    let script = match reactive {
+        Some(_) => None,
+        None => Some(scenario.script.as_ref().ok_or_else(|| {
+            UsageError(format!(
+                "scenario {:?} has no [script] for the script strategy",
+                scenario.name
+            ))
+        })?),
+    };
     let robot = Robot::from_config_unchecked(config).context("cannot load the robot model")?;
     if let Err(e) = robot.check_q(&scenario.start) {
         return Err(UsageError(format!("scenario start: {e}")).into());
@@ -97,6 +111,13 @@ pub fn run(
     config.sim.lockstep.wait_for_active_source = true;
     config.sim.lockstep.obstacles = scenario.obstacles.iter().map(|o| o.id.clone()).collect();
     config.sim.lockstep.timeout_s = config.sim.lockstep.timeout_s.max(5.0);
+    if let Some(kind) = reactive {
+        let r = &mut config.reactive;
+        r.strategy = kind;
+        r.source = strategy.to_owned();
+        r.task = Some(scenario.task.clone());
+        r.qp.safety_distance_m = scenario.safety_distance_m + r.qp.safety_margin_m;
+    }
     config.validate()?;
     let robot_name = config.robot.name.clone();
     let dt = 1.0 / config.sim.rate_hz;
@@ -112,8 +133,17 @@ pub fn run(
     let _distances = forward(&driver, keys::distances(&robot_name)?, tx.clone(), |b| {
         decode(b).ok().map(Seen::Distances)
     })?;
-    let _events = forward(&driver, keys::events(&robot_name)?, tx, |b| {
+    let _events = forward(&driver, keys::events(&robot_name)?, tx.clone(), |b| {
         decode(b).ok().map(Seen::Event)
+    })?;
+    let _sim_status = forward(
+        &driver,
+        keys::status(&robot_name, "sim")?,
+        tx.clone(),
+        |b| decode(b).ok().map(Seen::SimStatus),
+    )?;
+    let _controller_status = forward(&driver, keys::status(&robot_name, strategy)?, tx, |b| {
+        decode(b).ok().map(Seen::ControllerStatus)
     })?;
     let publisher = |key: String| {
         driver
@@ -129,12 +159,28 @@ pub fn run(
         .map(|o| Ok((o, publisher(keys::obstacle(&robot_name, &o.id)?)?)))
         .collect::<anyhow::Result<Vec<_>>>()?;
 
+    let shutdown = Shutdown::new();
+    let controller = match reactive {
+        Some(_) => {
+            let node = ReactiveNode::new(&config)?;
+            let handle = node.spawn(net.session()?, shutdown.clone())?;
+            let alive = keys::alive(&robot_name, strategy)?;
+            if let Err(e) = zenarm_runtime::wait_alive(&driver, &alive, STALL) {
+                shutdown.trigger();
+                let _ = handle.join();
+                return Err(e);
+            }
+            Some(handle)
+        }
+        None => None,
+    };
     let node = SimNode::new(&config)?;
     let sim_session = net.session()?;
-    let shutdown = Shutdown::new();
     let sim = node.spawn(sim_session, shutdown.clone())?;
     let result = (|| -> anyhow::Result<RunRecord> {
-        zenarm_runtime::wait_matched(&cmd, STALL)?;
+        if script.is_some() {
+            zenarm_runtime::wait_matched(&cmd, STALL)?;
+        }
         for (_, p) in &obstacle_pubs {
             zenarm_runtime::wait_matched(p, STALL)?;
         }
@@ -145,9 +191,12 @@ pub fn run(
         };
         let mut states: BTreeMap<u64, JointState> = BTreeMap::new();
         let mut distances: BTreeMap<u64, Distances> = BTreeMap::new();
+        let mut statuses = Statuses::default();
         let mut expected = 0u64;
         while expected <= last_tick {
             match rx.recv_timeout(STALL) {
+                Ok(Seen::SimStatus(s)) => statuses.sim(s),
+                Ok(Seen::ControllerStatus(s)) => statuses.controller(s),
                 Ok(Seen::State(s)) if s.tick >= expected => {
                     states.entry(s.tick).or_insert(s);
                 }
@@ -181,17 +230,21 @@ pub fn run(
                             (i, encode(&update))
                         })
                         .collect();
-                    let q = script.q(t_next);
-                    let q_now = script.q(tick as f64 * dt);
-                    let qd = q.iter().zip(&q_now).map(|(a, b)| (a - b) / dt).collect();
-                    let target = encode(&JointTarget {
-                        tick,
-                        q,
-                        qd: Some(qd),
+                    let target = script.map(|script| {
+                        let q = script.q(t_next);
+                        let q_now = script.q(tick as f64 * dt);
+                        let qd = q.iter().zip(&q_now).map(|(a, b)| (a - b) / dt).collect();
+                        encode(&JointTarget {
+                            tick,
+                            q,
+                            qd: Some(qd),
+                        })
                     });
-                    record
-                        .controller_tick_us
-                        .push(compute.elapsed().as_secs_f64() * 1e6);
+                    if target.is_some() {
+                        record
+                            .controller_tick_us
+                            .push(compute.elapsed().as_secs_f64() * 1e6);
+                    }
                     if tick == 0 {
                         // Add every obstacle with its shape at its start pose first.
                         for (o, p) in &obstacle_pubs {
@@ -214,9 +267,11 @@ pub fn run(
                             .wait()
                             .map_err(|e| anyhow::anyhow!("put: {e}"))?;
                     }
-                    cmd.put(target)
-                        .wait()
-                        .map_err(|e| anyhow::anyhow!("put: {e}"))?;
+                    if let Some(target) = target {
+                        cmd.put(target)
+                            .wait()
+                            .map_err(|e| anyhow::anyhow!("put: {e}"))?;
+                    }
                 }
                 if let (Some(s), Some(d)) = (states.remove(&expected), distances.remove(&expected))
                 {
@@ -230,21 +285,99 @@ pub fn run(
             }
         }
         record.wall_time_s = start.elapsed().as_secs_f64();
-        // Events of the last tick may still be in flight: take what has arrived.
-        while let Ok(seen) = rx.try_recv() {
-            if let Seen::Event(e) = seen {
-                record.events.push(e);
+        // Events and statuses of the last ticks may still be in flight: wait a little
+        // for the statuses the run must have, and take what has arrived.
+        let controller_ticks = if reactive.is_some() { last_tick } else { 0 };
+        let deadline = Instant::now() + Duration::from_millis(500);
+        loop {
+            let complete = statuses.sim_us.len() as u64 >= last_tick
+                && statuses.controller_us.len() as u64 >= controller_ticks;
+            let wait = deadline.saturating_duration_since(Instant::now());
+            let seen = if complete || wait.is_zero() {
+                match rx.try_recv() {
+                    Ok(seen) => seen,
+                    Err(_) => break,
+                }
+            } else {
+                match rx.recv_timeout(wait) {
+                    Ok(seen) => seen,
+                    Err(_) => continue,
+                }
+            };
+            match seen {
+                Seen::Event(e) => record.events.push(e),
+                Seen::SimStatus(s) => statuses.sim(s),
+                Seen::ControllerStatus(s) => statuses.controller(s),
+                _ => {}
             }
         }
+        statuses.into_record(&mut record, last_tick);
         Ok(record)
     })();
     shutdown.trigger();
     let sim_result = sim
         .join()
         .map_err(|_| anyhow::anyhow!("the sim thread panicked"))?;
+    let controller_result = match controller {
+        Some(handle) => Some(
+            handle
+                .join()
+                .map_err(|_| anyhow::anyhow!("the controller thread panicked"))?,
+        ),
+        None => None,
+    };
     let _ = driver.close().wait();
     let record = result?;
     sim_result?;
+    if let Some(r) = controller_result {
+        r?;
+    }
     let metrics = metrics::compute(scenario, strategy, &robot, &record);
     Ok((metrics, record))
+}
+
+/// Per-tick statuses of the sim and the controller, one per tick (the first wins).
+#[derive(Default)]
+struct Statuses {
+    sim_us: BTreeMap<u64, f64>,
+    controller_us: BTreeMap<u64, f64>,
+    iterations: BTreeMap<u64, u32>,
+    fallback_ticks: usize,
+}
+
+impl Statuses {
+    fn sim(&mut self, s: NodeStatus) {
+        self.sim_us.entry(s.tick).or_insert(s.compute_us);
+    }
+
+    fn controller(&mut self, s: NodeStatus) {
+        if matches!(s.condition, NodeCondition::Idle { .. }) {
+            return;
+        }
+        if self.controller_us.insert(s.tick, s.compute_us).is_none() {
+            self.iterations.insert(s.tick, s.solver_iterations);
+            if matches!(s.condition, NodeCondition::Fallback { .. }) {
+                self.fallback_ticks += 1;
+            }
+        }
+    }
+
+    /// Moves the figures of the run's ticks into `record`: the sim's steps that produced
+    /// ticks 1..=T, the controller's answers to ticks 0..T.
+    fn into_record(self, record: &mut RunRecord, last_tick: u64) {
+        record.sim_tick_us = self.sim_us.range(1..=last_tick).map(|(_, v)| *v).collect();
+        if !self.controller_us.is_empty() {
+            record.controller_tick_us = self
+                .controller_us
+                .range(..last_tick)
+                .map(|(_, v)| *v)
+                .collect();
+            record.solver_iterations = self
+                .iterations
+                .range(..last_tick)
+                .map(|(_, v)| f64::from(*v))
+                .collect();
+            record.fallback_ticks = Some(self.fallback_ticks);
+        }
+    }
 }
