@@ -779,6 +779,29 @@ impl Trajectory {
     }
 }
 
+impl FlangeGoal {
+    pub(crate) fn check(&self) -> Result<(), ValidationError> {
+        finite_all(Path::root("position"), &self.position)?;
+        finite_all(Path::root("velocity"), &self.velocity)
+    }
+}
+
+impl NodeStatus {
+    pub(crate) fn check(&self) -> Result<(), ValidationError> {
+        non_negative(Path::root("compute_us"), self.compute_us)?;
+        match &self.condition {
+            NodeCondition::Nominal => {}
+            NodeCondition::Fallback { detail } | NodeCondition::Idle { detail } => {
+                text(Path::root("condition").field("detail"), detail)?;
+            }
+        }
+        if let Some(d) = self.min_distance_m {
+            finite(Path::root("min_distance_m"), d)?;
+        }
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -860,28 +883,5 @@ mod tests {
             "obstacles[0].obstacle_id = \"a/b\" is not a valid id: it has '/' at byte 1; only \
              A-Z a-z 0-9 _ - . are allowed"
         );
-    }
-}
-
-impl FlangeGoal {
-    pub(crate) fn check(&self) -> Result<(), ValidationError> {
-        finite_all(Path::root("position"), &self.position)?;
-        finite_all(Path::root("velocity"), &self.velocity)
-    }
-}
-
-impl NodeStatus {
-    pub(crate) fn check(&self) -> Result<(), ValidationError> {
-        non_negative(Path::root("compute_us"), self.compute_us)?;
-        match &self.condition {
-            NodeCondition::Nominal => {}
-            NodeCondition::Fallback { detail } | NodeCondition::Idle { detail } => {
-                text(Path::root("condition").field("detail"), detail)?;
-            }
-        }
-        if let Some(d) = self.min_distance_m {
-            finite(Path::root("min_distance_m"), d)?;
-        }
-        Ok(())
     }
 }

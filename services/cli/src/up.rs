@@ -3,18 +3,26 @@
 //! session.
 //!
 //! ```text
-//! zenarm up                          # every node this build has (now: the sim)
+//! zenarm up                          # every node this build has: sim and reactive
 //! zenarm up --only sim --mode lockstep
+//! zenarm up --only reactive --connect tcp/192.168.1.10:7447   # a controller elsewhere
 //! ```
+//!
+//! One node listens as a Zenoh peer on the endpoint (default `tcp/127.0.0.1:7447`).
+//! Several nodes share one in-process Zenoh router listening there, each node a client
+//! session of it, so outside clients reach every node through the one endpoint. With
+//! `--zenoh-config FILE`, every node opens its own session from that file instead.
 
 use zenarm_config::{Config, TimeMode};
+use zenarm_reactive::ReactiveNode;
 use zenarm_runtime::{Role, Shutdown, ZenohArgs};
 use zenarm_sim::SimNode;
+use zenoh::Wait;
 
 use crate::UsageError;
 
 /// The nodes zenarm knows, and whether this build has them.
-pub const NODES: [(&str, bool); 3] = [("sim", true), ("reactive", false), ("optimizer", false)];
+pub const NODES: [(&str, bool); 3] = [("sim", true), ("reactive", true), ("optimizer", false)];
 
 /// Which nodes to run: `only` is a comma-separated list (None: all available).
 pub fn select(only: Option<&str>) -> Result<Vec<&'static str>, UsageError> {
@@ -64,13 +72,33 @@ pub fn run(
         config.sim.mode = mode;
     }
     let shutdown = Shutdown::on_signals()?;
+    let hub = if nodes.len() > 1 && zenoh.zenoh_config.is_none() {
+        Some(zenarm_runtime::open(zenoh.hub_config()?)?)
+    } else {
+        None
+    };
+    let hub_endpoint = hub
+        .as_ref()
+        .and_then(|h| zenarm_runtime::listening_endpoints(h).into_iter().next());
+    let session = || -> anyhow::Result<zenoh::Session> {
+        let config = match &hub_endpoint {
+            Some(endpoint) => zenarm_runtime::loopback_config("client", &[], &[endpoint])?,
+            None => zenoh.to_config(Role::Node)?,
+        };
+        zenarm_runtime::open(config)
+    };
     let mut threads = Vec::new();
     for &name in nodes {
         match name {
             "sim" => {
                 let node = SimNode::new(&config)?;
-                let session = zenarm_runtime::open(zenoh.to_config(Role::Node)?)?;
-                threads.push((name, node.spawn(session, shutdown.clone())?));
+                let handle = node.spawn(session()?, shutdown.clone())?;
+                threads.push((name, handle.join_result()));
+            }
+            "reactive" => {
+                let node = ReactiveNode::new(&config)?;
+                let handle = node.spawn(session()?, shutdown.clone())?;
+                threads.push((name, handle.join_result()));
             }
             other => anyhow::bail!("node {other} cannot be started"),
         }
@@ -81,9 +109,7 @@ pub fn run(
             Ok(Ok(())) => {}
             Ok(Err(e)) => {
                 shutdown.trigger();
-                failure.get_or_insert(
-                    anyhow::Error::from(e).context(format!("the {name} node failed")),
-                );
+                failure.get_or_insert(e.context(format!("the {name} node failed")));
             }
             Err(_) => {
                 shutdown.trigger();
@@ -91,5 +117,28 @@ pub fn run(
             }
         }
     }
+    if let Some(hub) = hub {
+        let _ = hub.close().wait();
+    }
     failure.map_or(Ok(()), Err)
+}
+
+/// A node thread whose result is an `anyhow` error, whatever the node's error type.
+type NodeThread = std::thread::JoinHandle<anyhow::Result<()>>;
+
+trait JoinResult {
+    fn join_result(self) -> NodeThread;
+}
+
+impl<E: std::error::Error + Send + Sync + 'static> JoinResult
+    for std::thread::JoinHandle<Result<(), E>>
+{
+    /// Wraps the thread so its error becomes an `anyhow::Error` (one list of threads for
+    /// every node type).
+    fn join_result(self) -> NodeThread {
+        std::thread::spawn(move || match self.join() {
+            Ok(result) => result.map_err(anyhow::Error::from),
+            Err(_) => Err(anyhow::anyhow!("panicked")),
+        })
+    }
 }

@@ -230,12 +230,12 @@ fn watch_once_prints_the_arm_and_the_obstacles() -> anyhow::Result<()> {
 #[test]
 fn up_refuses_nodes_this_build_does_not_have() {
     let out = Command::new(env!("CARGO_BIN_EXE_zenarm"))
-        .args(["up", "--only", "sim,reactive"])
+        .args(["up", "--only", "sim,optimizer"])
         .output()
         .expect("runs");
     assert_eq!(out.status.code(), Some(2));
     assert!(
-        String::from_utf8_lossy(&out.stderr).contains("reactive node is not part of this build")
+        String::from_utf8_lossy(&out.stderr).contains("optimizer node is not part of this build")
     );
     let out = Command::new(env!("CARGO_BIN_EXE_zenarm"))
         .args(["up", "--only", "simulator"])
@@ -319,5 +319,125 @@ fn nodes_in_separate_processes_talk_over_tcp() -> anyhow::Result<()> {
     let status = sim.wait()?;
     result?;
     assert!(status.success(), "the sim process exited with {status:?}");
+    Ok(())
+}
+
+/// `zenarm up --only <nodes>` as a child process connected to `net`.
+fn up(net: &LoopbackNet, nodes: &str) -> anyhow::Result<std::process::Child> {
+    Ok(Command::new(env!("CARGO_BIN_EXE_zenarm"))
+        .args([
+            "up",
+            "--only",
+            nodes,
+            "--listen",
+            "tcp/127.0.0.1:0",
+            "--connect",
+            net.endpoint(),
+        ])
+        .stderr(std::process::Stdio::null())
+        .spawn()?)
+}
+
+/// `zenarm up --only <node>` as a child process, a Zenoh client of `net`'s router (the
+/// deployment shape: nodes in separate processes meet through a router).
+fn up_client(
+    net: &LoopbackNet,
+    node: &str,
+    dir: &std::path::Path,
+) -> anyhow::Result<std::process::Child> {
+    let config = dir.join(format!("{node}.json5"));
+    std::fs::write(
+        &config,
+        format!(
+            r#"{{ mode: "client", connect: {{ endpoints: ["{}"] }},
+                 scouting: {{ multicast: {{ enabled: false }}, gossip: {{ enabled: false }}, delay: 0 }} }}"#,
+            net.endpoint()
+        ),
+    )?;
+    Ok(Command::new(env!("CARGO_BIN_EXE_zenarm"))
+        .args(["up", "--only", node, "--zenoh-config"])
+        .arg(&config)
+        .stderr(std::process::Stdio::null())
+        .spawn()?)
+}
+
+#[test]
+fn killing_the_controller_makes_the_sim_hold_and_a_restart_resumes() -> anyhow::Result<()> {
+    // The sim and the reactive controller run as separate processes (realtime, 240 Hz);
+    // the controller is killed (SIGKILL: no goodbye) and started again.
+    use zenarm_messages::{NodeCondition, NodeStatus, SimEvent, SimEventKind};
+    let net = LoopbackNet::new()?;
+    let dir = std::env::temp_dir().join(format!("zenarm-kill-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let mut sim = up_client(&net, "sim", &dir)?;
+    let mut controller = up_client(&net, "reactive", &dir)?;
+    let result = (|| -> anyhow::Result<()> {
+        let client = net.session()?;
+        let events: Inbox<SimEvent> = Inbox::new(&client, &keys::events("panda")?)?;
+        let status: Inbox<NodeStatus> = Inbox::new(&client, &keys::status("panda", "reactive")?)?;
+        zenarm_tests::wait_alive(&client, "panda", "sim", Duration::from_secs(20))?;
+        zenarm_tests::wait_alive(&client, "panda", "reactive", Duration::from_secs(20))?;
+        let first = status.next_matching(Duration::from_secs(20), |s| {
+            s.condition == NodeCondition::Nominal
+        })?;
+        assert!(first.compute_us > 0.0);
+        // The sim held at start too, before the controller's first target: only events
+        // after the controller was seen working count.
+        let working_at = first.tick;
+        Command::new("kill")
+            .args(["-KILL", &controller.id().to_string()])
+            .status()?;
+        controller.wait()?;
+        let hold = events.next_matching(Duration::from_secs(10), |e| {
+            matches!(e.kind, SimEventKind::WatchdogHold { .. }) && e.tick > working_at
+        })?;
+        let SimEventKind::WatchdogHold { source, silent_s } = &hold.kind else {
+            unreachable!()
+        };
+        assert_eq!(source, "reactive");
+        // Reported once the silence passes the configured 0.05 s, by at most a tick.
+        assert!(
+            *silent_s >= 0.05 && *silent_s <= 0.05 + 1.5 / 240.0,
+            "held after {silent_s} s of silence"
+        );
+        controller = up_client(&net, "reactive", &dir)?;
+        let held_at = hold.tick;
+        events.next_matching(Duration::from_secs(20), |e| {
+            matches!(&e.kind, SimEventKind::WatchdogResume { source } if source == "reactive")
+                && e.tick > held_at
+        })?;
+        Ok(())
+    })();
+    for child in [&mut controller, &mut sim] {
+        let _ = Command::new("kill")
+            .args(["-INT", &child.id().to_string()])
+            .status();
+        let _ = child.wait();
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    result
+}
+
+#[test]
+fn up_runs_sim_and_reactive_together_behind_one_endpoint() -> anyhow::Result<()> {
+    use zenarm_messages::{NodeCondition, NodeStatus};
+    let net = LoopbackNet::new()?;
+    let mut both = up(&net, "sim,reactive")?;
+    let result = (|| -> anyhow::Result<()> {
+        let client = net.session()?;
+        let status: Inbox<NodeStatus> = Inbox::new(&client, &keys::status("panda", "reactive")?)?;
+        zenarm_tests::wait_alive(&client, "panda", "sim", Duration::from_secs(20))?;
+        zenarm_tests::wait_alive(&client, "panda", "reactive", Duration::from_secs(20))?;
+        status.next_matching(Duration::from_secs(20), |s| {
+            s.condition == NodeCondition::Nominal
+        })?;
+        Ok(())
+    })();
+    Command::new("kill")
+        .args(["-INT", &both.id().to_string()])
+        .status()?;
+    let code = both.wait()?;
+    result?;
+    assert!(code.success(), "zenarm up exited with {code:?}");
     Ok(())
 }

@@ -31,25 +31,50 @@ fn number(m: &Metrics, key: &str) -> f64 {
 }
 
 /// Min clearance and tracking recomputed from the recorded joint states alone.
-fn direct(scenario: &Scenario, record: &RunRecord) -> (Option<f64>, f64) {
+/// The clearance to every sphere (whole or part of a compound) and the tracking RMS,
+/// computed here from the recorded joints; `exact` is false when the scenario also has
+/// non-sphere parts, whose clearance the reported value may undercut.
+fn direct(scenario: &Scenario, record: &RunRecord) -> (Option<f64>, bool, f64) {
     let robot = Robot::panda();
     let mut capsules = Vec::new();
     let mut min_clearance: Option<f64> = None;
+    let mut exact = true;
     let mut squared = Vec::new();
     for state in record.states.iter().filter(|s| s.tick >= 1) {
         let t = state.tick as f64 * record.dt_s;
         let frames = robot.forward_kinematics(&state.q).expect("fk");
         robot.posed_capsules_into(&frames, &mut capsules);
         for o in &scenario.obstacles {
-            let ShapeSpec::Primitive(PrimitiveSpec::Sphere { radius_m }) = o.shape else {
-                continue;
+            let origin = Vector3::from(o.motion.position(t));
+            let spheres: Vec<(Vector3<f64>, f64)> = match &o.shape {
+                ShapeSpec::Primitive(PrimitiveSpec::Sphere { radius_m }) => {
+                    vec![(origin, *radius_m)]
+                }
+                ShapeSpec::Primitive(_) => {
+                    exact = false;
+                    Vec::new()
+                }
+                ShapeSpec::Compound(c) => c
+                    .parts
+                    .iter()
+                    .filter_map(|p| match p.shape {
+                        PrimitiveSpec::Sphere { radius_m } => {
+                            Some((origin + Vector3::from(p.offset), radius_m))
+                        }
+                        _ => {
+                            exact = false;
+                            None
+                        }
+                    })
+                    .collect(),
             };
-            let c = Vector3::from(o.motion.position(t));
-            for cap in &capsules {
-                let ab = cap.b - cap.a;
-                let s = ((c - cap.a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0);
-                let d = (c - (cap.a + ab * s)).norm() - cap.radius - radius_m;
-                min_clearance = Some(min_clearance.map_or(d, |m| m.min(d)));
+            for (c, radius_m) in spheres {
+                for cap in &capsules {
+                    let ab = cap.b - cap.a;
+                    let s = ((c - cap.a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0);
+                    let d = (c - (cap.a + ab * s)).norm() - cap.radius - radius_m;
+                    min_clearance = Some(min_clearance.map_or(d, |m| m.min(d)));
+                }
             }
         }
         if t >= scenario.metrics_from_s {
@@ -58,7 +83,7 @@ fn direct(scenario: &Scenario, record: &RunRecord) -> (Option<f64>, f64) {
         }
     }
     let rms = (squared.iter().sum::<f64>() / squared.len() as f64).sqrt();
-    (min_clearance, rms)
+    (min_clearance, exact, rms)
 }
 
 #[test]
@@ -85,13 +110,22 @@ fn every_shipped_scenario_runs_and_its_metrics_match_a_direct_computation() -> a
             s.name
         );
         assert_eq!(number(&metrics, "rejected_commands"), 0.0);
-        let (clearance, rms) = direct(&s, &record);
+        let (clearance, exact, rms) = direct(&s, &record);
         match clearance {
-            Some(c) => {
+            Some(c) if exact => {
                 let reported = number(&metrics, "min_clearance_m");
                 assert!(
                     (reported - c).abs() < 1e-9,
                     "{}: clearance {reported} vs direct {c}",
+                    s.name
+                );
+            }
+            Some(c) => {
+                // A compound with a cylinder: the sphere parts bound the clearance.
+                let reported = number(&metrics, "min_clearance_m");
+                assert!(
+                    reported <= c + 1e-9,
+                    "{}: clearance {reported} vs spheres {c}",
                     s.name
                 );
             }
@@ -134,7 +168,10 @@ fn the_same_scenario_twice_gives_identical_metrics() -> anyhow::Result<()> {
         .join("../../config/scenarios/front-circle-sweeping-sphere.toml");
     let s = Scenario::load(&file)?;
     let timing = |k: &String| {
-        k.starts_with("controller_tick_us") || k == "wall_time_s" || k == "realtime_factor"
+        k.starts_with("controller_tick_us")
+            || k.starts_with("sim_tick_us")
+            || k == "wall_time_s"
+            || k == "realtime_factor"
     };
     let strip = |m: Metrics| -> Metrics { m.into_iter().filter(|(k, _)| !timing(k)).collect() };
     let (a, ra) = scenario::run(&Config::default(), &s, "script", false)?;
@@ -183,6 +220,9 @@ fn the_binary_writes_the_metrics_json_and_refuses_unknown_strategies() -> anyhow
         "controller_tick_us_p50",
         "controller_tick_us_p99",
         "controller_tick_us_max",
+        "sim_tick_us_p50",
+        "sim_tick_us_p99",
+        "acceleration_limit_violation_ticks",
         "missed_ticks",
         "watchdog_holds",
         "rejected_commands",
@@ -197,7 +237,7 @@ fn the_binary_writes_the_metrics_json_and_refuses_unknown_strategies() -> anyhow
     );
     assert_eq!(printed["scenario"], "front-circle-static-sphere");
     std::fs::remove_file(&out_file).ok();
-    for (strategy, code) in [("qp", 2), ("warp-drive", 2)] {
+    for (strategy, code) in [("sqp", 2), ("warp-drive", 2)] {
         let out = Command::new(env!("CARGO_BIN_EXE_zenarm"))
             .args(["scenario", "run"])
             .arg(&file)
@@ -224,12 +264,15 @@ fn the_demo_prints_a_summary_row_per_available_strategy() -> anyhow::Result<()> 
         String::from_utf8_lossy(&out.stderr)
     );
     let text = String::from_utf8(out.stdout)?;
-    let rows: Vec<&str> = text
-        .lines()
-        .filter(|l| l.trim_start().starts_with("script "))
-        .collect();
-    assert_eq!(rows.len(), 1, "{text}");
-    let cells: Vec<&str> = rows[0].split_whitespace().collect();
+    let row = |strategy: &str| -> Vec<String> {
+        let rows: Vec<&str> = text
+            .lines()
+            .filter(|l| l.trim_start().starts_with(&format!("{strategy} ")))
+            .collect();
+        assert_eq!(rows.len(), 1, "{strategy}: {text}");
+        rows[0].split_whitespace().map(str::to_owned).collect()
+    };
+    let cells = row("script");
     // strategy, clearance mm, penetration ticks, rms mm, max mm, jitter, violations, x real time
     assert_eq!(cells.len(), 8, "{text}");
     let clearance: f64 = cells[1].parse()?;
@@ -241,6 +284,10 @@ fn the_demo_prints_a_summary_row_per_available_strategy() -> anyhow::Result<()> 
         cells[3].parse::<f64>()? < 5.0,
         "the IK script tracks the circle to millimetres: {text}"
     );
-    assert!(text.contains("not in this build yet: seed, qp, sqp"));
+    // The QP keeps the whole arm clear of the sweeping sphere: 50 mm safety, 5 mm slack.
+    let qp = row("qp");
+    assert!(qp[1].parse::<f64>()? >= 45.0 && qp[2] == "0", "{text}");
+    row("seed");
+    assert!(text.contains("not in this build yet: sqp"), "{text}");
     Ok(())
 }

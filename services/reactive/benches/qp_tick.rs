@@ -1,7 +1,115 @@
-//! One `qp` tick with 3 obstacles near the arm (the issue's target: p99 <= 100 us).
+//! One `qp` tick with 3 obstacles near the arm (target: p99 <= 100 us), and one `seed`
+//! tick for comparison. The distances are the sim's own (a rapier world with three
+//! spheres around the ready pose, every one inside the influence distance of some
+//! capsule), so the QP carries its full set of damper rows.
+//!
+//! Criterion gives the median; the tail is measured after it by timing 20,000
+//! consecutive ticks one by one and printing p50 / p99 / max.
 //!
 //! ```text
 //! cargo bench -p zenarm-reactive --bench qp_tick
 //! ```
 
-fn main() {}
+use std::hint::black_box;
+use std::time::Instant;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use nalgebra::Vector3;
+use zenarm_config::{ReactiveConfig, ReactiveStrategy, SimConfig};
+use zenarm_messages::{Distances, JointState, Pose, Primitive, Shape};
+use zenarm_model::{PANDA_READY, Robot};
+use zenarm_reactive::{Controller, FlangeTarget};
+use zenarm_sim::{World, WorldSettings};
+
+const SPHERES: [[f64; 3]; 3] = [[0.55, 0.0, 0.45], [0.3, 0.3, 0.45], [0.25, -0.25, 0.7]];
+
+fn inputs() -> (JointState, Distances, FlangeTarget) {
+    let robot = Robot::panda();
+    let settings = WorldSettings::from_config(&SimConfig::default(), &robot).expect("settings");
+    let mut world = World::new(robot.clone(), settings, &PANDA_READY).expect("world");
+    for (i, p) in SPHERES.iter().enumerate() {
+        let shape = Shape::Primitive(Primitive::Sphere { radius_m: 0.06 });
+        world
+            .set_obstacle(&format!("s{i}"), Pose::at(*p), Some(shape))
+            .expect("obstacle");
+    }
+    let mut distances = Distances {
+        tick: 0,
+        sim_time_s: 0.0,
+        obstacles: Vec::new(),
+    };
+    world.distances_into(0.0, &mut distances);
+    let frames = robot.forward_kinematics(&PANDA_READY).expect("fk");
+    let flange = frames[robot.end_effector()].translation;
+    let state = JointState {
+        tick: 0,
+        sim_time_s: 0.0,
+        q: PANDA_READY.to_vec(),
+        qd: vec![0.0; 7],
+        torque: vec![0.0; 7],
+        flange: Pose::at(flange.into()),
+    };
+    let target = FlangeTarget {
+        position: flange + Vector3::new(0.0, 0.15 / 240.0, 0.0),
+        velocity: Vector3::new(0.0, 0.15, 0.0),
+    };
+    (state, distances, target)
+}
+
+fn controller(strategy: ReactiveStrategy) -> Controller {
+    let config = ReactiveConfig {
+        strategy,
+        ..ReactiveConfig::default()
+    };
+    Controller::new(Robot::panda(), &config, &PANDA_READY, 1.0 / 240.0)
+}
+
+fn bench(c: &mut Criterion) {
+    let (mut state, distances, target) = inputs();
+    let min = zenarm_reactive::min_distance(&distances).unwrap_or(f64::NAN);
+    for (name, strategy) in [
+        ("qp", ReactiveStrategy::Qp),
+        ("seed", ReactiveStrategy::Seed),
+    ] {
+        let mut ctl = controller(strategy);
+        let (_, report) = ctl.step(&state, &distances, &target).expect("step");
+        eprintln!(
+            "{name}: {} damper rows, min distance {min:.3} m, {:?}",
+            report.active_constraints, report.condition
+        );
+        c.bench_function(&format!("{name}_tick_3_obstacles"), |b| {
+            b.iter(|| {
+                state.tick += 1;
+                black_box(ctl.step(&state, &distances, &target).expect("step"))
+            })
+        });
+    }
+}
+
+fn tail() {
+    let (mut state, distances, target) = inputs();
+    let mut ctl = controller(ReactiveStrategy::Qp);
+    let mut us = Vec::with_capacity(20_000);
+    for _ in 0..20_000 {
+        state.tick += 1;
+        let started = Instant::now();
+        black_box(ctl.step(&state, &distances, &target).expect("step"));
+        us.push(started.elapsed().as_secs_f64() * 1e6);
+    }
+    us.sort_by(f64::total_cmp);
+    let at = |p: f64| us[((p * us.len() as f64).ceil() as usize).clamp(1, us.len()) - 1];
+    eprintln!(
+        "qp tick, 20000 consecutive ticks: p50 {:.1} us, p99 {:.1} us, max {:.1} us",
+        at(0.5),
+        at(0.99),
+        at(1.0)
+    );
+}
+
+fn all(c: &mut Criterion) {
+    bench(c);
+    tail();
+}
+
+criterion_group!(benches, all);
+criterion_main!(benches);

@@ -87,7 +87,7 @@ pub enum StepError {
 #[derive(Debug)]
 pub enum Controller {
     /// The report's controller.
-    Seed(seed::SeedController),
+    Seed(Box<seed::SeedController>),
     /// The QP controller.
     Qp(Box<qp::QpController>),
 }
@@ -97,9 +97,10 @@ impl Controller {
     /// `home` as the posture the QP pulls towards.
     pub fn new(robot: Robot, config: &ReactiveConfig, home: &[f64], dt: f64) -> Self {
         match config.strategy {
-            ReactiveStrategy::Seed => {
-                Controller::Seed(seed::SeedController::new(robot, config.seed.clone()))
-            }
+            ReactiveStrategy::Seed => Controller::Seed(Box::new(seed::SeedController::new(
+                robot,
+                config.seed.clone(),
+            ))),
             ReactiveStrategy::Qp => Controller::Qp(Box::new(qp::QpController::new(
                 robot,
                 config.qp.clone(),

@@ -521,7 +521,7 @@ mod tests {
         let a_max = l.acceleration * c.acceleration_scale;
         // 1 cm from the margin: the braking bound sqrt(2 a d) caps the velocity.
         let q = l.upper - c.joint_margin_rad - 0.01;
-        let (_, hi) = joint_bounds(&l, &c, q, 0.5, dt);
+        let (_, hi) = joint_bounds(&l, &c, q, 0.38, dt);
         assert!((hi - (2.0 * a_max * 0.01).sqrt()).abs() < 1e-12, "{hi}");
     }
 

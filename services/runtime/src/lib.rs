@@ -69,6 +69,17 @@ impl ZenohArgs {
     }
 }
 
+impl ZenohArgs {
+    /// The config of an in-process hub for several nodes (`zenarm up`): where a node
+    /// would listen and connect, but in router mode, so that the nodes (clients of the
+    /// hub) and outside clients all reach each other through it.
+    pub fn hub_config(&self) -> anyhow::Result<zenoh::Config> {
+        let mut config = self.to_config(Role::Node)?;
+        insert(&mut config, "mode", "\"router\"")?;
+        Ok(config)
+    }
+}
+
 fn json_list(items: &[impl AsRef<str>]) -> String {
     let quoted: Vec<String> = items.iter().map(|s| format!("{:?}", s.as_ref())).collect();
     format!("[{}]", quoted.join(","))

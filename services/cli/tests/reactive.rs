@@ -1,0 +1,94 @@
+//! The reactive strategies through `zenarm scenario run`'s runner, lockstep, on the
+//! shipped scenarios: the acceptance figures for `qp`, and the report's own
+//! scenario under `seed` and `qp`.
+
+use std::path::Path;
+
+use zenarm_cli::scenario::{self, Metrics};
+use zenarm_config::Config;
+use zenarm_config::scenario::Scenario;
+
+fn run(name: &str, strategy: &str) -> anyhow::Result<(Scenario, Metrics)> {
+    let file = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../config/scenarios")
+        .join(format!("{name}.toml"));
+    let s = Scenario::load(&file)?;
+    let (metrics, _) = scenario::run(&Config::default(), &s, strategy, false)?;
+    Ok((s, metrics))
+}
+
+fn number(m: &Metrics, key: &str) -> f64 {
+    m.get(key)
+        .and_then(serde_json::Value::as_f64)
+        .unwrap_or_else(|| panic!("{key} is not a number in {m:?}"))
+}
+
+fn no_limit_violated(m: &Metrics) {
+    for key in [
+        "joint_limit_violation_ticks",
+        "velocity_limit_violation_ticks",
+        "acceleration_limit_violation_ticks",
+        "clamped_commands",
+        "rejected_commands",
+        "missed_ticks",
+        "fallback_ticks",
+    ] {
+        assert_eq!(number(m, key), 0.0, "{key}: {m:?}");
+    }
+}
+
+#[test]
+fn qp_tracks_the_free_front_circle_within_2_mm() -> anyhow::Result<()> {
+    let (_, m) = run("front-circle-free", "qp")?;
+    assert!(number(&m, "tracking_rms_m") <= 0.002, "{m:?}");
+    no_limit_violated(&m);
+    // The timing figures come from the nodes' statuses.
+    assert!(number(&m, "controller_tick_us_p50") > 0.0);
+    assert!(number(&m, "sim_tick_us_p50") > 0.0);
+    assert!(number(&m, "solver_iterations_p50") >= 1.0);
+    Ok(())
+}
+
+#[test]
+fn qp_goes_around_a_static_sphere_on_the_path() -> anyhow::Result<()> {
+    let (s, m) = run("front-circle-static-sphere", "qp")?;
+    assert_eq!(number(&m, "penetration_ticks"), 0.0, "{m:?}");
+    assert!(
+        number(&m, "min_clearance_m") >= s.safety_distance_m - 0.002,
+        "{m:?}"
+    );
+    assert!(number(&m, "tracking_rms_free_m") <= 0.005, "{m:?}");
+    assert!(number(&m, "jitter_peak_above_2hz_rad") <= 0.001, "{m:?}");
+    no_limit_violated(&m);
+    Ok(())
+}
+
+#[test]
+fn qp_keeps_clear_of_a_sphere_sweeping_across_the_arm() -> anyhow::Result<()> {
+    let (s, m) = run("front-circle-sweeping-sphere", "qp")?;
+    assert_eq!(number(&m, "penetration_ticks"), 0.0, "{m:?}");
+    assert!(
+        number(&m, "min_clearance_m") >= s.safety_distance_m - 0.005,
+        "{m:?}"
+    );
+    no_limit_violated(&m);
+    Ok(())
+}
+
+#[test]
+fn the_reports_scenario_under_seed_and_qp() -> anyhow::Result<()> {
+    let (s, seed) = run("report-helicopter-tree", "seed")?;
+    let (_, qp) = run("report-helicopter-tree", "qp")?;
+    // The report's controller: its IK ignores the joint limits (the sim clamps and
+    // counts), and the body comes inside the distance it was told to keep.
+    assert!(number(&seed, "clamped_commands") > 0.0, "{seed:?}");
+    assert!(number(&seed, "ticks_below_safety") > 0.0, "{seed:?}");
+    // The QP keeps every capsule at the safety distance and every limit.
+    assert_eq!(number(&qp, "penetration_ticks"), 0.0);
+    assert!(
+        number(&qp, "min_clearance_m") >= s.safety_distance_m - 0.002,
+        "{qp:?}"
+    );
+    no_limit_violated(&qp);
+    Ok(())
+}
