@@ -230,8 +230,9 @@ impl ReactiveNode {
             match self.controller.step(&state, &distances, &target) {
                 Ok((joint_target, report)) => {
                     let bytes = encode(&joint_target);
-                    publish(&cmd, bytes.clone());
+                    // The tick's cost: goal, controller step and encoding; not the put.
                     let compute_us = started.elapsed().as_secs_f64() * 1e6;
+                    publish(&cmd, bytes.clone());
                     answered = Some((state.tick, bytes));
                     let condition = match report.condition {
                         Condition::Nominal => NodeCondition::Nominal,

@@ -5,6 +5,9 @@
 //! the session it is handed, loops until the shutdown signal, then undeclares
 //! everything (dropping the declarations) before returning.
 //!
+//! After each tick's state and distances, the node publishes a `NodeStatus` on
+//! `status/sim` with the step's compute time (physics plus distance queries).
+//!
 //! Zenoh callbacks only move received samples and queries into one channel; the loop
 //! thread owns all state, so nothing received can block or race the physics.
 //!
