@@ -11,6 +11,7 @@ use zenarm_runtime::{Role, ZenohArgs};
 pub mod demo;
 pub mod kin;
 pub mod obstacle;
+pub mod plan;
 pub mod scenario;
 pub mod up;
 pub mod watch;
@@ -75,6 +76,30 @@ pub enum Command {
     /// Scenarios: a task and moving obstacles, run end to end with metrics.
     #[command(subcommand)]
     Scenario(ScenarioCommand),
+    /// Solve a trajectory problem with the SQP optimizer (locally, no network).
+    Plan {
+        /// The report's problem: 15 waypoints 0.05 s apart on a circle of radius 0.25 m
+        /// at z = 0.6 m around the base, from the all-zero pose (the only problem this
+        /// command poses so far; the optimizer node will take any PlanRequest).
+        #[arg(long)]
+        report_problem: bool,
+        /// The 5 cm sphere on the path at (0.25, 0, 0.6) instead of the report's.
+        #[arg(long)]
+        obstacle_on_path: bool,
+        /// `report`: the report's penalty cost, bounds only; `default`: tracking and
+        /// smoothness with hard velocity, acceleration and whole-arm clearance.
+        #[arg(long, value_parser = ["report", "default"], default_value = "report")]
+        objective: String,
+        /// Keep q_0 fixed at the start (at rest) instead of the report's free q_0.
+        #[arg(long)]
+        fixed_start: bool,
+        /// Safety distance of the default objective, m.
+        #[arg(long, default_value_t = 0.05, value_name = "M")]
+        safety: f64,
+        /// Also write the JSON to this file.
+        #[arg(long, value_name = "OUT")]
+        json: Option<PathBuf>,
+    },
     /// Live terminal view of a running sim.
     Watch {
         /// Print one frame and exit.
@@ -156,6 +181,41 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let scenario = zenarm_config::scenario::Scenario::load(&file)?;
             let (metrics, _) = scenario::run(&config, &scenario, &strategy, realtime)?;
             let text = serde_json::to_string_pretty(&metrics)?;
+            if let Some(path) = json {
+                std::fs::write(&path, format!("{text}\n"))
+                    .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
+            }
+            println!("{text}");
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Plan {
+            report_problem,
+            obstacle_on_path,
+            objective,
+            fixed_start,
+            safety,
+            json,
+        } => {
+            if !report_problem {
+                return Err(UsageError(
+                    "only --report-problem is posed so far (the optimizer node, which takes any \
+                     PlanRequest, is not part of this build yet)"
+                        .into(),
+                )
+                .into());
+            }
+            if !(safety.is_finite() && safety >= 0.0) {
+                return Err(UsageError(format!("--safety {safety} must be >= 0")).into());
+            }
+            let config = load_config(&cli.common)?;
+            let robot = zenarm_model::Robot::from_config_unchecked(&config)?;
+            let objective = if objective == "report" {
+                zenarm_messages::PlanObjective::Report
+            } else {
+                zenarm_messages::PlanObjective::Constrained
+            };
+            let m = plan::report_problem(&robot, obstacle_on_path, objective, fixed_start, safety)?;
+            let text = serde_json::to_string_pretty(&serde_json::Value::Object(m))?;
             if let Some(path) = json {
                 std::fs::write(&path, format!("{text}\n"))
                     .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;

@@ -229,3 +229,66 @@ fn another_robot_is_selected_with_urdf() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent.urdf"));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn plan_report_problem_writes_one_flat_json_object() -> anyhow::Result<()> {
+    let out_file = std::env::temp_dir().join(format!("zenarm-plan-{}.json", std::process::id()));
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_zenarm"))
+        .args([
+            "plan",
+            "--report-problem",
+            "--objective",
+            "default",
+            "--obstacle-on-path",
+            "--json",
+        ])
+        .arg(&out_file)
+        .output()?;
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let printed: serde_json::Value = serde_json::from_slice(&out.stdout)?;
+    let written: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out_file)?)?;
+    std::fs::remove_file(&out_file).ok();
+    assert_eq!(printed, written);
+    for key in [
+        "status",
+        "iterations",
+        "solve_ms",
+        "report_cost",
+        "safety_distance_m",
+        "min_clearance_m",
+        "joint_limit_violations",
+        "velocity_limit_violations",
+        "acceleration_limit_violations",
+        "tracking_max_m",
+        "tracking_rms_m",
+        "tracking_errors_m",
+        "cost_history",
+    ] {
+        assert!(printed.get(key).is_some(), "missing {key}: {printed}");
+    }
+    assert!(
+        printed["min_clearance_m"].as_f64().unwrap_or(0.0) >= 0.05 - 1e-4,
+        "{printed}"
+    );
+    for key in [
+        "joint_limit_violations",
+        "velocity_limit_violations",
+        "acceleration_limit_violations",
+    ] {
+        assert_eq!(printed[key], 0, "{key}: {printed}");
+    }
+    assert_eq!(
+        printed["tracking_errors_m"].as_array().map(Vec::len),
+        Some(15)
+    );
+    // Anything but the report's problem is refused as a usage error.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_zenarm"))
+        .arg("plan")
+        .output()?;
+    assert_eq!(out.status.code(), Some(2));
+    Ok(())
+}

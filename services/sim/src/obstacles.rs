@@ -7,7 +7,9 @@
 use nalgebra::Vector3;
 use rapier3d_f64::parry::query;
 use rapier3d_f64::parry::shape::Capsule;
-use rapier3d_f64::prelude::{Pose, Rotation, SharedShape, Vector};
+/// The rigid pose type of the geometry (rapier's, re-exported for crates that share it).
+pub use rapier3d_f64::prelude::Pose;
+use rapier3d_f64::prelude::{Rotation, SharedShape, Vector};
 use zenarm_messages::{CapsuleDistance, Primitive, Shape};
 use zenarm_model::PosedCapsule;
 

@@ -1,0 +1,14 @@
+//! zenarm's trajectory optimizer: SQP on Clarabel over joint waypoints, with hard joint
+//! position, velocity and acceleration limits and whole-arm clearance ([`sqp`]); the
+//! report's own problem and objective for comparison ([`report`]); and the request
+//! resolution shared by the node and the CLI ([`problem`]).
+//!
+//! Pure: no Zenoh, no clock (the caller times a solve and fills `solve_time_s`).
+
+pub mod problem;
+pub mod report;
+pub mod sparse;
+pub mod sqp;
+
+pub use problem::{Obstacle, Problem, ProblemError};
+pub use sqp::{CostTerms, Solution, SqpSettings, solve};

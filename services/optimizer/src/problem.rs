@@ -1,0 +1,172 @@
+//! The trajectory problem: what a [`PlanRequest`] asks for, resolved against a robot
+//! model and a set of obstacles.
+//!
+//! Waypoints `q_0..q_T` are `dt` apart; the flange target of waypoint `k` is the task's
+//! target at `t = k dt`. With a fixed start `q_0` is the request's start (and the arm is
+//! at rest there); with a free start (the report's setting) `q_0` is a variable too and
+//! the start only seeds the initial guess.
+
+use nalgebra::Vector3;
+use zenarm_config::scenario::{Task, TimedPoint};
+use zenarm_messages::{
+    ObstacleState, PlanObjective, PlanRequest, PlanTask, PlanWeights, Primitive, Shape,
+};
+use zenarm_model::{JointLimits, Robot};
+use zenarm_sim::obstacles::{Part, parts_of, pose_from_wire};
+
+/// Why a request cannot become a problem.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ProblemError {
+    /// The start does not fit the robot.
+    #[error("the start has {got} joints, the robot {expected}")]
+    WrongLength {
+        /// Joints of the robot.
+        expected: usize,
+        /// Values in the start.
+        got: usize,
+    },
+    /// The request asks for obstacles from the sim, which a pure solve cannot fetch.
+    #[error("the request takes its obstacles from the sim: resolve them first")]
+    ObstaclesFromSim,
+    /// The task is of a kind this build does not know.
+    #[error("unsupported task kind")]
+    UnsupportedTask,
+}
+
+/// One obstacle, as parry parts at a pose.
+#[derive(Debug, Clone)]
+pub struct Obstacle {
+    /// Its id.
+    pub id: String,
+    /// World pose of the obstacle frame.
+    pub pose: zenarm_sim::obstacles::Pose,
+    /// Its parts, in the obstacle frame.
+    pub parts: Vec<Part>,
+    /// For a sphere: its centre and radius (the report's penalty uses these).
+    pub sphere: Option<(Vector3<f64>, f64)>,
+}
+
+impl Obstacle {
+    /// From the wire form.
+    pub fn from_state(state: &ObstacleState) -> Self {
+        let sphere = match state.shape {
+            Shape::Primitive(Primitive::Sphere { radius_m }) => {
+                Some((Vector3::from(state.pose.position), radius_m))
+            }
+            _ => None,
+        };
+        Self {
+            id: state.id.clone(),
+            pose: pose_from_wire(&state.pose),
+            parts: parts_of(&state.shape),
+            sphere,
+        }
+    }
+}
+
+/// A resolved trajectory problem.
+#[derive(Debug, Clone)]
+pub struct Problem {
+    /// `q_0`, the start (fixed unless `free_start`).
+    pub start: Vec<f64>,
+    /// Whether `q_0` is a variable.
+    pub free_start: bool,
+    /// Flange targets of `q_0..q_T` (`T + 1` of them).
+    pub targets: Vec<Vector3<f64>>,
+    /// Time between waypoints, s.
+    pub dt: f64,
+    /// Cost weights (the constrained objective; the report's objective has its own).
+    pub weights: PlanWeights,
+    /// Minimum capsule-obstacle distance, m.
+    pub safety_distance_m: f64,
+    /// Obstacles.
+    pub obstacles: Vec<Obstacle>,
+    /// Which problem.
+    pub objective: PlanObjective,
+    /// Iteration cap.
+    pub max_iterations: u32,
+    /// The robot's joint limits, in joint order.
+    pub limits: Vec<JointLimits>,
+}
+
+impl Problem {
+    /// Resolves `request` for `robot` with the given obstacles (those of the request when
+    /// it gives them; `obstacles` is used when it says "from the sim").
+    pub fn from_request(
+        robot: &Robot,
+        request: &PlanRequest,
+        sim_obstacles: Option<&[ObstacleState]>,
+    ) -> Result<Self, ProblemError> {
+        if request.start.len() != robot.dof() {
+            return Err(ProblemError::WrongLength {
+                expected: robot.dof(),
+                got: request.start.len(),
+            });
+        }
+        let obstacles = match (&request.obstacles, sim_obstacles) {
+            (zenarm_messages::PlanObstacles::Given(list), _) => list.clone(),
+            (zenarm_messages::PlanObstacles::FromSim, Some(list)) => list.to_vec(),
+            (zenarm_messages::PlanObstacles::FromSim, None) => {
+                return Err(ProblemError::ObstaclesFromSim);
+            }
+        };
+        let task = task_of(&request.task).ok_or(ProblemError::UnsupportedTask)?;
+        let steps = request.steps as usize;
+        let targets = (0..=steps)
+            .map(|k| Vector3::from(task.target(k as f64 * request.dt_s)))
+            .collect();
+        Ok(Self {
+            start: request.start.clone(),
+            free_start: request.free_start,
+            targets,
+            dt: request.dt_s,
+            weights: request.weights,
+            safety_distance_m: request.safety_distance_m,
+            obstacles: obstacles.iter().map(Obstacle::from_state).collect(),
+            objective: request.objective,
+            max_iterations: request.max_iterations,
+            limits: robot.limits(),
+        })
+    }
+
+    /// `T`, the number of steps after the start.
+    pub fn steps(&self) -> usize {
+        self.targets.len() - 1
+    }
+
+    /// Index of the first waypoint that is a variable (0 with a free start, else 1).
+    pub fn first_free(&self) -> usize {
+        usize::from(!self.free_start)
+    }
+}
+
+/// The wire task as the scenario format's task (same meaning, one implementation).
+/// (`None` for a task kind this build does not know.)
+pub fn task_of(task: &PlanTask) -> Option<Task> {
+    Some(match task {
+        PlanTask::Waypoints(points) => Task::Waypoints {
+            points: points
+                .iter()
+                .map(|w| TimedPoint {
+                    t_s: w.time_s,
+                    p: w.position,
+                })
+                .collect(),
+        },
+        PlanTask::Circle {
+            centre,
+            radius_m,
+            angular_speed_rad_s,
+            normal,
+            phase_rad,
+        } => Task::Circle {
+            center: *centre,
+            radius_m: *radius_m,
+            omega_rad_s: *angular_speed_rad_s,
+            normal: *normal,
+            phase_rad: *phase_rad,
+        },
+        _ => return None,
+    })
+}

@@ -1,0 +1,174 @@
+//! The SQP solver on hand-checked subproblems, gradient checks of the linearised
+//! distances, and the report's problem in both objectives, with exact checks of every
+//! result (distances recomputed with the sim's geometry, limits from the model).
+
+use zenarm_messages::{PlanObjective, SolveStatus};
+use zenarm_model::Robot;
+use zenarm_optimizer::problem::Problem;
+use zenarm_optimizer::{SqpSettings, report, solve, sqp};
+
+fn report_problem(on_path: bool, objective: PlanObjective, safety: f64) -> (Robot, Problem) {
+    let robot = Robot::panda();
+    let request = report::request(on_path, objective, safety);
+    let problem = Problem::from_request(&robot, &request, None).expect("problem");
+    (robot, problem)
+}
+
+/// Joint position, velocity and acceleration violations of `q_0..q_T` (counts).
+fn limit_violations(problem: &Problem, x: &[Vec<f64>]) -> (usize, usize, usize) {
+    let dt = problem.dt;
+    let tol = 1e-9;
+    let mut out = (0, 0, 0);
+    for (k, q) in x.iter().enumerate() {
+        for (j, l) in problem.limits.iter().enumerate() {
+            out.0 += usize::from(q[j] < l.lower - tol || q[j] > l.upper + tol);
+            if k >= 1 {
+                out.1 += usize::from((q[j] - x[k - 1][j]).abs() > l.velocity * dt + tol);
+            }
+            if k >= 2 {
+                let a = q[j] - 2.0 * x[k - 1][j] + x[k - 2][j];
+                out.2 += usize::from(a.abs() > l.acceleration * dt * dt + tol);
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn the_subproblem_of_a_pure_velocity_cost_is_the_hand_computed_one() {
+    let (robot, mut problem) = report_problem(false, PlanObjective::Constrained, 0.05);
+    problem.weights.tracking = 0.0;
+    problem.weights.velocity = 2.0;
+    problem.free_start = false;
+    problem.targets.truncate(2); // T = 1: one free waypoint q_1
+    problem.obstacles.clear();
+    let q0 = vec![0.0, -0.5, 0.0, -2.0, 0.0, 1.5, 0.5];
+    let mut q1 = q0.clone();
+    q1[0] = 0.01;
+    problem.start = q0.clone();
+    let qp = sqp::build_qp(
+        &robot,
+        &problem,
+        &[q0.clone(), q1.clone()],
+        0.3,
+        0.0,
+        10.0,
+        &SqpSettings::default(),
+    );
+    let dt = problem.dt;
+    assert_eq!(qp.variables, 7);
+    let p = qp.p.to_csc(7, 7);
+    // 2 w / dt^2 on the diagonal (plus the 1e-9 proximal term), nothing else.
+    assert_eq!(p.nzval.len(), 7);
+    for v in &p.nzval {
+        assert!((v - (2.0 * 2.0 / (dt * dt) + 1e-9)).abs() < 1e-6, "{v}");
+    }
+    // c = 2 w (q1 - q0) / dt^2.
+    assert!((qp.c[0] - 2.0 * 2.0 * 0.01 / (dt * dt)).abs() < 1e-9);
+    assert!(qp.c[1..].iter().all(|c| c.abs() < 1e-12));
+    // Rows: 14 box, 14 velocity, 14 acceleration (the start at rest). The box of joint 0
+    // is the trust radius; its velocity row allows v dt - 0.01.
+    assert_eq!(qp.b.len(), 42);
+    assert!((qp.b[0] - 0.3).abs() < 1e-12 && (qp.b[1] - 0.3).abs() < 1e-12);
+    let v = problem.limits[0].velocity * dt;
+    assert!((qp.b[14] - (v - 0.01)).abs() < 1e-12);
+    assert!((qp.b[15] - (v + 0.01)).abs() < 1e-12);
+}
+
+#[test]
+fn linearised_distances_match_finite_differences() {
+    let (robot, problem) = report_problem(true, PlanObjective::Constrained, 0.05);
+    let q = vec![0.1, 0.3, -0.2, -1.8, 0.3, 1.9, 0.4];
+    let pairs = sqp::distances_and_gradients(&robot, &problem, &q);
+    let h = 1e-6;
+    let mut checked = 0;
+    for (i, (d, g)) in pairs.iter().enumerate() {
+        if *d > 0.5 {
+            continue;
+        }
+        for j in 0..7 {
+            let mut plus = q.clone();
+            plus[j] += h;
+            let mut minus = q.clone();
+            minus[j] -= h;
+            let dp = sqp::distances_and_gradients(&robot, &problem, &plus)[i].0;
+            let dm = sqp::distances_and_gradients(&robot, &problem, &minus)[i].0;
+            let fd = (dp - dm) / (2.0 * h);
+            assert!(
+                (fd - g[j]).abs() < 1e-5,
+                "pair {i} joint {j}: {fd} vs {}",
+                g[j]
+            );
+        }
+        checked += 1;
+    }
+    assert!(checked >= 3, "only {checked} pairs near enough to check");
+}
+
+#[test]
+fn the_reports_objective_from_zeros_ends_at_or_below_slsqps_cost() {
+    let (robot, problem) = report_problem(false, PlanObjective::Report, 0.0);
+    let solution = solve(&robot, &problem, None, &SqpSettings::default());
+    let cost = report::report_cost(&robot, &problem, &solution.waypoints);
+    assert!((cost - solution.stats.final_cost).abs() < 1e-9);
+    assert!(
+        cost <= 0.790,
+        "report cost {cost} (SLSQP: 0.790), {:?}",
+        solution.stats.status
+    );
+    assert_eq!(
+        solution.stats.status,
+        SolveStatus::Converged,
+        "{}",
+        solution.stats.detail
+    );
+    assert_eq!(limit_violations(&problem, &solution.waypoints).0, 0);
+    // One history entry per iteration that produced a candidate, costs never rising.
+    let h = &solution.stats.history;
+    assert!(!h.is_empty());
+    for pair in h.windows(2) {
+        assert!(pair[1].cost <= pair[0].cost + 1e-9);
+    }
+}
+
+#[test]
+fn with_the_obstacle_on_the_path_every_capsule_keeps_the_safety_distance() {
+    let safety = 0.05;
+    let (robot, problem) = report_problem(true, PlanObjective::Constrained, safety);
+    let solution = solve(&robot, &problem, None, &SqpSettings::default());
+    let (violation, min) = sqp::clearance(&robot, &problem, &solution.waypoints);
+    assert!(violation <= 1e-4, "violation {violation}");
+    assert!(min >= safety - 1e-4, "min clearance {min}");
+    assert_eq!(limit_violations(&problem, &solution.waypoints), (0, 0, 0));
+    assert_ne!(
+        solution.stats.status,
+        SolveStatus::Infeasible,
+        "{}",
+        solution.stats.detail
+    );
+    assert_eq!(solution.tracking_errors_m.len(), 15);
+}
+
+#[test]
+fn a_fixed_start_says_the_timing_is_infeasible_and_returns_a_feasible_plan() {
+    let (robot, mut problem) = report_problem(false, PlanObjective::Constrained, 0.05);
+    problem.free_start = false;
+    // The report's zero pose is just outside joint 4's limit; the sim starts from it
+    // clamped into the limits, and so does this plan.
+    robot.clamp_to_limits(&mut problem.start);
+    let solution = solve(&robot, &problem, None, &SqpSettings::default());
+    assert!(
+        solution.stats.detail.contains("timing is infeasible"),
+        "{:?}: {}",
+        solution.stats.status,
+        solution.stats.detail
+    );
+    assert_eq!(limit_violations(&problem, &solution.waypoints), (0, 0, 0));
+    assert_eq!(solution.waypoints[0], problem.start);
+    // The first waypoint is 0.36 m from the start, 0.05 s away: it is missed.
+    assert!(
+        solution.tracking_errors_m[1] > 0.05,
+        "{:?}",
+        solution.tracking_errors_m
+    );
+}
