@@ -88,6 +88,10 @@ pub struct Problem {
     pub max_iterations: u32,
     /// The robot's joint limits, in joint order.
     pub limits: Vec<JointLimits>,
+    /// Moving obstacles: the pose of obstacle `o` at waypoint `k` is
+    /// `obstacle_path[k][o]` (`None`: every obstacle stays at its `pose`). Only the pure
+    /// solver takes this; a `PlanRequest` carries static obstacles.
+    pub obstacle_path: Option<Vec<Vec<zenarm_sim::obstacles::Pose>>>,
 }
 
 impl Problem {
@@ -127,12 +131,23 @@ impl Problem {
             objective: request.objective,
             max_iterations: request.max_iterations,
             limits: robot.limits(),
+            obstacle_path: None,
         })
     }
 
     /// `T`, the number of steps after the start.
     pub fn steps(&self) -> usize {
         self.targets.len() - 1
+    }
+
+    /// The pose of obstacle `o` at waypoint `k`.
+    pub fn obstacle_pose(&self, o: usize, k: usize) -> zenarm_sim::obstacles::Pose {
+        self.obstacle_path
+            .as_ref()
+            .and_then(|path| path.get(k))
+            .and_then(|poses| poses.get(o))
+            .copied()
+            .unwrap_or(self.obstacles[o].pose)
     }
 
     /// Index of the first waypoint that is a variable (0 with a free start, else 1).

@@ -163,15 +163,16 @@ impl<'a> Evaluator<'a> {
         }
     }
 
-    /// Every capsule-obstacle distance at `q` (after [`Self::flange`] or `fk` of `q`).
-    fn pairs(&mut self, q: &[f64]) -> Vec<PairDistance> {
+    /// Every capsule-obstacle distance at `q`, waypoint `k` (obstacles posed for `k`).
+    fn pairs(&mut self, k: usize, q: &[f64]) -> Vec<PairDistance> {
         self.fk(q);
         self.robot
             .posed_capsules_into(&self.frames, &mut self.capsules);
         let mut out = Vec::new();
-        for obstacle in &self.problem.obstacles {
+        for (o, obstacle) in self.problem.obstacles.iter().enumerate() {
+            let pose = self.problem.obstacle_pose(o, k);
             for (i, capsule) in self.capsules.iter().enumerate() {
-                let d = capsule_distance(capsule, i as u16, &obstacle.pose, &obstacle.parts);
+                let d = capsule_distance(capsule, i as u16, &pose, &obstacle.parts);
                 out.push(PairDistance {
                     link: capsule.link_index,
                     distance: d.distance_m,
@@ -268,15 +269,17 @@ pub fn cost_terms(robot: &Robot, problem: &Problem, waypoints: &[Vec<f64>]) -> C
     terms
 }
 
-/// Every capsule-obstacle distance at `q` with its gradient in `q` (`-J_w^T n` at the
-/// witness point): what the subproblem linearises (exposed for gradient checks).
+/// Every capsule-obstacle distance at `q` (waypoint `k`) with its gradient in `q`
+/// (`-J_w^T n` at the witness point): what the subproblem linearises (exposed for
+/// gradient checks).
 pub fn distances_and_gradients(
     robot: &Robot,
     problem: &Problem,
+    k: usize,
     q: &[f64],
 ) -> Vec<(f64, Vec<f64>)> {
     let mut eval = Evaluator::new(robot, problem);
-    let pairs = eval.pairs(q);
+    let pairs = eval.pairs(k, q);
     pairs
         .iter()
         .map(|p| (p.distance, eval.distance_gradient(p)))
@@ -289,8 +292,8 @@ pub fn clearance(robot: &Robot, problem: &Problem, waypoints: &[Vec<f64>]) -> (f
     let mut eval = Evaluator::new(robot, problem);
     let mut worst: f64 = 0.0;
     let mut min = zenarm_sim::obstacles::FAR_M;
-    for q in waypoints {
-        for pair in eval.pairs(q) {
+    for (k, q) in waypoints.iter().enumerate() {
+        for pair in eval.pairs(k, q) {
             worst = worst.max(problem.safety_distance_m - pair.distance);
             min = min.min(pair.distance);
         }
@@ -303,12 +306,13 @@ fn violation_sum(robot: &Robot, problem: &Problem, waypoints: &[Vec<f64>]) -> f6
         return 0.0;
     }
     let mut eval = Evaluator::new(robot, problem);
-    waypoints
-        .iter()
-        .skip(problem.first_free())
-        .flat_map(|q| eval.pairs(q))
-        .map(|p| (problem.safety_distance_m - p.distance).max(0.0))
-        .sum()
+    let mut sum = 0.0;
+    for (k, q) in waypoints.iter().enumerate().skip(problem.first_free()) {
+        for p in eval.pairs(k, q) {
+            sum += (problem.safety_distance_m - p.distance).max(0.0);
+        }
+    }
+    sum
 }
 
 /// Solves `problem` from `initial` (`q_0..q_T`; default: the start repeated, clamped into
@@ -572,7 +576,7 @@ pub fn build_qp(
                 }
             }
         } else {
-            let pairs = eval.pairs(&x[k]);
+            let pairs = eval.pairs(k, &x[k]);
             for pair in pairs
                 .iter()
                 .filter(|p| p.distance < problem.safety_distance_m + settings.active_margin_m)

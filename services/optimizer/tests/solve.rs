@@ -79,7 +79,7 @@ fn the_subproblem_of_a_pure_velocity_cost_is_the_hand_computed_one() {
 fn linearised_distances_match_finite_differences() {
     let (robot, problem) = report_problem(true, PlanObjective::Constrained, 0.05);
     let q = vec![0.1, 0.3, -0.2, -1.8, 0.3, 1.9, 0.4];
-    let pairs = sqp::distances_and_gradients(&robot, &problem, &q);
+    let pairs = sqp::distances_and_gradients(&robot, &problem, 1, &q);
     let h = 1e-6;
     let mut checked = 0;
     for (i, (d, g)) in pairs.iter().enumerate() {
@@ -91,8 +91,8 @@ fn linearised_distances_match_finite_differences() {
             plus[j] += h;
             let mut minus = q.clone();
             minus[j] -= h;
-            let dp = sqp::distances_and_gradients(&robot, &problem, &plus)[i].0;
-            let dm = sqp::distances_and_gradients(&robot, &problem, &minus)[i].0;
+            let dp = sqp::distances_and_gradients(&robot, &problem, 1, &plus)[i].0;
+            let dm = sqp::distances_and_gradients(&robot, &problem, 1, &minus)[i].0;
             let fd = (dp - dm) / (2.0 * h);
             assert!(
                 (fd - g[j]).abs() < 1e-5,

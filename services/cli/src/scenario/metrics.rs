@@ -36,6 +36,8 @@ pub struct RunRecord {
     pub solver_iterations: Vec<f64>,
     /// Ticks the controller answered with its fallback (`None`: no controller node).
     pub fallback_ticks: Option<usize>,
+    /// The offline plan's solver statistics (the `sqp` strategy).
+    pub plan: Option<zenarm_messages::SolverStats>,
     /// Wall time of the whole run, s.
     pub wall_time_s: f64,
 }
@@ -289,6 +291,23 @@ pub fn compute(scenario: &Scenario, strategy: &str, robot: &Robot, record: &RunR
         record
             .fallback_ticks
             .map_or(serde_json::Value::Null, |n| (n as u64).into()),
+    );
+    let plan = record.plan.as_ref();
+    m.insert(
+        "plan_status".into(),
+        plan.map_or(serde_json::Value::Null, |p| {
+            format!("{:?}", p.status).to_lowercase().into()
+        }),
+    );
+    m.insert(
+        "plan_iterations".into(),
+        plan.map_or(serde_json::Value::Null, |p| p.iterations.into()),
+    );
+    put(&mut m, "plan_solve_s", plan.map(|p| p.solve_time_s));
+    put(
+        &mut m,
+        "plan_min_clearance_m",
+        plan.map(|p| p.min_clearance_m),
     );
     let count = |f: fn(&SimEventKind) -> bool| record.events.iter().filter(|e| f(&e.kind)).count();
     put_count(

@@ -15,6 +15,7 @@
 //! ```
 
 pub mod metrics;
+pub mod planned;
 mod shapes;
 
 use std::collections::BTreeMap;
@@ -40,11 +41,12 @@ pub use shapes::wire_shape;
 use crate::UsageError;
 
 /// The strategies zenarm knows, and whether this build has them.
-pub const STRATEGIES: [(&str, bool); 4] = [
+pub const STRATEGIES: [(&str, bool); 5] = [
     ("script", true),
     ("seed", true),
     ("qp", true),
-    ("sqp", false),
+    ("sqp", true),
+    ("mpc", false),
 ];
 
 /// How long the runner waits for the sim before giving up.
@@ -86,9 +88,9 @@ pub fn run(
         "qp" => Some(ReactiveStrategy::Qp),
         _ => None,
     };
-    let script = match reactive {
-        Some(_) => None,
-        None => Some(scenario.script.as_ref().ok_or_else(|| {
+    let script = match (reactive, strategy) {
+        (Some(_), _) | (None, "sqp") => None,
+        (None, _) => Some(scenario.script.as_ref().ok_or_else(|| {
             UsageError(format!(
                 "scenario {:?} has no [script] for the script strategy",
                 scenario.name
@@ -100,6 +102,13 @@ pub fn run(
         return Err(UsageError(format!("scenario start: {e}")).into());
     }
 
+    // The sqp strategy plans the whole scenario before the run starts.
+    let planned = (strategy == "sqp").then(|| {
+        let started = Instant::now();
+        let mut p = planned::plan(&robot, scenario);
+        p.stats.solve_time_s = started.elapsed().as_secs_f64();
+        p
+    });
     let mut config = config.clone();
     config.sim.mode = if realtime {
         TimeMode::Realtime
@@ -178,7 +187,7 @@ pub fn run(
     let sim_session = net.session()?;
     let sim = node.spawn(sim_session, shutdown.clone())?;
     let result = (|| -> anyhow::Result<RunRecord> {
-        if script.is_some() {
+        if script.is_some() || planned.is_some() {
             zenarm_runtime::wait_matched(&cmd, STALL)?;
         }
         for (_, p) in &obstacle_pubs {
@@ -230,16 +239,27 @@ pub fn run(
                             (i, encode(&update))
                         })
                         .collect();
-                    let target = script.map(|script| {
-                        let q = script.q(t_next);
-                        let q_now = script.q(tick as f64 * dt);
-                        let qd = q.iter().zip(&q_now).map(|(a, b)| (a - b) / dt).collect();
-                        encode(&JointTarget {
-                            tick,
-                            q,
-                            qd: Some(qd),
-                        })
-                    });
+                    let target = match (script, &planned) {
+                        (Some(script), _) => {
+                            let q = script.q(t_next);
+                            let q_now = script.q(tick as f64 * dt);
+                            let qd = q.iter().zip(&q_now).map(|(a, b)| (a - b) / dt).collect();
+                            Some(encode(&JointTarget {
+                                tick,
+                                q,
+                                qd: Some(qd),
+                            }))
+                        }
+                        (None, Some(p)) => {
+                            let (q, qd) = p.playback.sample(t_next);
+                            Some(encode(&JointTarget {
+                                tick,
+                                q,
+                                qd: Some(qd),
+                            }))
+                        }
+                        (None, None) => None,
+                    };
                     if target.is_some() {
                         record
                             .controller_tick_us
@@ -312,6 +332,7 @@ pub fn run(
             }
         }
         statuses.into_record(&mut record, last_tick);
+        record.plan = planned.as_ref().map(|p| p.stats.clone());
         Ok(record)
     })();
     shutdown.trigger();
