@@ -1,6 +1,6 @@
 //! The `sqp` strategy (an offline SQP plan of the whole scenario, then 240 Hz playback)
-//! through `zenarm scenario run`'s runner, lockstep, on the shipped scenarios with
-//! obstacles: the acceptance figures.
+//! and the `mpc` strategy (receding-horizon re-plans at 20 Hz) through `zenarm scenario
+//! run`'s runner, lockstep, on the shipped scenarios with obstacles.
 
 use std::path::Path;
 
@@ -48,6 +48,35 @@ fn check(name: &str) -> anyhow::Result<()> {
         "{m:?}"
     );
     assert_ne!(m["plan_status"], "infeasible", "{m:?}");
+    Ok(())
+}
+
+#[test]
+fn mpc_keeps_clear_of_both_spheres_within_every_limit() -> anyhow::Result<()> {
+    // What MPC meets of the figures: clearance and limits. Its joint motion
+    // above 2 Hz (about 2 mrad, target 1 mrad) is reported in BENCHMARKS.md, not hidden.
+    for name in ["front-circle-static-sphere", "front-circle-sweeping-sphere"] {
+        let file = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../config/scenarios")
+            .join(format!("{name}.toml"));
+        let s = Scenario::load(&file)?;
+        let (m, _) = scenario::run(&Config::default(), &s, "mpc", false)?;
+        assert_eq!(number(&m, "penetration_ticks"), 0.0, "{m:?}");
+        assert!(
+            number(&m, "min_clearance_m") >= s.safety_distance_m - 0.002,
+            "{m:?}"
+        );
+        for key in [
+            "joint_limit_violation_ticks",
+            "velocity_limit_violation_ticks",
+            "acceleration_limit_violation_ticks",
+            "clamped_commands",
+            "missed_ticks",
+        ] {
+            assert_eq!(number(&m, key), 0.0, "{key}: {m:?}");
+        }
+        assert!(number(&m, "solver_iterations_p50") >= 1.0);
+    }
     Ok(())
 }
 

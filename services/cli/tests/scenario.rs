@@ -237,7 +237,7 @@ fn the_binary_writes_the_metrics_json_and_refuses_unknown_strategies() -> anyhow
     );
     assert_eq!(printed["scenario"], "front-circle-static-sphere");
     std::fs::remove_file(&out_file).ok();
-    for (strategy, code) in [("mpc", 2), ("warp-drive", 2)] {
+    for (strategy, code) in [("warp-drive", 2), ("QP", 2)] {
         let out = Command::new(env!("CARGO_BIN_EXE_zenarm"))
             .args(["scenario", "run"])
             .arg(&file)
@@ -290,6 +290,8 @@ fn the_demo_prints_a_summary_row_per_available_strategy() -> anyhow::Result<()> 
     row("seed");
     let sqp = row("sqp");
     assert!(sqp[1].parse::<f64>()? >= 45.0 && sqp[2] == "0", "{text}");
-    assert!(text.contains("not in this build yet: mpc"), "{text}");
+    let mpc = row("mpc");
+    assert!(mpc[1].parse::<f64>()? >= 45.0 && mpc[2] == "0", "{text}");
+    assert!(!text.contains("not in this build yet"), "{text}");
     Ok(())
 }

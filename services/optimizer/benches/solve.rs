@@ -49,4 +49,51 @@ fn bench(c: &mut Criterion) {
 }
 
 criterion_group!(benches, bench);
-criterion_main!(benches);
+
+/// One receding-horizon solve (horizon 20, dt 0.05 s, 2 SQP iterations, warm-started)
+/// along the front circle with a sphere on the path; then 400 consecutive re-solves every
+/// 12 ticks (20 Hz), states taken from the plan itself, timed one by one for the tail.
+fn mpc(c: &mut Criterion) {
+    use zenarm_config::scenario::Task;
+    use zenarm_messages::{ObstacleState, Pose, Primitive, Shape};
+    use zenarm_optimizer::{Mpc, MpcSettings, Obstacle};
+    let robot = Robot::panda();
+    let task = Task::Circle {
+        center: [0.45, 0.0, 0.5],
+        radius_m: 0.15,
+        omega_rad_s: 1.0,
+        normal: [0.0, 0.0, 1.0],
+        phase_rad: std::f64::consts::PI,
+    };
+    let sphere = Obstacle::from_state(&ObstacleState {
+        id: "ball".into(),
+        pose: Pose::at([0.6, 0.0, 0.5]),
+        shape: Shape::Primitive(Primitive::Sphere { radius_m: 0.05 }),
+    });
+    let q0 = zenarm_model::PANDA_READY.to_vec();
+    let mut mpc = Mpc::new(robot.clone(), MpcSettings::default());
+    let (mut q, mut qd) = (q0.clone(), vec![0.0; 7]);
+    let period = 12.0 / 240.0;
+    let mut us = Vec::new();
+    for i in 0..400 {
+        let t = i as f64 * period;
+        let started = std::time::Instant::now();
+        black_box(mpc.solve(t, &q, &qd, &task, vec![sphere.clone()]));
+        us.push(started.elapsed().as_secs_f64() * 1e3);
+        (q, qd) = mpc.sample(t + period).expect("plan");
+    }
+    us.sort_by(f64::total_cmp);
+    let at = |p: f64| us[((p * us.len() as f64).ceil() as usize).clamp(1, us.len()) - 1];
+    eprintln!(
+        "mpc re-solve, 400 along the circle (20 s): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+        at(0.5),
+        at(0.99),
+        at(1.0)
+    );
+    c.bench_function("mpc_horizon_20_resolve", |b| {
+        b.iter(|| black_box(mpc.solve(20.0, &q, &qd, &task, vec![sphere.clone()])))
+    });
+}
+
+criterion_group!(mpc_benches, mpc);
+criterion_main!(benches, mpc_benches);

@@ -2,16 +2,19 @@
 //! position, velocity and acceleration limits and whole-arm clearance ([`sqp`]); the
 //! report's own problem and objective for comparison ([`report`]); and the request
 //! resolution shared by the node and the CLI ([`problem`]); and smooth playback of a
-//! plan at the sim's rate ([`playback`]).
+//! plan at the sim's rate ([`playback`]); receding-horizon MPC on the same solver
+//! ([`mpc`]).
 //!
 //! Pure: no Zenoh, no clock (the caller times a solve and fills `solve_time_s`).
 
+pub mod mpc;
 pub mod playback;
 pub mod problem;
 pub mod report;
 pub mod sparse;
 pub mod sqp;
 
+pub use mpc::{Mpc, MpcSettings};
 pub use playback::Playback;
 pub use problem::{Obstacle, Problem, ProblemError};
 pub use sqp::{CostTerms, Solution, SqpSettings, solve};

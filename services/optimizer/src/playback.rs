@@ -20,10 +20,11 @@ pub struct Playback {
     limits: Vec<JointLimits>,
 }
 
-/// Second derivatives of the clamped spline (zero end slopes) through `y`, knots `h`
-/// apart: the tridiagonal system `M_(k-1) + 4 M_k + M_(k+1) = 6 (y_(k+1) - 2 y_k +
-/// y_(k-1)) / h^2` with the clamped end rows, solved by the Thomas algorithm.
-fn clamped_spline(y: &[f64], h: f64) -> Vec<f64> {
+/// Second derivatives of the cubic spline through `y`, knots `h` apart: the tridiagonal
+/// system `M_(k-1) + 4 M_k + M_(k+1) = 6 (y_(k+1) - 2 y_k + y_(k-1)) / h^2`, with a
+/// clamped end row where a slope is given (`Some`) and a natural one (`M = 0`) where
+/// not, solved by the Thomas algorithm.
+fn spline(y: &[f64], h: f64, start_slope: Option<f64>, end_slope: Option<f64>) -> Vec<f64> {
     let n = y.len();
     if n < 2 {
         return vec![0.0; n];
@@ -32,12 +33,28 @@ fn clamped_spline(y: &[f64], h: f64) -> Vec<f64> {
     let mut diag = vec![4.0; n];
     let mut sup = vec![1.0; n];
     let mut rhs = vec![0.0; n];
-    diag[0] = 2.0;
-    diag[n - 1] = 2.0;
     sub[0] = 0.0;
     sup[n - 1] = 0.0;
-    rhs[0] = 6.0 * ((y[1] - y[0]) / h) / h;
-    rhs[n - 1] = 6.0 * (-(y[n - 1] - y[n - 2]) / h) / h;
+    match start_slope {
+        Some(v) => {
+            diag[0] = 2.0;
+            rhs[0] = 6.0 * ((y[1] - y[0]) / h - v) / h;
+        }
+        None => {
+            diag[0] = 1.0;
+            sup[0] = 0.0;
+        }
+    }
+    match end_slope {
+        Some(v) => {
+            diag[n - 1] = 2.0;
+            rhs[n - 1] = 6.0 * (v - (y[n - 1] - y[n - 2]) / h) / h;
+        }
+        None => {
+            diag[n - 1] = 1.0;
+            sub[n - 1] = 0.0;
+        }
+    }
     for k in 1..n - 1 {
         rhs[k] = 6.0 * (y[k + 1] - 2.0 * y[k] + y[k - 1]) / (h * h);
     }
@@ -59,12 +76,28 @@ impl Playback {
     /// The spline through `waypoints` (`q_0..q_T`, `dt` apart), clamping velocities to
     /// `limits`.
     pub fn new(waypoints: Vec<Vec<f64>>, dt: f64, limits: Vec<JointLimits>) -> Self {
+        let n = waypoints.first().map_or(0, Vec::len);
+        let rest = vec![0.0; n];
+        Self::with_slopes(waypoints, dt, limits, Some(&rest), Some(&rest))
+    }
+
+    /// The spline with the given joint velocities at the first and last waypoint (`None`:
+    /// a natural end, zero acceleration): a receding-horizon plan starts at the arm's
+    /// velocity and does not brake at its horizon.
+    pub fn with_slopes(
+        waypoints: Vec<Vec<f64>>,
+        dt: f64,
+        limits: Vec<JointLimits>,
+        start: Option<&[f64]>,
+        end: Option<&[f64]>,
+    ) -> Self {
         let t = waypoints.len();
         let n = waypoints.first().map_or(0, Vec::len);
         let per_joint: Vec<Vec<f64>> = (0..n)
             .map(|j| {
                 let y: Vec<f64> = waypoints.iter().map(|q| q[j]).collect();
-                clamped_spline(&y, dt)
+                let slope = |v: Option<&[f64]>| v.and_then(|v| v.get(j)).copied();
+                spline(&y, dt, slope(start), slope(end))
             })
             .collect();
         let curvature = (0..t)

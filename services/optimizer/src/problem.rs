@@ -92,6 +92,9 @@ pub struct Problem {
     /// `obstacle_path[k][o]` (`None`: every obstacle stays at its `pose`). Only the pure
     /// solver takes this; a `PlanRequest` carries static obstacles.
     pub obstacle_path: Option<Vec<Vec<zenarm_sim::obstacles::Pose>>>,
+    /// Joint velocity at a fixed start, rad/s (`None`: at rest). The acceleration row of
+    /// the first step is `|q_1 - q_0 - v_0 dt| <= a dt^2`.
+    pub start_velocity: Option<Vec<f64>>,
 }
 
 impl Problem {
@@ -132,6 +135,7 @@ impl Problem {
             max_iterations: request.max_iterations,
             limits: robot.limits(),
             obstacle_path: None,
+            start_velocity: None,
         })
     }
 

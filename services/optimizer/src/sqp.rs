@@ -495,7 +495,11 @@ fn timing_bound(problem: &Problem, x: &[Vec<f64>], missed: &[usize]) -> bool {
             let previous = if k >= 2 {
                 x[k - 1][j] - x[k - 2][j]
             } else if !problem.free_start {
-                0.0
+                problem
+                    .start_velocity
+                    .as_ref()
+                    .and_then(|v| v.get(j))
+                    .map_or(0.0, |v| v * dt)
             } else {
                 continue;
             };
@@ -658,7 +662,13 @@ pub fn build_qp(
                     if problem.free_start {
                         continue;
                     }
-                    (x[1][j] - x[0][j], vec![(var(1, j), 1.0)])
+                    let v0 = problem
+                        .start_velocity
+                        .as_ref()
+                        .and_then(|v| v.get(j))
+                        .copied()
+                        .unwrap_or(0.0);
+                    (x[1][j] - x[0][j] - v0 * dt, vec![(var(1, j), 1.0)])
                 } else {
                     let now = x[k + 1][j] - 2.0 * x[k][j] + x[k - 1][j];
                     let e = [(k + 1, 1.0), (k, -2.0), (k - 1, 1.0)]
@@ -697,6 +707,11 @@ pub fn build_qp(
 
 /// Solves a subproblem; returns the joint steps, the slack cost and the model's change
 /// of the smooth cost (`1/2 z^T P z + c^T z` without the slack part), or `None`.
+/// [`solve_qp`] for benchmarks and profiling.
+pub fn solve_qp_public(qp: &Qp, settings: &SqpSettings) -> Option<(Vec<f64>, f64, f64)> {
+    solve_qp(qp, settings)
+}
+
 fn solve_qp(qp: &Qp, settings: &SqpSettings) -> Option<(Vec<f64>, f64, f64)> {
     let m = qp.b.len();
     let p = qp.p.to_csc(qp.variables, qp.variables);

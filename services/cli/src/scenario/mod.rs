@@ -46,7 +46,7 @@ pub const STRATEGIES: [(&str, bool); 5] = [
     ("seed", true),
     ("qp", true),
     ("sqp", true),
-    ("mpc", false),
+    ("mpc", true),
 ];
 
 /// How long the runner waits for the sim before giving up.
@@ -89,7 +89,7 @@ pub fn run(
         _ => None,
     };
     let script = match (reactive, strategy) {
-        (Some(_), _) | (None, "sqp") => None,
+        (Some(_), _) | (None, "sqp" | "mpc") => None,
         (None, _) => Some(scenario.script.as_ref().ok_or_else(|| {
             UsageError(format!(
                 "scenario {:?} has no [script] for the script strategy",
@@ -109,6 +109,9 @@ pub fn run(
         p.stats.solve_time_s = started.elapsed().as_secs_f64();
         p
     });
+    // The mpc strategy re-plans from the recorded state every few ticks.
+    let mut mpc = (strategy == "mpc").then(|| planned::mpc(&robot, scenario));
+    let mut mpc_stats: Vec<zenarm_messages::SolverStats> = Vec::new();
     let mut config = config.clone();
     config.sim.mode = if realtime {
         TimeMode::Realtime
@@ -187,7 +190,7 @@ pub fn run(
     let sim_session = net.session()?;
     let sim = node.spawn(sim_session, shutdown.clone())?;
     let result = (|| -> anyhow::Result<RunRecord> {
-        if script.is_some() || planned.is_some() {
+        if script.is_some() || planned.is_some() || mpc.is_some() {
             zenarm_runtime::wait_matched(&cmd, STALL)?;
         }
         for (_, p) in &obstacle_pubs {
@@ -239,6 +242,13 @@ pub fn run(
                             (i, encode(&update))
                         })
                         .collect();
+                    if let Some(mpc) = mpc.as_mut()
+                        && tick % planned::MPC_REPLAN_TICKS == 0
+                    {
+                        let t_now = tick as f64 * dt;
+                        let obstacles = planned::obstacles_at(scenario, t_now);
+                        mpc_stats.push(mpc.solve(t_now, &s.q, &s.qd, &scenario.task, obstacles));
+                    }
                     let target = match (script, &planned) {
                         (Some(script), _) => {
                             let q = script.q(t_next);
@@ -258,7 +268,15 @@ pub fn run(
                                 qd: Some(qd),
                             }))
                         }
-                        (None, None) => None,
+                        (None, None) => {
+                            mpc.as_ref().and_then(|m| m.sample(t_next)).map(|(q, qd)| {
+                                encode(&JointTarget {
+                                    tick,
+                                    q,
+                                    qd: Some(qd),
+                                })
+                            })
+                        }
                     };
                     if target.is_some() {
                         record
@@ -333,6 +351,15 @@ pub fn run(
         }
         statuses.into_record(&mut record, last_tick);
         record.plan = planned.as_ref().map(|p| p.stats.clone());
+        if !mpc_stats.is_empty() {
+            record.solver_iterations = mpc_stats.iter().map(|s| f64::from(s.iterations)).collect();
+            record.fallback_ticks = Some(
+                mpc_stats
+                    .iter()
+                    .filter(|s| s.status == zenarm_messages::SolveStatus::Failed)
+                    .count(),
+            );
+        }
         Ok(record)
     })();
     shutdown.trigger();

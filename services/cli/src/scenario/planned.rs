@@ -14,7 +14,7 @@ use zenarm_config::scenario::Scenario;
 use zenarm_messages::{ObstacleState, PlanObjective, PlanWeights, Pose, SolverStats};
 use zenarm_model::Robot;
 use zenarm_optimizer::problem::{Obstacle, Problem};
-use zenarm_optimizer::{Playback, SqpSettings, solve};
+use zenarm_optimizer::{Mpc, MpcSettings, Playback, SqpSettings, solve};
 use zenarm_sim::obstacles::pose_from_wire;
 
 use super::shapes::wire_shape;
@@ -91,7 +91,42 @@ pub fn problem(robot: &Robot, scenario: &Scenario) -> Problem {
         max_iterations: 100,
         limits,
         obstacle_path: Some(path),
+        start_velocity: None,
     }
+}
+
+/// The `mpc` strategy re-plans every this many ticks (20 Hz at 240 Hz).
+pub const MPC_REPLAN_TICKS: u64 = 12;
+/// Added to the scenario's safety distance for MPC, m: the obstacles are held where they
+/// are over the horizon, and a sweeping one moves between re-plans.
+pub const MPC_SAFETY_MARGIN_M: f64 = 0.01;
+
+/// The scenario's obstacles where they are at time `t`.
+pub fn obstacles_at(scenario: &Scenario, t: f64) -> Vec<Obstacle> {
+    scenario
+        .obstacles
+        .iter()
+        .map(|o| {
+            Obstacle::from_state(&ObstacleState {
+                id: o.id.clone(),
+                pose: Pose::at(o.motion.position(t)),
+                shape: wire_shape(&o.shape),
+            })
+        })
+        .collect()
+}
+
+/// The receding-horizon controller for a scenario (horizon 20 x 0.05 s, one SQP
+/// iteration per re-plan, warm-started; the scenario's safety distance plus
+/// [`MPC_SAFETY_MARGIN_M`]).
+pub fn mpc(robot: &Robot, scenario: &Scenario) -> Mpc {
+    Mpc::new(
+        robot.clone(),
+        MpcSettings {
+            safety_distance_m: scenario.safety_distance_m + MPC_SAFETY_MARGIN_M,
+            ..MpcSettings::default()
+        },
+    )
 }
 
 /// Plans the scenario.

@@ -1,0 +1,182 @@
+//! Receding-horizon MPC: every few ticks, the SQP over a short horizon from the arm's
+//! current state (position and velocity), with the obstacles where they are now,
+//! warm-started from the previous solution shifted to the current time, for one or a few
+//! SQP iterations; the result is played back as a spline that starts at the arm's
+//! velocity and does not brake at the horizon.
+//!
+//! Pure: the caller supplies the time, the state and the obstacles, and times the call.
+
+use nalgebra::Vector3;
+use zenarm_config::scenario::Task;
+use zenarm_messages::{PlanObjective, PlanWeights, SolverStats};
+use zenarm_model::Robot;
+
+use crate::playback::Playback;
+use crate::problem::{Obstacle, Problem};
+use crate::sqp::{SqpSettings, solve};
+
+/// MPC parameters (units in the names).
+#[derive(Debug, Clone, PartialEq)]
+pub struct MpcSettings {
+    /// Steps in the horizon (waypoints after the current state).
+    pub horizon: usize,
+    /// Time between horizon waypoints, s.
+    pub dt_s: f64,
+    /// SQP iterations per re-solve.
+    pub iterations: u32,
+    /// Cost weights.
+    pub weights: PlanWeights,
+    /// Minimum capsule-obstacle distance, m.
+    pub safety_distance_m: f64,
+    /// Fraction of the joint velocity and acceleration limits the plan uses.
+    pub limit_scale: f64,
+    /// The plan stays this far inside the joint position limits, rad.
+    pub joint_margin_rad: f64,
+    /// Trust radius of each re-solve, rad (small: the warm start is close).
+    pub trust_radius_rad: f64,
+    /// Clarabel's tolerance (looser than an offline plan's: the next re-solve refines).
+    pub qp_tolerance: f64,
+}
+
+impl Default for MpcSettings {
+    fn default() -> Self {
+        Self {
+            horizon: 20,
+            dt_s: 0.05,
+            iterations: 1,
+            weights: PlanWeights {
+                tracking: 1000.0,
+                velocity: 0.0,
+                acceleration: 0.02,
+                jerk: 1e-4,
+            },
+            safety_distance_m: 0.05,
+            limit_scale: 0.6,
+            joint_margin_rad: 0.02,
+            trust_radius_rad: 0.2,
+            qp_tolerance: 1e-6,
+        }
+    }
+}
+
+/// The receding-horizon controller's state between re-solves.
+#[derive(Debug)]
+pub struct Mpc {
+    robot: Robot,
+    settings: MpcSettings,
+    /// The last plan and the time its first waypoint belongs to.
+    last: Option<(Playback, f64)>,
+}
+
+impl Mpc {
+    /// A controller for `robot`.
+    pub fn new(robot: Robot, settings: MpcSettings) -> Self {
+        Self {
+            robot,
+            settings,
+            last: None,
+        }
+    }
+
+    /// The parameters.
+    pub fn settings(&self) -> &MpcSettings {
+        &self.settings
+    }
+
+    /// Forgets the last plan (the next solve starts cold).
+    pub fn reset(&mut self) {
+        self.last = None;
+    }
+
+    /// The current plan's target at time `t` (position and velocity), if there is one.
+    pub fn sample(&self, t: f64) -> Option<(Vec<f64>, Vec<f64>)> {
+        self.last.as_ref().map(|(p, t0)| p.sample(t - t0))
+    }
+
+    /// Re-solves at time `t` from the state `(q, qd)` tracking `task`, the obstacles
+    /// held where they are; returns the solver's statistics.
+    pub fn solve(
+        &mut self,
+        t: f64,
+        q: &[f64],
+        qd: &[f64],
+        task: &Task,
+        obstacles: Vec<Obstacle>,
+    ) -> SolverStats {
+        let s = &self.settings;
+        let h = s.horizon;
+        let mut start = q.to_vec();
+        self.robot.clamp_to_limits(&mut start);
+        let mut limits = self.robot.limits();
+        for (l, q0) in limits.iter_mut().zip(&start) {
+            l.velocity *= s.limit_scale;
+            l.acceleration *= s.limit_scale;
+            l.lower = (l.lower + s.joint_margin_rad).min(*q0);
+            l.upper = (l.upper - s.joint_margin_rad).max(*q0);
+        }
+        let velocity: Vec<f64> = qd
+            .iter()
+            .zip(&limits)
+            .map(|(v, l)| v.clamp(-l.velocity, l.velocity))
+            .collect();
+        let problem = Problem {
+            start: start.clone(),
+            free_start: false,
+            targets: (0..=h)
+                .map(|k| Vector3::from(task.target(t + k as f64 * s.dt_s)))
+                .collect(),
+            dt: s.dt_s,
+            weights: s.weights,
+            safety_distance_m: s.safety_distance_m,
+            obstacles,
+            objective: PlanObjective::Constrained,
+            max_iterations: s.iterations,
+            limits: limits.clone(),
+            obstacle_path: None,
+            start_velocity: Some(velocity.clone()),
+        };
+        // Warm start: the previous plan shifted to now; cold: hold the current pose.
+        let initial: Vec<Vec<f64>> = (0..=h)
+            .map(|k| {
+                if k == 0 {
+                    return start.clone();
+                }
+                match self.sample(t + k as f64 * s.dt_s) {
+                    Some((mut q, _)) => {
+                        for (v, l) in q.iter_mut().zip(&limits) {
+                            *v = l.clamp(*v);
+                        }
+                        q
+                    }
+                    None => start.clone(),
+                }
+            })
+            .collect();
+        let settings = SqpSettings {
+            trust_radius_rad: s.trust_radius_rad,
+            penalty: 1e4,
+            qp_tolerance: s.qp_tolerance,
+            ..SqpSettings::default()
+        };
+        let solution = solve(&self.robot, &problem, Some(&initial), &settings);
+        if solution.stats.status == zenarm_messages::SolveStatus::Failed && self.last.is_some() {
+            // Keep following the previous plan; the next re-solve tries again.
+            return solution.stats;
+        }
+        let end: Vec<f64> = {
+            let w = &solution.waypoints;
+            (0..w[h].len())
+                .map(|j| (w[h][j] - w[h - 1][j]) / s.dt_s)
+                .collect()
+        };
+        let playback = Playback::with_slopes(
+            solution.waypoints,
+            s.dt_s,
+            self.robot.limits(),
+            Some(&velocity),
+            Some(&end),
+        );
+        self.last = Some((playback, t));
+        solution.stats
+    }
+}
