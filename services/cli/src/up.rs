@@ -3,7 +3,7 @@
 //! session.
 //!
 //! ```text
-//! zenarm up                          # every node this build has: sim and reactive
+//! zenarm up                          # every node: sim, reactive and optimizer
 //! zenarm up --only sim --mode lockstep
 //! zenarm up --only reactive --connect tcp/192.168.1.10:7447   # a controller elsewhere
 //! ```
@@ -22,7 +22,7 @@ use zenoh::Wait;
 use crate::UsageError;
 
 /// The nodes zenarm knows, and whether this build has them.
-pub const NODES: [(&str, bool); 3] = [("sim", true), ("reactive", true), ("optimizer", false)];
+pub const NODES: [(&str, bool); 3] = [("sim", true), ("reactive", true), ("optimizer", true)];
 
 /// Which nodes to run: `only` is a comma-separated list (None: all available).
 pub fn select(only: Option<&str>) -> Result<Vec<&'static str>, UsageError> {
@@ -97,6 +97,11 @@ pub fn run(
             }
             "reactive" => {
                 let node = ReactiveNode::new(&config)?;
+                let handle = node.spawn(session()?, shutdown.clone())?;
+                threads.push((name, handle.join_result()));
+            }
+            "optimizer" => {
+                let node = zenarm_optimizer::OptimizerNode::new(&config)?;
                 let handle = node.spawn(session()?, shutdown.clone())?;
                 threads.push((name, handle.join_result()));
             }

@@ -228,20 +228,13 @@ fn watch_once_prints_the_arm_and_the_obstacles() -> anyhow::Result<()> {
 }
 
 #[test]
-fn up_refuses_nodes_this_build_does_not_have() {
-    let out = Command::new(env!("CARGO_BIN_EXE_zenarm"))
-        .args(["up", "--only", "sim,optimizer"])
-        .output()
-        .expect("runs");
-    assert_eq!(out.status.code(), Some(2));
-    assert!(
-        String::from_utf8_lossy(&out.stderr).contains("optimizer node is not part of this build")
-    );
+fn up_refuses_unknown_nodes() {
     let out = Command::new(env!("CARGO_BIN_EXE_zenarm"))
         .args(["up", "--only", "simulator"])
         .output()
         .expect("runs");
     assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown node"));
 }
 
 #[test]

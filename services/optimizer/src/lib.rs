@@ -5,9 +5,11 @@
 //! plan at the sim's rate ([`playback`]); receding-horizon MPC on the same solver
 //! ([`mpc`]).
 //!
-//! Pure: no Zenoh, no clock (the caller times a solve and fills `solve_time_s`).
+//! The cores are pure: no Zenoh, no clock (the caller times a solve and fills
+//! `solve_time_s`). [`node::OptimizerNode`] serves them on Zenoh.
 
 pub mod mpc;
+pub mod node;
 pub mod playback;
 pub mod problem;
 pub mod report;
@@ -15,6 +17,7 @@ pub mod sparse;
 pub mod sqp;
 
 pub use mpc::{Mpc, MpcSettings};
+pub use node::{NodeError, OptimizerNode};
 pub use playback::Playback;
 pub use problem::{Obstacle, Problem, ProblemError};
 pub use sqp::{CostTerms, Solution, SqpSettings, solve};

@@ -1,0 +1,286 @@
+//! The optimizer node: plans on request and plays plans back at the sim's rate.
+//!
+//! Lifecycle: [`OptimizerNode::new`] loads the robot (no I/O); [`OptimizerNode::run`]
+//! declares the `optimizer/plan` queryable, subscribes to `sim/state`, publishes on
+//! `cmd/<source>` and `status/<source>` and holds the liveliness token
+//! `alive/<source>`, until the shutdown signal.
+//!
+//! - A `PlanRequest` on `optimizer/plan` is solved by the SQP ([`crate::sqp`]); obstacles
+//!   "from the sim" are fetched with a `Snapshot` control query first. The reply is the
+//!   `Trajectory` with its statistics (`solve_time_s` measured here).
+//! - A plan with a fixed start (`free_start = false`) is then executed: from the next
+//!   JointState on, every tick N is answered on `cmd/<source>` with the plan's C2 spline
+//!   ([`crate::playback`]) at the time since the plan started plus one tick, its velocity
+//!   as feed-forward; after the plan's end the last waypoint is held. The sim follows it
+//!   once `cmd/<source>` is its active source (`SelectSource`).
+//! - Each answered tick publishes a `NodeStatus` (compute time, iterations of the plan).
+
+use std::sync::mpsc::{RecvTimeoutError, channel};
+use std::time::{Duration, Instant};
+
+use zenarm_config::Config;
+use zenarm_messages::{
+    ControlReply, ControlRequest, JointState, JointTarget, NodeCondition, NodeStatus, PlanRequest,
+    SolveStatus, SolverStats, Trajectory, decode, encode, keys,
+};
+use zenarm_model::{ModelError, Robot};
+use zenarm_runtime::Shutdown;
+use zenoh::Wait;
+use zenoh::query::Query;
+
+use crate::playback::Playback;
+use crate::problem::Problem;
+use crate::sqp::{SqpSettings, solve};
+
+/// Why the optimizer node could not start.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum NodeError {
+    /// The robot model could not be loaded.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    /// A key expression could not be formed.
+    #[error("key expression: {0}")]
+    Key(String),
+    /// Zenoh refused a declaration.
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+}
+
+enum Inbound {
+    State(JointState),
+    Plan(Query),
+}
+
+/// A plan being played back.
+struct Execution {
+    playback: Playback,
+    first_tick: Option<u64>,
+    iterations: u32,
+}
+
+/// The optimizer node, built and ready to run.
+#[derive(Debug)]
+pub struct OptimizerNode {
+    robot: Robot,
+    name: String,
+    source: String,
+    dt: f64,
+}
+
+impl OptimizerNode {
+    /// Builds the node from the config (the robot model; the sim's tick for playback).
+    pub fn new(config: &Config) -> Result<Self, NodeError> {
+        Ok(Self {
+            robot: Robot::from_config(config)?,
+            name: config.robot.name.clone(),
+            source: "optimizer".into(),
+            dt: 1.0 / config.sim.rate_hz,
+        })
+    }
+
+    /// Publishes under `cmd/<source>` instead of `cmd/optimizer`.
+    pub fn with_source(mut self, source: &str) -> Self {
+        source.clone_into(&mut self.source);
+        self
+    }
+
+    /// Solves one request (obstacles from the sim must already be in `sim_obstacles`).
+    pub fn plan(
+        &self,
+        request: &PlanRequest,
+        sim_obstacles: Option<&[zenarm_messages::ObstacleState]>,
+    ) -> Trajectory {
+        let started = Instant::now();
+        match Problem::from_request(&self.robot, request, sim_obstacles) {
+            Ok(problem) => {
+                let solution = solve(&self.robot, &problem, None, &SqpSettings::default());
+                let mut stats = solution.stats;
+                stats.solve_time_s = started.elapsed().as_secs_f64();
+                Trajectory {
+                    dt_s: problem.dt,
+                    waypoints: solution.waypoints,
+                    stats,
+                }
+            }
+            Err(e) => Trajectory {
+                dt_s: request.dt_s,
+                waypoints: Vec::new(),
+                stats: SolverStats {
+                    status: SolveStatus::Failed,
+                    iterations: 0,
+                    solve_time_s: started.elapsed().as_secs_f64(),
+                    final_cost: 0.0,
+                    min_clearance_m: 0.0,
+                    history: Vec::new(),
+                    detail: e.to_string(),
+                },
+            },
+        }
+    }
+
+    /// Runs on `session` until `shutdown` is triggered.
+    pub fn run(self, session: &zenoh::Session, shutdown: &Shutdown) -> Result<(), NodeError> {
+        let key = |k: Result<String, keys::KeyError>| k.map_err(|e| NodeError::Key(e.to_string()));
+        let zerr = |e: zenoh::Error| NodeError::Zenoh(e.to_string());
+        let robot = self.name.clone();
+        let (tx, rx) = channel::<Inbound>();
+        let cmd = session
+            .declare_publisher(key(keys::cmd(&robot, &self.source))?)
+            .express(true)
+            .wait()
+            .map_err(zerr)?;
+        let status = session
+            .declare_publisher(key(keys::status(&robot, &self.source))?)
+            .express(true)
+            .wait()
+            .map_err(zerr)?;
+        let state_tx = tx.clone();
+        let _states = session
+            .declare_subscriber(key(keys::state(&robot))?)
+            .callback(move |sample| {
+                if let Ok(state) = decode(&sample.payload().to_bytes()) {
+                    let _ = state_tx.send(Inbound::State(state));
+                }
+            })
+            .wait()
+            .map_err(zerr)?;
+        let plan_key = key(keys::plan(&robot))?;
+        let _plans = session
+            .declare_queryable(plan_key.clone())
+            .callback(move |query| {
+                let _ = tx.send(Inbound::Plan(query));
+            })
+            .wait()
+            .map_err(zerr)?;
+        let _alive = session
+            .liveliness()
+            .declare_token(key(keys::alive(&robot, &self.source))?)
+            .wait()
+            .map_err(zerr)?;
+        tracing::info!(robot = %robot, source = %self.source, "optimizer node running");
+        let control_key = key(keys::control(&robot))?;
+        let mut execution: Option<Execution> = None;
+        while !shutdown.is_triggered() {
+            let message = match rx.recv_timeout(Duration::from_millis(50)) {
+                Ok(m) => m,
+                Err(RecvTimeoutError::Timeout) => continue,
+                Err(RecvTimeoutError::Disconnected) => break,
+            };
+            match message {
+                Inbound::Plan(query) => {
+                    let payload = query
+                        .payload()
+                        .map(|p| p.to_bytes().into_owned())
+                        .unwrap_or_default();
+                    let trajectory = match decode::<PlanRequest>(&payload) {
+                        Ok(request) => {
+                            let sim_obstacles = match request.obstacles {
+                                zenarm_messages::PlanObstacles::FromSim => {
+                                    snapshot_obstacles(session, &control_key)
+                                }
+                                _ => None,
+                            };
+                            let t = self.plan(&request, sim_obstacles.as_deref());
+                            if !request.free_start && !t.waypoints.is_empty() {
+                                execution = Some(Execution {
+                                    playback: Playback::new(
+                                        t.waypoints.clone(),
+                                        t.dt_s,
+                                        self.robot.limits(),
+                                    ),
+                                    first_tick: None,
+                                    iterations: t.stats.iterations,
+                                });
+                            }
+                            t
+                        }
+                        Err(e) => Trajectory {
+                            dt_s: 1.0,
+                            waypoints: Vec::new(),
+                            stats: SolverStats {
+                                status: SolveStatus::Failed,
+                                iterations: 0,
+                                solve_time_s: 0.0,
+                                final_cost: 0.0,
+                                min_clearance_m: 0.0,
+                                history: Vec::new(),
+                                detail: format!("bad plan request: {e}"),
+                            },
+                        },
+                    };
+                    if let Err(e) = query.reply(plan_key.as_str(), encode(&trajectory)).wait() {
+                        tracing::warn!("cannot answer a plan request: {e}");
+                    }
+                }
+                Inbound::State(state) => {
+                    let Some(run) = execution.as_mut() else {
+                        continue;
+                    };
+                    let started = Instant::now();
+                    let first = *run.first_tick.get_or_insert(state.tick);
+                    let t = (state.tick.saturating_sub(first) + 1) as f64 * self.dt;
+                    let (q, qd) = run.playback.sample(t);
+                    let target = encode(&JointTarget {
+                        tick: state.tick,
+                        q,
+                        qd: Some(qd),
+                    });
+                    let compute_us = started.elapsed().as_secs_f64() * 1e6;
+                    if let Err(e) = cmd.put(target).wait() {
+                        tracing::warn!("cannot publish a target: {e}");
+                    }
+                    let _ = status
+                        .put(encode(&NodeStatus {
+                            tick: state.tick,
+                            compute_us,
+                            condition: NodeCondition::Nominal,
+                            solver_iterations: run.iterations,
+                            active_constraints: 0,
+                            min_distance_m: None,
+                        }))
+                        .wait();
+                }
+            }
+        }
+        tracing::info!("optimizer node stopping");
+        Ok(())
+    }
+
+    /// Runs the node on a thread of its own until `shutdown`, then closes `session`.
+    pub fn spawn(
+        self,
+        session: zenoh::Session,
+        shutdown: Shutdown,
+    ) -> std::io::Result<std::thread::JoinHandle<Result<(), NodeError>>> {
+        std::thread::Builder::new()
+            .name(self.source.clone())
+            .spawn(move || {
+                let result = self.run(&session, &shutdown);
+                let closed = session
+                    .close()
+                    .wait()
+                    .map_err(|e| NodeError::Zenoh(format!("closing the session: {e}")));
+                result.and(closed)
+            })
+    }
+}
+
+/// The sim's obstacles, from a `Snapshot` control query (`None` when no sim answers).
+fn snapshot_obstacles(
+    session: &zenoh::Session,
+    control_key: &str,
+) -> Option<Vec<zenarm_messages::ObstacleState>> {
+    let replies = session
+        .get(control_key)
+        .payload(encode(&ControlRequest::Snapshot))
+        .timeout(Duration::from_secs(2))
+        .wait()
+        .ok()?;
+    let reply = replies.recv_timeout(Duration::from_secs(2)).ok()??;
+    let sample = reply.result().ok()?;
+    match decode::<ControlReply>(&sample.payload().to_bytes()).ok()? {
+        ControlReply::Snapshot(world) => Some(world.obstacles),
+        _ => None,
+    }
+}
