@@ -12,6 +12,7 @@ pub mod demo;
 pub mod kin;
 pub mod obstacle;
 pub mod plan;
+pub mod router;
 pub mod scenario;
 pub mod up;
 pub mod watch;
@@ -100,6 +101,8 @@ pub enum Command {
         #[arg(long, value_name = "OUT")]
         json: Option<PathBuf>,
     },
+    /// A Zenoh router for nodes and clients on several processes or machines.
+    Router,
     /// Live terminal view of a running sim.
     Watch {
         /// Print one frame and exit.
@@ -221,6 +224,11 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
             }
             println!("{text}");
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Router => {
+            zenarm_runtime::init_logging();
+            router::run(&cli.zenoh)?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Watch { once, timeout } => {

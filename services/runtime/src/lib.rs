@@ -40,6 +40,12 @@ pub struct ZenohArgs {
     /// Endpoints to listen on (e.g. tcp/127.0.0.1:0); repeatable.
     #[arg(long, value_name = "ENDPOINT", global = true)]
     pub listen: Vec<String>,
+    /// Zenoh session mode, overriding the default (nodes: peer, clients: client) or the
+    /// config file: `client` to reach the others through a router (the deployment
+    /// shape: peers linked only through a router do not exchange data here, since gossip
+    /// scouting is off), `peer` or `router`.
+    #[arg(long, value_name = "MODE", value_parser = ["peer", "client", "router"], global = true)]
+    pub zenoh_mode: Option<String>,
 }
 
 impl ZenohArgs {
@@ -64,6 +70,20 @@ impl ZenohArgs {
         }
         if !self.listen.is_empty() {
             insert(&mut config, "listen/endpoints", &json_list(&self.listen))?;
+        }
+        if let Some(mode) = &self.zenoh_mode {
+            insert(&mut config, "mode", &format!("{mode:?}"))?;
+            if mode == "client" && self.listen.is_empty() && self.zenoh_config.is_none() {
+                // A client listens nowhere; it connects (default: the default endpoint).
+                insert(&mut config, "listen/endpoints", "[]")?;
+                if self.connect.is_empty() {
+                    insert(
+                        &mut config,
+                        "connect/endpoints",
+                        &json_list(&[DEFAULT_ENDPOINT]),
+                    )?;
+                }
+            }
         }
         Ok(config)
     }

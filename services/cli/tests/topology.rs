@@ -1,0 +1,126 @@
+//! The deployment shape on loopback, every piece its own process: `zenarm router`, the
+//! sim and the reactive controller as Zenoh clients of it, and this test as another
+//! client. Then the router is killed and restarted on the same port: every node
+//! reconnects by itself and traffic resumes within 5 s, no node restarted.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use zenarm_messages::{JointState, NodeCondition, NodeStatus, keys};
+use zenarm_tests::Inbox;
+
+fn zenarm() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_zenarm"))
+}
+
+/// Starts `zenarm router --listen <listen>` and returns it with the endpoint it bound.
+fn router(listen: &str) -> anyhow::Result<(Child, String)> {
+    let mut child = zenarm()
+        .args(["router", "--listen", listen])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()?;
+    let stdout = child
+        .stdout
+        .take()
+        .ok_or_else(|| anyhow::anyhow!("no stdout"))?;
+    let mut line = String::new();
+    BufReader::new(stdout).read_line(&mut line)?;
+    let endpoint = line
+        .trim()
+        .strip_prefix("listening on ")
+        .ok_or_else(|| anyhow::anyhow!("unexpected router output {line:?}"))?
+        .to_owned();
+    Ok((child, endpoint))
+}
+
+fn node(nodes: &str, endpoint: &str) -> anyhow::Result<Child> {
+    Ok(zenarm()
+        .args([
+            "up",
+            "--only",
+            nodes,
+            "--zenoh-mode",
+            "client",
+            "--connect",
+            endpoint,
+        ])
+        .stderr(Stdio::null())
+        .spawn()?)
+}
+
+fn client(endpoint: &str) -> anyhow::Result<zenoh::Session> {
+    let mut config = zenarm_runtime::loopback_config("client", &[], &[endpoint])?;
+    // Keep retrying the router forever, as the nodes do.
+    config
+        .insert_json5("connect/timeout_ms", "-1")
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    zenarm_runtime::open(config)
+}
+
+fn kill(child: &mut Child, signal: &str) {
+    let _ = Command::new("kill")
+        .args([signal, &child.id().to_string()])
+        .status();
+    let _ = child.wait();
+}
+
+#[test]
+fn nodes_behind_a_router_talk_and_survive_a_router_restart() -> anyhow::Result<()> {
+    let (mut router_process, endpoint) = router("tcp/127.0.0.1:0")?;
+    let mut sim = node("sim", &endpoint)?;
+    let mut controller = node("reactive", &endpoint)?;
+    let result = (|| -> anyhow::Result<()> {
+        let session = client(&endpoint)?;
+        let states: Inbox<JointState> = Inbox::new(&session, &keys::state("panda")?)?;
+        let status: Inbox<NodeStatus> = Inbox::new(&session, &keys::status("panda", "reactive")?)?;
+        zenarm_tests::wait_alive(&session, "panda", "sim", Duration::from_secs(20))?;
+        zenarm_tests::wait_alive(&session, "panda", "reactive", Duration::from_secs(20))?;
+        // The controller gets the sim's states through the router and answers them.
+        status.next_matching(Duration::from_secs(20), |s| {
+            s.condition == NodeCondition::Nominal
+        })?;
+        states.next(Duration::from_secs(5))?;
+
+        // Kill the router (no goodbye) and start a new one on the same port.
+        kill(&mut router_process, "-KILL");
+        let port_endpoint = endpoint.clone();
+        let (new_router, again) = router(&port_endpoint)?;
+        router_process = new_router;
+        assert_eq!(again, endpoint);
+        let restarted = Instant::now();
+        let _ = states.drain();
+        let _ = status.drain();
+        // Traffic resumes within 5 s: a fresh state from the sim, and the controller
+        // answering it, both seen through the new router.
+        status.next_matching(Duration::from_secs(5), |s| {
+            s.condition == NodeCondition::Nominal
+        })?;
+        states.next(Duration::from_secs(5))?;
+        let took = restarted.elapsed();
+        assert!(
+            took < Duration::from_secs(5),
+            "traffic resumed after {took:?}"
+        );
+        eprintln!("traffic resumed {took:?} after the router restart");
+        Ok(())
+    })();
+    kill(&mut controller, "-INT");
+    kill(&mut sim, "-INT");
+    kill(&mut router_process, "-INT");
+    result
+}
+
+#[test]
+fn the_shipped_zenoh_configs_load() -> anyhow::Result<()> {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/zenoh");
+    for name in ["peer-loopback.json5", "client.json5", "router.json5"] {
+        let path = dir.join(name);
+        let config = zenoh::Config::from_file(&path)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        let text = format!("{config:?}");
+        assert!(!text.is_empty());
+    }
+    Ok(())
+}
