@@ -124,3 +124,51 @@ fn the_shipped_zenoh_configs_load() -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+#[test]
+fn killing_the_sim_makes_the_controller_report_the_loss_and_a_new_sim_is_picked_up()
+-> anyhow::Result<()> {
+    let (mut router_process, endpoint) = router("tcp/127.0.0.1:0")?;
+    let mut sim = node("sim", &endpoint)?;
+    let mut controller = node("reactive", &endpoint)?;
+    let result = (|| -> anyhow::Result<()> {
+        let session = client(&endpoint)?;
+        let status: Inbox<NodeStatus> = Inbox::new(&session, &keys::status("panda", "reactive")?)?;
+        let targets: Inbox<zenarm_messages::JointTarget> =
+            Inbox::new(&session, &keys::cmd("panda", "reactive")?)?;
+        zenarm_tests::wait_alive(&session, "panda", "reactive", Duration::from_secs(20))?;
+        status.next_matching(Duration::from_secs(20), |s| {
+            s.condition == NodeCondition::Nominal
+        })?;
+        kill(&mut sim, "-KILL");
+        let killed = Instant::now();
+        let idle = status.next_matching(Duration::from_secs(5), |s| {
+            matches!(&s.condition, NodeCondition::Idle { detail } if detail.contains("sim is gone"))
+        })?;
+        eprintln!(
+            "loss reported {:?} after the kill: {idle:?}",
+            killed.elapsed()
+        );
+        // It stops commanding: no target for a while after the report.
+        let _ = targets.drain();
+        std::thread::sleep(Duration::from_millis(300));
+        assert!(
+            targets.drain().is_empty(),
+            "the controller kept commanding without a sim"
+        );
+        // A new sim appears: the controller takes it up from its tick 0.
+        sim = node("sim", &endpoint)?;
+        let resumed = status.next_matching(Duration::from_secs(20), |s| {
+            s.condition == NodeCondition::Nominal
+        })?;
+        assert!(
+            resumed.tick < 240 * 10,
+            "answers the new sim's ticks: {resumed:?}"
+        );
+        Ok(())
+    })();
+    kill(&mut controller, "-INT");
+    kill(&mut sim, "-INT");
+    kill(&mut router_process, "-INT");
+    result
+}

@@ -12,8 +12,10 @@
 //! [`FlangeGoal`] a client sent, else the configured task at `(N+1) dt`, else the flange
 //! position of the first state (hold). A tick seen again (the lockstep sim republishes
 //! an unanswered tick every 100 ms) gets the same answer again; a tick that goes back
-//! means the sim was reset and the controller starts over. When no state comes for
-//! `state_timeout_s` the node says so in its status and forgets its reference.
+//! means the sim was reset and the controller starts over. When the sim's liveliness
+//! token goes away, or no state comes for `state_timeout_s`, the node stops answering,
+//! says so in an `Idle` status and forgets its reference; a new sim is picked up with its
+//! first state.
 
 use std::sync::mpsc::{RecvTimeoutError, channel};
 use std::time::{Duration, Instant};
@@ -27,6 +29,7 @@ use zenarm_messages::{
 use zenarm_model::{ModelError, Robot};
 use zenarm_runtime::Shutdown;
 use zenoh::Wait;
+use zenoh::sample::SampleKind;
 
 use crate::{Condition, Controller, FlangeTarget};
 
@@ -49,6 +52,8 @@ enum Inbound {
     State(JointState),
     Distances(Distances),
     Goal(FlangeGoal),
+    /// The sim's liveliness token appeared (`true`) or went away (`false`).
+    Sim(bool),
 }
 
 /// The reactive node, built and ready to run.
@@ -117,6 +122,15 @@ impl ReactiveNode {
             })
             .wait()
             .map_err(zerr)?;
+        let sim_tx = tx.clone();
+        let _sim_alive = session
+            .liveliness()
+            .declare_subscriber(key(keys::alive(&robot, "sim"))?)
+            .callback(move |sample| {
+                let _ = sim_tx.send(Inbound::Sim(sample.kind() == SampleKind::Put));
+            })
+            .wait()
+            .map_err(zerr)?;
         let goal_tx = tx;
         let _goals = session
             .declare_subscriber(key(keys::reactive_goal(&robot))?)
@@ -158,6 +172,31 @@ impl ReactiveNode {
                 }
                 Ok(Inbound::Distances(d)) => pending_distances = Some(d),
                 Ok(Inbound::Goal(g)) => goal = Some(g),
+                Ok(Inbound::Sim(true)) => tracing::info!("a sim is alive"),
+                Ok(Inbound::Sim(false)) => {
+                    // The sim is gone: stop, forget the reference, say so; a new sim is
+                    // picked up with its first state (its tick starts over).
+                    tracing::warn!("the sim's liveliness token went away; holding off");
+                    self.controller.reset();
+                    answered = None;
+                    hold = None;
+                    pending_state = None;
+                    pending_distances = None;
+                    idle_reported = true;
+                    publish(
+                        &status,
+                        encode(&NodeStatus {
+                            tick: 0,
+                            compute_us: 0.0,
+                            condition: NodeCondition::Idle {
+                                detail: "the sim is gone (its liveliness token was dropped)".into(),
+                            },
+                            solver_iterations: 0,
+                            active_constraints: 0,
+                            min_distance_m: None,
+                        }),
+                    );
+                }
                 Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => break,
             }
