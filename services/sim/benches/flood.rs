@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 
 use zenarm_config::Config;
 use zenarm_messages::{
-    JointState, ObstacleAction, ObstacleUpdate, Pose, Primitive, SimEvent, SimEventKind, Shape,
+    JointState, ObstacleAction, ObstacleUpdate, Pose, Primitive, Shape, SimEvent, SimEventKind,
     decode, encode, keys,
 };
 use zenarm_runtime::{LoopbackNet, Shutdown};
@@ -32,7 +32,11 @@ fn main() -> anyhow::Result<()> {
     let shutdown = Shutdown::new();
     let sim = SimNode::new(&config)?.spawn(net.session()?, shutdown.clone())?;
     let client = net.session()?;
-    zenarm_runtime::wait_alive(&client, &keys::alive("panda", "sim")?, Duration::from_secs(10))?;
+    zenarm_runtime::wait_alive(
+        &client,
+        &keys::alive("panda", "sim")?,
+        Duration::from_secs(10),
+    )?;
     let (tx, rx) = channel::<Instant>();
     let _states = client
         .declare_subscriber(keys::state("panda")?)
