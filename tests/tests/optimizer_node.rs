@@ -1,13 +1,14 @@
 //! The optimizer node over real Zenoh sessions: a client sends a `PlanRequest` to
 //! `optimizer/plan`, gets the `Trajectory` back, and the sim (following `cmd/optimizer`)
-//! executes the plan: the arm ends where the plan says.
+//! executes the plan: the arm ends where the plan says; when the sim goes away the
+//! optimizer reports the loss.
 
 use std::time::{Duration, Instant};
 
 use zenarm_config::Config;
 use zenarm_messages::{
-    JointState, PlanObjective, PlanObstacles, PlanRequest, PlanTask, PlanWeights, SolveStatus,
-    TimedWaypoint, Trajectory, decode, encode, keys,
+    JointState, NodeCondition, NodeStatus, PlanObjective, PlanObstacles, PlanRequest, PlanTask,
+    PlanWeights, SolveStatus, TimedWaypoint, Trajectory, decode, encode, keys,
 };
 use zenarm_model::{PANDA_READY, Robot};
 use zenarm_optimizer::OptimizerNode;
@@ -23,6 +24,8 @@ fn a_plan_request_is_answered_and_executed_by_the_sim() -> anyhow::Result<()> {
     let sim = start_sim(&net, &config)?;
     let shutdown = Shutdown::new();
     let optimizer = OptimizerNode::new(&config)?.spawn(net.session()?, shutdown.clone())?;
+    let watcher = net.session()?;
+    let status: Inbox<NodeStatus> = Inbox::new(&watcher, &keys::status("panda", "optimizer")?)?;
     let result = (|| -> anyhow::Result<()> {
         let client = net.session()?;
         wait_alive(&client, "panda", "optimizer", Duration::from_secs(10))?;
@@ -99,10 +102,15 @@ fn a_plan_request_is_answered_and_executed_by_the_sim() -> anyhow::Result<()> {
             );
         }
     })();
+    // The sim goes away: the optimizer drops the plan and says so.
+    sim.stop()?;
+    let lost = status.next_matching(Duration::from_secs(5), |s| {
+        matches!(&s.condition, NodeCondition::Idle { detail } if detail.contains("sim is gone"))
+    });
     shutdown.trigger();
     optimizer
         .join()
         .map_err(|_| anyhow::anyhow!("the optimizer thread panicked"))??;
-    sim.stop()?;
-    result
+    result?;
+    lost.map(drop)
 }

@@ -14,6 +14,9 @@
 //!   as feed-forward; after the plan's end the last waypoint is held. The sim follows it
 //!   once `cmd/<source>` is its active source (`SelectSource`).
 //! - Each answered tick publishes a `NodeStatus` (compute time, iterations of the plan).
+//! - When the sim's liveliness token goes away, the plan being executed is dropped (it
+//!   belonged to that sim's world and clock) and an `Idle` status says so; a new plan
+//!   request starts again.
 
 use std::sync::mpsc::{RecvTimeoutError, channel};
 use std::time::{Duration, Instant};
@@ -50,6 +53,8 @@ pub enum NodeError {
 enum Inbound {
     State(JointState),
     Plan(Query),
+    /// The sim's liveliness token went away.
+    SimLost,
 }
 
 /// A plan being played back.
@@ -145,6 +150,17 @@ impl OptimizerNode {
             })
             .wait()
             .map_err(zerr)?;
+        let lost_tx = tx.clone();
+        let _sim_alive = session
+            .liveliness()
+            .declare_subscriber(key(keys::alive(&robot, "sim"))?)
+            .callback(move |sample| {
+                if sample.kind() == zenoh::sample::SampleKind::Delete {
+                    let _ = lost_tx.send(Inbound::SimLost);
+                }
+            })
+            .wait()
+            .map_err(zerr)?;
         let plan_key = key(keys::plan(&robot))?;
         let _plans = session
             .declare_queryable(plan_key.clone())
@@ -168,6 +184,24 @@ impl OptimizerNode {
                 Err(RecvTimeoutError::Disconnected) => break,
             };
             match message {
+                Inbound::SimLost => {
+                    // Stop executing: the plan belonged to that sim's world and time.
+                    if execution.take().is_some() {
+                        tracing::warn!("the sim's liveliness token went away; plan dropped");
+                    }
+                    let _ = status
+                        .put(encode(&NodeStatus {
+                            tick: 0,
+                            compute_us: 0.0,
+                            condition: NodeCondition::Idle {
+                                detail: "the sim is gone (its liveliness token was dropped)".into(),
+                            },
+                            solver_iterations: 0,
+                            active_constraints: 0,
+                            min_distance_m: None,
+                        }))
+                        .wait();
+                }
                 Inbound::Plan(query) => {
                     let payload = query
                         .payload()
