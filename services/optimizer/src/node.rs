@@ -287,16 +287,14 @@ impl OptimizerNode {
         session: zenoh::Session,
         shutdown: Shutdown,
     ) -> std::io::Result<std::thread::JoinHandle<Result<(), NodeError>>> {
-        std::thread::Builder::new()
-            .name(self.source.clone())
-            .spawn(move || {
-                let result = self.run(&session, &shutdown);
-                let closed = session
-                    .close()
-                    .wait()
-                    .map_err(|e| NodeError::Zenoh(format!("closing the session: {e}")));
-                result.and(closed)
-            })
+        let name: String = self.source.clone();
+        zenarm_runtime::spawn_node(
+            &name,
+            session,
+            shutdown,
+            move |session, shutdown| self.run(session, shutdown),
+            NodeError::Zenoh,
+        )
     }
 }
 

@@ -323,6 +323,29 @@ impl Shutdown {
     }
 }
 
+/// Runs a node on a thread of its own named `name`: `run(&session, &shutdown)` until the
+/// signal, then closes `session`; the thread returns what `run` returned, or else the
+/// close error turned into the node's error type by `close_error`. One lifecycle for
+/// every node (sim, reactive, optimizer).
+pub fn spawn_node<E: Send + 'static>(
+    name: &str,
+    session: zenoh::Session,
+    shutdown: Shutdown,
+    run: impl FnOnce(&zenoh::Session, &Shutdown) -> Result<(), E> + Send + 'static,
+    close_error: fn(String) -> E,
+) -> std::io::Result<std::thread::JoinHandle<Result<(), E>>> {
+    std::thread::Builder::new()
+        .name(name.to_owned())
+        .spawn(move || {
+            let result = run(&session, &shutdown);
+            let closed = session
+                .close()
+                .wait()
+                .map_err(|e| close_error(format!("closing the session: {e}")));
+            result.and(closed)
+        })
+}
+
 /// Logging to stderr, filtered by `RUST_LOG` (default `info`).
 pub fn init_logging() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()

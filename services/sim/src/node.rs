@@ -188,16 +188,14 @@ impl SimNode {
         session: zenoh::Session,
         shutdown: Shutdown,
     ) -> std::io::Result<std::thread::JoinHandle<Result<(), NodeError>>> {
-        std::thread::Builder::new()
-            .name("sim".into())
-            .spawn(move || {
-                let result = self.run(&session, &shutdown);
-                let closed = session
-                    .close()
-                    .wait()
-                    .map_err(|e| NodeError::Zenoh(format!("closing the session: {e}")));
-                result.and(closed)
-            })
+        let name: String = "sim".into();
+        zenarm_runtime::spawn_node(
+            &name,
+            session,
+            shutdown,
+            move |session, shutdown| self.run(session, shutdown),
+            NodeError::Zenoh,
+        )
     }
 
     fn run_realtime(&mut self, rx: &Receiver<Inbound>, out: &mut Outputs, shutdown: &Shutdown) {
