@@ -100,6 +100,16 @@ pub struct Distances {
     pub obstacles: Vec<ObstacleDistances>,
 }
 
+impl Distances {
+    /// The smallest distance over every obstacle and capsule (`None` without obstacles).
+    pub fn min_distance(&self) -> Option<f64> {
+        self.obstacles
+            .iter()
+            .flat_map(|o| o.capsules.iter().map(|c| c.distance_m))
+            .reduce(f64::min)
+    }
+}
+
 /// Published by a controller on `zenarm/<robot>/cmd/<source>`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct JointTarget {
@@ -592,4 +602,20 @@ pub struct NodeStatus {
     /// Smallest robot-obstacle distance the node saw on this tick, metres; `None` when
     /// there is no obstacle.
     pub min_distance_m: Option<f64>,
+}
+
+impl NodeStatus {
+    /// A node that is not commanding, and why.
+    pub fn idle(tick: u64, detail: impl Into<String>) -> Self {
+        Self {
+            tick,
+            compute_us: 0.0,
+            condition: NodeCondition::Idle {
+                detail: detail.into(),
+            },
+            solver_iterations: 0,
+            active_constraints: 0,
+            min_distance_m: None,
+        }
+    }
 }

@@ -190,16 +190,10 @@ impl OptimizerNode {
                         tracing::warn!("the sim's liveliness token went away; plan dropped");
                     }
                     let _ = status
-                        .put(encode(&NodeStatus {
-                            tick: 0,
-                            compute_us: 0.0,
-                            condition: NodeCondition::Idle {
-                                detail: "the sim is gone (its liveliness token was dropped)".into(),
-                            },
-                            solver_iterations: 0,
-                            active_constraints: 0,
-                            min_distance_m: None,
-                        }))
+                        .put(encode(&NodeStatus::idle(
+                            0,
+                            "the sim is gone (its liveliness token was dropped)",
+                        )))
                         .wait();
                 }
                 Inbound::Plan(query) => {

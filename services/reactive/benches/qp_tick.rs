@@ -66,7 +66,7 @@ fn controller(strategy: ReactiveStrategy) -> Controller {
 
 fn bench(c: &mut Criterion) {
     let (mut state, distances, target) = inputs();
-    let min = zenarm_reactive::min_distance(&distances).unwrap_or(f64::NAN);
+    let min = distances.min_distance().unwrap_or(f64::NAN);
     for (name, strategy) in [
         ("qp", ReactiveStrategy::Qp),
         ("seed", ReactiveStrategy::Seed),

@@ -148,15 +148,6 @@ impl Controller {
     }
 }
 
-/// Smallest distance over every obstacle and capsule.
-pub fn min_distance(distances: &Distances) -> Option<f64> {
-    distances
-        .obstacles
-        .iter()
-        .flat_map(|o| o.capsules.iter().map(|c| c.distance_m))
-        .reduce(f64::min)
-}
-
 fn check_state(robot: &Robot, state: &JointState) -> Result<(), StepError> {
     let n = robot.dof();
     for len in [state.q.len(), state.qd.len()] {

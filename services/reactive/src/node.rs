@@ -185,16 +185,10 @@ impl ReactiveNode {
                     idle_reported = true;
                     publish(
                         &status,
-                        encode(&NodeStatus {
-                            tick: 0,
-                            compute_us: 0.0,
-                            condition: NodeCondition::Idle {
-                                detail: "the sim is gone (its liveliness token was dropped)".into(),
-                            },
-                            solver_iterations: 0,
-                            active_constraints: 0,
-                            min_distance_m: None,
-                        }),
+                        encode(&NodeStatus::idle(
+                            0,
+                            "the sim is gone (its liveliness token was dropped)",
+                        )),
                     );
                 }
                 Err(RecvTimeoutError::Timeout) => {}
@@ -207,19 +201,13 @@ impl ReactiveNode {
                 let tick = pending_state.as_ref().map_or(0, |s| s.tick);
                 publish(
                     &status,
-                    encode(&NodeStatus {
+                    encode(&NodeStatus::idle(
                         tick,
-                        compute_us: 0.0,
-                        condition: NodeCondition::Idle {
-                            detail: format!(
-                                "no joint state for {:.1} s: is the sim running?",
-                                self.state_timeout.as_secs_f64()
-                            ),
-                        },
-                        solver_iterations: 0,
-                        active_constraints: 0,
-                        min_distance_m: None,
-                    }),
+                        format!(
+                            "no joint state for {:.1} s: is the sim running?",
+                            self.state_timeout.as_secs_f64()
+                        ),
+                    )),
                 );
                 tracing::warn!("no joint state for {:?}; holding off", self.state_timeout);
             }

@@ -53,7 +53,7 @@ use zenarm_config::QpConfig;
 use zenarm_messages::{Distances, JointState, JointTarget};
 use zenarm_model::{Frame, JointLimits, Robot};
 
-use crate::{Condition, FlangeTarget, StepError, StepReport, check_state, min_distance};
+use crate::{Condition, FlangeTarget, StepError, StepReport, check_state};
 
 /// One velocity damper row: `normal_jacobian . x <= rhs`.
 #[derive(Debug, Clone, PartialEq)]
@@ -270,7 +270,7 @@ impl QpController {
             condition,
             iterations,
             active_constraints: self.problem.dampers.len() as u32,
-            min_distance_m: min_distance(distances),
+            min_distance_m: distances.min_distance(),
         };
         Ok((target_out, report))
     }

@@ -22,7 +22,7 @@ use zenarm_config::SeedConfig;
 use zenarm_messages::{Distances, JointState, JointTarget};
 use zenarm_model::{Frame, Robot};
 
-use crate::{Condition, FlangeTarget, StepError, StepReport, check_state, min_distance};
+use crate::{Condition, FlangeTarget, StepError, StepReport, check_state};
 
 /// The report's controller; see the module docs.
 #[derive(Debug)]
@@ -71,7 +71,7 @@ impl SeedController {
     ) -> Result<(JointTarget, StepReport), StepError> {
         check_state(&self.robot, state)?;
         let c = &self.config;
-        let d = min_distance(distances);
+        let d = distances.min_distance();
         let mut corrected = target.position;
         if let Some(d) = d.filter(|d| *d < c.trigger_distance_m) {
             corrected.z += c.kappa_m3 / (d * d + c.eps_m2);

@@ -345,7 +345,7 @@ fn seed_lifts_inside_the_trigger_distance_and_not_outside() {
         &q,
         &[("tree", Vector3::new(0.5, 0.0, 0.3), 0.148)],
     );
-    let d = zenarm_reactive::min_distance(&near).expect("distance");
+    let d = near.min_distance().expect("distance");
     assert!(d < config.trigger_distance_m);
     let (out, report) = seed.step(&s, &near, &goal).expect("step");
     let lift = config.kappa_m3 / (d * d + config.eps_m2);

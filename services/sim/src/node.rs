@@ -372,12 +372,7 @@ impl Outputs {
             condition: NodeCondition::Nominal,
             solver_iterations: 0,
             active_constraints: 0,
-            min_distance_m: core
-                .distances()
-                .obstacles
-                .iter()
-                .flat_map(|o| o.capsules.iter().map(|c| c.distance_m))
-                .reduce(f64::min),
+            min_distance_m: core.distances().min_distance(),
         };
         encode_into(&status, &mut self.buffer);
         if let Err(e) = self.status.put(self.buffer.as_slice()).wait() {

@@ -89,13 +89,6 @@ pub fn spectral_peak_above(x: &[f64], dt: f64, min_hz: f64) -> f64 {
     peak
 }
 
-fn min_distance(d: &Distances) -> Option<f64> {
-    d.obstacles
-        .iter()
-        .flat_map(|o| o.capsules.iter().map(|c| c.distance_m))
-        .reduce(f64::min)
-}
-
 fn put(m: &mut Metrics, key: &str, value: Option<f64>) {
     let v = value
         .filter(|v| v.is_finite())
@@ -151,7 +144,7 @@ pub fn compute(scenario: &Scenario, strategy: &str, robot: &Robot, record: &RunR
     put_count(&mut m, "ticks", run.len());
 
     // Clearance.
-    let minima: Vec<f64> = run.iter().filter_map(|(_, d)| min_distance(d)).collect();
+    let minima: Vec<f64> = run.iter().filter_map(|(_, d)| d.min_distance()).collect();
     put(
         &mut m,
         "min_clearance_m",
