@@ -12,6 +12,8 @@ pub mod demo;
 pub mod kin;
 pub mod obstacle;
 pub mod plan;
+pub mod plots;
+pub mod record;
 pub mod router;
 pub mod scenario;
 pub mod up;
@@ -103,6 +105,39 @@ pub enum Command {
     },
     /// A Zenoh router for nodes and clients on several processes or machines.
     Router,
+    /// Record a robot's traffic to an MCAP file that opens in Foxglove (and keeps the raw
+    /// wire messages for `zenarm replay`).
+    Record {
+        /// The MCAP file to create (an existing file is not overwritten).
+        #[arg(long, value_name = "FILE")]
+        out: PathBuf,
+        /// Stop after this many seconds (default: at Ctrl-C).
+        #[arg(long, value_name = "S")]
+        duration: Option<f64>,
+    },
+    /// Republish a recording's raw messages on Zenoh with their recorded timing.
+    Replay {
+        /// The MCAP recording (from `zenarm record` or `scenario run --record`).
+        file: PathBuf,
+        /// Playback speed factor (2 = twice as fast as recorded).
+        #[arg(long, default_value_t = 1.0, value_name = "X", conflicts_with = "fast")]
+        speed: f64,
+        /// As fast as possible, in recorded order.
+        #[arg(long)]
+        fast: bool,
+        /// Wait at most this long for a subscriber before the first message, s.
+        #[arg(long, default_value_t = 2.0, value_name = "S")]
+        wait: f64,
+    },
+    /// Serve a running robot's traffic live to Foxglove over its WebSocket protocol.
+    View {
+        /// Port to listen on (0: chosen by the OS, printed).
+        #[arg(long, default_value_t = 8765, value_name = "P")]
+        port: u16,
+        /// Address to listen on.
+        #[arg(long, default_value = "127.0.0.1", value_name = "HOST")]
+        host: String,
+    },
     /// Live terminal view of a running sim.
     Watch {
         /// Print one frame and exit.
@@ -131,6 +166,12 @@ pub enum ScenarioCommand {
         /// Run against the wall clock at the sim's rate instead of in lockstep.
         #[arg(long)]
         realtime: bool,
+        /// Record the run to this MCAP file (on the sim's clock).
+        #[arg(long, value_name = "FILE")]
+        record: Option<PathBuf>,
+        /// Write PNG figures of the run into this folder (created if missing).
+        #[arg(long, value_name = "DIR")]
+        plots: Option<PathBuf>,
     },
 }
 
@@ -179,10 +220,19 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             strategy,
             json,
             realtime,
+            record,
+            plots,
         }) => {
             let config = load_config(&cli.common)?;
             let scenario = zenarm_config::scenario::Scenario::load(&file)?;
-            let (metrics, _) = scenario::run(&config, &scenario, &strategy, realtime)?;
+            let options = scenario::RunOptions { realtime, record };
+            let (metrics, run) = scenario::run_with(&config, &scenario, &strategy, &options)?;
+            if let Some(dir) = plots {
+                let robot = zenarm_model::Robot::from_config_unchecked(&config)?;
+                for path in plots::write_all(&dir, &scenario, &strategy, &robot, &run)? {
+                    eprintln!("wrote {}", path.display());
+                }
+            }
             let text = serde_json::to_string_pretty(&metrics)?;
             if let Some(path) = json {
                 std::fs::write(&path, format!("{text}\n"))
@@ -229,6 +279,53 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Router => {
             zenarm_runtime::init_logging();
             router::run(&cli.zenoh)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Record { out, duration } => {
+            let duration = match duration {
+                Some(d) if d.is_finite() && d > 0.0 => Some(Duration::from_secs_f64(d)),
+                Some(d) => {
+                    return Err(UsageError(format!("--duration {d} must be a positive number of seconds")).into());
+                }
+                None => None,
+            };
+            let config = load_config(&cli.common)?;
+            let session = zenarm_runtime::open(cli.zenoh.to_config(Role::Client)?)?;
+            let result = record::record(&session, &config, &out, duration);
+            let _ = zenoh::Wait::wait(session.close());
+            let stats = result?;
+            print!("{}", record::summary(&stats));
+            if stats.joint_states == 0 {
+                eprintln!("warning: no joint state of robot {:?} was recorded: is its sim running and reachable?", config.robot.name);
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Replay { file, speed, fast, wait } => {
+            if !(speed.is_finite() && speed > 0.0) {
+                return Err(UsageError(format!("--speed {speed} must be a positive factor")).into());
+            }
+            if !(wait.is_finite() && wait >= 0.0) {
+                return Err(UsageError(format!("--wait {wait} must be >= 0 seconds")).into());
+            }
+            let pace = if fast {
+                zenarm_recorder::replay::Pace::AsFastAsPossible
+            } else {
+                zenarm_recorder::replay::Pace::Speed(speed)
+            };
+            let session = zenarm_runtime::open(cli.zenoh.to_config(Role::Client)?)?;
+            let result = record::replay(&session, &file, pace, Duration::from_secs_f64(wait));
+            let _ = zenoh::Wait::wait(session.close());
+            let stats = result?;
+            println!("replayed {} messages on {} keys", stats.published, stats.keys);
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::View { port, host } => {
+            let config = load_config(&cli.common)?;
+            zenarm_runtime::init_logging();
+            let session = zenarm_runtime::open(cli.zenoh.to_config(Role::Client)?)?;
+            let result = record::view(&session, &config, &host, port);
+            let _ = zenoh::Wait::wait(session.close());
+            result?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Watch { once, timeout } => {

@@ -19,6 +19,7 @@ pub mod planned;
 mod shapes;
 
 use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
 use std::sync::mpsc::{RecvTimeoutError, channel};
 use std::time::{Duration, Instant};
 
@@ -60,6 +61,20 @@ enum Seen {
     ControllerStatus(NodeStatus),
 }
 
+/// How a scenario runs, besides its strategy.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RunOptions {
+    /// Against the wall clock at the sim's rate instead of in lockstep.
+    pub realtime: bool,
+    /// Record every message of the run to this MCAP file (a Zenoh subscriber of its own
+    /// on the run's router, logging on the sim's clock).
+    pub record: Option<PathBuf>,
+}
+
+/// How long the recorder may lag behind the run's last tick before the recording is
+/// called incomplete.
+const RECORDER_LAG: Duration = Duration::from_secs(10);
+
 /// Runs `scenario` under `strategy`; lockstep unless `realtime`.
 pub fn run(
     config: &Config,
@@ -67,6 +82,21 @@ pub fn run(
     strategy: &str,
     realtime: bool,
 ) -> anyhow::Result<(Metrics, RunRecord)> {
+    let options = RunOptions {
+        realtime,
+        ..RunOptions::default()
+    };
+    run_with(config, scenario, strategy, &options)
+}
+
+/// Runs `scenario` under `strategy` with `options`.
+pub fn run_with(
+    config: &Config,
+    scenario: &Scenario,
+    strategy: &str,
+    options: &RunOptions,
+) -> anyhow::Result<(Metrics, RunRecord)> {
+    let realtime = options.realtime;
     match STRATEGIES.iter().find(|(name, _)| *name == strategy) {
         Some((_, true)) => {}
         Some((name, false)) => {
@@ -135,6 +165,11 @@ pub fn run(
     let dt = 1.0 / config.sim.rate_hz;
     let last_tick = (scenario.duration_s / dt).round() as u64;
 
+    // Create the recording first: a path that cannot be written fails before the run.
+    let recording = match &options.record {
+        Some(path) => Some(zenarm_recorder::create_mcap(path)?),
+        None => None,
+    };
     let net = LoopbackNet::new()?;
     let driver = net.session()?;
     let (tx, rx) = channel::<Seen>();
@@ -171,6 +206,25 @@ pub fn run(
         .map(|o| Ok((o, publisher(keys::obstacle(&robot_name, &o.id)?)?)))
         .collect::<anyhow::Result<Vec<_>>>()?;
 
+    // The recorder subscribes before any node runs: waiting until the driver's command
+    // publisher matches it (nothing else subscribes yet) makes sure it sees tick 0.
+    let recorder_session = net.session()?;
+    let tap = match &recording {
+        Some((ctx, _)) => {
+            let recorder = zenarm_recorder::Recorder::new(
+                ctx,
+                &robot_name,
+                robot.clone(),
+                zenarm_recorder::LogClock::Sim {
+                    epoch_ns: zenarm_recorder::now_ns(),
+                },
+            )?;
+            let tap = zenarm_recorder::live::tap(&recorder_session, &robot_name, recorder)?;
+            zenarm_runtime::wait_matched(&cmd, STALL)?;
+            Some(tap)
+        }
+        None => None,
+    };
     let shutdown = Shutdown::new();
     let controller = match reactive {
         Some(_) => {
@@ -374,8 +428,30 @@ pub fn run(
         ),
         None => None,
     };
+    let recorded = match (tap, recording) {
+        (Some(tap), Some((_ctx, writer))) => {
+            let complete = result.is_err() || tap.wait_for_tick(last_tick, RECORDER_LAG);
+            let recorder = tap.stop()?;
+            drop(recorder);
+            let path = options.record.as_deref().unwrap_or(Path::new("?"));
+            writer
+                .close()
+                .map_err(|e| anyhow::anyhow!("cannot finish {}: {e}", path.display()))?;
+            if complete {
+                Ok(())
+            } else {
+                Err(anyhow::anyhow!(
+                    "the recording {} is incomplete: the recorder did not see tick {last_tick} within {RECORDER_LAG:?}",
+                    path.display()
+                ))
+            }
+        }
+        _ => Ok(()),
+    };
+    let _ = recorder_session.close().wait();
     let _ = driver.close().wait();
     let record = result?;
+    recorded?;
     sim_result?;
     if let Some(r) = controller_result {
         r?;

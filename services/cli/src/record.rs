@@ -1,0 +1,118 @@
+//! `zenarm record`, `zenarm replay` and `zenarm view`: a robot's traffic to an MCAP file,
+//! a recording back onto Zenoh, and the live traffic served to Foxglove over its
+//! WebSocket protocol. The channels and their schemas are `zenarm_recorder`'s.
+//!
+//! ```text
+//! zenarm record --out run.mcap --duration 10     # or until Ctrl-C
+//! zenarm replay run.mcap --speed 2               # twice as fast; --fast: no waiting
+//! zenarm view --port 8765                        # then open ws://localhost:8765 in Foxglove
+//! ```
+
+use std::io::Write as _;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use zenarm_config::Config;
+use zenarm_recorder::replay::{Pace, ReplayStats};
+use zenarm_recorder::{LogClock, RecordStats, Recorder, live, now_ns};
+use zenarm_runtime::Shutdown;
+
+use crate::UsageError;
+
+/// How long `record` and `view` wait for the sim's snapshot (the obstacles already in
+/// its world) before going on without it.
+const SNAPSHOT_WAIT: Duration = Duration::from_secs(2);
+
+fn recorder(config: &Config, ctx: &std::sync::Arc<zenarm_recorder::foxglove::Context>) -> anyhow::Result<Recorder> {
+    let robot = zenarm_model::Robot::from_config_unchecked(config)?;
+    Ok(Recorder::new(ctx, &config.robot.name, robot, LogClock::Wall)?)
+}
+
+/// Records robot `config.robot.name`'s keys from `session` into `out` for `duration` (or
+/// until Ctrl-C / SIGTERM); returns what was recorded.
+pub fn record(
+    session: &zenoh::Session,
+    config: &Config,
+    out: &Path,
+    duration: Option<Duration>,
+) -> anyhow::Result<RecordStats> {
+    let shutdown = Shutdown::on_signals()?;
+    let (ctx, writer) = zenarm_recorder::create_mcap(out)?;
+    let mut recorder = recorder(config, &ctx)?;
+    if let Some(s) = live::snapshot(session, &config.robot.name, SNAPSHOT_WAIT) {
+        recorder.seed(&s, now_ns());
+    }
+    let tap = live::tap(session, &config.robot.name, recorder)?;
+    eprintln!(
+        "recording robot {:?} to {} ({})",
+        config.robot.name,
+        out.display(),
+        duration.map_or("until Ctrl-C".to_owned(), |d| format!("{} s", d.as_secs_f64()))
+    );
+    let start = Instant::now();
+    while !shutdown.is_triggered() && duration.is_none_or(|d| start.elapsed() < d) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let recorder = tap.stop()?;
+    let stats = recorder.stats().clone();
+    drop(recorder);
+    writer
+        .close()
+        .map_err(|e| anyhow::anyhow!("cannot finish {}: {e}", out.display()))?;
+    Ok(stats)
+}
+
+/// One line per key of what a recording holds.
+pub fn summary(stats: &RecordStats) -> String {
+    let mut out = String::new();
+    let total: u64 = stats.samples.values().sum();
+    out.push_str(&format!(
+        "{total} messages on {} keys, {} joint states{}\n",
+        stats.samples.len(),
+        stats.joint_states,
+        if stats.undecodable > 0 {
+            format!(", {} undecodable (kept raw)", stats.undecodable)
+        } else {
+            String::new()
+        }
+    ));
+    for (key, n) in &stats.samples {
+        out.push_str(&format!("  {n:>8}  {key}\n"));
+    }
+    out
+}
+
+/// Republishes the raw messages of `file` on `session` at `pace`.
+pub fn replay(session: &zenoh::Session, file: &Path, pace: Pace, wait_for_subscribers: Duration) -> anyhow::Result<ReplayStats> {
+    let bytes = std::fs::read(file).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", file.display()))?;
+    let messages = zenarm_recorder::replay::read_raw(&bytes)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+    if messages.is_empty() {
+        return Err(UsageError(format!("{} holds no raw zenarm messages to replay", file.display())).into());
+    }
+    let shutdown = Shutdown::on_signals()?;
+    zenarm_recorder::replay::replay_when_matched(session, &messages, pace, &shutdown, wait_for_subscribers)
+}
+
+/// Serves robot `config.robot.name`'s live traffic over the Foxglove WebSocket protocol
+/// on `host:port` until Ctrl-C / SIGTERM.
+pub fn view(session: &zenoh::Session, config: &Config, host: &str, port: u16) -> anyhow::Result<()> {
+    let shutdown = Shutdown::on_signals()?;
+    let ctx = zenarm_recorder::foxglove::Context::new();
+    let mut recorder = recorder(config, &ctx)?;
+    if let Some(s) = live::snapshot(session, &config.robot.name, SNAPSHOT_WAIT) {
+        recorder.seed(&s, now_ns());
+    }
+    let server = zenarm_recorder::serve_websocket(&ctx, host, port)?;
+    let tap = live::tap(session, &config.robot.name, recorder)?;
+    let mut out = std::io::stdout().lock();
+    writeln!(out, "serving robot {:?} on ws://{host}:{}", config.robot.name, server.port())?;
+    out.flush()?;
+    drop(out);
+    while !shutdown.is_triggered() {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    tap.stop()?;
+    server.stop().wait_blocking();
+    Ok(())
+}

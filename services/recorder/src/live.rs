@@ -1,0 +1,141 @@
+//! The recorder on a Zenoh session: a subscriber on every key of one robot whose
+//! samples a thread hands to a [`Recorder`].
+
+use std::sync::mpsc::{RecvTimeoutError, Sender, channel};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use zenarm_messages::{ControlReply, ControlRequest, WorldSnapshot, decode, encode, keys};
+use zenoh::Wait;
+
+use crate::recorder::{RecordStats, Recorder, now_ns};
+
+struct Sample {
+    key: String,
+    payload: Vec<u8>,
+    received_ns: u64,
+}
+
+/// A running recorder: the subscriber and the thread that feeds the [`Recorder`].
+pub struct Tap {
+    subscriber: Option<zenoh::pubsub::Subscriber<()>>,
+    tx: Option<Sender<Sample>>,
+    thread: Option<JoinHandle<Recorder>>,
+    stats: Arc<Mutex<RecordStats>>,
+}
+
+impl std::fmt::Debug for Tap {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Tap").finish_non_exhaustive()
+    }
+}
+
+/// The key expression of everything a robot's nodes publish: `zenarm/<robot>/**`.
+pub fn robot_keys(robot: &str) -> Result<String, zenarm_messages::keys::KeyError> {
+    // Validates `robot` as a key segment.
+    keys::state(robot)?;
+    Ok(format!("{}/{robot}/**", keys::ROOT))
+}
+
+/// Subscribes to every key of robot `robot` on `session` and feeds `recorder` from a
+/// thread of its own (the subscriber's callback only copies the sample out, so Zenoh's
+/// threads are never held up and nothing is dropped).
+pub fn tap(session: &zenoh::Session, robot: &str, recorder: Recorder) -> anyhow::Result<Tap> {
+    let key = robot_keys(robot)?;
+    let (tx, rx) = channel::<Sample>();
+    let stats = Arc::new(Mutex::new(recorder.stats().clone()));
+    let thread_stats = stats.clone();
+    let thread = std::thread::Builder::new()
+        .name("recorder".into())
+        .spawn(move || {
+            let mut recorder = recorder;
+            loop {
+                match rx.recv_timeout(Duration::from_millis(100)) {
+                    Ok(s) => {
+                        recorder.ingest(&s.key, &s.payload, s.received_ns);
+                        // Publish the stats every sample: cheap, and callers wait on them.
+                        if let Ok(mut shared) = thread_stats.lock() {
+                            shared.clone_from(recorder.stats());
+                        }
+                    }
+                    Err(RecvTimeoutError::Timeout) => {}
+                    Err(RecvTimeoutError::Disconnected) => break,
+                }
+            }
+            recorder
+        })?;
+    let callback_tx = tx.clone();
+    let subscriber = session
+        .declare_subscriber(key.clone())
+        .callback(move |sample| {
+            let _ = callback_tx.send(Sample {
+                key: sample.key_expr().as_str().to_owned(),
+                payload: sample.payload().to_bytes().into_owned(),
+                received_ns: now_ns(),
+            });
+        })
+        .wait()
+        .map_err(|e| anyhow::anyhow!("cannot subscribe to {key}: {e}"))?;
+    Ok(Tap {
+        subscriber: Some(subscriber),
+        tx: Some(tx),
+        thread: Some(thread),
+        stats,
+    })
+}
+
+impl Tap {
+    /// What the recorder has taken in so far.
+    pub fn stats(&self) -> RecordStats {
+        self.stats.lock().map(|s| s.clone()).unwrap_or_default()
+    }
+
+    /// Waits until the recorder has taken the JointState of tick `tick`, or `timeout`.
+    pub fn wait_for_tick(&self, tick: u64, timeout: Duration) -> bool {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if self.stats().last_state_tick.is_some_and(|t| t >= tick) {
+                return true;
+            }
+            if Instant::now() >= deadline {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    /// Stops: undeclares the subscriber, lets the thread take every sample already
+    /// received, and returns the recorder.
+    pub fn stop(mut self) -> anyhow::Result<Recorder> {
+        if let Some(s) = self.subscriber.take() {
+            let _ = s.undeclare().wait();
+        }
+        self.tx.take();
+        let thread = self
+            .thread
+            .take()
+            .ok_or_else(|| anyhow::anyhow!("the recorder was already stopped"))?;
+        thread
+            .join()
+            .map_err(|_| anyhow::anyhow!("the recorder thread panicked"))
+    }
+}
+
+/// Asks the sim of robot `robot` for a snapshot of its world (`None` if none answers
+/// within `timeout`).
+pub fn snapshot(session: &zenoh::Session, robot: &str, timeout: Duration) -> Option<WorldSnapshot> {
+    let key = keys::control(robot).ok()?;
+    let replies = session
+        .get(key)
+        .payload(encode(&ControlRequest::Snapshot))
+        .timeout(timeout)
+        .wait()
+        .ok()?;
+    let reply = replies.recv_timeout(timeout).ok()??;
+    let sample = reply.result().ok()?;
+    match decode::<ControlReply>(&sample.payload().to_bytes()).ok()? {
+        ControlReply::Snapshot(s) => Some(s),
+        _ => None,
+    }
+}
