@@ -285,7 +285,10 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let duration = match duration {
                 Some(d) if d.is_finite() && d > 0.0 => Some(Duration::from_secs_f64(d)),
                 Some(d) => {
-                    return Err(UsageError(format!("--duration {d} must be a positive number of seconds")).into());
+                    return Err(UsageError(format!(
+                        "--duration {d} must be a positive number of seconds"
+                    ))
+                    .into());
                 }
                 None => None,
             };
@@ -296,13 +299,23 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let stats = result?;
             print!("{}", record::summary(&stats));
             if stats.joint_states == 0 {
-                eprintln!("warning: no joint state of robot {:?} was recorded: is its sim running and reachable?", config.robot.name);
+                eprintln!(
+                    "warning: no joint state of robot {:?} was recorded: is its sim running and reachable?",
+                    config.robot.name
+                );
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Replay { file, speed, fast, wait } => {
+        Command::Replay {
+            file,
+            speed,
+            fast,
+            wait,
+        } => {
             if !(speed.is_finite() && speed > 0.0) {
-                return Err(UsageError(format!("--speed {speed} must be a positive factor")).into());
+                return Err(
+                    UsageError(format!("--speed {speed} must be a positive factor")).into(),
+                );
             }
             if !(wait.is_finite() && wait >= 0.0) {
                 return Err(UsageError(format!("--wait {wait} must be >= 0 seconds")).into());
@@ -316,7 +329,10 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let result = record::replay(&session, &file, pace, Duration::from_secs_f64(wait));
             let _ = zenoh::Wait::wait(session.close());
             let stats = result?;
-            println!("replayed {} messages on {} keys", stats.published, stats.keys);
+            println!(
+                "replayed {} messages on {} keys",
+                stats.published, stats.keys
+            );
             Ok(ExitCode::SUCCESS)
         }
         Command::View { port, host } => {

@@ -65,9 +65,13 @@ pub fn write_all(
     robot: &Robot,
     run: &RunRecord,
 ) -> anyhow::Result<Vec<PathBuf>> {
-    anyhow::ensure!(!run.states.is_empty(), "the run recorded no joint state to plot");
+    anyhow::ensure!(
+        !run.states.is_empty(),
+        "the run recorded no joint state to plot"
+    );
     register_fonts();
-    std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
+    std::fs::create_dir_all(dir)
+        .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
     let title = format!("{} ({strategy})", scenario.name);
     let mut written = Vec::new();
     for (name, axes) in [("flange_top.png", (0, 1)), ("flange_side.png", (0, 2))] {
@@ -93,7 +97,9 @@ pub fn write_all(
 fn range(values: impl Iterator<Item = f64>, margin: f64) -> std::ops::Range<f64> {
     let (lo, hi) = values
         .filter(|v| v.is_finite())
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
     if !lo.is_finite() {
         return -1.0..1.0;
     }
@@ -113,7 +119,11 @@ fn parts(shape: &ShapeSpec) -> Vec<([f64; 3], f64)> {
     };
     match shape {
         ShapeSpec::Primitive(p) => vec![([0.0; 3], radius(p))],
-        ShapeSpec::Compound(c) => c.parts.iter().map(|p| (p.offset, radius(&p.shape))).collect(),
+        ShapeSpec::Compound(c) => c
+            .parts
+            .iter()
+            .map(|p| (p.offset, radius(&p.shape)))
+            .collect(),
     }
 }
 
@@ -277,11 +287,17 @@ fn clearance(path: &Path, title: &str, scenario: &Scenario, run: &RunRecord) -> 
         .map_err(err)?;
     chart
         .draw_series(LineSeries::new(
-            [(0.0, scenario.safety_distance_m), (t_end, scenario.safety_distance_m)],
+            [
+                (0.0, scenario.safety_distance_m),
+                (t_end, scenario.safety_distance_m),
+            ],
             SAFETY.stroke_width(2),
         ))
         .map_err(err)?
-        .label(format!("safety distance {:.3} m", scenario.safety_distance_m))
+        .label(format!(
+            "safety distance {:.3} m",
+            scenario.safety_distance_m
+        ))
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], SAFETY.stroke_width(2)));
     chart
         .draw_series(LineSeries::new([(0.0, 0.0), (t_end, 0.0)], BLACK.mix(0.4)))
@@ -383,12 +399,18 @@ fn panel(
     if let Some((lo, hi)) = limits {
         for v in [lo, hi] {
             chart
-                .draw_series(LineSeries::new([(0.0, v), (t_end, v)], LIMIT.stroke_width(1)))
+                .draw_series(LineSeries::new(
+                    [(0.0, v), (t_end, v)],
+                    LIMIT.stroke_width(1),
+                ))
                 .map_err(err)?;
         }
     }
     chart
-        .draw_series(LineSeries::new(series.iter().copied(), FLANGE.stroke_width(2)))
+        .draw_series(LineSeries::new(
+            series.iter().copied(),
+            FLANGE.stroke_width(2),
+        ))
         .map_err(err)?;
     Ok(())
 }
@@ -414,18 +436,32 @@ fn optimizer(path: &Path, title: &str, plan: &zenarm_messages::SolverStats) -> a
     for (area, caption, ydesc, lines) in [
         (
             &top,
-            format!("SQP cost per iteration ({:?}, {} iterations): {title}", plan.status, plan.history.len()),
+            format!(
+                "SQP cost per iteration ({:?}, {} iterations): {title}",
+                plan.status,
+                plan.history.len()
+            ),
             "log10 cost",
-            vec![("total", &cost, FLANGE), ("tracking", &tracking, TARGET), ("smoothness", &smoothness, SAFETY)],
+            vec![
+                ("total", &cost, FLANGE),
+                ("tracking", &tracking, TARGET),
+                ("smoothness", &smoothness, SAFETY),
+            ],
         ),
         (
             &bottom,
             "constraint violation and step per iteration".to_owned(),
             "log10 (m or rad)",
-            vec![("max violation", &violation, OBSTACLE), ("step norm", &step, FLANGE)],
+            vec![
+                ("max violation", &violation, OBSTACLE),
+                ("step norm", &step, FLANGE),
+            ],
         ),
     ] {
-        let yr = range(lines.iter().flat_map(|(_, s, _)| s.iter().map(|p| p.1)), 0.08);
+        let yr = range(
+            lines.iter().flat_map(|(_, s, _)| s.iter().map(|p| p.1)),
+            0.08,
+        );
         let mut chart = ChartBuilder::on(area)
             .caption(caption, (FONT, 18))
             .margin(12)
@@ -445,7 +481,9 @@ fn optimizer(path: &Path, title: &str, plan: &zenarm_messages::SolverStats) -> a
                 .draw_series(LineSeries::new(s.iter().copied(), color.stroke_width(2)))
                 .map_err(err)?
                 .label(name)
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                });
         }
         chart
             .configure_series_labels()

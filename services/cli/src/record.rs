@@ -23,9 +23,17 @@ use crate::UsageError;
 /// its world) before going on without it.
 const SNAPSHOT_WAIT: Duration = Duration::from_secs(2);
 
-fn recorder(config: &Config, ctx: &std::sync::Arc<zenarm_recorder::foxglove::Context>) -> anyhow::Result<Recorder> {
+fn recorder(
+    config: &Config,
+    ctx: &std::sync::Arc<zenarm_recorder::foxglove::Context>,
+) -> anyhow::Result<Recorder> {
     let robot = zenarm_model::Robot::from_config_unchecked(config)?;
-    Ok(Recorder::new(ctx, &config.robot.name, robot, LogClock::Wall)?)
+    Ok(Recorder::new(
+        ctx,
+        &config.robot.name,
+        robot,
+        LogClock::Wall,
+    )?)
 }
 
 /// Records robot `config.robot.name`'s keys from `session` into `out` for `duration` (or
@@ -47,7 +55,10 @@ pub fn record(
         "recording robot {:?} to {} ({})",
         config.robot.name,
         out.display(),
-        duration.map_or("until Ctrl-C".to_owned(), |d| format!("{} s", d.as_secs_f64()))
+        duration.map_or("until Ctrl-C".to_owned(), |d| format!(
+            "{} s",
+            d.as_secs_f64()
+        ))
     );
     let start = Instant::now();
     while !shutdown.is_triggered() && duration.is_none_or(|d| start.elapsed() < d) {
@@ -83,20 +94,41 @@ pub fn summary(stats: &RecordStats) -> String {
 }
 
 /// Republishes the raw messages of `file` on `session` at `pace`.
-pub fn replay(session: &zenoh::Session, file: &Path, pace: Pace, wait_for_subscribers: Duration) -> anyhow::Result<ReplayStats> {
-    let bytes = std::fs::read(file).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", file.display()))?;
+pub fn replay(
+    session: &zenoh::Session,
+    file: &Path,
+    pace: Pace,
+    wait_for_subscribers: Duration,
+) -> anyhow::Result<ReplayStats> {
+    let bytes =
+        std::fs::read(file).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", file.display()))?;
     let messages = zenarm_recorder::replay::read_raw(&bytes)
         .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
     if messages.is_empty() {
-        return Err(UsageError(format!("{} holds no raw zenarm messages to replay", file.display())).into());
+        return Err(UsageError(format!(
+            "{} holds no raw zenarm messages to replay",
+            file.display()
+        ))
+        .into());
     }
     let shutdown = Shutdown::on_signals()?;
-    zenarm_recorder::replay::replay_when_matched(session, &messages, pace, &shutdown, wait_for_subscribers)
+    zenarm_recorder::replay::replay_when_matched(
+        session,
+        &messages,
+        pace,
+        &shutdown,
+        wait_for_subscribers,
+    )
 }
 
 /// Serves robot `config.robot.name`'s live traffic over the Foxglove WebSocket protocol
 /// on `host:port` until Ctrl-C / SIGTERM.
-pub fn view(session: &zenoh::Session, config: &Config, host: &str, port: u16) -> anyhow::Result<()> {
+pub fn view(
+    session: &zenoh::Session,
+    config: &Config,
+    host: &str,
+    port: u16,
+) -> anyhow::Result<()> {
     let shutdown = Shutdown::on_signals()?;
     let ctx = zenarm_recorder::foxglove::Context::new();
     let mut recorder = recorder(config, &ctx)?;
@@ -106,7 +138,12 @@ pub fn view(session: &zenoh::Session, config: &Config, host: &str, port: u16) ->
     let server = zenarm_recorder::serve_websocket(&ctx, host, port)?;
     let tap = live::tap(session, &config.robot.name, recorder)?;
     let mut out = std::io::stdout().lock();
-    writeln!(out, "serving robot {:?} on ws://{host}:{}", config.robot.name, server.port())?;
+    writeln!(
+        out,
+        "serving robot {:?} on ws://{host}:{}",
+        config.robot.name,
+        server.port()
+    )?;
     out.flush()?;
     drop(out);
     while !shutdown.is_triggered() {

@@ -43,14 +43,20 @@ pub type McapFile = foxglove::McapWriterHandle<BufWriter<File>>;
 /// flushed.
 pub fn create_mcap(path: &Path) -> anyhow::Result<(Arc<foxglove::Context>, McapFile)> {
     let ctx = foxglove::Context::new();
-    let writer = ctx.mcap_writer().create_new_buffered_file(path).map_err(|e| {
-        match e {
-            foxglove::FoxgloveError::IoError(io) if io.kind() == std::io::ErrorKind::AlreadyExists => {
-                anyhow::anyhow!("{} exists: remove it or choose another --out", path.display())
+    let writer = ctx
+        .mcap_writer()
+        .create_new_buffered_file(path)
+        .map_err(|e| match e {
+            foxglove::FoxgloveError::IoError(io)
+                if io.kind() == std::io::ErrorKind::AlreadyExists =>
+            {
+                anyhow::anyhow!(
+                    "{} exists: remove it or choose another --out",
+                    path.display()
+                )
             }
             e => anyhow::anyhow!("cannot create {}: {e}", path.display()),
-        }
-    })?;
+        })?;
     Ok((ctx, writer))
 }
 

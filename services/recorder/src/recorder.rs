@@ -148,7 +148,12 @@ pub struct ChannelError {
     source: foxglove::FoxgloveError,
 }
 
-fn json_channel(ctx: &Arc<Context>, topic: &str, schema_name: &str, schema: &'static str) -> Result<Arc<RawChannel>, ChannelError> {
+fn json_channel(
+    ctx: &Arc<Context>,
+    topic: &str,
+    schema_name: &str,
+    schema: &'static str,
+) -> Result<Arc<RawChannel>, ChannelError> {
     ctx.channel_builder(topic)
         .message_encoding("json")
         .schema(Schema::new(schema_name, "jsonschema", schema.as_bytes()))
@@ -208,7 +213,8 @@ impl Recorder {
             self.book.apply(&o.id, &update, timestamp(received_ns));
         }
         let stamp = timestamp(self.log_time(received_ns));
-        self.obstacles.log_with_meta(&self.book.all(stamp), meta(stamp));
+        self.obstacles
+            .log_with_meta(&self.book.all(stamp), meta(stamp));
     }
 
     fn log_time(&self, received_ns: u64) -> u64 {
@@ -302,7 +308,12 @@ impl Recorder {
             }
         }
         if let Some(channel) = self.raw.get(key) {
-            channel.log_with_meta(payload, PartialMetadata { log_time: Some(log_time) });
+            channel.log_with_meta(
+                payload,
+                PartialMetadata {
+                    log_time: Some(log_time),
+                },
+            );
         }
     }
 
@@ -318,7 +329,8 @@ impl Recorder {
             self.collision
                 .log_with_meta(&self.scene.collision_entities(stamp), meta(stamp));
             if !self.book.is_empty() {
-                self.obstacles.log_with_meta(&self.book.all(stamp), meta(stamp));
+                self.obstacles
+                    .log_with_meta(&self.book.all(stamp), meta(stamp));
             }
         }
         if let Some(tf) = self.scene.transforms(&s.q, stamp) {
@@ -380,14 +392,11 @@ impl Recorder {
     }
 
     fn target(&mut self, source: &str, t: &JointTarget, stamp: Timestamp) {
-        let channel = self
-            .targets
-            .entry(source.to_owned())
-            .or_insert_with(|| {
-                self.ctx
-                    .channel_builder(format!("{}{source}", topics::TARGETS_PREFIX))
-                    .build()
-            });
+        let channel = self.targets.entry(source.to_owned()).or_insert_with(|| {
+            self.ctx
+                .channel_builder(format!("{}{source}", topics::TARGETS_PREFIX))
+                .build()
+        });
         channel.log_with_meta(
             &self.scene.joint_states(&t.q, t.qd.as_deref(), None, stamp),
             meta(stamp),

@@ -6,9 +6,9 @@
 use std::collections::BTreeMap;
 
 use foxglove::messages::{
-    Color, CylinderPrimitive, CubePrimitive, FrameTransform, FrameTransforms, JointState as FgJoint,
-    JointStates, Pose as FgPose, Quaternion, SceneEntity, SceneEntityDeletion, SceneUpdate,
-    SpherePrimitive, Timestamp, Vector3 as FgVector3,
+    Color, CubePrimitive, CylinderPrimitive, FrameTransform, FrameTransforms,
+    JointState as FgJoint, JointStates, Pose as FgPose, Quaternion, SceneEntity,
+    SceneEntityDeletion, SceneUpdate, SpherePrimitive, Timestamp, Vector3 as FgVector3,
 };
 use nalgebra::{UnitQuaternion, Vector3};
 use zenarm_messages::{ObstacleAction, ObstacleUpdate, Pose, Primitive, Shape};
@@ -75,7 +75,9 @@ impl RobotScene {
     /// Every link's world frame for joint values `q` as one `FrameTransforms` (each link
     /// a child of [`WORLD_FRAME`]), or `None` if `q` does not fit the robot.
     pub fn transforms(&mut self, q: &[f64], stamp: Timestamp) -> Option<FrameTransforms> {
-        self.robot.forward_kinematics_into(q, &mut self.frames).ok()?;
+        self.robot
+            .forward_kinematics_into(q, &mut self.frames)
+            .ok()?;
         let transforms = self
             .robot
             .links()
@@ -159,7 +161,8 @@ fn push_capsule(
     let rotation = UnitQuaternion::rotation_between(&Vector3::z(), &axis)
         .or_else(|| {
             // Antiparallel to z (or degenerate): a half turn about x.
-            (length > 0.0).then(|| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI))
+            (length > 0.0)
+                .then(|| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI))
         })
         .unwrap_or_else(UnitQuaternion::identity);
     let q = rotation.quaternion();
@@ -208,7 +211,12 @@ impl ObstacleBook {
     /// Applies an update for obstacle `id`; returns the scene change to publish (`None`
     /// if the update changes nothing the scene can show, e.g. a move of an obstacle whose
     /// shape was never seen).
-    pub fn apply(&mut self, id: &str, update: &ObstacleUpdate, stamp: Timestamp) -> Option<SceneUpdate> {
+    pub fn apply(
+        &mut self,
+        id: &str,
+        update: &ObstacleUpdate,
+        stamp: Timestamp,
+    ) -> Option<SceneUpdate> {
         match &update.action {
             ObstacleAction::Set { pose, shape } => {
                 let shape = match (shape, self.obstacles.get(id)) {
@@ -290,7 +298,9 @@ pub fn obstacle_entity(id: &str, pose: &Pose, shape: &Shape, stamp: Timestamp) -
         };
         match primitive {
             Primitive::Sphere { radius_m } => {
-                entity.spheres.push(sphere(&centre, radius_m, OBSTACLE_COLOR));
+                entity
+                    .spheres
+                    .push(sphere(&centre, radius_m, OBSTACLE_COLOR));
             }
             Primitive::Box { size_m } => entity.cubes.push(CubePrimitive {
                 pose: Some(pose),
