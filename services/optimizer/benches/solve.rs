@@ -13,7 +13,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use zenarm_messages::PlanObjective;
 use zenarm_model::Robot;
 use zenarm_optimizer::problem::Problem;
-use zenarm_optimizer::{SqpSettings, report, solve};
+use zenarm_optimizer::{SqpSettings, report, solve, solve_sqp};
 
 fn bench(c: &mut Criterion) {
     let robot = Robot::panda();
@@ -45,6 +45,18 @@ fn bench(c: &mut Criterion) {
         c.bench_function(name, |b| {
             b.iter(|| black_box(solve(&robot, &problem, None, &settings)))
         });
+        if objective == PlanObjective::Report {
+            // The baseline in the same run: the general SQP loop (a Clarabel QP per
+            // iteration) on the same problem.
+            let s = solve_sqp(&robot, &problem, None, &settings);
+            eprintln!(
+                "{name} by SQP on Clarabel: {:?}, {} iterations, cost {:.4}",
+                s.stats.status, s.stats.iterations, s.stats.final_cost
+            );
+            c.bench_function(&format!("{name}_sqp_clarabel_baseline"), |b| {
+                b.iter(|| black_box(solve_sqp(&robot, &problem, None, &settings)))
+            });
+        }
     }
 }
 

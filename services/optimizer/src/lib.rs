@@ -1,6 +1,7 @@
 //! zenarm's trajectory optimizer: SQP on Clarabel over joint waypoints, with hard joint
 //! position, velocity and acceleration limits and whole-arm clearance ([`sqp`]); the
-//! report's own problem and objective for comparison ([`report`]); and the request
+//! report's own problem and objective for comparison ([`report`]), minimised by projected
+//! Newton ([`newton`]); and the request
 //! resolution shared by the node and the CLI ([`problem`]); and smooth playback of a
 //! plan at the sim's rate ([`playback`]); receding-horizon MPC on the same solver
 //! ([`mpc`]).
@@ -9,6 +10,7 @@
 //! `solve_time_s`). [`node::OptimizerNode`] serves them on Zenoh.
 
 pub mod mpc;
+pub mod newton;
 pub mod node;
 pub mod playback;
 pub mod problem;
@@ -20,4 +22,4 @@ pub use mpc::{Mpc, MpcSettings};
 pub use node::{NodeError, OptimizerNode};
 pub use playback::Playback;
 pub use problem::{Obstacle, Problem, ProblemError};
-pub use sqp::{CostTerms, Solution, SqpSettings, solve};
+pub use sqp::{CostTerms, Solution, SqpSettings, solve, solve_sqp};

@@ -20,10 +20,11 @@
 //! clearance is still violated, `mu` grows tenfold (up to a cap). The final feasibility
 //! is checked with exact distances, never with the linearisation.
 //!
-//! The report's objective ([`PlanObjective::Report`]) is minimised by the same loop with
-//! bounds only: `20 |p_k - p*_k|^2 + |q_k - q_(k-1)|^2 + 300 / (d_k + 1e-3)` inside the
-//! penalty radius, `d_k` the flange's distance to the sphere's centre. The penalty is
-//! expanded to second order in the linearised `d_k` (it is convex in `d`).
+//! The report's objective ([`PlanObjective::Report`]: `20 |p_k - p*_k|^2 +
+//! |q_k - q_(k-1)|^2 + 300 / (d_k + 1e-3)` inside the penalty radius, `d_k` the flange's
+//! distance to the sphere's centre, bounds only) goes to [`crate::newton`], a projected
+//! Newton method with exact second-order kinematics: with nothing but bounds, a QP per
+//! iteration is more than the problem needs.
 
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus};
 use nalgebra::{Matrix3xX, Matrix6xX, Vector3};
@@ -315,6 +316,28 @@ fn violation_sum(robot: &Robot, problem: &Problem, waypoints: &[Vec<f64>]) -> f6
     sum
 }
 
+/// `initial` if it fits the problem, else the start repeated; the start pinned unless
+/// free, every free waypoint clamped into the limits.
+fn initial_waypoints(
+    robot: &Robot,
+    problem: &Problem,
+    initial: Option<&[Vec<f64>]>,
+) -> Vec<Vec<f64>> {
+    let n = robot.dof();
+    let t = problem.steps();
+    let mut x: Vec<Vec<f64>> = match initial {
+        Some(init) if init.len() == t + 1 && init.iter().all(|q| q.len() == n) => init.to_vec(),
+        _ => vec![problem.start.clone(); t + 1],
+    };
+    if !problem.free_start {
+        x[0] = problem.start.clone();
+    }
+    for q in x.iter_mut().skip(problem.first_free()) {
+        robot.clamp_to_limits(q);
+    }
+    x
+}
+
 /// Solves `problem` from `initial` (`q_0..q_T`; default: the start repeated, clamped into
 /// the limits).
 pub fn solve(
@@ -323,20 +346,41 @@ pub fn solve(
     initial: Option<&[Vec<f64>]>,
     settings: &SqpSettings,
 ) -> Solution {
+    let x = initial_waypoints(robot, problem, initial);
+    if problem.objective == PlanObjective::Report {
+        // Bounds only and a smooth cost: projected Newton, no QP needed.
+        return crate::newton::solve(robot, problem, x, settings);
+    }
+    sqp_from(robot, problem, x, settings)
+}
+
+/// The SQP loop on Clarabel for any objective, the report's included (for comparison
+/// with [`crate::newton`], which [`solve`] uses for it); `initial` as for [`solve`].
+pub fn solve_sqp(
+    robot: &Robot,
+    problem: &Problem,
+    initial: Option<&[Vec<f64>]>,
+    settings: &SqpSettings,
+) -> Solution {
+    sqp_from(
+        robot,
+        problem,
+        initial_waypoints(robot, problem, initial),
+        settings,
+    )
+}
+
+fn sqp_from(
+    robot: &Robot,
+    problem: &Problem,
+    x: Vec<Vec<f64>>,
+    settings: &SqpSettings,
+) -> Solution {
     let n = robot.dof();
     let t = problem.steps();
     let limits = &problem.limits;
-    let mut x: Vec<Vec<f64>> = match initial {
-        Some(init) if init.len() == t + 1 && init.iter().all(|q| q.len() == n) => init.to_vec(),
-        _ => vec![problem.start.clone(); t + 1],
-    };
     let first = problem.first_free();
-    if !problem.free_start {
-        x[0] = problem.start.clone();
-    }
-    for q in x.iter_mut().skip(first) {
-        robot.clamp_to_limits(q);
-    }
+    let mut x = x;
     let report_mode = problem.objective == PlanObjective::Report;
     let mut mu = settings.penalty;
     let mut radius = settings.trust_radius_rad;

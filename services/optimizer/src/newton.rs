@@ -1,0 +1,530 @@
+//! Projected Newton for the report's objective ([`PlanObjective::Report`]): a smooth cost
+//! under joint position bounds only, where a general SQP subproblem (a Clarabel QP per
+//! iteration) is far more machinery than needed.
+//!
+//! Each iteration, at the waypoints `x`:
+//! - the exact gradient and Hessian of the cost. The tracking term's Hessian keeps the
+//!   second-order kinematics: with `v_i`, `w_i` the linear and angular columns of the
+//!   flange Jacobian, `d^2 p / dq_i dq_j = w_min(i,j) x v_max(i,j)` (a revolute joint
+//!   turns every joint after it; Haviland and Corke 2023, "Manipulator differential
+//!   kinematics, part I", eq. 24). The Gauss-Newton model alone misses the
+//!   residual-times-curvature term, and with residuals of several centimetres it is what
+//!   makes the redundant arm drift slowly along its null space under an SQP;
+//! - the obstacle penalty `300 / (d + 1e-3)` with its exact second derivative in `q`;
+//! - the smoothness term `|q_k - q_(k-1)|^2`, exact.
+//!
+//! The variables pressed against a bound by the gradient are fixed for the iteration
+//! (Bertsekas 1982, projected Newton); the others take the Levenberg-Marquardt step
+//! `(H + lambda I) s = -g`, solved by a banded Cholesky factorisation (the Hessian is
+//! block tridiagonal: half-bandwidth `2n - 1`), projected onto the bounds and accepted
+//! when the cost falls by at least a tenth of the quadratic model's prediction; `lambda`
+//! falls after good steps and rises after rejected ones or a failed factorisation (an
+//! indefinite Hessian). It stops when the projected gradient vanishes or the cost stops
+//! moving.
+
+use nalgebra::{Matrix6xX, Vector3};
+use zenarm_messages::{IterationRecord, PlanObjective, SolveStatus, SolverStats};
+use zenarm_model::{Frame, Robot};
+
+use crate::problem::Problem;
+use crate::report;
+use crate::sqp::{CostTerms, Solution, SqpSettings};
+
+/// Stop when the largest projected gradient component is below this.
+const GRADIENT_TOLERANCE: f64 = 1e-7;
+/// Stop when an accepted step changes the cost by less than this (relative).
+const COST_TOLERANCE: f64 = 1e-12;
+/// A variable this close to a bound counts as on it, rad.
+const BOUND_EPS: f64 = 1e-10;
+
+/// A symmetric banded matrix, lower band stored row by row: `band[i * (b + 1) + d]` is
+/// entry `(i, i - d)`.
+struct Banded {
+    n: usize,
+    b: usize,
+    band: Vec<f64>,
+}
+
+impl Banded {
+    fn zeros(n: usize, b: usize) -> Self {
+        Self {
+            n,
+            b,
+            band: vec![0.0; n * (b + 1)],
+        }
+    }
+
+    /// Adds `v` to entry `(i, j)` (and, implicitly, `(j, i)`); `|i - j| <= b`.
+    fn add(&mut self, i: usize, j: usize, v: f64) {
+        let (i, j) = if i >= j { (i, j) } else { (j, i) };
+        debug_assert!(i - j <= self.b);
+        self.band[i * (self.b + 1) + (i - j)] += v;
+    }
+
+    #[cfg(test)]
+    fn get(&self, i: usize, j: usize) -> f64 {
+        let (i, j) = if i >= j { (i, j) } else { (j, i) };
+        if i - j > self.b {
+            0.0
+        } else {
+            self.band[i * (self.b + 1) + (i - j)]
+        }
+    }
+
+    /// `y = A x`.
+    fn mul(&self, x: &[f64]) -> Vec<f64> {
+        let mut y = vec![0.0; self.n];
+        for i in 0..self.n {
+            for d in 0..=self.b.min(i) {
+                let a = self.band[i * (self.b + 1) + d];
+                let j = i - d;
+                y[i] += a * x[j];
+                if d > 0 {
+                    y[j] += a * x[i];
+                }
+            }
+        }
+        y
+    }
+
+    /// Solves `(A + lambda I) s = rhs` with the variables in `fixed` held at zero, by an
+    /// in-place banded Cholesky factorisation; `None` if the matrix is not positive
+    /// definite.
+    fn solve_damped(&self, lambda: f64, fixed: &[bool], rhs: &[f64]) -> Option<Vec<f64>> {
+        let (n, b) = (self.n, self.b);
+        let w = b + 1;
+        let mut l = self.band.clone();
+        for i in 0..n {
+            if fixed[i] {
+                for d in 0..w {
+                    l[i * w + d] = 0.0;
+                }
+                l[i * w] = 1.0;
+            } else {
+                l[i * w] += lambda;
+                for d in 1..=b.min(i) {
+                    if fixed[i - d] {
+                        l[i * w + d] = 0.0;
+                    }
+                }
+            }
+        }
+        // L L^T = A, L lower banded, overwriting the band.
+        for i in 0..n {
+            let lo = i.saturating_sub(b);
+            for j in lo..=i {
+                let mut sum = l[i * w + (i - j)];
+                let klo = lo.max(j.saturating_sub(b));
+                for k in klo..j {
+                    sum -= l[i * w + (i - k)] * l[j * w + (j - k)];
+                }
+                if i == j {
+                    if sum <= 0.0 || !sum.is_finite() {
+                        return None;
+                    }
+                    l[i * w] = sum.sqrt();
+                } else {
+                    l[i * w + (i - j)] = sum / l[j * w];
+                }
+            }
+        }
+        let mut y: Vec<f64> = rhs
+            .iter()
+            .zip(fixed)
+            .map(|(r, f)| if *f { 0.0 } else { *r })
+            .collect();
+        for i in 0..n {
+            let mut sum = y[i];
+            for k in i.saturating_sub(b)..i {
+                sum -= l[i * w + (i - k)] * y[k];
+            }
+            y[i] = sum / l[i * w];
+        }
+        for i in (0..n).rev() {
+            let mut sum = y[i];
+            for k in (i + 1)..=(i + b).min(n - 1) {
+                sum -= l[k * w + (k - i)] * y[k];
+            }
+            y[i] = sum / l[i * w];
+        }
+        Some(y)
+    }
+}
+
+/// Cost, gradient and Hessian of the report's objective over the free waypoints.
+struct Model {
+    terms: CostTerms,
+    gradient: Vec<f64>,
+    hessian: Banded,
+}
+
+struct Evaluator<'a> {
+    robot: &'a Robot,
+    problem: &'a Problem,
+    frames: Vec<Frame>,
+    jacobian: Matrix6xX<f64>,
+}
+
+impl<'a> Evaluator<'a> {
+    fn new(robot: &'a Robot, problem: &'a Problem) -> Self {
+        Self {
+            robot,
+            problem,
+            frames: Vec::new(),
+            jacobian: Matrix6xX::zeros(robot.dof()),
+        }
+    }
+
+    fn flange(&mut self, q: &[f64], with_jacobian: bool) -> Vector3<f64> {
+        if self
+            .robot
+            .forward_kinematics_into(q, &mut self.frames)
+            .is_err()
+        {
+            // Only a wrong-length q, which `Problem` rules out.
+            return Vector3::repeat(f64::NAN);
+        }
+        let ee = self.robot.end_effector();
+        if with_jacobian {
+            let _ =
+                self.robot
+                    .jacobian_into(&self.frames, ee, &Vector3::zeros(), &mut self.jacobian);
+        }
+        self.frames[ee].translation
+    }
+
+    /// The exact cost of `x` (`q_0..q_T`).
+    fn cost(&mut self, x: &[Vec<f64>]) -> CostTerms {
+        let first = self.problem.first_free();
+        let mut terms = CostTerms::default();
+        for (k, q) in x.iter().enumerate().skip(first) {
+            let p = self.flange(q, false);
+            terms.tracking +=
+                report::TRACKING_WEIGHT * (p - self.problem.targets[k]).norm_squared();
+            terms.clearance += report::penalty_at(self.problem, &p);
+        }
+        for k in 1..x.len() {
+            terms.smoothness += x[k]
+                .iter()
+                .zip(&x[k - 1])
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum::<f64>();
+        }
+        terms
+    }
+
+    /// Cost, gradient and Hessian at `x`.
+    #[allow(clippy::needless_range_loop)] // i, j index Jacobian columns and blocks alike
+    fn model(&mut self, x: &[Vec<f64>]) -> Model {
+        let n = self.robot.dof();
+        let first = self.problem.first_free();
+        let vars = (x.len() - first) * n;
+        let mut gradient = vec![0.0; vars];
+        let mut hessian = Banded::zeros(vars, 2 * n - 1);
+        let mut terms = CostTerms::default();
+        let w = report::TRACKING_WEIGHT;
+        for (k, q) in x.iter().enumerate().skip(first) {
+            let base = (k - first) * n;
+            let p = self.flange(q, true);
+            let jac = &self.jacobian;
+            let v = |i: usize| Vector3::new(jac[(0, i)], jac[(1, i)], jac[(2, i)]);
+            let a = |i: usize| Vector3::new(jac[(3, i)], jac[(4, i)], jac[(5, i)]);
+            // Second derivatives of the flange position: d2p/dqi dqj = w_min x v_max.
+            let second = |i: usize, j: usize| {
+                let (lo, hi) = if i <= j { (i, j) } else { (j, i) };
+                a(lo).cross(&v(hi))
+            };
+            let r = p - self.problem.targets[k];
+            terms.tracking += w * r.norm_squared();
+            for i in 0..n {
+                gradient[base + i] += 2.0 * w * v(i).dot(&r);
+                for j in 0..=i {
+                    let h = 2.0 * w * (v(i).dot(&v(j)) + r.dot(&second(i, j)));
+                    hessian.add(base + i, base + j, h);
+                }
+            }
+            for (c, radius) in self.problem.obstacles.iter().filter_map(|o| o.sphere) {
+                let e = p - c;
+                let d = e.norm();
+                if d >= radius + report::PENALTY_MARGIN_M || d <= 1e-12 {
+                    continue;
+                }
+                terms.clearance += report::PENALTY_GAIN / (d + report::PENALTY_EPS_M);
+                let (d1, d2) = report::penalty_derivatives(d);
+                let u = e / d;
+                let grad_d: Vec<f64> = (0..n).map(|i| u.dot(&v(i))).collect();
+                for i in 0..n {
+                    gradient[base + i] += d1 * grad_d[i];
+                    for j in 0..=i {
+                        // d2d/dqi dqj = (vi . vj - (u . vi)(u . vj)) / d + u . d2p/dqi dqj.
+                        let hess_d =
+                            (v(i).dot(&v(j)) - grad_d[i] * grad_d[j]) / d + u.dot(&second(i, j));
+                        hessian.add(base + i, base + j, d2 * grad_d[i] * grad_d[j] + d1 * hess_d);
+                    }
+                }
+            }
+        }
+        for k in 1..x.len() {
+            for j in 0..n {
+                let diff = x[k][j] - x[k - 1][j];
+                terms.smoothness += diff * diff;
+                let ik = (k >= first).then(|| (k - first) * n + j);
+                let ip = (k - 1 >= first).then(|| (k - 1 - first) * n + j);
+                if let Some(i) = ik {
+                    gradient[i] += 2.0 * diff;
+                    hessian.add(i, i, 2.0);
+                }
+                if let Some(i) = ip {
+                    gradient[i] -= 2.0 * diff;
+                    hessian.add(i, i, 2.0);
+                }
+                if let (Some(a), Some(b)) = (ik, ip) {
+                    hessian.add(a, b, -2.0);
+                }
+            }
+        }
+        Model {
+            terms,
+            gradient,
+            hessian,
+        }
+    }
+}
+
+/// Minimises the report's objective of `problem` (bounds only) from `initial` (`q_0..q_T`,
+/// already inside the bounds).
+pub fn solve(
+    robot: &Robot,
+    problem: &Problem,
+    initial: Vec<Vec<f64>>,
+    settings: &SqpSettings,
+) -> Solution {
+    debug_assert_eq!(problem.objective, PlanObjective::Report);
+    let n = robot.dof();
+    let first = problem.first_free();
+    let limits = &problem.limits;
+    let mut x = initial;
+    let mut eval = Evaluator::new(robot, problem);
+    let mut lambda = settings.damping.max(1e-9);
+    let mut history = Vec::new();
+    let mut iterations = 0u32;
+    let mut status = SolveStatus::IterationLimit;
+    let mut model = eval.model(&x);
+    'outer: while iterations < problem.max_iterations {
+        iterations += 1;
+        let vars = model.gradient.len();
+        // Fix the variables the gradient presses against a bound.
+        let fixed: Vec<bool> = (0..vars)
+            .map(|i| {
+                let (k, j) = (first + i / n, i % n);
+                let g = model.gradient[i];
+                (x[k][j] <= limits[j].lower + BOUND_EPS && g > 0.0)
+                    || (x[k][j] >= limits[j].upper - BOUND_EPS && g < 0.0)
+            })
+            .collect();
+        let projected = (0..vars)
+            .filter(|&i| !fixed[i])
+            .fold(0.0f64, |m, i| m.max(model.gradient[i].abs()));
+        if projected < GRADIENT_TOLERANCE {
+            status = SolveStatus::Converged;
+            break;
+        }
+        let f = model.terms.total();
+        let rhs: Vec<f64> = model.gradient.iter().map(|g| -g).collect();
+        let mut tries = 0;
+        loop {
+            tries += 1;
+            if tries > 60 {
+                // No descent found at any damping: stationary to working precision.
+                status = SolveStatus::Converged;
+                break 'outer;
+            }
+            let Some(step) = model.hessian.solve_damped(lambda, &fixed, &rhs) else {
+                lambda = (lambda * 10.0).max(1e-6);
+                continue;
+            };
+            let candidate: Vec<Vec<f64>> = x
+                .iter()
+                .enumerate()
+                .map(|(k, q)| {
+                    if k < first {
+                        q.clone()
+                    } else {
+                        q.iter()
+                            .enumerate()
+                            .map(|(j, v)| limits[j].clamp(v + step[(k - first) * n + j]))
+                            .collect()
+                    }
+                })
+                .collect();
+            let taken: Vec<f64> = (0..vars)
+                .map(|i| candidate[first + i / n][i % n] - x[first + i / n][i % n])
+                .collect();
+            let h_taken = model.hessian.mul(&taken);
+            let predicted = -taken
+                .iter()
+                .zip(&model.gradient)
+                .zip(&h_taken)
+                .map(|((s, g), hs)| s * g + 0.5 * s * hs)
+                .sum::<f64>();
+            let new_terms = eval.cost(&candidate);
+            let actual = f - new_terms.total();
+            let ratio = if predicted > 0.0 {
+                actual / predicted
+            } else {
+                -1.0
+            };
+            if ratio > 0.1 {
+                let step_norm = taken.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                x = candidate;
+                if ratio > 0.75 {
+                    lambda /= 3.0;
+                } else if ratio < 0.25 {
+                    lambda *= 2.0;
+                }
+                model = eval.model(&x);
+                history.push(IterationRecord {
+                    cost: model.terms.total(),
+                    tracking_cost: model.terms.tracking,
+                    smoothness_cost: model.terms.smoothness,
+                    clearance_cost: model.terms.clearance,
+                    max_violation: 0.0,
+                    step_norm,
+                    trust_radius: 0.0,
+                });
+                if actual.abs() <= COST_TOLERANCE * (1.0 + f.abs()) {
+                    status = SolveStatus::Converged;
+                    break 'outer;
+                }
+                break;
+            }
+            lambda = (lambda * 4.0).max(1e-6);
+        }
+    }
+    let terms = model.terms;
+    let mut tracking_errors_m = Vec::with_capacity(x.len());
+    for (k, q) in x.iter().enumerate() {
+        tracking_errors_m.push((eval.flange(q, false) - problem.targets[k]).norm());
+    }
+    let missed: Vec<f64> = tracking_errors_m
+        .iter()
+        .skip(first)
+        .copied()
+        .filter(|e| *e > settings.reach_tolerance_m)
+        .collect();
+    let detail = if missed.is_empty() {
+        String::new()
+    } else {
+        format!(
+            "{} of {} waypoints missed by more than {} m (worst {:.3} m)",
+            missed.len(),
+            x.len() - first,
+            settings.reach_tolerance_m,
+            missed.iter().copied().fold(0.0, f64::max)
+        )
+    };
+    let (_, min_clearance) = crate::sqp::clearance(robot, problem, &x);
+    Solution {
+        waypoints: x,
+        stats: SolverStats {
+            status,
+            iterations,
+            solve_time_s: 0.0,
+            final_cost: terms.total(),
+            min_clearance_m: min_clearance,
+            history,
+            detail,
+        },
+        tracking_errors_m,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_banded_solver_matches_a_dense_solve() {
+        // A 6x6 SPD matrix of half-bandwidth 2, one variable fixed.
+        let n = 6;
+        let mut a = Banded::zeros(n, 2);
+        for i in 0..n {
+            a.add(i, i, 4.0 + i as f64);
+            if i >= 1 {
+                a.add(i, i - 1, -1.0);
+            }
+            if i >= 2 {
+                a.add(i, i - 2, 0.5);
+            }
+        }
+        let rhs = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
+        let fixed = [false, false, true, false, false, false];
+        let s = a.solve_damped(0.1, &fixed, &rhs).expect("SPD");
+        assert_eq!(s[2], 0.0);
+        // Residual of (A + 0.1 I) s = rhs on the free rows.
+        let mut dense = nalgebra::DMatrix::<f64>::zeros(n, n);
+        for i in 0..n {
+            for j in 0..n {
+                dense[(i, j)] = a.get(i, j) + if i == j { 0.1 } else { 0.0 };
+            }
+        }
+        let r = &dense * nalgebra::DVector::from_column_slice(&s);
+        for i in (0..n).filter(|&i| !fixed[i]) {
+            assert!(
+                (r[i] - rhs[i]).abs() < 1e-12,
+                "row {i}: {} vs {}",
+                r[i],
+                rhs[i]
+            );
+        }
+        // Not positive definite: refused.
+        let mut b = Banded::zeros(2, 1);
+        b.add(0, 0, 1.0);
+        b.add(1, 1, 1.0);
+        b.add(1, 0, 2.0);
+        assert!(b.solve_damped(0.0, &[false, false], &[1.0, 1.0]).is_none());
+    }
+
+    #[test]
+    fn the_model_gradient_and_hessian_match_finite_differences() {
+        let robot = Robot::panda();
+        let request = report::request(false, PlanObjective::Report, 0.05);
+        let problem = Problem::from_request(&robot, &request, None).expect("the report's problem");
+        // A configuration where the penalty is active for some waypoints too.
+        let x: Vec<Vec<f64>> = (0..problem.targets.len())
+            .map(|k| {
+                let t = k as f64 * 0.1;
+                vec![0.8 + t * 0.1, 0.3, 0.1 * t, -1.2, 0.2, 1.4 - 0.05 * t, 0.3]
+            })
+            .collect();
+        let mut eval = Evaluator::new(&robot, &problem);
+        let model = eval.model(&x);
+        let n = robot.dof();
+        let h = 1e-6;
+        let cost = |eval: &mut Evaluator<'_>, x: &[Vec<f64>]| eval.cost(x).total();
+        assert!((cost(&mut eval, &x) - model.terms.total()).abs() < 1e-12);
+        for i in [0, 3, 8, 20, 50, 104] {
+            let (k, j) = (i / n, i % n);
+            let mut plus = x.clone();
+            plus[k][j] += h;
+            let mut minus = x.clone();
+            minus[k][j] -= h;
+            let g = (cost(&mut eval, &plus) - cost(&mut eval, &minus)) / (2.0 * h);
+            assert!(
+                (g - model.gradient[i]).abs() < 1e-5 * (1.0 + g.abs()),
+                "g[{i}] {g} vs {}",
+                model.gradient[i]
+            );
+            let gp = eval.model(&plus).gradient;
+            let gm = eval.model(&minus).gradient;
+            for m in 0..model.gradient.len() {
+                let fd = (gp[m] - gm[m]) / (2.0 * h);
+                let exact = model.hessian.get(m, i);
+                assert!(
+                    (fd - exact).abs() < 1e-4 * (1.0 + fd.abs()),
+                    "H[{m},{i}] {fd} vs {exact}"
+                );
+            }
+        }
+    }
+}
