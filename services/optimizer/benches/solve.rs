@@ -83,25 +83,39 @@ fn mpc(c: &mut Criterion) {
         shape: Shape::Primitive(Primitive::Sphere { radius_m: 0.05 }),
     });
     let q0 = zenarm_model::PANDA_READY.to_vec();
-    let mut mpc = Mpc::new(robot.clone(), MpcSettings::default());
-    let (mut q, mut qd) = (q0.clone(), vec![0.0; 7]);
-    let period = 12.0 / 240.0;
-    let mut us = Vec::new();
-    for i in 0..400 {
-        let t = i as f64 * period;
-        let started = std::time::Instant::now();
-        black_box(mpc.solve(t, &q, &qd, &task, vec![sphere.clone()]));
-        us.push(started.elapsed().as_secs_f64() * 1e3);
-        (q, qd) = mpc.sample(t + period).expect("plan");
+    // 400 consecutive re-solves along the circle, timed one by one, with the default
+    // settings and, in the same run, with Clarabel's default 10 iterative-refinement
+    // passes (the baseline of the 1-pass setting).
+    let run = |settings: MpcSettings| {
+        let mut mpc = Mpc::new(robot.clone(), settings);
+        let (mut q, mut qd) = (q0.clone(), vec![0.0; 7]);
+        let period = 12.0 / 240.0;
+        let mut us = Vec::new();
+        for i in 0..400 {
+            let t = i as f64 * period;
+            let started = std::time::Instant::now();
+            black_box(mpc.solve(t, &q, &qd, &task, vec![sphere.clone()]));
+            us.push(started.elapsed().as_secs_f64() * 1e3);
+            (q, qd) = mpc.sample(t + period).expect("plan");
+        }
+        us.sort_by(f64::total_cmp);
+        let at = |p: f64| us[((p * us.len() as f64).ceil() as usize).clamp(1, us.len()) - 1];
+        (mpc, q, qd, at(0.5), at(0.99), at(1.0))
+    };
+    let baseline = MpcSettings {
+        qp_refinement_passes: 10,
+        ..MpcSettings::default()
+    };
+    for (name, settings) in [
+        ("default (1 refinement pass)", MpcSettings::default()),
+        ("baseline (10 refinement passes)", baseline),
+    ] {
+        let (.., p50, p99, max) = run(settings);
+        eprintln!(
+            "mpc re-solve, {name}, 400 along the circle (20 s): p50 {p50:.2} ms, p99 {p99:.2} ms, max {max:.2} ms"
+        );
     }
-    us.sort_by(f64::total_cmp);
-    let at = |p: f64| us[((p * us.len() as f64).ceil() as usize).clamp(1, us.len()) - 1];
-    eprintln!(
-        "mpc re-solve, 400 along the circle (20 s): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
-        at(0.5),
-        at(0.99),
-        at(1.0)
-    );
+    let (mut mpc, q, qd, ..) = run(MpcSettings::default());
     c.bench_function("mpc_horizon_20_resolve", |b| {
         b.iter(|| black_box(mpc.solve(20.0, &q, &qd, &task, vec![sphere.clone()])))
     });

@@ -36,6 +36,9 @@ pub struct MpcSettings {
     pub trust_radius_rad: f64,
     /// Clarabel's tolerance (looser than an offline plan's: the next re-solve refines).
     pub qp_tolerance: f64,
+    /// Clarabel's iterative-refinement passes per KKT solve (see
+    /// [`SqpSettings::qp_refinement_passes`]).
+    pub qp_refinement_passes: u32,
 }
 
 impl Default for MpcSettings {
@@ -55,6 +58,7 @@ impl Default for MpcSettings {
             joint_margin_rad: 0.02,
             trust_radius_rad: 0.2,
             qp_tolerance: 1e-6,
+            qp_refinement_passes: 1,
         }
     }
 }
@@ -156,6 +160,7 @@ impl Mpc {
             trust_radius_rad: s.trust_radius_rad,
             penalty: 1e4,
             qp_tolerance: s.qp_tolerance,
+            qp_refinement_passes: s.qp_refinement_passes,
             ..SqpSettings::default()
         };
         let solution = solve(&self.robot, &problem, Some(&initial), &settings);

@@ -269,7 +269,7 @@ impl<'a> Evaluator<'a> {
                 let diff = x[k][j] - x[k - 1][j];
                 terms.smoothness += diff * diff;
                 let ik = (k >= first).then(|| (k - first) * n + j);
-                let ip = (k - 1 >= first).then(|| (k - 1 - first) * n + j);
+                let ip = (k > first).then(|| (k - 1 - first) * n + j);
                 if let Some(i) = ik {
                     gradient[i] += 2.0 * diff;
                     hessian.add(i, i, 2.0);

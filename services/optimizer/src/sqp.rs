@@ -60,6 +60,9 @@ pub struct SqpSettings {
     pub feasibility_tolerance_m: f64,
     /// Clarabel's tolerance.
     pub qp_tolerance: f64,
+    /// Most iterative-refinement passes per KKT solve inside Clarabel (its default is
+    /// 10; the MPC takes 1: each pass is a triangular solve of the whole KKT system).
+    pub qp_refinement_passes: u32,
     /// A waypoint whose final tracking error exceeds this is reported as missed, m.
     pub reach_tolerance_m: f64,
 }
@@ -77,6 +80,7 @@ impl Default for SqpSettings {
             tolerance: 1e-7,
             feasibility_tolerance_m: 1e-4,
             qp_tolerance: 1e-8,
+            qp_refinement_passes: 10,
             reach_tolerance_m: 0.005,
         }
     }
@@ -766,6 +770,7 @@ fn solve_qp(qp: &Qp, settings: &SqpSettings) -> Option<(Vec<f64>, f64, f64)> {
         tol_gap_rel: settings.qp_tolerance,
         tol_feas: settings.qp_tolerance,
         presolve_enable: false,
+        iterative_refinement_max_iter: settings.qp_refinement_passes,
         ..DefaultSettings::default()
     };
     let cones = [NonnegativeConeT(m)];
