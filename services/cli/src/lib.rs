@@ -119,7 +119,8 @@ pub enum Command {
     Replay {
         /// The MCAP recording (from `zenarm record` or `scenario run --record`).
         file: PathBuf,
-        /// Playback speed factor (2 = twice as fast as recorded).
+        /// Playback speed factor (2 = twice as fast as recorded). With --robot, the
+        /// messages go to that robot's keys instead of the recorded robot's.
         #[arg(long, default_value_t = 1.0, value_name = "X", conflicts_with = "fast")]
         speed: f64,
         /// As fast as possible, in recorded order.
@@ -227,18 +228,19 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let scenario = zenarm_config::scenario::Scenario::load(&file)?;
             let options = scenario::RunOptions { realtime, record };
             let (metrics, run) = scenario::run_with(&config, &scenario, &strategy, &options)?;
-            if let Some(dir) = plots {
-                let robot = zenarm_model::Robot::from_config_unchecked(&config)?;
-                for path in plots::write_all(&dir, &scenario, &strategy, &robot, &run)? {
-                    eprintln!("wrote {}", path.display());
-                }
-            }
+            // The metrics first: a plot that cannot be drawn must not lose a long run.
             let text = serde_json::to_string_pretty(&metrics)?;
             if let Some(path) = json {
                 std::fs::write(&path, format!("{text}\n"))
                     .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
             }
             println!("{text}");
+            if let Some(dir) = plots {
+                let robot = zenarm_model::Robot::from_config_unchecked(&config)?;
+                for path in plots::write_all(&dir, &scenario, &strategy, &robot, &run)? {
+                    eprintln!("wrote {}", path.display());
+                }
+            }
             Ok(ExitCode::SUCCESS)
         }
         Command::Plan {
@@ -283,7 +285,9 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Command::Record { out, duration } => {
             let duration = match duration {
-                Some(d) if d.is_finite() && d > 0.0 => Some(Duration::from_secs_f64(d)),
+                Some(d) if d > 0.0 && Duration::try_from_secs_f64(d).is_ok() => {
+                    Some(Duration::from_secs_f64(d))
+                }
                 Some(d) => {
                     return Err(UsageError(format!(
                         "--duration {d} must be a positive number of seconds"
@@ -317,16 +321,16 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     UsageError(format!("--speed {speed} must be a positive factor")).into(),
                 );
             }
-            if !(wait.is_finite() && wait >= 0.0) {
+            let Ok(wait) = Duration::try_from_secs_f64(wait) else {
                 return Err(UsageError(format!("--wait {wait} must be >= 0 seconds")).into());
-            }
+            };
             let pace = if fast {
                 zenarm_recorder::replay::Pace::AsFastAsPossible
             } else {
                 zenarm_recorder::replay::Pace::Speed(speed)
             };
             let session = zenarm_runtime::open(cli.zenoh.to_config(Role::Client)?)?;
-            let result = record::replay(&session, &file, pace, Duration::from_secs_f64(wait));
+            let result = record::replay(&session, &file, pace, wait, cli.common.robot.as_deref());
             let _ = zenoh::Wait::wait(session.close());
             let stats = result?;
             println!(
@@ -345,7 +349,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Watch { once, timeout } => {
-            if !(timeout.is_finite() && timeout > 0.0) {
+            if !(timeout > 0.0 && Duration::try_from_secs_f64(timeout).is_ok()) {
                 return Err(UsageError(format!(
                     "--timeout {timeout} must be a positive number of seconds"
                 ))

@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 
 use zenarm_config::Config;
 use zenarm_recorder::replay::{Pace, ReplayStats};
-use zenarm_recorder::{LogClock, RecordStats, Recorder, live, now_ns};
+use zenarm_recorder::{LogClock, RecordStats, Recorder, live};
 use zenarm_runtime::Shutdown;
 
 use crate::UsageError;
@@ -46,11 +46,11 @@ pub fn record(
 ) -> anyhow::Result<RecordStats> {
     let shutdown = Shutdown::on_signals()?;
     let (ctx, writer) = zenarm_recorder::create_mcap(out)?;
-    let mut recorder = recorder(config, &ctx)?;
-    if let Some(s) = live::snapshot(session, &config.robot.name, SNAPSHOT_WAIT) {
-        recorder.seed(&s, now_ns());
-    }
+    let recorder = recorder(config, &ctx)?;
     let tap = live::tap(session, &config.robot.name, recorder)?;
+    if let Some(s) = live::snapshot(session, &config.robot.name, SNAPSHOT_WAIT) {
+        tap.seed(s);
+    }
     eprintln!(
         "recording robot {:?} to {} ({})",
         config.robot.name,
@@ -78,38 +78,75 @@ pub fn summary(stats: &RecordStats) -> String {
     let mut out = String::new();
     let total: u64 = stats.samples.values().sum();
     out.push_str(&format!(
-        "{total} messages on {} keys, {} joint states{}\n",
+        "{total} messages on {} keys, {} joint states{}{}\n",
         stats.samples.len(),
         stats.joint_states,
         if stats.undecodable > 0 {
             format!(", {} undecodable (kept raw)", stats.undecodable)
         } else {
             String::new()
+        },
+        if stats.deletes > 0 {
+            format!(", {} deletes", stats.deletes)
+        } else {
+            String::new()
         }
     ));
+    if stats.missed_ticks > 0 {
+        out.push_str(&format!(
+            "  missed: the states of {} ticks never arrived (Zenoh dropped them on the way to this \
+             recorder)\n",
+            stats.missed_ticks
+        ));
+    }
     for (key, n) in &stats.samples {
         out.push_str(&format!("  {n:>8}  {key}\n"));
     }
     out
 }
 
-/// Republishes the raw messages of `file` on `session` at `pace`.
+/// Republishes the raw messages of `file` on `session` at `pace`; with `robot`, on that
+/// robot's keys instead of the recorded robot's (`zenarm/<recorded>/...` becomes
+/// `zenarm/<robot>/...`).
 pub fn replay(
     session: &zenoh::Session,
     file: &Path,
     pace: Pace,
     wait_for_subscribers: Duration,
+    robot: Option<&str>,
 ) -> anyhow::Result<ReplayStats> {
     let bytes =
         std::fs::read(file).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", file.display()))?;
-    let messages = zenarm_recorder::replay::read_raw(&bytes)
+    let (mut messages, truncated) = zenarm_recorder::replay::read_raw(&bytes)
         .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+    if let Some(e) = truncated {
+        eprintln!(
+            "warning: {} ends early ({e}); replaying the {} messages before that",
+            file.display(),
+            messages.len()
+        );
+    }
     if messages.is_empty() {
         return Err(UsageError(format!(
             "{} holds no raw zenarm messages to replay",
             file.display()
         ))
         .into());
+    }
+    if let Some(robot) = robot {
+        zenarm_messages::keys::state(robot)?;
+        let root = zenarm_messages::keys::ROOT;
+        for m in &mut messages {
+            let rest = m
+                .key
+                .strip_prefix(root)
+                .and_then(|r| r.strip_prefix('/'))
+                .and_then(|r| r.split_once('/'))
+                .map(|(_, rest)| rest.to_owned());
+            if let Some(rest) = rest {
+                m.key = format!("{root}/{robot}/{rest}");
+            }
+        }
     }
     let shutdown = Shutdown::on_signals()?;
     zenarm_recorder::replay::replay_when_matched(
@@ -131,12 +168,12 @@ pub fn view(
 ) -> anyhow::Result<()> {
     let shutdown = Shutdown::on_signals()?;
     let ctx = zenarm_recorder::foxglove::Context::new();
-    let mut recorder = recorder(config, &ctx)?;
-    if let Some(s) = live::snapshot(session, &config.robot.name, SNAPSHOT_WAIT) {
-        recorder.seed(&s, now_ns());
-    }
+    let recorder = recorder(config, &ctx)?;
     let server = zenarm_recorder::serve_websocket(&ctx, host, port)?;
     let tap = live::tap(session, &config.robot.name, recorder)?;
+    if let Some(s) = live::snapshot(session, &config.robot.name, SNAPSHOT_WAIT) {
+        tap.seed(s);
+    }
     let mut out = std::io::stdout().lock();
     writeln!(
         out,

@@ -12,12 +12,8 @@ use std::fmt::Write as _;
 use std::sync::mpsc::{RecvTimeoutError, channel};
 use std::time::{Duration, Instant};
 
-use zenarm_messages::{
-    ControlReply, ControlRequest, Distances, JointState, SimEvent, WorldSnapshot, decode, encode,
-    keys,
-};
+use zenarm_messages::{Distances, JointState, SimEvent, WorldSnapshot, decode, keys};
 use zenarm_runtime::Shutdown;
-use zenoh::Wait;
 
 enum Seen {
     State(JointState),
@@ -136,19 +132,7 @@ impl View {
 }
 
 fn snapshot(session: &zenoh::Session, robot: &str) -> Option<WorldSnapshot> {
-    let key = keys::control(robot).ok()?;
-    let replies = session
-        .get(key)
-        .payload(encode(&ControlRequest::Snapshot))
-        .timeout(Duration::from_secs(2))
-        .wait()
-        .ok()?;
-    let reply = replies.recv_timeout(Duration::from_secs(2)).ok()??;
-    let sample = reply.result().ok()?;
-    match decode::<ControlReply>(&sample.payload().to_bytes()).ok()? {
-        ControlReply::Snapshot(s) => Some(s),
-        _ => None,
-    }
+    zenarm_recorder::live::snapshot(session, robot, Duration::from_secs(2))
 }
 
 /// Runs the view until Ctrl-C, or prints one frame with `once` (after the first joint

@@ -133,33 +133,33 @@ fn a_recorded_scenario_opens_with_foxglove_schemas_and_its_raw_channel_is_the_si
         ))
     );
 
-    // One JointState per tick, on the Foxglove channel and on the raw one. The recorder
-    // keeps what the sim published until it stopped, a few ticks past the run's end.
-    let joint_states = on(&messages, topics::JOINT_STATES);
+    // The raw channel holds every state the sim published, byte for byte: the run's
+    // ticks, any repeat of a tick the lockstep sim re-sent while waiting, and the sim's
+    // last ticks after the run. Its distinct ticks are exactly the run's states, in
+    // order, then tick after tick.
     let state_key = keys::state("panda")?;
     let raw_states = on(&messages, &format!("/raw/{state_key}"));
-    assert!(raw_states.len() >= ticks);
-    assert_eq!(joint_states.len(), raw_states.len());
-    assert_eq!(on(&messages, topics::TF).len(), raw_states.len());
-    assert!(
-        raw_states
-            .iter()
-            .all(|m| m.encoding == RAW_ENCODING && m.metadata.get("zenoh_key") == Some(&state_key))
-    );
-    // The raw channel decodes to exactly the states the run received, in order, then
-    // the sim's last ones, tick after tick.
-    let decoded: Vec<JointState> = raw_states
+    assert!(raw_states.iter().all(|m| m.encoding == RAW_ENCODING
+        && m.metadata.get("zenoh_key") == Some(&state_key)
+        && m.metadata.get("protocol_version") == Some(&"1".to_owned())));
+    let mut decoded: Vec<JointState> = raw_states
         .iter()
         .map(|m| decode(&m.data))
         .collect::<Result<_, _>>()?;
+    decoded.dedup_by_key(|s| s.tick);
+    assert!(decoded.len() >= ticks);
     assert_eq!(decoded[..ticks], run.states[..]);
     for pair in decoded.windows(2) {
         assert_eq!(pair[1].tick, pair[0].tick + 1);
     }
+    // One JointState per tick on the Foxglove channels.
+    let joint_states = on(&messages, topics::JOINT_STATES);
+    assert_eq!(joint_states.len(), decoded.len());
+    assert_eq!(on(&messages, topics::TF).len(), decoded.len());
     assert!(on(&messages, topics::DISTANCES).len() >= ticks);
     // Logged on the sim's clock: one tick apart, 1/240 s.
     let dt_ns = (run.dt_s * 1e9).round() as u64;
-    for pair in raw_states.windows(2) {
+    for pair in joint_states.windows(2) {
         assert!(pair[1].log_time.abs_diff(pair[0].log_time + dt_ns) <= 1);
     }
 
@@ -262,6 +262,80 @@ fn a_recorded_scenario_opens_with_foxglove_schemas_and_its_raw_channel_is_the_si
             .collect(),
     );
     assert_eq!(per_key(got), expected);
+
+    // With --robot, the same messages arrive on that robot's keys.
+    let twin: Arc<Mutex<u64>> = Arc::default();
+    let counter = twin.clone();
+    let _twin_subscriber = listener
+        .declare_subscriber("zenarm/twin/**")
+        .callback(move |_| {
+            if let Ok(mut n) = counter.lock() {
+                *n += 1;
+            }
+        })
+        .wait()
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let output = zenarm()
+        .args([
+            "--robot",
+            "twin",
+            "replay",
+            "--fast",
+            "--zenoh-mode",
+            "client",
+            "--connect",
+        ])
+        .arg(net.endpoint())
+        .arg(&path)
+        .stderr(Stdio::inherit())
+        .output()?;
+    assert!(output.status.success());
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while twin.lock().map(|n| *n).unwrap_or(0) < raw.len() as u64 && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert_eq!(twin.lock().map(|n| *n).unwrap_or(0), raw.len() as u64);
+    Ok(())
+}
+
+#[test]
+fn replay_turns_a_recorded_delete_back_into_a_delete() -> anyhow::Result<()> {
+    use zenarm_recorder::replay::{Pace, RawMessage, replay_when_matched};
+    let net = LoopbackNet::new()?;
+    let listener = net.session()?;
+    let key = keys::obstacle("panda", "ball")?;
+    let kinds: Arc<Mutex<Vec<zenoh::sample::SampleKind>>> = Arc::default();
+    let sink = kinds.clone();
+    let _subscriber = listener
+        .declare_subscriber(key.clone())
+        .callback(move |s| {
+            if let Ok(mut v) = sink.lock() {
+                v.push(s.kind());
+            }
+        })
+        .wait()
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let message = RawMessage {
+        key,
+        log_time_ns: 0,
+        payload: Vec::new(),
+    };
+    let publisher = net.session()?;
+    replay_when_matched(
+        &publisher,
+        &[message],
+        Pace::AsFastAsPossible,
+        &zenarm_runtime::Shutdown::new(),
+        Duration::from_secs(5),
+    )?;
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while kinds.lock().map(|v| v.is_empty()).unwrap_or(true) && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    assert_eq!(
+        kinds.lock().map(|v| v.clone()).unwrap_or_default(),
+        [zenoh::sample::SampleKind::Delete]
+    );
     Ok(())
 }
 
@@ -347,14 +421,26 @@ fn zenarm_record_writes_every_tick_of_a_live_sim() -> anyhow::Result<()> {
         "{} states in 1.5 s",
         raw_states.len()
     );
-    // No tick missing between the first and the last recorded one.
-    for pair in raw_states.windows(2) {
-        assert_eq!(pair[1].tick, pair[0].tick + 1);
-    }
+    // Every tick once, in order; a tick Zenoh dropped on the way (its default for data
+    // to a subscriber that falls behind) is a gap that the summary reports.
+    let missed: u64 = raw_states
+        .windows(2)
+        .map(|pair| {
+            assert!(pair[1].tick > pair[0].tick);
+            pair[1].tick - pair[0].tick - 1
+        })
+        .sum();
+    let span = raw_states[raw_states.len() - 1].tick - raw_states[0].tick + 1;
+    assert!(missed * 20 < span, "{missed} of {span} ticks missed");
     assert_eq!(on(&messages, topics::JOINT_STATES).len(), raw_states.len());
     let stdout = String::from_utf8_lossy(&output.stdout);
     assert!(
         stdout.contains(&format!("{} joint states", raw_states.len())),
+        "{stdout}"
+    );
+    assert_eq!(
+        stdout.contains(&format!("the states of {missed} ticks never arrived")),
+        missed > 0,
         "{stdout}"
     );
     // Bad arguments are usage errors, not panics.

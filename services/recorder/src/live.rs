@@ -11,16 +11,23 @@ use zenoh::Wait;
 
 use crate::recorder::{RecordStats, Recorder, now_ns};
 
-struct Sample {
-    key: String,
-    payload: Vec<u8>,
-    received_ns: u64,
+enum Input {
+    Put {
+        key: String,
+        payload: Vec<u8>,
+        received_ns: u64,
+    },
+    Delete {
+        key: String,
+        received_ns: u64,
+    },
+    Seed(Box<WorldSnapshot>, u64),
 }
 
 /// A running recorder: the subscriber and the thread that feeds the [`Recorder`].
 pub struct Tap {
     subscriber: Option<zenoh::pubsub::Subscriber<()>>,
-    tx: Option<Sender<Sample>>,
+    tx: Option<Sender<Input>>,
     thread: Option<JoinHandle<Recorder>>,
     stats: Arc<Mutex<RecordStats>>,
 }
@@ -43,7 +50,7 @@ pub fn robot_keys(robot: &str) -> Result<String, zenarm_messages::keys::KeyError
 /// threads are never held up and nothing is dropped).
 pub fn tap(session: &zenoh::Session, robot: &str, recorder: Recorder) -> anyhow::Result<Tap> {
     let key = robot_keys(robot)?;
-    let (tx, rx) = channel::<Sample>();
+    let (tx, rx) = channel::<Input>();
     let stats = Arc::new(Mutex::new(recorder.stats().clone()));
     let thread_stats = stats.clone();
     let thread = std::thread::Builder::new()
@@ -52,8 +59,20 @@ pub fn tap(session: &zenoh::Session, robot: &str, recorder: Recorder) -> anyhow:
             let mut recorder = recorder;
             loop {
                 match rx.recv_timeout(Duration::from_millis(100)) {
-                    Ok(s) => {
-                        recorder.ingest(&s.key, &s.payload, s.received_ns);
+                    Ok(input) => {
+                        match input {
+                            Input::Put {
+                                key,
+                                payload,
+                                received_ns,
+                            } => recorder.ingest(&key, &payload, received_ns),
+                            Input::Delete { key, received_ns } => {
+                                recorder.ingest_delete(&key, received_ns);
+                            }
+                            Input::Seed(snapshot, received_ns) => {
+                                recorder.seed(&snapshot, received_ns)
+                            }
+                        }
                         // Publish the stats every sample: cheap, and callers wait on them.
                         if let Ok(mut shared) = thread_stats.lock() {
                             shared.clone_from(recorder.stats());
@@ -69,10 +88,15 @@ pub fn tap(session: &zenoh::Session, robot: &str, recorder: Recorder) -> anyhow:
     let subscriber = session
         .declare_subscriber(key.clone())
         .callback(move |sample| {
-            let _ = callback_tx.send(Sample {
-                key: sample.key_expr().as_str().to_owned(),
-                payload: sample.payload().to_bytes().into_owned(),
-                received_ns: now_ns(),
+            let key = sample.key_expr().as_str().to_owned();
+            let received_ns = now_ns();
+            let _ = callback_tx.send(match sample.kind() {
+                zenoh::sample::SampleKind::Put => Input::Put {
+                    key,
+                    payload: sample.payload().to_bytes().into_owned(),
+                    received_ns,
+                },
+                zenoh::sample::SampleKind::Delete => Input::Delete { key, received_ns },
             });
         })
         .wait()
@@ -91,11 +115,25 @@ impl Tap {
         self.stats.lock().map(|s| s.clone()).unwrap_or_default()
     }
 
-    /// Waits until the recorder has taken the JointState of tick `tick`, or `timeout`.
-    pub fn wait_for_tick(&self, tick: u64, timeout: Duration) -> bool {
+    /// Hands the recorder a sim's snapshot (the obstacles already in its world), in
+    /// order with the samples: take it after [`tap`] so that no update in between is
+    /// missed.
+    pub fn seed(&self, snapshot: WorldSnapshot) {
+        if let Some(tx) = &self.tx {
+            let _ = tx.send(Input::Seed(Box::new(snapshot), now_ns()));
+        }
+    }
+
+    /// Waits until the recorder has taken a message of tick `tick` (or later) on every
+    /// key of `keys`, or `timeout`; says whether it has.
+    pub fn wait_for_tick(&self, keys: &[String], tick: u64, timeout: Duration) -> bool {
         let deadline = Instant::now() + timeout;
         loop {
-            if self.stats().last_state_tick.is_some_and(|t| t >= tick) {
+            let stats = self.stats();
+            if keys
+                .iter()
+                .all(|k| stats.last_tick.get(k).is_some_and(|t| *t >= tick))
+            {
                 return true;
             }
             if Instant::now() >= deadline {

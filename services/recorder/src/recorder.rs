@@ -70,10 +70,21 @@ pub struct RecordStats {
     pub samples: BTreeMap<String, u64>,
     /// Samples whose payload did not decode (recorded raw only).
     pub undecodable: u64,
-    /// JointStates taken.
+    /// Zenoh DELETE samples taken (recorded raw as empty payloads).
+    pub deletes: u64,
+    /// JointStates taken (repeats of a tick included: a lockstep sim that waits re-sends
+    /// its state).
     pub joint_states: u64,
     /// Tick of the newest JointState.
     pub last_state_tick: Option<u64>,
+    /// Ticks between the first and the newest JointState whose state never arrived.
+    /// Zenoh drops samples to a subscriber that cannot keep up (its default congestion
+    /// control for data); in lockstep the sim waits for its participants, so a lockstep
+    /// run's recording normally misses none.
+    pub missed_ticks: u64,
+    /// Newest tick seen per key, for the keys whose messages carry one (state, distances,
+    /// events, targets, statuses).
+    pub last_tick: BTreeMap<String, u64>,
 }
 
 const DISTANCES_SCHEMA: &str = r#"{
@@ -117,6 +128,10 @@ pub struct Recorder {
     clock: LogClock,
     sim_time_ns: u64,
     last_refresh_ns: Option<u64>,
+    /// Newest tick logged on the Foxglove state and distances channels (a repeat is
+    /// kept raw only, so those channels hold one message per tick).
+    state_tick: Option<u64>,
+    distances_tick: Option<u64>,
     tf: Channel<FrameTransforms>,
     joint_states: Channel<JointStates>,
     collision: Channel<SceneUpdate>,
@@ -181,6 +196,8 @@ impl Recorder {
             clock,
             sim_time_ns: 0,
             last_refresh_ns: None,
+            state_tick: None,
+            distances_tick: None,
             tf: ctx.channel_builder(topics::TF).build(),
             joint_states: ctx.channel_builder(topics::JOINT_STATES).build(),
             collision: ctx.channel_builder(topics::COLLISION).build(),
@@ -237,14 +254,37 @@ impl Recorder {
     pub fn ingest(&mut self, key: &str, payload: &[u8], received_ns: u64) {
         *self.stats.samples.entry(key.to_owned()).or_default() += 1;
         // Advance the sim clock first, so that a message is logged at its own tick's time.
-        let kind = peek_kind(payload).ok();
-        let decoded = self.decode_and_advance(kind, payload);
+        let decoded = match peek_kind(payload) {
+            Ok(kind) => self.decode_and_advance(kind, payload),
+            Err(_) => {
+                self.stats.undecodable += 1;
+                None
+            }
+        };
+        if let Some(tick) = decoded.as_ref().and_then(Decoded::tick) {
+            let last = self.stats.last_tick.entry(key.to_owned()).or_insert(tick);
+            *last = (*last).max(tick);
+        }
         let log_time = self.log_time(received_ns);
         self.log_raw(key, payload, log_time);
         let stamp = timestamp(log_time);
         match decoded {
-            Some(Decoded::State(s)) => self.state(&s, stamp),
-            Some(Decoded::Distances(d)) => self.distances(&d, stamp),
+            Some(Decoded::State(s)) => {
+                self.stats.joint_states += 1;
+                self.stats.last_state_tick =
+                    Some(self.stats.last_state_tick.map_or(s.tick, |t| t.max(s.tick)));
+                if self.state_tick.is_none_or(|t| s.tick > t) {
+                    if let Some(t) = self.state_tick {
+                        self.stats.missed_ticks += s.tick - t - 1;
+                    }
+                    self.state_tick = Some(s.tick);
+                    self.state(&s, stamp);
+                }
+            }
+            Some(Decoded::Distances(d)) if self.distances_tick.is_none_or(|t| d.tick > t) => {
+                self.distances_tick = Some(d.tick);
+                self.distances(&d, stamp);
+            }
             Some(Decoded::Event(e)) => self.event(&e, stamp),
             Some(Decoded::Target(t)) => {
                 if let Some(source) = keys::cmd_source(&self.robot_name, key) {
@@ -263,12 +303,32 @@ impl Recorder {
                     self.status(node, &s, stamp);
                 }
             }
-            None => {}
+            Some(Decoded::Distances(_)) | None => {}
         }
     }
 
-    fn decode_and_advance(&mut self, kind: Option<MessageKind>, payload: &[u8]) -> Option<Decoded> {
-        let decoded = match kind? {
+    /// Takes a Zenoh DELETE on `key`: recorded raw as an empty payload (a wire frame is
+    /// never empty, so replay can tell), and on an obstacle's key the obstacle leaves the
+    /// scene (the sim treats such a delete as a removal).
+    pub fn ingest_delete(&mut self, key: &str, received_ns: u64) {
+        *self.stats.samples.entry(key.to_owned()).or_default() += 1;
+        self.stats.deletes += 1;
+        let log_time = self.log_time(received_ns);
+        self.log_raw(key, &[], log_time);
+        let stamp = timestamp(log_time);
+        if let Some(id) = keys::obstacle_id(&self.robot_name, key) {
+            let removal = ObstacleUpdate {
+                apply_at_tick: None,
+                action: zenarm_messages::ObstacleAction::Remove,
+            };
+            if let Some(update) = self.book.apply(id, &removal, stamp) {
+                self.obstacles.log_with_meta(&update, meta(stamp));
+            }
+        }
+    }
+
+    fn decode_and_advance(&mut self, kind: MessageKind, payload: &[u8]) -> Option<Decoded> {
+        let decoded = match kind {
             MessageKind::JointState => decode(payload).ok().map(Decoded::State),
             MessageKind::Distances => decode(payload).ok().map(Decoded::Distances),
             MessageKind::SimEvent => decode(payload).ok().map(Decoded::Event),
@@ -290,12 +350,18 @@ impl Recorder {
     fn log_raw(&mut self, key: &str, payload: &[u8], log_time: u64) {
         if !self.raw.contains_key(key) {
             let topic = format!("{RAW_PREFIX}{key}");
+            // The version the frames on this key were made with (the first frame's
+            // header), not this build's.
+            let version = match payload {
+                [a, b, ..] => u16::from_le_bytes([*a, *b]),
+                _ => PROTOCOL_VERSION,
+            };
             match self
                 .ctx
                 .channel_builder(topic.as_str())
                 .message_encoding(RAW_ENCODING)
                 .add_metadata(META_ZENOH_KEY, key)
-                .add_metadata(META_PROTOCOL_VERSION, &PROTOCOL_VERSION.to_string())
+                .add_metadata(META_PROTOCOL_VERSION, &version.to_string())
                 .build_raw()
             {
                 Ok(channel) => {
@@ -318,8 +384,6 @@ impl Recorder {
     }
 
     fn state(&mut self, s: &JointState, stamp: Timestamp) {
-        self.stats.joint_states += 1;
-        self.stats.last_state_tick = Some(s.tick);
         let log_ns = stamp.total_nanos();
         let refresh = self
             .last_refresh_ns
@@ -429,6 +493,19 @@ enum Decoded {
     Target(JointTarget),
     Obstacle(ObstacleUpdate),
     Status(NodeStatus),
+}
+
+impl Decoded {
+    fn tick(&self) -> Option<u64> {
+        match self {
+            Decoded::State(s) => Some(s.tick),
+            Decoded::Distances(d) => Some(d.tick),
+            Decoded::Event(e) => Some(e.tick),
+            Decoded::Target(t) => Some(t.tick),
+            Decoded::Status(s) => Some(s.tick),
+            Decoded::Obstacle(_) => None,
+        }
+    }
 }
 
 fn meta(stamp: Timestamp) -> PartialMetadata {

@@ -45,11 +45,26 @@ pub enum ReplayError {
     },
 }
 
-/// Every raw message of an MCAP recording, in log-time order (ties in file order).
-pub fn read_raw(mcap_bytes: &[u8]) -> Result<Vec<RawMessage>, ReplayError> {
+/// Every raw message of an MCAP recording, in log-time order (ties in file order). A
+/// file that ends early (its writer never closed it: killed, out of disk) gives the
+/// messages before the damage, with the error that stopped the reading.
+pub fn read_raw(
+    mcap_bytes: &[u8],
+) -> Result<(Vec<RawMessage>, Option<mcap::McapError>), ReplayError> {
     let mut out = Vec::new();
-    for message in mcap::MessageStream::new(mcap_bytes)? {
-        let message = message?;
+    let mut truncated = None;
+    let stream = mcap::MessageStream::new_with_options(
+        mcap_bytes,
+        mcap::read::Options::IgnoreEndMagic.into(),
+    )?;
+    for message in stream {
+        let message = match message {
+            Ok(m) => m,
+            Err(e) => {
+                truncated = Some(e);
+                break;
+            }
+        };
         let channel = &message.channel;
         if channel.message_encoding != RAW_ENCODING {
             continue;
@@ -75,7 +90,7 @@ pub fn read_raw(mcap_bytes: &[u8]) -> Result<Vec<RawMessage>, ReplayError> {
         });
     }
     out.sort_by_key(|m| m.log_time_ns);
-    Ok(out)
+    Ok((out, truncated))
 }
 
 /// How fast to replay.
@@ -145,7 +160,9 @@ pub fn replay_when_matched(
             break;
         }
         if let Pace::Speed(speed) = pace {
-            let offset = Duration::from_nanos(m.log_time_ns.saturating_sub(first)).div_f64(speed);
+            let secs = m.log_time_ns.saturating_sub(first) as f64 * 1e-9 / speed;
+            let offset = Duration::try_from_secs_f64(secs)
+                .map_err(|_| anyhow::anyhow!("at speed {speed} a message is {secs} s away"))?;
             let due = start + offset;
             while let Some(left) = due.checked_duration_since(Instant::now()) {
                 if shutdown.is_triggered() {
@@ -155,10 +172,13 @@ pub fn replay_when_matched(
             }
         }
         let publisher = &publishers[&m.key];
-        publisher
-            .put(m.payload.clone())
-            .wait()
-            .map_err(|e| anyhow::anyhow!("put on {}: {e}", m.key))?;
+        // An empty payload is a recorded Zenoh DELETE (a wire frame is never empty).
+        if m.payload.is_empty() {
+            publisher.delete().wait()
+        } else {
+            publisher.put(m.payload.clone()).wait()
+        }
+        .map_err(|e| anyhow::anyhow!("publishing on {}: {e}", m.key))?;
         stats.published += 1;
     }
     Ok(stats)

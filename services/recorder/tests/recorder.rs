@@ -143,6 +143,10 @@ fn ingest_keeps_every_payload_raw_and_logs_decoded_ones_on_the_sims_clock() -> a
     // Garbage and a state of the wrong size: raw only, counted, no panic.
     recorder.ingest(key, b"\x01\x00\x01\x00garbage", 3);
     recorder.ingest(key, &encode(&state(2, vec![0.1; 3])), 4);
+    // A lockstep sim re-sends a tick's state while it waits: raw only.
+    recorder.ingest(key, &encode(&state(1, vec![0.1; 7])), 5);
+    // Too short for a header.
+    recorder.ingest(key, &[1, 0], 6);
     recorder.ingest(
         "zenarm/panda/obstacles/ball",
         &encode(&set(
@@ -151,14 +155,19 @@ fn ingest_keeps_every_payload_raw_and_logs_decoded_ones_on_the_sims_clock() -> a
         )),
         5,
     );
+    // A Zenoh DELETE on the obstacle's key removes it from the scene.
+    recorder.ingest_delete("zenarm/panda/obstacles/ball", 7);
     let stats = recorder.stats().clone();
-    assert_eq!(stats.samples.get(key), Some(&4));
-    assert_eq!(stats.undecodable, 1);
+    assert_eq!(stats.samples.get(key), Some(&6));
+    assert_eq!(stats.undecodable, 2);
+    assert_eq!(stats.deletes, 1);
     assert_eq!(stats.last_state_tick, Some(2));
+    assert_eq!(stats.last_tick.get(key), Some(&2));
     drop(recorder);
     let bytes = writer.close()?.into_inner();
 
     let mut raw = Vec::new();
+    let mut raw_obstacle = Vec::new();
     let mut tf = Vec::new();
     let mut obstacles = Vec::new();
     for m in mcap::MessageStream::new(&bytes)? {
@@ -168,20 +177,27 @@ fn ingest_keeps_every_payload_raw_and_logs_decoded_ones_on_the_sims_clock() -> a
                 assert_eq!(m.channel.message_encoding, RAW_ENCODING);
                 raw.push((m.log_time, m.data.into_owned()));
             }
+            "/raw/zenarm/panda/obstacles/ball" => raw_obstacle.push(m.data.into_owned()),
             topics::TF => tf.push((m.log_time, FrameTransforms::decode(&m.data[..])?)),
             topics::OBSTACLES => obstacles.push(SceneUpdate::decode(&m.data[..])?),
             _ => {}
         }
     }
-    assert_eq!(raw.len(), 4);
+    assert_eq!(raw.len(), 6);
     assert_eq!(raw[2].1, b"\x01\x00\x01\x00garbage");
+    assert_eq!(raw[5].1, [1, 0]);
+    // The delete is kept raw as an empty payload.
+    assert_eq!(raw_obstacle.len(), 2);
+    assert!(raw_obstacle[1].is_empty());
     // Tick 1 is 1/240 s after tick 0 on the sim clock, whatever the receive times.
     assert_eq!(raw[0].0, epoch);
     assert_eq!(raw[1].0, epoch + 4_166_667);
-    // Frames only for the states that fit the robot; one transform per link.
+    // Frames only for the states that fit the robot, once per tick; one transform per
+    // link.
     assert_eq!(tf.len(), 2);
     assert_eq!(tf[0].1.transforms.len(), links);
-    assert_eq!(obstacles.len(), 1);
+    assert_eq!(obstacles.len(), 2);
     assert_eq!(obstacles[0].entities[0].id, "obstacles/ball");
+    assert_eq!(obstacles[1].deletions[0].id, "obstacles/ball");
     Ok(())
 }

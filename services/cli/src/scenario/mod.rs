@@ -170,6 +170,9 @@ pub fn run_with(
         Some(path) => Some(zenarm_recorder::create_mcap(path)?),
         None => None,
     };
+    // Until the recorder has taken a state, a failure removes the (empty) file, so it is
+    // not in the way of a rerun.
+    let mut empty_recording = options.record.clone().map(RemoveOnDrop);
     let net = LoopbackNet::new()?;
     let driver = net.session()?;
     let (tx, rx) = channel::<Seen>();
@@ -208,6 +211,10 @@ pub fn run_with(
 
     // The recorder subscribes before any node runs: waiting until the driver's command
     // publisher matches it (nothing else subscribes yet) makes sure it sees tick 0.
+    // From then on the recorder's `**` subscriber matches every publisher of the driver,
+    // so the later `wait_matched` calls return at once; that is safe because the driver
+    // publishes nothing before it has received the sim's tick 0 (the sim's subscribers
+    // are declared before its first state).
     let recorder_session = net.session()?;
     let tap = match &recording {
         Some((ctx, _)) => {
@@ -430,13 +437,33 @@ pub fn run_with(
     };
     let recorded = match (tap, recording) {
         (Some(tap), Some((_ctx, writer))) => {
-            let complete = result.is_err() || tap.wait_for_tick(last_tick, RECORDER_LAG);
+            // Wait for the last tick's state, distances and sim status: they are sent in
+            // that order, so the tick's events are in by then too.
+            let sim_keys = [
+                keys::state(&robot_name)?,
+                keys::distances(&robot_name)?,
+                keys::status(&robot_name, "sim")?,
+            ];
+            let complete = result.is_err() || tap.wait_for_tick(&sim_keys, last_tick, RECORDER_LAG);
             let recorder = tap.stop()?;
+            let recorded_states = recorder.stats().joint_states;
+            if recorder.stats().missed_ticks > 0 {
+                eprintln!(
+                    "warning: the recording misses the states of {} ticks (dropped by Zenoh on \
+                     the way to the recorder)",
+                    recorder.stats().missed_ticks
+                );
+            }
             drop(recorder);
             let path = options.record.as_deref().unwrap_or(Path::new("?"));
             writer
                 .close()
                 .map_err(|e| anyhow::anyhow!("cannot finish {}: {e}", path.display()))?;
+            if (recorded_states > 0 || result.is_ok())
+                && let Some(file) = empty_recording.take()
+            {
+                file.keep();
+            }
             if complete {
                 Ok(())
             } else {
@@ -458,6 +485,21 @@ pub fn run_with(
     }
     let metrics = metrics::compute(scenario, strategy, &robot, &record);
     Ok((metrics, record))
+}
+
+/// A file removed when this is dropped, unless kept.
+struct RemoveOnDrop(PathBuf);
+
+impl RemoveOnDrop {
+    fn keep(self) {
+        std::mem::forget(self);
+    }
+}
+
+impl Drop for RemoveOnDrop {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
 }
 
 /// Per-tick statuses of the sim and the controller, one per tick (the first wins).
