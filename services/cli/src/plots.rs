@@ -227,19 +227,19 @@ fn flange(
         if i == 0 {
             series
                 .label("obstacles (t = 0 .. end, fading) and their centres")
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], OBSTACLE));
+                .legend(legend_line(OBSTACLE.into()));
         }
     }
     chart
         .draw_series(LineSeries::new(target, TARGET.stroke_width(2)))
         .map_err(err)?
         .label("target")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], TARGET.stroke_width(2)));
+        .legend(legend_line(TARGET.stroke_width(2)));
     chart
         .draw_series(LineSeries::new(flange, FLANGE.stroke_width(2)))
         .map_err(err)?
         .label("flange")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], FLANGE.stroke_width(2)));
+        .legend(legend_line(FLANGE.stroke_width(2)));
     chart
         .configure_series_labels()
         .label_font((FONT, 14))
@@ -249,6 +249,11 @@ fn flange(
         .draw()
         .map_err(err)?;
     root.present().map_err(err)
+}
+
+/// A legend entry's sample: a short line in `style`.
+fn legend_line(style: ShapeStyle) -> impl Fn((i32, i32)) -> PathElement<(i32, i32)> {
+    move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style)
 }
 
 fn file_name(path: &Path) -> &str {
@@ -298,7 +303,7 @@ fn clearance(path: &Path, title: &str, scenario: &Scenario, run: &RunRecord) -> 
             "safety distance {:.3} m",
             scenario.safety_distance_m
         ))
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], SAFETY.stroke_width(2)));
+        .legend(legend_line(SAFETY.stroke_width(2)));
     chart
         .draw_series(LineSeries::new([(0.0, 0.0), (t_end, 0.0)], BLACK.mix(0.4)))
         .map_err(err)?;
@@ -314,7 +319,7 @@ fn clearance(path: &Path, title: &str, scenario: &Scenario, run: &RunRecord) -> 
             .draw_series(LineSeries::new(series, FLANGE.stroke_width(2)))
             .map_err(err)?
             .label("minimum distance, robot capsules to obstacles")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], FLANGE.stroke_width(2)));
+            .legend(legend_line(FLANGE.stroke_width(2)));
     }
     chart
         .configure_series_labels()
@@ -481,9 +486,7 @@ fn optimizer(path: &Path, title: &str, plan: &zenarm_messages::SolverStats) -> a
                 .draw_series(LineSeries::new(s.iter().copied(), color.stroke_width(2)))
                 .map_err(err)?
                 .label(name)
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                });
+                .legend(legend_line(color.stroke_width(2)));
         }
         chart
             .configure_series_labels()

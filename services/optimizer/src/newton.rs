@@ -343,20 +343,7 @@ pub fn solve(
                 lambda = (lambda * 10.0).max(1e-6);
                 continue;
             };
-            let candidate: Vec<Vec<f64>> = x
-                .iter()
-                .enumerate()
-                .map(|(k, q)| {
-                    if k < first {
-                        q.clone()
-                    } else {
-                        q.iter()
-                            .enumerate()
-                            .map(|(j, v)| limits[j].clamp(v + step[(k - first) * n + j]))
-                            .collect()
-                    }
-                })
-                .collect();
+            let candidate = crate::sqp::stepped(&x, &step, first, limits);
             let taken: Vec<f64> = (0..vars)
                 .map(|i| candidate[first + i / n][i % n] - x[first + i / n][i % n])
                 .collect();

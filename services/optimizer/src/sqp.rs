@@ -380,7 +380,6 @@ fn sqp_from(
     x: Vec<Vec<f64>>,
     settings: &SqpSettings,
 ) -> Solution {
-    let n = robot.dof();
     let t = problem.steps();
     let limits = &problem.limits;
     let first = problem.first_free();
@@ -413,20 +412,7 @@ fn sqp_from(
         let damping_cost: f64 = lambda * step.iter().map(|v| v * v).sum::<f64>();
         let predicted =
             merit(&terms, violation, mu) - (terms.total() + model - damping_cost + slack_cost);
-        let candidate: Vec<Vec<f64>> = x
-            .iter()
-            .enumerate()
-            .map(|(k, q)| {
-                if k < first {
-                    q.clone()
-                } else {
-                    q.iter()
-                        .enumerate()
-                        .map(|(j, v)| limits[j].clamp(v + step[(k - first) * n + j]))
-                        .collect()
-                }
-            })
-            .collect();
+        let candidate = stepped(&x, &step, first, limits);
         let step_norm = step.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         let new_terms = cost_terms(robot, problem, &candidate);
         let new_violation = violation_sum(robot, problem, &candidate);
@@ -527,6 +513,30 @@ fn sqp_from(
         },
         tracking_errors_m,
     }
+}
+
+/// `x` moved by `step` (the free waypoints' joint steps, `n` per waypoint from `first`),
+/// clamped into the joint position limits.
+pub(crate) fn stepped(
+    x: &[Vec<f64>],
+    step: &[f64],
+    first: usize,
+    limits: &[zenarm_model::JointLimits],
+) -> Vec<Vec<f64>> {
+    let n = limits.len();
+    x.iter()
+        .enumerate()
+        .map(|(k, q)| {
+            if k < first {
+                q.clone()
+            } else {
+                q.iter()
+                    .enumerate()
+                    .map(|(j, v)| limits[j].clamp(v + step[(k - first) * n + j]))
+                    .collect()
+            }
+        })
+        .collect()
 }
 
 /// Whether a velocity or acceleration row is (nearly) tight at or before a missed
