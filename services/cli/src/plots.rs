@@ -240,15 +240,24 @@ fn flange(
         .map_err(err)?
         .label("flange")
         .legend(legend_line(FLANGE.stroke_width(2)));
+    draw_legend(&mut chart, 14, SeriesLabelPosition::UpperRight)?;
+    root.present().map_err(err)
+}
+
+/// Draws the chart's legend: the series labels in a framed box at `position`.
+fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    font_size: u32,
+    position: SeriesLabelPosition,
+) -> anyhow::Result<()> {
     chart
         .configure_series_labels()
-        .label_font((FONT, 14))
+        .label_font((FONT, font_size))
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
-        .position(SeriesLabelPosition::UpperRight)
+        .position(position)
         .draw()
-        .map_err(err)?;
-    root.present().map_err(err)
+        .map_err(err)
 }
 
 /// A legend entry's sample: a short line in `style`.
@@ -321,13 +330,7 @@ fn clearance(path: &Path, title: &str, scenario: &Scenario, run: &RunRecord) -> 
             .label("minimum distance, robot capsules to obstacles")
             .legend(legend_line(FLANGE.stroke_width(2)));
     }
-    chart
-        .configure_series_labels()
-        .label_font((FONT, 14))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(err)?;
+    draw_legend(&mut chart, 14, SeriesLabelPosition::MiddleRight)?;
     root.present().map_err(err)
 }
 
@@ -488,13 +491,7 @@ fn optimizer(path: &Path, title: &str, plan: &zenarm_messages::SolverStats) -> a
                 .label(name)
                 .legend(legend_line(color.stroke_width(2)));
         }
-        chart
-            .configure_series_labels()
-            .label_font((FONT, 13))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(err)?;
+        draw_legend(&mut chart, 13, SeriesLabelPosition::MiddleRight)?;
     }
     root.present().map_err(err)
 }
