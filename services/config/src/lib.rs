@@ -10,9 +10,11 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+pub mod optimizer;
 pub mod reactive;
 pub mod scenario;
 
+pub use optimizer::OptimizerConfig;
 pub use reactive::{QpConfig, ReactiveConfig, ReactiveStrategy, SeedConfig};
 
 /// Why a configuration could not be used.
@@ -59,6 +61,8 @@ pub struct Config {
     pub sim: SimConfig,
     /// The reactive controller node.
     pub reactive: ReactiveConfig,
+    /// The optimizer node.
+    pub optimizer: OptimizerConfig,
     /// Where the file was loaded from (not a TOML key); relative paths inside it are
     /// resolved against its folder.
     #[serde(skip)]
@@ -370,6 +374,9 @@ impl Config {
         self.reactive
             .check()
             .map_err(|(field, message)| invalid(&field, message))?;
+        self.optimizer
+            .check()
+            .map_err(|(field, message)| invalid(&field, message))?;
         Ok(())
     }
 
@@ -443,6 +450,14 @@ mod tests {
                 "sim.lockstep.timeout_s",
             ),
             ("[reactive]\nsource = \"\"\n", "reactive.source"),
+            (
+                "[optimizer]\nmpc_replan_ticks = 0\n",
+                "optimizer.mpc_replan_ticks",
+            ),
+            (
+                "[optimizer]\nmpc_task = { kind = \"hold\", p = [0.0, nan, 0.0] }\n",
+                "optimizer.mpc_task.p",
+            ),
             ("[reactive.seed]\nbeta = 1.0\n", "reactive.seed.beta"),
             (
                 "[reactive.qp]\ninfluence_band_m = 0.0\n",

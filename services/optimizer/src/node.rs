@@ -14,9 +14,16 @@
 //!   as feed-forward; after the plan's end the last waypoint is held. The sim follows it
 //!   once `cmd/<source>` is its active source (`SelectSource`).
 //! - Each answered tick publishes a `NodeStatus` (compute time, iterations of the plan).
+//! - With `optimizer.mpc_task` set, the node also tracks that task by receding-horizon
+//!   MPC ([`crate::mpc`]) whenever no plan is being executed: every
+//!   `optimizer.mpc_replan_ticks` ticks it re-plans from the JointState (position and
+//!   velocity) with the sim's obstacles where they are now (a `Snapshot` query), and it
+//!   answers every tick with the current plan at the next tick's time. Until the first
+//!   plan exists, or if a re-plan fails with none to fall back on, it holds the measured
+//!   position (status `Fallback`).
 //! - When the sim's liveliness token goes away, the plan being executed is dropped (it
-//!   belonged to that sim's world and clock) and an `Idle` status says so; a new plan
-//!   request starts again.
+//!   belonged to that sim's world and clock), the MPC forgets its plan, and an `Idle`
+//!   status says so; a new plan request starts again.
 
 use std::sync::mpsc::{RecvTimeoutError, channel};
 use std::time::{Duration, Instant};
@@ -31,8 +38,11 @@ use zenarm_runtime::Shutdown;
 use zenoh::Wait;
 use zenoh::query::Query;
 
+use zenarm_config::scenario::Task;
+
+use crate::mpc::{Mpc, MpcSettings};
 use crate::playback::Playback;
-use crate::problem::Problem;
+use crate::problem::{Obstacle, Problem};
 use crate::sqp::{SqpSettings, solve};
 
 /// Why the optimizer node could not start.
@@ -64,6 +74,15 @@ struct Execution {
     iterations: u32,
 }
 
+/// The receding-horizon tracking of a task.
+#[derive(Debug)]
+struct Tracking {
+    mpc: Mpc,
+    task: Task,
+    replan_ticks: u64,
+    last: Option<SolverStats>,
+}
+
 /// The optimizer node, built and ready to run.
 #[derive(Debug)]
 pub struct OptimizerNode {
@@ -71,16 +90,32 @@ pub struct OptimizerNode {
     name: String,
     source: String,
     dt: f64,
+    tracking: Option<Tracking>,
 }
 
 impl OptimizerNode {
     /// Builds the node from the config (the robot model; the sim's tick for playback).
     pub fn new(config: &Config) -> Result<Self, NodeError> {
+        let robot = Robot::from_config(config)?;
+        let o = &config.optimizer;
+        let tracking = o.mpc_task.clone().map(|task| Tracking {
+            mpc: Mpc::new(
+                robot.clone(),
+                MpcSettings {
+                    safety_distance_m: o.mpc_safety_distance_m,
+                    ..MpcSettings::default()
+                },
+            ),
+            task,
+            replan_ticks: u64::from(o.mpc_replan_ticks.max(1)),
+            last: None,
+        });
         Ok(Self {
-            robot: Robot::from_config(config)?,
+            robot,
             name: config.robot.name.clone(),
-            source: "optimizer".into(),
+            source: o.source.clone(),
             dt: 1.0 / config.sim.rate_hz,
+            tracking,
         })
     }
 
@@ -125,7 +160,7 @@ impl OptimizerNode {
     }
 
     /// Runs on `session` until `shutdown` is triggered.
-    pub fn run(self, session: &zenoh::Session, shutdown: &Shutdown) -> Result<(), NodeError> {
+    pub fn run(mut self, session: &zenoh::Session, shutdown: &Shutdown) -> Result<(), NodeError> {
         let key = |k: Result<String, keys::KeyError>| k.map_err(|e| NodeError::Key(e.to_string()));
         let zerr = |e: zenoh::Error| NodeError::Zenoh(e.to_string());
         let robot = self.name.clone();
@@ -189,6 +224,10 @@ impl OptimizerNode {
                     if execution.take().is_some() {
                         tracing::warn!("the sim's liveliness token went away; plan dropped");
                     }
+                    if let Some(tracking) = self.tracking.as_mut() {
+                        tracking.mpc.reset();
+                        tracking.last = None;
+                    }
                     let _ = status
                         .put(encode(&NodeStatus::idle(
                             0,
@@ -243,6 +282,17 @@ impl OptimizerNode {
                 }
                 Inbound::State(state) => {
                     let Some(run) = execution.as_mut() else {
+                        if let Some(tracking) = self.tracking.as_mut() {
+                            let started = Instant::now();
+                            let (target, node_status) =
+                                tracking.answer(&state, self.dt, session, &control_key);
+                            let mut node_status = node_status;
+                            node_status.compute_us = started.elapsed().as_secs_f64() * 1e6;
+                            if let Err(e) = cmd.put(encode(&target)).wait() {
+                                tracing::warn!("cannot publish a target: {e}");
+                            }
+                            let _ = status.put(encode(&node_status)).wait();
+                        }
                         continue;
                     };
                     let started = Instant::now();
@@ -288,6 +338,75 @@ impl OptimizerNode {
             shutdown,
             move |session, shutdown| self.run(session, shutdown),
             NodeError::Zenoh,
+        )
+    }
+}
+
+impl Tracking {
+    /// The target answering `state` (re-planning first on a re-plan tick) and the status
+    /// to publish with it (`compute_us` left to the caller).
+    fn answer(
+        &mut self,
+        state: &JointState,
+        dt: f64,
+        session: &zenoh::Session,
+        control_key: &str,
+    ) -> (JointTarget, NodeStatus) {
+        let due = state.tick.is_multiple_of(self.replan_ticks)
+            || self.mpc.sample(state.sim_time_s).is_none();
+        if due {
+            let obstacles: Vec<Obstacle> = snapshot_obstacles(session, control_key)
+                .unwrap_or_default()
+                .iter()
+                .map(Obstacle::from_state)
+                .collect();
+            self.last =
+                Some(
+                    self.mpc
+                        .solve(state.sim_time_s, &state.q, &state.qd, &self.task, obstacles),
+                );
+        }
+        let (q, qd, condition) = match self.mpc.sample(state.sim_time_s + dt) {
+            Some((q, qd)) => (q, qd, NodeCondition::Nominal),
+            None => (
+                state.q.clone(),
+                vec![0.0; state.q.len()],
+                NodeCondition::Fallback {
+                    detail: "no MPC plan yet: holding the measured position".into(),
+                },
+            ),
+        };
+        let stats = self.last.as_ref();
+        let condition = match (condition, stats) {
+            (NodeCondition::Nominal, Some(s)) if due && s.status == SolveStatus::Failed => {
+                NodeCondition::Fallback {
+                    detail: if s.detail.is_empty() {
+                        "re-plan failed; following the previous plan".to_owned()
+                    } else {
+                        format!("re-plan failed ({}); following the previous plan", s.detail)
+                    },
+                }
+            }
+            (c, _) => c,
+        };
+        (
+            JointTarget {
+                tick: state.tick,
+                q,
+                qd: Some(qd),
+            },
+            NodeStatus {
+                tick: state.tick,
+                compute_us: 0.0,
+                condition,
+                solver_iterations: if due {
+                    stats.map_or(0, |s| s.iterations)
+                } else {
+                    0
+                },
+                active_constraints: 0,
+                min_distance_m: stats.map(|s| s.min_clearance_m),
+            },
         )
     }
 }
