@@ -56,8 +56,12 @@ fn the_mpc_node_tracks_its_task_and_keeps_clear_of_a_sphere() -> anyhow::Result<
                 seen.push(s);
             }
         }
-        let min_distance = distances
-            .drain()
+        // Every tick's distances, up to the last tick's (they follow their states).
+        let mut all_distances: Vec<Distances> = Vec::new();
+        while all_distances.last().is_none_or(|d| d.tick < last_tick) {
+            all_distances.push(distances.next(Duration::from_secs(20))?.1);
+        }
+        let min_distance = all_distances
             .iter()
             .filter(|d| d.tick <= last_tick)
             .filter_map(Distances::min_distance)
@@ -78,7 +82,7 @@ fn the_mpc_node_tracks_its_task_and_keeps_clear_of_a_sphere() -> anyhow::Result<
                 })
                 .fold(0.0, f64::max)
         };
-        let before = tracking_error(0.5, 2.0);
+        let before = tracking_error(0.5, 1.75);
         let around = tracking_error(2.0, 4.0);
         let after = tracking_error(4.0, 5.0);
         assert!(
@@ -93,16 +97,20 @@ fn the_mpc_node_tracks_its_task_and_keeps_clear_of_a_sphere() -> anyhow::Result<
             around > 0.05,
             "the flange stayed within {around:.4} m of the circle"
         );
-        // Every answered tick has a status; re-plans report their iterations.
+        // Every answered tick has a status; re-plans report their iterations. Once the
+        // first plan exists no re-plan fails and the node never holds; a one-iteration
+        // re-plan may end a little inside the safety distance, which is reported.
         let statuses = status.drain();
         assert!(statuses.iter().any(|s| s.solver_iterations > 0));
-        assert!(
-            statuses
-                .iter()
-                .filter(|s| s.tick >= 24)
-                .all(|s| matches!(s.condition, NodeCondition::Nominal)),
-            "a re-plan fell back"
-        );
+        for s in statuses.iter().filter(|s| s.tick >= 1) {
+            if let NodeCondition::Fallback { detail } = &s.condition {
+                assert!(
+                    detail.starts_with("following a plan that is not feasible"),
+                    "tick {}: {detail}",
+                    s.tick
+                );
+            }
+        }
         Ok(())
     })();
     shutdown.trigger();

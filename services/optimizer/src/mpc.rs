@@ -82,6 +82,11 @@ impl Mpc {
         }
     }
 
+    /// The robot it plans for.
+    pub fn robot(&self) -> &Robot {
+        &self.robot
+    }
+
     /// The parameters.
     pub fn settings(&self) -> &MpcSettings {
         &self.settings
@@ -164,8 +169,8 @@ impl Mpc {
             ..SqpSettings::default()
         };
         let solution = solve(&self.robot, &problem, Some(&initial), &settings);
-        if solution.stats.status == zenarm_messages::SolveStatus::Failed && self.last.is_some() {
-            // Keep following the previous plan; the next re-solve tries again.
+        if solution.stats.status == zenarm_messages::SolveStatus::Failed {
+            // Keep following the previous plan, if any; the next re-solve tries again.
             return solution.stats;
         }
         let end: Vec<f64> = {

@@ -16,7 +16,8 @@
 //! The variables pressed against a bound by the gradient are fixed for the iteration
 //! (Bertsekas 1982, projected Newton); the others take the Levenberg-Marquardt step
 //! `(H + lambda I) s = -g`, solved by a banded Cholesky factorisation (the Hessian is
-//! block tridiagonal: half-bandwidth `2n - 1`), projected onto the bounds and accepted
+//! block tridiagonal: half-bandwidth `n`, the smoothness term coupling each joint with
+//! itself at the neighbouring waypoints), projected onto the bounds and accepted
 //! when the cost falls by at least a tenth of the quadratic model's prediction; `lambda`
 //! falls after good steps and rises after rejected ones or a failed factorisation (an
 //! indefinite Hessian). It stops when the projected gradient vanishes or the cost stops
@@ -220,7 +221,7 @@ impl<'a> Evaluator<'a> {
         let first = self.problem.first_free();
         let vars = (x.len() - first) * n;
         let mut gradient = vec![0.0; vars];
-        let mut hessian = Banded::zeros(vars, 2 * n - 1);
+        let mut hessian = Banded::zeros(vars, n);
         let mut terms = CostTerms::default();
         let w = report::TRACKING_WEIGHT;
         for (k, q) in x.iter().enumerate().skip(first) {
@@ -310,6 +311,7 @@ pub fn solve(
     let mut iterations = 0u32;
     let mut status = SolveStatus::IterationLimit;
     let mut model = eval.model(&x);
+    let mut stalled: Option<f64> = None;
     'outer: while iterations < problem.max_iterations {
         iterations += 1;
         let vars = model.gradient.len();
@@ -335,8 +337,13 @@ pub fn solve(
         loop {
             tries += 1;
             if tries > 60 {
-                // No descent found at any damping: stationary to working precision.
-                status = SolveStatus::Converged;
+                // No descent found at any damping: stationary to working precision if
+                // the gradient is small, stalled otherwise.
+                if projected < 1e-4 {
+                    status = SolveStatus::Converged;
+                } else {
+                    stalled = Some(projected);
+                }
                 break 'outer;
             }
             let Some(step) = model.hessian.solve_damped(lambda, &fixed, &rhs) else {
@@ -379,7 +386,7 @@ pub fn solve(
                     step_norm,
                     trust_radius: 0.0,
                 });
-                if actual.abs() <= COST_TOLERANCE * (1.0 + f.abs()) {
+                if actual.abs() <= COST_TOLERANCE * (1.0 + f.abs()) && lambda < 1.0 {
                     status = SolveStatus::Converged;
                     break 'outer;
                 }
@@ -399,7 +406,9 @@ pub fn solve(
         .copied()
         .filter(|e| *e > settings.reach_tolerance_m)
         .collect();
-    let detail = if missed.is_empty() {
+    let detail = if let Some(g) = stalled {
+        format!("no descent step found (projected gradient {g:.2e}): stopped before convergence")
+    } else if missed.is_empty() {
         String::new()
     } else {
         format!(

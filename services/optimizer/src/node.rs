@@ -15,12 +15,17 @@
 //!   once `cmd/<source>` is its active source (`SelectSource`).
 //! - Each answered tick publishes a `NodeStatus` (compute time, iterations of the plan).
 //! - With `optimizer.mpc_task` set, the node also tracks that task by receding-horizon
-//!   MPC ([`crate::mpc`]) whenever no plan is being executed: every
-//!   `optimizer.mpc_replan_ticks` ticks it re-plans from the JointState (position and
-//!   velocity) with the sim's obstacles where they are now (a `Snapshot` query), and it
-//!   answers every tick with the current plan at the next tick's time. Until the first
-//!   plan exists, or if a re-plan fails with none to fall back on, it holds the measured
-//!   position (status `Fallback`).
+//!   MPC ([`crate::mpc`]) whenever no plan is being executed (and again once a plan has
+//!   ended): every `optimizer.mpc_replan_ticks` ticks it re-plans from the JointState
+//!   (position and velocity) with the sim's obstacles where they are now (a `Snapshot`
+//!   query; if the sim does not answer, the last obstacles it gave), and it answers every
+//!   tick with the current plan at the next tick's time; a repeated tick gets the same
+//!   answer, a tick that goes backwards (a sim reset) drops the plan. Until the first plan
+//!   exists it holds the measured position; while the last re-plan failed it follows the
+//!   previous plan; a re-plan that ends infeasible (one SQP iteration may leave a capsule
+//!   a little inside the safety distance) is followed. All three are reported as
+//!   `Fallback`, with the reason. A state
+//!   that does not fit the robot is not answered (`Fallback` status).
 //! - When the sim's liveliness token goes away, the plan being executed is dropped (it
 //!   belonged to that sim's world and clock), the MPC forgets its plan, and an `Idle`
 //!   status says so; a new plan request starts again.
@@ -80,7 +85,15 @@ struct Tracking {
     mpc: Mpc,
     task: Task,
     replan_ticks: u64,
-    last: Option<SolverStats>,
+    /// Tick of the last re-plan.
+    last_plan_tick: Option<u64>,
+    /// The last tick answered and its target (re-sent for a repeated tick).
+    answered: Option<(u64, JointTarget)>,
+    last_status: Option<NodeStatus>,
+    /// The sim's obstacles from the last snapshot that answered.
+    obstacles: Option<Vec<Obstacle>>,
+    /// Why the last re-plan did not give a new plan, while that holds.
+    problem: Option<String>,
 }
 
 /// The optimizer node, built and ready to run.
@@ -108,7 +121,11 @@ impl OptimizerNode {
             ),
             task,
             replan_ticks: u64::from(o.mpc_replan_ticks.max(1)),
-            last: None,
+            last_plan_tick: None,
+            answered: None,
+            last_status: None,
+            obstacles: None,
+            problem: None,
         });
         Ok(Self {
             robot,
@@ -225,8 +242,7 @@ impl OptimizerNode {
                         tracing::warn!("the sim's liveliness token went away; plan dropped");
                     }
                     if let Some(tracking) = self.tracking.as_mut() {
-                        tracking.mpc.reset();
-                        tracking.last = None;
+                        tracking.reset();
                     }
                     let _ = status
                         .put(encode(&NodeStatus::idle(
@@ -288,7 +304,9 @@ impl OptimizerNode {
                                 tracking.answer(&state, self.dt, session, &control_key);
                             let mut node_status = node_status;
                             node_status.compute_us = started.elapsed().as_secs_f64() * 1e6;
-                            if let Err(e) = cmd.put(encode(&target)).wait() {
+                            if let Some(target) = target
+                                && let Err(e) = cmd.put(encode(&target)).wait()
+                            {
                                 tracing::warn!("cannot publish a target: {e}");
                             }
                             let _ = status.put(encode(&node_status)).wait();
@@ -298,6 +316,12 @@ impl OptimizerNode {
                     let started = Instant::now();
                     let first = *run.first_tick.get_or_insert(state.tick);
                     let t = (state.tick.saturating_sub(first) + 1) as f64 * self.dt;
+                    if self.tracking.is_some() && t > run.playback.duration() {
+                        // The plan is over: back to tracking the MPC task (from the next
+                        // state; a waiting lockstep sim re-sends this one).
+                        execution = None;
+                        continue;
+                    }
                     let (q, qd) = run.playback.sample(t);
                     let target = encode(&JointTarget {
                         tick: state.tick,
@@ -343,71 +367,133 @@ impl OptimizerNode {
 }
 
 impl Tracking {
-    /// The target answering `state` (re-planning first on a re-plan tick) and the status
-    /// to publish with it (`compute_us` left to the caller).
+    /// The target answering `state` (re-planning first when one is due) and the status
+    /// to publish with it (`compute_us` left to the caller); no target for a state that
+    /// does not fit the robot.
     fn answer(
         &mut self,
         state: &JointState,
         dt: f64,
         session: &zenoh::Session,
         control_key: &str,
-    ) -> (JointTarget, NodeStatus) {
-        let due = state.tick.is_multiple_of(self.replan_ticks)
+    ) -> (Option<JointTarget>, NodeStatus) {
+        let mut status = NodeStatus {
+            tick: state.tick,
+            compute_us: 0.0,
+            condition: NodeCondition::Nominal,
+            solver_iterations: 0,
+            active_constraints: 0,
+            min_distance_m: None,
+        };
+        let n = self.mpc.robot().dof();
+        if self.mpc.robot().check_q(&state.q).is_err() || state.qd.len() != n {
+            status.condition = NodeCondition::Fallback {
+                detail: format!(
+                    "a JointState of {} positions and {} velocities does not fit this {n}-joint robot",
+                    state.q.len(),
+                    state.qd.len()
+                ),
+            };
+            return (None, status);
+        }
+        // A repeat of the tick just answered (a waiting lockstep sim re-sends it): the
+        // same answer again, no re-plan.
+        if let Some((tick, target)) = &self.answered
+            && *tick == state.tick
+        {
+            return (
+                Some(target.clone()),
+                self.last_status.clone().unwrap_or(status),
+            );
+        }
+        // Time went backwards (the sim was reset): the plan belongs to another run.
+        if self
+            .answered
+            .as_ref()
+            .is_some_and(|(tick, _)| state.tick < *tick)
+        {
+            self.mpc.reset();
+            self.last_plan_tick = None;
+        }
+        let due = self
+            .last_plan_tick
+            .is_none_or(|t| state.tick >= t + self.replan_ticks)
             || self.mpc.sample(state.sim_time_s).is_none();
         if due {
-            let obstacles: Vec<Obstacle> = snapshot_obstacles(session, control_key)
-                .unwrap_or_default()
-                .iter()
-                .map(Obstacle::from_state)
-                .collect();
-            self.last =
-                Some(
-                    self.mpc
-                        .solve(state.sim_time_s, &state.q, &state.qd, &self.task, obstacles),
-                );
-        }
-        let (q, qd, condition) = match self.mpc.sample(state.sim_time_s + dt) {
-            Some((q, qd)) => (q, qd, NodeCondition::Nominal),
-            None => (
-                state.q.clone(),
-                vec![0.0; state.q.len()],
-                NodeCondition::Fallback {
-                    detail: "no MPC plan yet: holding the measured position".into(),
-                },
-            ),
-        };
-        let stats = self.last.as_ref();
-        let condition = match (condition, stats) {
-            (NodeCondition::Nominal, Some(s)) if due && s.status == SolveStatus::Failed => {
-                NodeCondition::Fallback {
-                    detail: if s.detail.is_empty() {
-                        "re-plan failed; following the previous plan".to_owned()
-                    } else {
-                        format!("re-plan failed ({}); following the previous plan", s.detail)
-                    },
+            self.last_plan_tick = Some(state.tick);
+            // The sim's obstacles now; if it does not answer, the last ones it gave.
+            if let Some(world) = snapshot_obstacles(session, control_key) {
+                self.obstacles = Some(world.iter().map(Obstacle::from_state).collect());
+            }
+            match &self.obstacles {
+                Some(obstacles) => {
+                    let stats = self.mpc.solve(
+                        state.sim_time_s,
+                        &state.q,
+                        &state.qd,
+                        &self.task,
+                        obstacles.clone(),
+                    );
+                    status.solver_iterations = stats.iterations;
+                    self.problem = match stats.status {
+                        SolveStatus::Failed => Some(if stats.detail.is_empty() {
+                            "following the previous plan: the last re-plan failed".to_owned()
+                        } else {
+                            format!(
+                                "following the previous plan: the last re-plan failed ({})",
+                                stats.detail
+                            )
+                        }),
+                        // The MPC follows it (the next re-plan refines it): say so.
+                        SolveStatus::Infeasible => Some(format!(
+                            "following a plan that is not feasible ({})",
+                            stats.detail
+                        )),
+                        _ => None,
+                    };
+                    status.min_distance_m = Some(stats.min_clearance_m);
+                }
+                None => {
+                    self.problem =
+                        Some("no obstacle snapshot from the sim yet: not planning".into());
                 }
             }
-            (c, _) => c,
+        }
+        let (q, qd) = match self.mpc.sample(state.sim_time_s + dt) {
+            Some(plan) => plan,
+            None => {
+                status.condition = NodeCondition::Fallback {
+                    detail: format!(
+                        "holding the measured position: {}",
+                        self.problem.as_deref().unwrap_or("no MPC plan yet")
+                    ),
+                };
+                (state.q.clone(), vec![0.0; n])
+            }
         };
-        (
-            JointTarget {
-                tick: state.tick,
-                q,
-                qd: Some(qd),
-            },
-            NodeStatus {
-                tick: state.tick,
-                compute_us: 0.0,
-                condition,
-                solver_iterations: if due {
-                    stats.map_or(0, |s| s.iterations)
-                } else {
-                    0
-                },
-                active_constraints: 0,
-                min_distance_m: stats.map(|s| s.min_clearance_m),
-            },
-        )
+        if let (NodeCondition::Nominal, Some(problem)) = (&status.condition, &self.problem) {
+            status.condition = NodeCondition::Fallback {
+                detail: problem.clone(),
+            };
+        }
+        let target = JointTarget {
+            tick: state.tick,
+            q,
+            qd: Some(qd),
+        };
+        self.answered = Some((state.tick, target.clone()));
+        self.last_status = Some(status.clone());
+        (Some(target), status)
+    }
+
+    /// Forgets the plan and the obstacles (the sim went away).
+    fn reset(&mut self) {
+        self.mpc.reset();
+        self.last_plan_tick = None;
+        self.answered = None;
+        self.last_status = None;
+        self.obstacles = None;
+        self.problem = None;
     }
 }
 

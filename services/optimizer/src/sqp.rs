@@ -399,6 +399,12 @@ fn sqp_from(
         iterations += 1;
         let qp = build_qp(robot, problem, &x, radius, lambda, mu, settings);
         let Some((step, slack_cost, model)) = solve_qp(&qp, settings) else {
+            if history.is_empty() && iterations >= problem.max_iterations {
+                // Not one subproblem solved: the iterate is the initial guess, not a plan.
+                status = SolveStatus::Failed;
+                detail = "the convex subproblem could not be solved".into();
+                break;
+            }
             radius *= 0.25;
             lambda = (lambda * 4.0).max(1e-6);
             if radius < settings.min_trust_radius_rad {

@@ -78,9 +78,9 @@ pub struct RecordStats {
     /// Tick of the newest JointState.
     pub last_state_tick: Option<u64>,
     /// Ticks between the first and the newest JointState whose state never arrived.
-    /// Zenoh drops samples to a subscriber that cannot keep up (its default congestion
-    /// control for data); in lockstep the sim waits for its participants, so a lockstep
-    /// run's recording normally misses none.
+    /// A realtime sim publishes with Zenoh's dropping congestion control, so a subscriber
+    /// that cannot keep up loses samples; a lockstep sim blocks instead, so a lockstep
+    /// run's recording misses none.
     pub missed_ticks: u64,
     /// Newest tick seen per key, for the keys whose messages carry one (state, distances,
     /// events, targets, statuses).

@@ -30,6 +30,7 @@ use zenarm_messages::{
 use zenarm_model::{ModelError, Robot};
 use zenarm_runtime::Shutdown;
 use zenoh::Wait;
+use zenoh::qos::CongestionControl;
 use zenoh::query::Query;
 use zenoh::sample::SampleKind;
 
@@ -99,22 +100,34 @@ impl SimNode {
         let robot = self.robot.clone();
         let (tx, rx) = channel::<Inbound>();
 
+        // In lockstep every subscriber gets every tick (the run waits for its participants
+        // anyway, so a slow recorder or viewer may hold it up rather than lose a tick); in
+        // realtime the sim never waits for anyone, and a subscriber that cannot keep up
+        // loses samples (Zenoh's default for data).
+        let congestion = match self.core.mode() {
+            TimeMode::Lockstep => CongestionControl::Block,
+            TimeMode::Realtime => CongestionControl::Drop,
+        };
         let state_pub = session
             .declare_publisher(key(keys::state(&robot))?)
+            .congestion_control(congestion)
             .express(true)
             .wait()
             .map_err(zerr)?;
         let distances_pub = session
             .declare_publisher(key(keys::distances(&robot))?)
+            .congestion_control(congestion)
             .express(true)
             .wait()
             .map_err(zerr)?;
         let events_pub = session
             .declare_publisher(key(keys::events(&robot))?)
+            .congestion_control(congestion)
             .wait()
             .map_err(zerr)?;
         let status_pub = session
             .declare_publisher(key(keys::status(&robot, "sim"))?)
+            .congestion_control(congestion)
             .express(true)
             .wait()
             .map_err(zerr)?;

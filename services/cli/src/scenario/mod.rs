@@ -195,9 +195,16 @@ pub fn run_with(
     let _controller_status = forward(&driver, keys::status(&robot_name, strategy)?, tx, |b| {
         decode(b).ok().map(Seen::ControllerStatus)
     })?;
+    // In lockstep nothing the driver sends may be lost, to the sim or to a recorder.
+    let congestion = if realtime {
+        zenoh::qos::CongestionControl::Drop
+    } else {
+        zenoh::qos::CongestionControl::Block
+    };
     let publisher = |key: String| {
         driver
             .declare_publisher(key.clone())
+            .congestion_control(congestion)
             .express(true)
             .wait()
             .map_err(|e| anyhow::anyhow!("cannot publish on {key}: {e}"))
