@@ -48,7 +48,7 @@ pub fn record(
     let (ctx, writer) = zenarm_recorder::create_mcap(out)?;
     let recorder = recorder(config, &ctx)?;
     let tap = live::tap(session, &config.robot.name, recorder)?;
-    if let Some(s) = live::snapshot(session, &config.robot.name, SNAPSHOT_WAIT) {
+    if let Some(s) = zenarm_runtime::world_snapshot(session, &config.robot.name, SNAPSHOT_WAIT) {
         tap.seed(s);
     }
     eprintln!(
@@ -171,7 +171,7 @@ pub fn view(
     let recorder = recorder(config, &ctx)?;
     let server = zenarm_recorder::serve_websocket(&ctx, host, port)?;
     let tap = live::tap(session, &config.robot.name, recorder)?;
-    if let Some(s) = live::snapshot(session, &config.robot.name, SNAPSHOT_WAIT) {
+    if let Some(s) = zenarm_runtime::world_snapshot(session, &config.robot.name, SNAPSHOT_WAIT) {
         tap.seed(s);
     }
     let mut out = std::io::stdout().lock();

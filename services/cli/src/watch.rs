@@ -132,7 +132,7 @@ impl View {
 }
 
 fn snapshot(session: &zenoh::Session, robot: &str) -> Option<WorldSnapshot> {
-    zenarm_recorder::live::snapshot(session, robot, Duration::from_secs(2))
+    zenarm_runtime::world_snapshot(session, robot, Duration::from_secs(2))
 }
 
 /// Runs the view until Ctrl-C, or prints one frame with `once` (after the first joint

@@ -35,8 +35,8 @@ use std::time::{Duration, Instant};
 
 use zenarm_config::Config;
 use zenarm_messages::{
-    ControlReply, ControlRequest, JointState, JointTarget, NodeCondition, NodeStatus, PlanRequest,
-    SolveStatus, SolverStats, Trajectory, decode, encode, keys,
+    JointState, JointTarget, NodeCondition, NodeStatus, PlanRequest, SolveStatus, SolverStats,
+    Trajectory, decode, encode, keys,
 };
 use zenarm_model::{ModelError, Robot};
 use zenarm_runtime::Shutdown;
@@ -49,6 +49,9 @@ use crate::mpc::{Mpc, MpcSettings};
 use crate::playback::Playback;
 use crate::problem::{Obstacle, Problem};
 use crate::sqp::{SqpSettings, solve};
+
+/// How long a `Snapshot` query for the sim's obstacles may take.
+const SNAPSHOT_WAIT: Duration = Duration::from_secs(2);
 
 /// Why the optimizer node could not start.
 #[derive(Debug, thiserror::Error)]
@@ -192,16 +195,13 @@ impl OptimizerNode {
             .express(true)
             .wait()
             .map_err(zerr)?;
-        let state_tx = tx.clone();
-        let _states = session
-            .declare_subscriber(key(keys::state(&robot))?)
-            .callback(move |sample| {
-                if let Ok(state) = decode(&sample.payload().to_bytes()) {
-                    let _ = state_tx.send(Inbound::State(state));
-                }
-            })
-            .wait()
-            .map_err(zerr)?;
+        let _states = zenarm_runtime::forward_samples(
+            session,
+            key(keys::state(&robot))?,
+            tx.clone(),
+            |bytes| decode(bytes).ok().map(Inbound::State),
+        )
+        .map_err(|e| NodeError::Zenoh(e.to_string()))?;
         let lost_tx = tx.clone();
         let _sim_alive = session
             .liveliness()
@@ -227,7 +227,6 @@ impl OptimizerNode {
             .wait()
             .map_err(zerr)?;
         tracing::info!(robot = %robot, source = %self.source, "optimizer node running");
-        let control_key = key(keys::control(&robot))?;
         let mut execution: Option<Execution> = None;
         while !shutdown.is_triggered() {
             let message = match rx.recv_timeout(Duration::from_millis(50)) {
@@ -260,7 +259,8 @@ impl OptimizerNode {
                         Ok(request) => {
                             let sim_obstacles = match request.obstacles {
                                 zenarm_messages::PlanObstacles::FromSim => {
-                                    snapshot_obstacles(session, &control_key)
+                                    zenarm_runtime::world_snapshot(session, &robot, SNAPSHOT_WAIT)
+                                        .map(|world| world.obstacles)
                                 }
                                 _ => None,
                             };
@@ -301,7 +301,7 @@ impl OptimizerNode {
                         if let Some(tracking) = self.tracking.as_mut() {
                             let started = Instant::now();
                             let (target, node_status) =
-                                tracking.answer(&state, self.dt, session, &control_key);
+                                tracking.answer(&state, self.dt, session, &robot);
                             let mut node_status = node_status;
                             node_status.compute_us = started.elapsed().as_secs_f64() * 1e6;
                             if let Some(target) = target
@@ -375,7 +375,7 @@ impl Tracking {
         state: &JointState,
         dt: f64,
         session: &zenoh::Session,
-        control_key: &str,
+        robot: &str,
     ) -> (Option<JointTarget>, NodeStatus) {
         let mut status = NodeStatus {
             tick: state.tick,
@@ -422,8 +422,8 @@ impl Tracking {
         if due {
             self.last_plan_tick = Some(state.tick);
             // The sim's obstacles now; if it does not answer, the last ones it gave.
-            if let Some(world) = snapshot_obstacles(session, control_key) {
-                self.obstacles = Some(world.iter().map(Obstacle::from_state).collect());
+            if let Some(world) = zenarm_runtime::world_snapshot(session, robot, SNAPSHOT_WAIT) {
+                self.obstacles = Some(world.obstacles.iter().map(Obstacle::from_state).collect());
             }
             match &self.obstacles {
                 Some(obstacles) => {
@@ -494,24 +494,5 @@ impl Tracking {
         self.last_status = None;
         self.obstacles = None;
         self.problem = None;
-    }
-}
-
-/// The sim's obstacles, from a `Snapshot` control query (`None` when no sim answers).
-fn snapshot_obstacles(
-    session: &zenoh::Session,
-    control_key: &str,
-) -> Option<Vec<zenarm_messages::ObstacleState>> {
-    let replies = session
-        .get(control_key)
-        .payload(encode(&ControlRequest::Snapshot))
-        .timeout(Duration::from_secs(2))
-        .wait()
-        .ok()?;
-    let reply = replies.recv_timeout(Duration::from_secs(2)).ok()??;
-    let sample = reply.result().ok()?;
-    match decode::<ControlReply>(&sample.payload().to_bytes()).ok()? {
-        ControlReply::Snapshot(world) => Some(world.obstacles),
-        _ => None,
     }
 }

@@ -6,7 +6,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use zenarm_messages::{ControlReply, ControlRequest, WorldSnapshot, decode, encode, keys};
+use zenarm_messages::{WorldSnapshot, keys};
 use zenoh::Wait;
 
 use crate::recorder::{RecordStats, Recorder, now_ns};
@@ -157,23 +157,5 @@ impl Tap {
         thread
             .join()
             .map_err(|_| anyhow::anyhow!("the recorder thread panicked"))
-    }
-}
-
-/// Asks the sim of robot `robot` for a snapshot of its world (`None` if none answers
-/// within `timeout`).
-pub fn snapshot(session: &zenoh::Session, robot: &str, timeout: Duration) -> Option<WorldSnapshot> {
-    let key = keys::control(robot).ok()?;
-    let replies = session
-        .get(key)
-        .payload(encode(&ControlRequest::Snapshot))
-        .timeout(timeout)
-        .wait()
-        .ok()?;
-    let reply = replies.recv_timeout(timeout).ok()??;
-    let sample = reply.result().ok()?;
-    match decode::<ControlReply>(&sample.payload().to_bytes()).ok()? {
-        ControlReply::Snapshot(s) => Some(s),
-        _ => None,
     }
 }

@@ -242,6 +242,29 @@ pub fn forward_samples<T: Send + 'static>(
         .map_err(|e| anyhow::anyhow!("cannot subscribe to {key}: {e}"))
 }
 
+/// Asks the sim of robot `robot` for a snapshot of its world (a `Snapshot` request on
+/// its `control` queryable); `None` if no sim answers one within `timeout`.
+pub fn world_snapshot(
+    session: &zenoh::Session,
+    robot: &str,
+    timeout: Duration,
+) -> Option<zenarm_messages::WorldSnapshot> {
+    use zenarm_messages::{ControlReply, ControlRequest, decode, encode, keys};
+    let key = keys::control(robot).ok()?;
+    let replies = session
+        .get(key)
+        .payload(encode(&ControlRequest::Snapshot))
+        .timeout(timeout)
+        .wait()
+        .ok()?;
+    let reply = replies.recv_timeout(timeout).ok()??;
+    let sample = reply.result().ok()?;
+    match decode::<ControlReply>(&sample.payload().to_bytes()).ok()? {
+        ControlReply::Snapshot(world) => Some(world),
+        _ => None,
+    }
+}
+
 /// Waits until `publisher` has at least one matching subscriber.
 pub fn wait_matched(
     publisher: &zenoh::pubsub::Publisher<'_>,
