@@ -24,7 +24,7 @@
 //! moving.
 
 use nalgebra::{Matrix6xX, Vector3};
-use zenarm_messages::{IterationRecord, PlanObjective, SolveStatus, SolverStats};
+use zenarm_messages::{IterationRecord, PlanObjective, SolveStatus};
 use zenarm_model::{Frame, Robot};
 
 use crate::problem::Problem;
@@ -176,7 +176,7 @@ impl<'a> Evaluator<'a> {
         }
     }
 
-    fn flange(&mut self, q: &[f64], with_jacobian: bool) -> Vector3<f64> {
+    fn flange(&mut self, q: &[f64]) -> Vector3<f64> {
         if self
             .robot
             .forward_kinematics_into(q, &mut self.frames)
@@ -186,32 +186,10 @@ impl<'a> Evaluator<'a> {
             return Vector3::repeat(f64::NAN);
         }
         let ee = self.robot.end_effector();
-        if with_jacobian {
-            let _ =
-                self.robot
-                    .jacobian_into(&self.frames, ee, &Vector3::zeros(), &mut self.jacobian);
-        }
+        let _ = self
+            .robot
+            .jacobian_into(&self.frames, ee, &Vector3::zeros(), &mut self.jacobian);
         self.frames[ee].translation
-    }
-
-    /// The exact cost of `x` (`q_0..q_T`).
-    fn cost(&mut self, x: &[Vec<f64>]) -> CostTerms {
-        let first = self.problem.first_free();
-        let mut terms = CostTerms::default();
-        for (k, q) in x.iter().enumerate().skip(first) {
-            let p = self.flange(q, false);
-            terms.tracking +=
-                report::TRACKING_WEIGHT * (p - self.problem.targets[k]).norm_squared();
-            terms.clearance += report::penalty_at(self.problem, &p);
-        }
-        for k in 1..x.len() {
-            terms.smoothness += x[k]
-                .iter()
-                .zip(&x[k - 1])
-                .map(|(a, b)| (a - b) * (a - b))
-                .sum::<f64>();
-        }
-        terms
     }
 
     /// Cost, gradient and Hessian at `x`.
@@ -226,7 +204,7 @@ impl<'a> Evaluator<'a> {
         let w = report::TRACKING_WEIGHT;
         for (k, q) in x.iter().enumerate().skip(first) {
             let base = (k - first) * n;
-            let p = self.flange(q, true);
+            let p = self.flange(q);
             let jac = &self.jacobian;
             let v = |i: usize| Vector3::new(jac[(0, i)], jac[(1, i)], jac[(2, i)]);
             let a = |i: usize| Vector3::new(jac[(3, i)], jac[(4, i)], jac[(5, i)]);
@@ -361,7 +339,7 @@ pub fn solve(
                 .zip(&h_taken)
                 .map(|((s, g), hs)| s * g + 0.5 * s * hs)
                 .sum::<f64>();
-            let new_terms = eval.cost(&candidate);
+            let new_terms = crate::sqp::cost_terms(robot, problem, &candidate);
             let actual = f - new_terms.total();
             let ratio = if predicted > 0.0 {
                 actual / predicted
@@ -395,44 +373,22 @@ pub fn solve(
             lambda = (lambda * 4.0).max(1e-6);
         }
     }
-    let terms = model.terms;
-    let mut tracking_errors_m = Vec::with_capacity(x.len());
-    for (k, q) in x.iter().enumerate() {
-        tracking_errors_m.push((eval.flange(q, false) - problem.targets[k]).norm());
-    }
-    let missed: Vec<f64> = tracking_errors_m
-        .iter()
-        .skip(first)
-        .copied()
-        .filter(|e| *e > settings.reach_tolerance_m)
-        .collect();
-    let detail = if let Some(g) = stalled {
+    let detail = stalled.map_or_else(String::new, |g| {
         format!("no descent step found (projected gradient {g:.2e}): stopped before convergence")
-    } else if missed.is_empty() {
-        String::new()
-    } else {
-        format!(
-            "{} of {} waypoints missed by more than {} m (worst {:.3} m)",
-            missed.len(),
-            x.len() - first,
-            settings.reach_tolerance_m,
-            missed.iter().copied().fold(0.0, f64::max)
-        )
-    };
-    let (_, min_clearance) = crate::sqp::clearance(robot, problem, &x);
-    Solution {
-        waypoints: x,
-        stats: SolverStats {
+    });
+    crate::sqp::finish(
+        robot,
+        problem,
+        x,
+        crate::sqp::Outcome {
             status,
             iterations,
-            solve_time_s: 0.0,
-            final_cost: terms.total(),
-            min_clearance_m: min_clearance,
             history,
+            final_cost: model.terms.total(),
             detail,
         },
-        tracking_errors_m,
-    }
+        settings,
+    )
 }
 
 #[cfg(test)]
@@ -497,15 +453,15 @@ mod tests {
         let model = eval.model(&x);
         let n = robot.dof();
         let h = 1e-6;
-        let cost = |eval: &mut Evaluator<'_>, x: &[Vec<f64>]| eval.cost(x).total();
-        assert!((cost(&mut eval, &x) - model.terms.total()).abs() < 1e-12);
+        let cost = |x: &[Vec<f64>]| crate::sqp::cost_terms(&robot, &problem, x).total();
+        assert!((cost(&x) - model.terms.total()).abs() < 1e-12);
         for i in [0, 3, 8, 20, 50, 104] {
             let (k, j) = (i / n, i % n);
             let mut plus = x.clone();
             plus[k][j] += h;
             let mut minus = x.clone();
             minus[k][j] -= h;
-            let g = (cost(&mut eval, &plus) - cost(&mut eval, &minus)) / (2.0 * h);
+            let g = (cost(&plus) - cost(&minus)) / (2.0 * h);
             assert!(
                 (g - model.gradient[i]).abs() < 1e-5 * (1.0 + g.abs()),
                 "g[{i}] {g} vs {}",

@@ -157,6 +157,14 @@ impl<'a> Evaluator<'a> {
         )
     }
 
+    /// Flange position at `q` (no Jacobian).
+    fn flange_position(&mut self, q: &[f64]) -> Vector3<f64> {
+        self.fk(q);
+        self.frames
+            .get(self.robot.end_effector())
+            .map_or(Vector3::repeat(f64::NAN), |f| f.translation)
+    }
+
     fn fk(&mut self, q: &[f64]) {
         if self
             .robot
@@ -258,7 +266,7 @@ pub fn cost_terms(robot: &Robot, problem: &Problem, waypoints: &[Vec<f64>]) -> C
         problem.weights.tracking
     };
     for (k, q) in waypoints.iter().enumerate().skip(first) {
-        let (p, _) = eval.flange(q);
+        let p = eval.flange_position(q);
         terms.tracking += w_track * (p - problem.targets[k]).norm_squared();
         if report {
             terms.clearance += report::penalty_at(problem, &p);
@@ -380,7 +388,6 @@ fn sqp_from(
     x: Vec<Vec<f64>>,
     settings: &SqpSettings,
 ) -> Solution {
-    let t = problem.steps();
     let limits = &problem.limits;
     let first = problem.first_free();
     let mut x = x;
@@ -467,6 +474,51 @@ fn sqp_from(
             break;
         }
     }
+    finish(
+        robot,
+        problem,
+        x,
+        Outcome {
+            status,
+            iterations,
+            history,
+            final_cost: terms.total(),
+            detail,
+        },
+        settings,
+    )
+}
+
+/// How a solve ended, before the final checks.
+pub(crate) struct Outcome {
+    pub status: SolveStatus,
+    pub iterations: u32,
+    pub history: Vec<IterationRecord>,
+    pub final_cost: f64,
+    /// Empty, or what the solver itself has to say (it takes precedence).
+    pub detail: String,
+}
+
+/// The solution of a solve that ended at `x`: the clearance checked with exact distances
+/// (a constrained plan that violates it is `Infeasible`), every waypoint's tracking error,
+/// and the waypoints missed by more than the reach tolerance in the detail (saying when
+/// the velocity and acceleration limits are what keeps the flange away).
+pub(crate) fn finish(
+    robot: &Robot,
+    problem: &Problem,
+    x: Vec<Vec<f64>>,
+    outcome: Outcome,
+    settings: &SqpSettings,
+) -> Solution {
+    let Outcome {
+        mut status,
+        iterations,
+        history,
+        final_cost,
+        mut detail,
+    } = outcome;
+    let report_mode = problem.objective == PlanObjective::Report;
+    let first = problem.first_free();
     let (max_violation, min_clearance) = clearance(robot, problem, &x);
     if !report_mode && max_violation > settings.feasibility_tolerance_m {
         status = SolveStatus::Infeasible;
@@ -478,7 +530,7 @@ fn sqp_from(
     let tracking_errors_m: Vec<f64> = x
         .iter()
         .enumerate()
-        .map(|(k, q)| (eval.flange(q).0 - problem.targets[k]).norm())
+        .map(|(k, q)| (eval.flange_position(q) - problem.targets[k]).norm())
         .collect();
     let missed: Vec<usize> = tracking_errors_m
         .iter()
@@ -496,7 +548,7 @@ fn sqp_from(
         detail = format!(
             "{} of {} waypoints missed by more than {} m (worst {worst:.3} m){}",
             missed.len(),
-            t + 1 - first,
+            x.len() - first,
             settings.reach_tolerance_m,
             if timing {
                 "; the requested timing is infeasible within the joint velocity and \
@@ -512,7 +564,7 @@ fn sqp_from(
             status,
             iterations,
             solve_time_s: 0.0,
-            final_cost: terms.total(),
+            final_cost,
             min_clearance_m: min_clearance,
             history,
             detail,
