@@ -24,6 +24,9 @@ enum Input {
     Seed(Box<WorldSnapshot>, u64),
 }
 
+/// Most samples the recorder thread takes between two updates of the shared stats.
+const STATS_BATCH: usize = 256;
+
 /// A running recorder: the subscriber and the thread that feeds the [`Recorder`].
 pub struct Tap {
     subscriber: Option<zenoh::pubsub::Subscriber<()>>,
@@ -57,23 +60,25 @@ pub fn tap(session: &zenoh::Session, robot: &str, recorder: Recorder) -> anyhow:
         .name("recorder".into())
         .spawn(move || {
             let mut recorder = recorder;
+            let take = |recorder: &mut Recorder, input: Input| match input {
+                Input::Put {
+                    key,
+                    payload,
+                    received_ns,
+                } => recorder.ingest(&key, &payload, received_ns),
+                Input::Delete { key, received_ns } => recorder.ingest_delete(&key, received_ns),
+                Input::Seed(snapshot, received_ns) => recorder.seed(&snapshot, received_ns),
+            };
             loop {
                 match rx.recv_timeout(Duration::from_millis(100)) {
                     Ok(input) => {
-                        match input {
-                            Input::Put {
-                                key,
-                                payload,
-                                received_ns,
-                            } => recorder.ingest(&key, &payload, received_ns),
-                            Input::Delete { key, received_ns } => {
-                                recorder.ingest_delete(&key, received_ns);
-                            }
-                            Input::Seed(snapshot, received_ns) => {
-                                recorder.seed(&snapshot, received_ns)
-                            }
+                        // What is already queued (up to a batch), then the stats once
+                        // for the batch: callers wait on them, and copying them per sample
+                        // is wasted work.
+                        take(&mut recorder, input);
+                        for input in rx.try_iter().take(STATS_BATCH) {
+                            take(&mut recorder, input);
                         }
-                        // Publish the stats every sample: cheap, and callers wait on them.
                         if let Ok(mut shared) = thread_stats.lock() {
                             shared.clone_from(recorder.stats());
                         }
