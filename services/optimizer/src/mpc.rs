@@ -1,5 +1,6 @@
 //! Receding-horizon MPC: every few ticks, the SQP over a short horizon from the arm's
-//! current state (position and velocity), with the obstacles where they are now,
+//! current state (position, velocity and acceleration: the last plan's at this time
+//! while the arm follows it, else the measured ones), with the obstacles where they are now,
 //! warm-started from the previous solution shifted to the current time, for one or a few
 //! SQP iterations; the result is played back as a spline that starts at the arm's
 //! velocity and does not brake at the horizon.
@@ -39,6 +40,9 @@ pub struct MpcSettings {
     /// Clarabel's iterative-refinement passes per KKT solve (see
     /// [`SqpSettings::qp_refinement_passes`]).
     pub qp_refinement_passes: u32,
+    /// A re-solve starts from the last plan's position and velocity at that time when
+    /// every joint of the arm is within this of it, rad; from the measured state when not.
+    pub follow_plan_within_rad: f64,
 }
 
 impl Default for MpcSettings {
@@ -47,11 +51,16 @@ impl Default for MpcSettings {
             horizon: 20,
             dt_s: 0.05,
             iterations: 1,
+            // The velocity term holds the joints the flange position does not depend on
+            // (joint 7; the arm's self-motion) instead of letting them coast into their
+            // limits; the acceleration and jerk terms, which reach back to the arm's
+            // current velocity and acceleration, keep successive re-plans from changing
+            // the acceleration in steps (BENCHMARKS.md, the `mpc` strategy).
             weights: PlanWeights {
                 tracking: 1000.0,
-                velocity: 0.0,
-                acceleration: 0.02,
-                jerk: 1e-4,
+                velocity: 0.1,
+                acceleration: 0.05,
+                jerk: 1e-3,
             },
             safety_distance_m: 0.05,
             limit_scale: 0.6,
@@ -59,6 +68,7 @@ impl Default for MpcSettings {
             trust_radius_rad: 0.2,
             qp_tolerance: 1e-6,
             qp_refinement_passes: 1,
+            follow_plan_within_rad: 0.005,
         }
     }
 }
@@ -102,8 +112,8 @@ impl Mpc {
         self.last.as_ref().map(|(p, t0)| p.sample(t - t0))
     }
 
-    /// Re-solves at time `t` from the state `(q, qd)` tracking `task`, the obstacles
-    /// held where they are; returns the solver's statistics.
+    /// Re-solves at time `t` for the arm measured at `(q, qd)` tracking `task`, the
+    /// obstacles held where they are; returns the solver's statistics.
     pub fn solve(
         &mut self,
         t: f64,
@@ -114,6 +124,25 @@ impl Mpc {
     ) -> SolverStats {
         let s = &self.settings;
         let h = s.horizon;
+        // Re-plan from where the last plan has the arm now while the arm follows it:
+        // re-planning from the measured state restarts every plan from the drive's lag,
+        // which the smoothness terms then resist catching up (4 mm of steady tracking
+        // error on the front circle). An arm that lags further (a drive at its limits:
+        // at 0.05 rad the report's scenario had the drive over its acceleration limits
+        // on a third of the ticks), is held, pushed or driven by another source is
+        // re-planned from where it is.
+        let (q, qd): (Vec<f64>, Vec<f64>) = match self.sample(t) {
+            Some((plan_q, plan_qd))
+                if plan_q
+                    .iter()
+                    .zip(q)
+                    .all(|(a, b)| (a - b).abs() <= s.follow_plan_within_rad) =>
+            {
+                (plan_q, plan_qd)
+            }
+            _ => (q.to_vec(), qd.to_vec()),
+        };
+        let (q, qd) = (&q[..], &qd[..]);
         let mut start = q.to_vec();
         self.robot.clamp_to_limits(&mut start);
         let mut limits = self.robot.limits();
@@ -143,6 +172,8 @@ impl Mpc {
             limits: limits.clone(),
             obstacle_path: None,
             start_velocity: Some(velocity.clone()),
+            // What the arm is doing now is what the last plan asked of it.
+            start_acceleration: self.last.as_ref().map(|(p, t0)| p.acceleration(t - t0)),
         };
         // Warm start: the previous plan shifted to now; cold: hold the current pose.
         let initial: Vec<Vec<f64>> = (0..=h)

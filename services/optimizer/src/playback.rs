@@ -154,6 +154,20 @@ impl Playback {
         }
         (q, qd)
     }
+
+    /// Acceleration at time `t` (zero outside `[0, duration]`, where the plan is held).
+    pub fn acceleration(&self, t: f64) -> Vec<f64> {
+        let n = self.waypoints.first().map_or(0, Vec::len);
+        let last = self.waypoints.len().saturating_sub(1);
+        if t <= 0.0 || last == 0 || t >= self.duration() {
+            return vec![0.0; n];
+        }
+        let h = self.dt;
+        let k = ((t / h).floor() as usize).min(last - 1);
+        let s = t - k as f64 * h;
+        let (ma, mb) = (&self.curvature[k], &self.curvature[k + 1]);
+        (0..n).map(|j| (ma[j] * (h - s) + mb[j] * s) / h).collect()
+    }
 }
 
 #[cfg(test)]
@@ -189,6 +203,12 @@ mod tests {
                 "acceleration jump at knot {k}: {acc_l} {acc_r}"
             );
         }
+        // The acceleration is the derivative of the velocity.
+        for t in [0.1, 0.6, 1.2, 1.4, 1.9] {
+            let fd = (p.sample(t + h).1[0] - p.sample(t - h).1[0]) / (2.0 * h);
+            assert!((fd - p.acceleration(t)[0]).abs() < 1e-5, "t={t}");
+        }
+        assert_eq!(p.acceleration(5.0), vec![0.0]);
         // At rest at both ends, held outside.
         assert!(p.sample(1e-9).1[0].abs() < 1e-6);
         assert_eq!(p.sample(5.0), (vec![0.25], vec![0.0]));

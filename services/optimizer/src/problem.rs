@@ -93,8 +93,13 @@ pub struct Problem {
     /// solver takes this; a `PlanRequest` carries static obstacles.
     pub obstacle_path: Option<Vec<Vec<zenarm_sim::obstacles::Pose>>>,
     /// Joint velocity at a fixed start, rad/s (`None`: at rest). The acceleration row of
-    /// the first step is `|q_1 - q_0 - v_0 dt| <= a dt^2`.
+    /// the first step is `|q_1 - q_0 - v_0 dt| <= a dt^2`; when given, the acceleration
+    /// and jerk costs also cover the first steps, measured from this velocity and
+    /// [`Problem::start_acceleration`].
     pub start_velocity: Option<Vec<f64>>,
+    /// Joint acceleration at a fixed start, rad/s^2 (`None`: zero): what the jerk of
+    /// the first step is measured from (used with [`Problem::start_velocity`]).
+    pub start_acceleration: Option<Vec<f64>>,
 }
 
 impl Problem {
@@ -136,6 +141,7 @@ impl Problem {
             limits: robot.limits(),
             obstacle_path: None,
             start_velocity: None,
+            start_acceleration: None,
         })
     }
 

@@ -214,38 +214,83 @@ impl<'a> Evaluator<'a> {
     }
 }
 
-/// Finite-difference stencils of the smoothness terms over `q_0..q_T`: (waypoint
-/// offsets and coefficients, weight).
-fn smoothness_stencils(problem: &Problem) -> Vec<(Vec<(usize, f64)>, f64)> {
-    let t = problem.steps();
+/// A finite-difference smoothness term: `weight * sum_j (sum_(k, c) c q_k[j])^2`.
+/// Indices below 0 are the fixed start's past ([`start_history`]), constants.
+struct Stencil {
+    terms: Vec<(isize, f64)>,
+    weight: f64,
+}
+
+/// `q_-1` and `q_-2` before a fixed start, from its velocity and acceleration (zero
+/// when not given): `q_-1 = q_0 - v_0 dt`, `q_-2 = 2 q_-1 - q_0 + a_0 dt^2`, so the
+/// backward differences at `q_0` are the start's velocity and acceleration. With them
+/// the acceleration (and jerk) of the first steps costs what any other step's does: a
+/// receding-horizon re-plan cannot change the arm's acceleration for free.
+fn start_history(problem: &Problem) -> [Vec<f64>; 2] {
+    let dt = problem.dt;
+    let n = problem.start.len();
+    let of =
+        |v: &Option<Vec<f64>>, j: usize| v.as_ref().and_then(|v| v.get(j)).copied().unwrap_or(0.0);
+    let q1: Vec<f64> = (0..n)
+        .map(|j| problem.start[j] - of(&problem.start_velocity, j) * dt)
+        .collect();
+    let q2 = (0..n)
+        .map(|j| 2.0 * q1[j] - problem.start[j] + of(&problem.start_acceleration, j) * dt * dt)
+        .collect();
+    [q1, q2]
+}
+
+/// Joint `j` of waypoint `k` of `x`, or of the start's past for `k < 0`.
+fn point(x: &[Vec<f64>], history: &[Vec<f64>; 2], k: isize, j: usize) -> f64 {
+    match usize::try_from(k) {
+        Ok(k) => x[k][j],
+        Err(_) => history[(-k - 1) as usize][j],
+    }
+}
+
+/// The smoothness terms of `problem` over `q_0..q_T` (and, with a fixed start, the
+/// differences that reach back before it).
+fn smoothness_stencils(problem: &Problem) -> Vec<Stencil> {
+    let t = problem.steps() as isize;
     let dt = problem.dt;
     let mut out = Vec::new();
+    let mut push = |terms: Vec<(isize, f64)>, weight: f64| out.push(Stencil { terms, weight });
     match problem.objective {
         PlanObjective::Report => {
             for k in 1..=t {
-                out.push((vec![(k, 1.0), (k - 1, -1.0)], 1.0));
+                push(vec![(k, 1.0), (k - 1, -1.0)], 1.0);
             }
         }
         _ => {
             let w = &problem.weights;
+            // A start with a given velocity (a re-plan from a moving arm) has a past the
+            // differences reach back into. A plan from rest has only its acceleration
+            // row: with the rest start's differences in the cost too, the offline plans
+            // of the scenarios stopped converging within 100 iterations (the free
+            // circle's took 35 without them).
+            let back = if problem.free_start || problem.start_velocity.is_none() {
+                0
+            } else {
+                2
+            };
             if w.velocity > 0.0 {
                 for k in 1..=t {
-                    out.push((vec![(k, 1.0 / dt), (k - 1, -1.0 / dt)], w.velocity));
+                    push(vec![(k, 1.0 / dt), (k - 1, -1.0 / dt)], w.velocity);
                 }
             }
             if w.acceleration > 0.0 {
                 let c = 1.0 / (dt * dt);
-                for k in 1..t {
-                    out.push((vec![(k + 1, c), (k, -2.0 * c), (k - 1, c)], w.acceleration));
+                for k in (1 - back.min(1))..t {
+                    push(vec![(k + 1, c), (k, -2.0 * c), (k - 1, c)], w.acceleration);
                 }
             }
             if w.jerk > 0.0 {
                 let c = 1.0 / (dt * dt * dt);
-                for k in 1..t.saturating_sub(1) {
-                    out.push((
+                for k in (1 - back)..t - 1 {
+                    push(
                         vec![(k + 2, c), (k + 1, -3.0 * c), (k, 3.0 * c), (k - 1, -c)],
                         w.jerk,
-                    ));
+                    );
                 }
             }
         }
@@ -272,11 +317,15 @@ pub fn cost_terms(robot: &Robot, problem: &Problem, waypoints: &[Vec<f64>]) -> C
             terms.clearance += report::penalty_at(problem, &p);
         }
     }
-    for (stencil, w) in smoothness_stencils(problem) {
-        let n = robot.dof();
-        for j in 0..n {
-            let v: f64 = stencil.iter().map(|&(k, c)| c * waypoints[k][j]).sum();
-            terms.smoothness += w * v * v;
+    let history = start_history(problem);
+    for stencil in smoothness_stencils(problem) {
+        for j in 0..robot.dof() {
+            let v: f64 = stencil
+                .terms
+                .iter()
+                .map(|&(k, c)| c * point(waypoints, &history, k, j))
+                .sum();
+            terms.smoothness += stencil.weight * v * v;
         }
     }
     terms
@@ -706,13 +755,22 @@ pub fn build_qp(
             }
         }
     }
-    for (stencil, w) in smoothness_stencils(problem) {
+    let history = start_history(problem);
+    for stencil in smoothness_stencils(problem) {
+        let w = stencil.weight;
         for j in 0..n {
-            let value: f64 = stencil.iter().map(|&(k, coef)| coef * x[k][j]).sum();
-            let free_terms: Vec<(usize, f64)> = stencil
+            let value: f64 = stencil
+                .terms
                 .iter()
-                .filter(|&&(k, _)| k >= first)
-                .map(|&(k, coef)| (var(k, j), coef))
+                .map(|&(k, coef)| coef * point(x, &history, k, j))
+                .sum();
+            let free_terms: Vec<(usize, f64)> = stencil
+                .terms
+                .iter()
+                .filter_map(|&(k, coef)| {
+                    let k = usize::try_from(k).ok().filter(|&k| k >= first)?;
+                    Some((var(k, j), coef))
+                })
                 .collect();
             for &(va, ca) in &free_terms {
                 c[va] += 2.0 * w * value * ca;

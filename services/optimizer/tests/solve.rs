@@ -76,6 +76,72 @@ fn the_subproblem_of_a_pure_velocity_cost_is_the_hand_computed_one() {
 }
 
 #[test]
+fn the_first_steps_are_smoothed_from_the_starts_velocity_and_acceleration() {
+    let (robot, mut problem) = report_problem(false, PlanObjective::Constrained, 0.05);
+    problem.weights.tracking = 0.0;
+    problem.weights.velocity = 0.0;
+    problem.weights.acceleration = 2.0;
+    problem.weights.jerk = 3.0;
+    problem.free_start = false;
+    problem.targets.truncate(3); // T = 2
+    problem.obstacles.clear();
+    let q0 = vec![0.0, -0.5, 0.0, -2.0, 0.0, 1.5, 0.5];
+    let v0 = vec![0.3, -0.2, 0.1, 0.0, 0.5, -0.4, 0.2];
+    let a0 = vec![1.0, 0.0, -2.0, 0.5, 0.0, 3.0, -1.0];
+    problem.start = q0.clone();
+    problem.start_velocity = Some(v0.clone());
+    problem.start_acceleration = Some(a0.clone());
+    let dt = problem.dt;
+    // Held at q_0: the acceleration at q_0 is -v_0 / dt; the jerks at q_-1 and q_0 are
+    // -(v_0 dt + a_0 dt^2) / dt^3 and v_0 / dt^2 (q_-1 = q_0 - v_0 dt, q_-2 = 2 q_-1 -
+    // q_0 + a_0 dt^2); the later differences are 0.
+    let held = vec![q0.clone(); 3];
+    let expected: f64 = (0..7)
+        .map(|j| {
+            let (v, a) = (v0[j], a0[j]);
+            2.0 * (v / dt).powi(2)
+                + 3.0 * ((v * dt + a * dt * dt) / dt.powi(3)).powi(2)
+                + 3.0 * (v / (dt * dt)).powi(2)
+        })
+        .sum();
+    let smoothness = sqp::cost_terms(&robot, &problem, &held).smoothness;
+    assert!(
+        (smoothness - expected).abs() < 1e-9 * expected,
+        "{smoothness} vs {expected}"
+    );
+    // The subproblem's linear term is the gradient of that cost (finite differences at
+    // a moved trajectory), so the QP and the merit function agree on the first steps.
+    let mut x = held.clone();
+    x[1][0] += 0.01;
+    x[2][3] -= 0.02;
+    let qp = sqp::build_qp(
+        &robot,
+        &problem,
+        &x,
+        0.3,
+        0.0,
+        10.0,
+        &SqpSettings::default(),
+    );
+    let h = 1e-6;
+    for k in 1..=2 {
+        for j in 0..7 {
+            let (mut up, mut down) = (x.clone(), x.clone());
+            up[k][j] += h;
+            down[k][j] -= h;
+            let fd = (sqp::cost_terms(&robot, &problem, &up).smoothness
+                - sqp::cost_terms(&robot, &problem, &down).smoothness)
+                / (2.0 * h);
+            let c = qp.c[(k - 1) * 7 + j];
+            assert!(
+                (c - fd).abs() < 1e-4 * fd.abs().max(1.0),
+                "q_{k}[{j}]: {c} vs {fd}"
+            );
+        }
+    }
+}
+
+#[test]
 fn linearised_distances_match_finite_differences() {
     let (robot, problem) = report_problem(true, PlanObjective::Constrained, 0.05);
     let q = vec![0.1, 0.3, -0.2, -1.8, 0.3, 1.9, 0.4];

@@ -92,6 +92,7 @@ pub fn problem(robot: &Robot, scenario: &Scenario) -> Problem {
         limits,
         obstacle_path: Some(path),
         start_velocity: None,
+        start_acceleration: None,
     }
 }
 
