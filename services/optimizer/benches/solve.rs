@@ -62,7 +62,7 @@ fn bench(c: &mut Criterion) {
 
 criterion_group!(benches, bench);
 
-/// One receding-horizon solve (horizon 20, dt 0.05 s, 2 SQP iterations, warm-started)
+/// One receding-horizon solve (horizon 20, dt 0.05 s, one SQP iteration, warm-started)
 /// along the front circle with a sphere on the path; then 400 consecutive re-solves every
 /// 12 ticks (20 Hz), states taken from the plan itself, timed one by one for the tail.
 fn mpc(c: &mut Criterion) {
@@ -84,8 +84,8 @@ fn mpc(c: &mut Criterion) {
     });
     let q0 = zenarm_model::PANDA_READY.to_vec();
     // 400 consecutive re-solves along the circle, timed one by one, with the default
-    // settings and, in the same run, with Clarabel's default 10 iterative-refinement
-    // passes (the baseline of the 1-pass setting).
+    // settings and, in the same run, with equilibration on and with Clarabel's defaults
+    // (10 iterative-refinement passes, equilibration: the baseline).
     let run = |settings: MpcSettings| {
         let mut mpc = Mpc::new(robot.clone(), settings);
         let (mut q, mut qd) = (q0.clone(), vec![0.0; 7]);
@@ -102,13 +102,25 @@ fn mpc(c: &mut Criterion) {
         let at = |p: f64| us[((p * us.len() as f64).ceil() as usize).clamp(1, us.len()) - 1];
         (mpc, q, qd, at(0.5), at(0.99), at(1.0))
     };
+    let equilibrated = MpcSettings {
+        qp_equilibration: true,
+        ..MpcSettings::default()
+    };
     let baseline = MpcSettings {
         qp_refinement_passes: 10,
+        qp_equilibration: true,
         ..MpcSettings::default()
     };
     for (name, settings) in [
-        ("default (1 refinement pass)", MpcSettings::default()),
-        ("baseline (10 refinement passes)", baseline),
+        (
+            "default (1 refinement pass, no equilibration)",
+            MpcSettings::default(),
+        ),
+        ("1 refinement pass, equilibrated", equilibrated),
+        (
+            "baseline (Clarabel's defaults: 10 refinement passes, equilibrated)",
+            baseline,
+        ),
     ] {
         let (.., p50, p99, max) = run(settings);
         eprintln!(

@@ -40,6 +40,9 @@ pub struct MpcSettings {
     /// Clarabel's iterative-refinement passes per KKT solve (see
     /// [`SqpSettings::qp_refinement_passes`]).
     pub qp_refinement_passes: u32,
+    /// Whether Clarabel equilibrates each subproblem (see
+    /// [`SqpSettings::qp_equilibration`]; off by default here).
+    pub qp_equilibration: bool,
     /// A re-solve starts from the last plan's position and velocity at that time when
     /// every joint of the arm is within this of it, rad; from the measured state when not.
     pub follow_plan_within_rad: f64,
@@ -68,6 +71,7 @@ impl Default for MpcSettings {
             trust_radius_rad: 0.2,
             qp_tolerance: 1e-6,
             qp_refinement_passes: 1,
+            qp_equilibration: false,
             follow_plan_within_rad: 0.005,
         }
     }
@@ -197,6 +201,7 @@ impl Mpc {
             penalty: 1e4,
             qp_tolerance: s.qp_tolerance,
             qp_refinement_passes: s.qp_refinement_passes,
+            qp_equilibration: s.qp_equilibration,
             ..SqpSettings::default()
         };
         let solution = solve(&self.robot, &problem, Some(&initial), &settings);

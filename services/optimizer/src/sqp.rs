@@ -63,6 +63,11 @@ pub struct SqpSettings {
     /// Most iterative-refinement passes per KKT solve inside Clarabel (its default is
     /// 10; the MPC takes 1: each pass is a triangular solve of the whole KKT system).
     pub qp_refinement_passes: u32,
+    /// Whether Clarabel equilibrates (rescales) the QP before solving (its default; the
+    /// MPC turns it off: its subproblems are scaled alike every re-plan, and without it
+    /// Clarabel's setup is shorter and it took fewer interior-point iterations along the
+    /// benchmark's circle; BENCHMARKS.md).
+    pub qp_equilibration: bool,
     /// A waypoint whose final tracking error exceeds this is reported as missed, m.
     pub reach_tolerance_m: f64,
 }
@@ -81,6 +86,7 @@ impl Default for SqpSettings {
             feasibility_tolerance_m: 1e-4,
             qp_tolerance: 1e-8,
             qp_refinement_passes: 10,
+            qp_equilibration: true,
             reach_tolerance_m: 0.005,
         }
     }
@@ -896,6 +902,7 @@ fn solve_qp(qp: &Qp, settings: &SqpSettings) -> Option<(Vec<f64>, f64, f64)> {
         tol_gap_rel: settings.qp_tolerance,
         tol_feas: settings.qp_tolerance,
         presolve_enable: false,
+        equilibrate_enable: settings.qp_equilibration,
         iterative_refinement_max_iter: settings.qp_refinement_passes,
         ..DefaultSettings::default()
     };
