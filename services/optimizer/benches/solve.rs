@@ -68,7 +68,7 @@ criterion_group!(benches, bench);
 fn mpc(c: &mut Criterion) {
     use zenarm_config::scenario::Task;
     use zenarm_messages::{ObstacleState, Pose, Primitive, Shape};
-    use zenarm_optimizer::{Mpc, MpcSettings, Obstacle};
+    use zenarm_optimizer::{Mpc, MpcSettings, Obstacle, QpSolver};
     let robot = Robot::panda();
     let task = Task::Circle {
         center: [0.45, 0.0, 0.5],
@@ -84,8 +84,8 @@ fn mpc(c: &mut Criterion) {
     });
     let q0 = zenarm_model::PANDA_READY.to_vec();
     // 400 consecutive re-solves along the circle, timed one by one, with the default
-    // settings and, in the same run, with equilibration on and with Clarabel's defaults
-    // (10 iterative-refinement passes, equilibration: the baseline).
+    // settings (the banded interior-point method) and, in the same run, with Clarabel as
+    // the MPC used it before and with Clarabel's own defaults (the baselines).
     let run = |settings: MpcSettings| {
         let mut mpc = Mpc::new(robot.clone(), settings);
         let (mut q, mut qd) = (q0.clone(), vec![0.0; 7]);
@@ -102,29 +102,29 @@ fn mpc(c: &mut Criterion) {
         let at = |p: f64| us[((p * us.len() as f64).ceil() as usize).clamp(1, us.len()) - 1];
         (mpc, q, qd, at(0.5), at(0.99), at(1.0))
     };
-    let equilibrated = MpcSettings {
-        qp_equilibration: true,
+    let clarabel = MpcSettings {
+        qp_solver: QpSolver::Clarabel,
         ..MpcSettings::default()
     };
-    let baseline = MpcSettings {
+    let clarabel_defaults = MpcSettings {
+        qp_solver: QpSolver::Clarabel,
         qp_refinement_passes: 10,
         qp_equilibration: true,
         ..MpcSettings::default()
     };
     for (name, settings) in [
+        ("default (banded interior point)", MpcSettings::default()),
+        ("Clarabel (1 refinement pass, no equilibration)", clarabel),
         (
-            "default (1 refinement pass, no equilibration)",
-            MpcSettings::default(),
-        ),
-        ("1 refinement pass, equilibrated", equilibrated),
-        (
-            "baseline (Clarabel's defaults: 10 refinement passes, equilibrated)",
-            baseline,
+            "Clarabel's defaults (10 refinement passes, equilibrated)",
+            clarabel_defaults,
         ),
     ] {
+        let fallbacks = zenarm_optimizer::sqp::banded_fallbacks();
         let (.., p50, p99, max) = run(settings);
+        let fallbacks = zenarm_optimizer::sqp::banded_fallbacks() - fallbacks;
         eprintln!(
-            "mpc re-solve, {name}, 400 along the circle (20 s): p50 {p50:.2} ms, p99 {p99:.2} ms, max {max:.2} ms"
+            "mpc re-solve, {name}, 400 along the circle (20 s): p50 {p50:.2} ms, p99 {p99:.2} ms, max {max:.2} ms; {fallbacks} subproblems handed to Clarabel"
         );
     }
     let (mut mpc, q, qd, ..) = run(MpcSettings::default());

@@ -3,12 +3,14 @@
 //! report's own problem and objective for comparison ([`report`]), minimised by projected
 //! Newton ([`newton`]); and the request
 //! resolution shared by the node and the CLI ([`problem`]); and smooth playback of a
-//! plan at the sim's rate ([`playback`]); receding-horizon MPC on the same solver
-//! ([`mpc`]).
+//! plan at the sim's rate ([`playback`]); receding-horizon MPC on the same SQP
+//! ([`mpc`]), its subproblems solved by a banded interior-point method ([`ipm`]).
 //!
 //! The cores are pure: no Zenoh, no clock (the caller times a solve and fills
 //! `solve_time_s`). [`node::OptimizerNode`] serves them on Zenoh.
 
+mod banded;
+pub mod ipm;
 pub mod mpc;
 pub mod newton;
 pub mod node;
@@ -22,4 +24,4 @@ pub use mpc::{Mpc, MpcSettings};
 pub use node::{NodeError, OptimizerNode};
 pub use playback::Playback;
 pub use problem::{Obstacle, Problem, ProblemError};
-pub use sqp::{CostTerms, Solution, SqpSettings, solve, solve_sqp};
+pub use sqp::{CostTerms, QpSolver, Solution, SqpSettings, solve, solve_sqp};

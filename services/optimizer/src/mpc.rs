@@ -2,8 +2,11 @@
 //! current state (position, velocity and acceleration: the last plan's at this time
 //! while the arm follows it, else the measured ones), with the obstacles where they are now,
 //! warm-started from the previous solution shifted to the current time, for one or a few
-//! SQP iterations; the result is played back as a spline that starts at the arm's
-//! velocity and does not brake at the horizon.
+//! SQP iterations, the subproblems solved by the banded interior-point method
+//! ([`crate::ipm`], Clarabel taking any it refuses); the result is played back as a
+//! spline that starts at the arm's velocity and does not brake at the horizon. Re-plans
+//! belong on the horizon's grid (every `dt_s` or a multiple): between its steps the
+//! spline's acceleration, fed back as the next start's, is not the plan's.
 //!
 //! Pure: the caller supplies the time, the state and the obstacles, and times the call.
 
@@ -14,7 +17,7 @@ use zenarm_model::Robot;
 
 use crate::playback::Playback;
 use crate::problem::{Obstacle, Problem};
-use crate::sqp::{SqpSettings, solve};
+use crate::sqp::{QpSolver, SqpSettings, solve};
 
 /// MPC parameters (units in the names).
 #[derive(Debug, Clone, PartialEq)]
@@ -43,6 +46,8 @@ pub struct MpcSettings {
     /// Whether Clarabel equilibrates each subproblem (see
     /// [`SqpSettings::qp_equilibration`]; off by default here).
     pub qp_equilibration: bool,
+    /// The subproblems' solver.
+    pub qp_solver: QpSolver,
     /// A re-solve starts from the last plan's position and velocity at that time when
     /// every joint of the arm is within this of it, rad; from the measured state when not.
     pub follow_plan_within_rad: f64,
@@ -72,6 +77,7 @@ impl Default for MpcSettings {
             qp_tolerance: 1e-6,
             qp_refinement_passes: 1,
             qp_equilibration: false,
+            qp_solver: QpSolver::Banded,
             follow_plan_within_rad: 0.005,
         }
     }
@@ -202,6 +208,7 @@ impl Mpc {
             qp_tolerance: s.qp_tolerance,
             qp_refinement_passes: s.qp_refinement_passes,
             qp_equilibration: s.qp_equilibration,
+            qp_solver: s.qp_solver,
             ..SqpSettings::default()
         };
         let solution = solve(&self.robot, &problem, Some(&initial), &settings);

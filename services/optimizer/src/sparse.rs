@@ -29,6 +29,11 @@ impl Triplets {
         }
     }
 
+    /// The entries as pushed (row, column, value), duplicates not yet summed.
+    pub fn entries(&self) -> &[(usize, usize, f64)] {
+        &self.entries
+    }
+
     /// The `rows` x `cols` CSC matrix, duplicates summed, rows sorted within columns.
     pub fn to_csc(&self, rows: usize, cols: usize) -> CscMatrix<f64> {
         let mut entries = self.entries.clone();

@@ -68,8 +68,20 @@ pub struct SqpSettings {
     /// Clarabel's setup is shorter and it took fewer interior-point iterations along the
     /// benchmark's circle; BENCHMARKS.md).
     pub qp_equilibration: bool,
+    /// Which solver takes the convex subproblems.
+    pub qp_solver: QpSolver,
     /// A waypoint whose final tracking error exceeds this is reported as missed, m.
     pub reach_tolerance_m: f64,
+}
+
+/// The solver of the convex subproblems.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum QpSolver {
+    /// Clarabel, the general sparse interior-point solver.
+    Clarabel,
+    /// The banded interior-point method of [`crate::ipm`], with Clarabel taking any
+    /// subproblem it refuses or fails (the MPC's default: a re-solve must fit a tick).
+    Banded,
 }
 
 impl Default for SqpSettings {
@@ -87,6 +99,7 @@ impl Default for SqpSettings {
             qp_tolerance: 1e-8,
             qp_refinement_passes: 10,
             qp_equilibration: true,
+            qp_solver: QpSolver::Clarabel,
             reach_tolerance_m: 0.005,
         }
     }
@@ -885,14 +898,43 @@ pub fn build_qp(
     }
 }
 
+/// Interior-point iterations the banded solver may take before Clarabel takes over.
+const IPM_MAX_ITERATIONS: u32 = 50;
+
 /// Solves a subproblem; returns the joint steps, the slack cost and the model's change
 /// of the smooth cost (`1/2 z^T P z + c^T z` without the slack part), or `None`.
-/// [`solve_qp`] for benchmarks and profiling.
+/// The private `solve_qp`, for benchmarks, tests and profiling.
 pub fn solve_qp_public(qp: &Qp, settings: &SqpSettings) -> Option<(Vec<f64>, f64, f64)> {
     solve_qp(qp, settings)
 }
 
+/// Subproblems the banded solver refused or failed and Clarabel took, since the process
+/// started (for benchmarks and diagnostics).
+static BANDED_FALLBACKS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
+/// How many subproblems [`QpSolver::Banded`] has handed to Clarabel in this process.
+pub fn banded_fallbacks() -> u64 {
+    BANDED_FALLBACKS.load(std::sync::atomic::Ordering::Relaxed)
+}
+
 fn solve_qp(qp: &Qp, settings: &SqpSettings) -> Option<(Vec<f64>, f64, f64)> {
+    if settings.qp_solver == QpSolver::Banded {
+        if let Some(solution) = crate::ipm::solve(qp, settings.qp_tolerance, IPM_MAX_ITERATIONS) {
+            let z = &solution.x;
+            let slack_cost: f64 = (qp.steps..qp.variables).map(|i| qp.c[i] * z[i]).sum();
+            return Some((
+                z[..qp.steps].to_vec(),
+                slack_cost,
+                solution.objective - slack_cost,
+            ));
+        }
+        BANDED_FALLBACKS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        tracing::debug!(
+            rows = qp.b.len(),
+            variables = qp.variables,
+            "the banded solver refused or failed a subproblem; Clarabel takes it"
+        );
+    }
     let m = qp.b.len();
     let p = qp.p.to_csc(qp.variables, qp.variables);
     let a = qp.a.to_csc(m, qp.variables);

@@ -142,6 +142,53 @@ fn the_first_steps_are_smoothed_from_the_starts_velocity_and_acceleration() {
 }
 
 #[test]
+fn the_banded_interior_point_method_solves_the_subproblems_as_clarabel_does() {
+    // The obstacle-on-path problem from a moving fixed start (the MPC's kind of
+    // subproblem: clearance rows with slacks, velocity and acceleration rows, the
+    // smoothness reaching back before the start), linearised at the iterates of a few
+    // SQP iterations, where the sphere's clearance rows are active.
+    let (robot, mut problem) = report_problem(true, PlanObjective::Constrained, 0.05);
+    problem.free_start = false;
+    problem.start = vec![0.0, -0.3, 0.0, -1.8, 0.0, 1.5, 0.785];
+    problem.start_velocity = Some(vec![0.2, -0.1, 0.05, 0.1, 0.0, -0.2, 0.0]);
+    problem.start_acceleration = Some(vec![0.5, 0.0, -0.5, 0.2, 0.0, 1.0, 0.0]);
+    problem.weights.jerk = 1e-3;
+    let clarabel = SqpSettings {
+        qp_tolerance: 1e-9,
+        ..SqpSettings::default()
+    };
+    let mut compared = 0;
+    for iterations in [1, 3, 6] {
+        problem.max_iterations = iterations;
+        let x = solve(&robot, &problem, None, &clarabel).waypoints;
+        for (radius, mu) in [(0.2, 1e4), (0.05, 100.0)] {
+            let qp = sqp::build_qp(&robot, &problem, &x, radius, 1e-3, mu, &clarabel);
+            assert!(
+                qp.variables > qp.steps,
+                "no clearance rows at iteration {iterations}"
+            );
+            let banded = zenarm_optimizer::ipm::solve(&qp, 1e-9, 50).expect("banded solve");
+            let (steps, slack_cost, model) =
+                sqp::solve_qp_public(&qp, &clarabel).expect("clarabel");
+            let reference = model + slack_cost;
+            assert!(
+                (banded.objective - reference).abs() <= 1e-6 * reference.abs().max(1.0),
+                "objective {} vs Clarabel's {reference}",
+                banded.objective
+            );
+            let worst = steps
+                .iter()
+                .zip(&banded.x)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            assert!(worst < 1e-5, "steps differ by up to {worst} rad");
+            compared += 1;
+        }
+    }
+    assert_eq!(compared, 6);
+}
+
+#[test]
 fn linearised_distances_match_finite_differences() {
     let (robot, problem) = report_problem(true, PlanObjective::Constrained, 0.05);
     let q = vec![0.1, 0.3, -0.2, -1.8, 0.3, 1.9, 0.4];
