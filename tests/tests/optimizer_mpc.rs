@@ -123,28 +123,3 @@ fn the_mpc_node_tracks_its_task_and_keeps_clear_of_a_sphere() -> anyhow::Result<
     joined.map_err(|_| anyhow::anyhow!("the optimizer thread panicked"))??;
     Ok(())
 }
-
-#[test]
-fn a_replan_period_off_the_horizons_steps_is_refused_with_the_reason() -> anyhow::Result<()> {
-    let scenario =
-        Scenario::load(&zenarm_tests::repo_root().join("config/scenarios/front-circle-free.toml"))?;
-    let mut config = Config::default();
-    config.optimizer.mpc_task = Some(scenario.task.clone());
-    // 6 ticks at 240 Hz is 0.025 s, half of the MPC's 0.05 s step.
-    config.optimizer.mpc_replan_ticks = 6;
-    config.validate()?;
-    let error = OptimizerNode::new(&config)
-        .expect_err("refused")
-        .to_string();
-    assert!(
-        error.contains("mpc_replan_ticks = 6") && error.contains("0.05 s horizon step"),
-        "{error}"
-    );
-    // Whole multiples are taken; without an MPC task the period does not matter.
-    config.optimizer.mpc_replan_ticks = 24;
-    OptimizerNode::new(&config)?;
-    config.optimizer.mpc_replan_ticks = 6;
-    config.optimizer.mpc_task = None;
-    OptimizerNode::new(&config)?;
-    Ok(())
-}

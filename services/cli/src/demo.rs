@@ -111,7 +111,7 @@ pub fn run(config: &Config) -> anyhow::Result<String> {
         "\nscript: replays joint waypoints solved offline by IK on the circle; it knows nothing of obstacles.\n\
          seed: the report's lift-IK controller; qp: the velocity QP with whole-arm clearance.\n\
          sqp: one offline plan of the whole run, the sphere's motion known (x real time excludes the plan);\n\
-         mpc: re-plans at 20 Hz from the current state, the sphere held where it is.\n",
+         mpc: re-plans every tick from the current state, the sphere held where it is.\n",
     );
     Ok(out)
 }

@@ -1,5 +1,5 @@
 //! The `sqp` strategy (an offline SQP plan of the whole scenario, then 240 Hz playback)
-//! and the `mpc` strategy (receding-horizon re-plans at 20 Hz) through `zenarm scenario
+//! and the `mpc` strategy (receding-horizon re-plans every tick) through `zenarm scenario
 //! run`'s runner, lockstep, on the shipped scenarios with obstacles.
 
 use std::path::Path;
@@ -53,8 +53,7 @@ fn check(name: &str) -> anyhow::Result<()> {
 
 #[test]
 fn mpc_keeps_clear_of_both_spheres_within_every_limit() -> anyhow::Result<()> {
-    // What MPC meets of the figures: clearance and limits. Its joint motion
-    // above 2 Hz (about 2 mrad, target 1 mrad) is reported in BENCHMARKS.md, not hidden.
+    // The figures, re-planned every tick: clearance, limits and smoothness.
     for name in ["front-circle-static-sphere", "front-circle-sweeping-sphere"] {
         let file = Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("../../config/scenarios")
@@ -76,6 +75,10 @@ fn mpc_keeps_clear_of_both_spheres_within_every_limit() -> anyhow::Result<()> {
             assert_eq!(number(&m, key), 0.0, "{key}: {m:?}");
         }
         assert!(number(&m, "solver_iterations_p50") >= 1.0);
+        assert!(
+            number(&m, "jitter_peak_above_2hz_rad") <= 0.001,
+            "jitter: {m:?}"
+        );
     }
     Ok(())
 }

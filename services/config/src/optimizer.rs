@@ -20,8 +20,7 @@ pub struct OptimizerConfig {
     /// with the sim's obstacles (a `Snapshot` query), and answers every tick with the
     /// plan. `None` (default): the node only plans on request.
     pub mpc_task: Option<Task>,
-    /// Ticks between MPC re-plans (12 at 240 Hz: 20 Hz); the period must be a whole
-    /// multiple of the MPC's 0.05 s horizon step (the optimizer node refuses others).
+    /// Ticks between MPC re-plans (default 1: every tick).
     pub mpc_replan_ticks: u32,
     /// Minimum capsule-obstacle distance the MPC keeps, m.
     pub mpc_safety_distance_m: f64,
@@ -32,7 +31,7 @@ impl Default for OptimizerConfig {
         Self {
             source: "optimizer".into(),
             mpc_task: None,
-            mpc_replan_ticks: 12,
+            mpc_replan_ticks: 1,
             mpc_safety_distance_m: 0.05,
         }
     }

@@ -63,8 +63,9 @@ fn bench(c: &mut Criterion) {
 criterion_group!(benches, bench);
 
 /// One receding-horizon solve (horizon 20, dt 0.05 s, one SQP iteration, warm-started)
-/// along the front circle with a sphere on the path; then 400 consecutive re-solves every
-/// 12 ticks (20 Hz), states taken from the plan itself, timed one by one for the tail.
+/// along the front circle with a sphere on the path; then 2,400 consecutive re-solves, one
+/// every 240 Hz tick (10 s, past the sphere), states taken from the plan itself, timed
+/// one by one for the tail.
 fn mpc(c: &mut Criterion) {
     use zenarm_config::scenario::Task;
     use zenarm_messages::{ObstacleState, Pose, Primitive, Shape};
@@ -83,15 +84,15 @@ fn mpc(c: &mut Criterion) {
         shape: Shape::Primitive(Primitive::Sphere { radius_m: 0.05 }),
     });
     let q0 = zenarm_model::PANDA_READY.to_vec();
-    // 400 consecutive re-solves along the circle, timed one by one, with the default
+    // 2,400 consecutive re-solves along the circle, timed one by one, with the default
     // settings (the banded interior-point method) and, in the same run, with Clarabel as
     // the MPC used it before and with Clarabel's own defaults (the baselines).
     let run = |settings: MpcSettings| {
         let mut mpc = Mpc::new(robot.clone(), settings);
         let (mut q, mut qd) = (q0.clone(), vec![0.0; 7]);
-        let period = 12.0 / 240.0;
+        let period = 1.0 / 240.0;
         let mut us = Vec::new();
-        for i in 0..400 {
+        for i in 0..2400 {
             let t = i as f64 * period;
             let started = std::time::Instant::now();
             black_box(mpc.solve(t, &q, &qd, &task, vec![sphere.clone()]));
@@ -124,12 +125,12 @@ fn mpc(c: &mut Criterion) {
         let (.., p50, p99, max) = run(settings);
         let fallbacks = zenarm_optimizer::sqp::banded_fallbacks() - fallbacks;
         eprintln!(
-            "mpc re-solve, {name}, 400 along the circle (20 s): p50 {p50:.2} ms, p99 {p99:.2} ms, max {max:.2} ms; {fallbacks} subproblems handed to Clarabel"
+            "mpc re-solve, {name}, 2400 along the circle (10 s): p50 {p50:.2} ms, p99 {p99:.2} ms, max {max:.2} ms; {fallbacks} subproblems handed to Clarabel"
         );
     }
     let (mut mpc, q, qd, ..) = run(MpcSettings::default());
     c.bench_function("mpc_horizon_20_resolve", |b| {
-        b.iter(|| black_box(mpc.solve(20.0, &q, &qd, &task, vec![sphere.clone()])))
+        b.iter(|| black_box(mpc.solve(10.0, &q, &qd, &task, vec![sphere.clone()])))
     });
 }
 

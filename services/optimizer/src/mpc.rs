@@ -1,12 +1,13 @@
 //! Receding-horizon MPC: every few ticks, the SQP over a short horizon from the arm's
-//! current state (position, velocity and acceleration: the last plan's at this time
-//! while the arm follows it, else the measured ones), with the obstacles where they are now,
+//! current state (position, velocity and acceleration: the last plan's at its latest
+//! waypoint time while the arm follows it, else the measured ones now), with the
+//! obstacles where they are now,
 //! warm-started from the previous solution shifted to the current time, for one or a few
 //! SQP iterations, the subproblems solved by the banded interior-point method
 //! ([`crate::ipm`], Clarabel taking any it refuses); the result is played back as a
-//! spline that starts at the arm's velocity and does not brake at the horizon. Re-plans
-//! belong on the horizon's grid (every `dt_s` or a multiple): between its steps the
-//! spline's acceleration, fed back as the next start's, is not the plan's.
+//! spline that starts at the arm's velocity and does not brake at the horizon. While the
+//! arm follows its plan, re-plans keep that plan's time grid: a re-plan between two of
+//! its waypoints starts from the earlier one, so it can run every tick.
 //!
 //! Pure: the caller supplies the time, the state and the obstacles, and times the call.
 
@@ -83,13 +84,23 @@ impl Default for MpcSettings {
     }
 }
 
+/// A plan and where it starts.
+#[derive(Debug)]
+struct Plan {
+    playback: Playback,
+    /// The time of its first waypoint, s.
+    t0: f64,
+    /// The state it starts from at `t0`: position, velocity, acceleration.
+    start: (Vec<f64>, Vec<f64>, Vec<f64>),
+}
+
 /// The receding-horizon controller's state between re-solves.
 #[derive(Debug)]
 pub struct Mpc {
     robot: Robot,
     settings: MpcSettings,
-    /// The last plan and the time its first waypoint belongs to.
-    last: Option<(Playback, f64)>,
+    /// The last plan.
+    last: Option<Plan>,
 }
 
 impl Mpc {
@@ -119,7 +130,7 @@ impl Mpc {
 
     /// The current plan's target at time `t` (position and velocity), if there is one.
     pub fn sample(&self, t: f64) -> Option<(Vec<f64>, Vec<f64>)> {
-        self.last.as_ref().map(|(p, t0)| p.sample(t - t0))
+        self.last.as_ref().map(|p| p.playback.sample(t - p.t0))
     }
 
     /// Re-solves at time `t` for the arm measured at `(q, qd)` tracking `task`, the
@@ -134,24 +145,48 @@ impl Mpc {
     ) -> SolverStats {
         let s = &self.settings;
         let h = s.horizon;
-        // Re-plan from where the last plan has the arm now while the arm follows it:
-        // re-planning from the measured state restarts every plan from the drive's lag,
-        // which the smoothness terms then resist catching up (4 mm of steady tracking
-        // error on the front circle). An arm that lags further (a drive at its limits:
-        // at 0.05 rad the report's scenario had the drive over its acceleration limits
-        // on a third of the ticks), is held, pushed or driven by another source is
-        // re-planned from where it is.
-        let (q, qd): (Vec<f64>, Vec<f64>) = match self.sample(t) {
-            Some((plan_q, plan_qd))
-                if plan_q
-                    .iter()
-                    .zip(q)
-                    .all(|(a, b)| (a - b).abs() <= s.follow_plan_within_rad) =>
-            {
-                (plan_q, plan_qd)
+        // While the arm follows the last plan, the new one starts from that plan's state
+        // at the latest of its waypoint times at or before now (its own start when `t`
+        // is still in its first step), on the same time grid. Re-planning from the
+        // measured state restarted every plan from the drive's lag, which the smoothness
+        // terms then resist catching up (4 mm of steady tracking error on the front
+        // circle); re-planning from the plan's state between its waypoints fed the
+        // spline's acceleration there, which is not the plan's, back into the next plan
+        // and made frequent re-plans shake the arm (BENCHMARKS.md). An arm that lags
+        // further (a drive at its limits: at 0.05 rad the report's scenario had the drive
+        // over its acceleration limits on a third of the ticks), is held, pushed or
+        // driven by another source is re-planned from where it is, now.
+        let following = self.last.as_ref().filter(|p| {
+            let (plan_q, _) = p.playback.sample(t - p.t0);
+            plan_q
+                .iter()
+                .zip(q)
+                .all(|(a, b)| (a - b).abs() <= s.follow_plan_within_rad)
+        });
+        let (t_start, q, qd, start_acceleration) = match following {
+            Some(plan) => {
+                let steps = ((t - plan.t0) / s.dt_s + 1e-6).floor().max(0.0);
+                if steps == 0.0 {
+                    let (q, v, a) = plan.start.clone();
+                    (plan.t0, q, v, Some(a))
+                } else {
+                    let since = steps * s.dt_s;
+                    let (q, v) = plan.playback.sample(since);
+                    let a = plan.playback.acceleration(since);
+                    (plan.t0 + since, q, v, Some(a))
+                }
             }
-            _ => (q.to_vec(), qd.to_vec()),
+            // What the arm is doing now is what the last plan asked of it.
+            None => (
+                t,
+                q.to_vec(),
+                qd.to_vec(),
+                self.last
+                    .as_ref()
+                    .map(|p| p.playback.acceleration(t - p.t0)),
+            ),
         };
+        let t = t_start;
         let (q, qd) = (&q[..], &qd[..]);
         let mut start = q.to_vec();
         self.robot.clamp_to_limits(&mut start);
@@ -182,8 +217,7 @@ impl Mpc {
             limits: limits.clone(),
             obstacle_path: None,
             start_velocity: Some(velocity.clone()),
-            // What the arm is doing now is what the last plan asked of it.
-            start_acceleration: self.last.as_ref().map(|(p, t0)| p.acceleration(t - t0)),
+            start_acceleration: start_acceleration.clone(),
         };
         // Warm start: the previous plan shifted to now; cold: hold the current pose.
         let initial: Vec<Vec<f64>> = (0..=h)
@@ -229,7 +263,12 @@ impl Mpc {
             Some(&velocity),
             Some(&end),
         );
-        self.last = Some((playback, t));
+        let acceleration = start_acceleration.unwrap_or_else(|| vec![0.0; start.len()]);
+        self.last = Some(Plan {
+            playback,
+            t0: t,
+            start: (start, velocity, acceleration),
+        });
         solution.stats
     }
 }

@@ -66,22 +66,6 @@ pub enum NodeError {
     /// Zenoh refused a declaration.
     #[error("zenoh: {0}")]
     Zenoh(String),
-    /// The MPC's re-plan period is not a whole number of its horizon steps.
-    #[error(
-        "optimizer.mpc_replan_ticks = {ticks} at {rate_hz} Hz re-plans every {period_s} s, \
-         not a whole multiple of the MPC's {step_s} s horizon step (re-plans between \
-         the steps make the arm shake: BENCHMARKS.md, the mpc strategy)"
-    )]
-    ReplanPeriod {
-        /// The configured ticks.
-        ticks: u32,
-        /// The sim's rate.
-        rate_hz: f64,
-        /// Their period, s.
-        period_s: f64,
-        /// The horizon step, s.
-        step_s: f64,
-    },
 }
 
 enum Inbound {
@@ -130,19 +114,6 @@ impl OptimizerNode {
     pub fn new(config: &Config) -> Result<Self, NodeError> {
         let robot = Robot::from_config(config)?;
         let o = &config.optimizer;
-        if o.mpc_task.is_some() {
-            let step_s = MpcSettings::default().dt_s;
-            let period_s = f64::from(o.mpc_replan_ticks) / config.sim.rate_hz;
-            let steps = period_s / step_s;
-            if steps.round() < 1.0 || (steps - steps.round()).abs() > 1e-6 {
-                return Err(NodeError::ReplanPeriod {
-                    ticks: o.mpc_replan_ticks,
-                    rate_hz: config.sim.rate_hz,
-                    period_s,
-                    step_s,
-                });
-            }
-        }
         let tracking = o.mpc_task.clone().map(|task| Tracking {
             mpc: Mpc::new(
                 robot.clone(),

@@ -5,8 +5,9 @@
 //! Per joint, the clamped cubic spline (de Boor, *A Practical Guide to Splines*, ch. IV)
 //! through `q_0..q_T` with zero velocity at both ends (a plan starts and ends at rest):
 //! position, velocity and acceleration are continuous, so the drive never sees an
-//! acceleration step at a waypoint. Sampled velocities are clamped to the joint velocity
-//! limits (a plan built with margin below them never needs the clamp).
+//! acceleration step at a waypoint. Sampled positions are clamped into the joint position
+//! limits (the spline can bulge past waypoints on a limit) and velocities to the joint
+//! velocity limits (a plan built with margin below them never needs either clamp).
 
 use zenarm_model::JointLimits;
 
@@ -116,13 +117,13 @@ impl Playback {
         self.waypoints.len().saturating_sub(1) as f64 * self.dt
     }
 
-    /// Position and velocity at time `t` (held at the ends outside `[0, duration]`).
+    /// Position and velocity at time `t` (held, at rest, outside `[0, duration]`).
     pub fn sample(&self, t: f64) -> (Vec<f64>, Vec<f64>) {
         if self.waypoints.is_empty() {
             return (Vec::new(), Vec::new());
         }
         let last = self.waypoints.len() - 1;
-        if t <= 0.0 || last == 0 {
+        if t < 0.0 || last == 0 {
             return (
                 self.waypoints[0].clone(),
                 vec![0.0; self.waypoints[0].len()],
@@ -145,12 +146,28 @@ impl Playback {
         for j in 0..a.len() {
             let ca = a[j] / h - ma[j] * h / 6.0;
             let cb = b[j] / h - mb[j] * h / 6.0;
-            q.push(ma[j] * r * r * r / (6.0 * h) + mb[j] * s * s * s / (6.0 * h) + ca * r + cb * s);
+            let p = ma[j] * r * r * r / (6.0 * h) + mb[j] * s * s * s / (6.0 * h) + ca * r + cb * s;
             let v = -ma[j] * r * r / (2.0 * h) + mb[j] * s * s / (2.0 * h) - ca + cb;
-            qd.push(match self.limits.get(j) {
-                Some(l) => v.clamp(-l.velocity, l.velocity),
-                None => v,
-            });
+            match self.limits.get(j) {
+                Some(l) => {
+                    // A spline through waypoints on a limit can bulge past it: the target
+                    // stays on the limit, moving no further out.
+                    let clamped = l.clamp(p);
+                    let v = v.clamp(-l.velocity, l.velocity);
+                    q.push(clamped);
+                    qd.push(if clamped > p {
+                        v.max(0.0)
+                    } else if clamped < p {
+                        v.min(0.0)
+                    } else {
+                        v
+                    });
+                }
+                None => {
+                    q.push(p);
+                    qd.push(v);
+                }
+            }
         }
         (q, qd)
     }
@@ -159,7 +176,7 @@ impl Playback {
     pub fn acceleration(&self, t: f64) -> Vec<f64> {
         let n = self.waypoints.first().map_or(0, Vec::len);
         let last = self.waypoints.len().saturating_sub(1);
-        if t <= 0.0 || last == 0 || t >= self.duration() {
+        if t < 0.0 || last == 0 || t >= self.duration() {
             return vec![0.0; n];
         }
         let h = self.dt;

@@ -311,7 +311,7 @@ pub fn run_with(
                         })
                         .collect();
                     if let Some(mpc) = mpc.as_mut()
-                        && tick % planned::MPC_REPLAN_TICKS == 0
+                        && tick.is_multiple_of(planned::MPC_REPLAN_TICKS)
                     {
                         let t_now = tick as f64 * dt;
                         let obstacles = planned::obstacles_at(scenario, t_now);

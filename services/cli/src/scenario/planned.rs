@@ -96,8 +96,8 @@ pub fn problem(robot: &Robot, scenario: &Scenario) -> Problem {
     }
 }
 
-/// The `mpc` strategy re-plans every this many ticks (20 Hz at 240 Hz).
-pub const MPC_REPLAN_TICKS: u64 = 12;
+/// The `mpc` strategy re-plans every this many ticks (every tick).
+pub const MPC_REPLAN_TICKS: u64 = 1;
 /// Added to the scenario's safety distance for MPC, m: the obstacles are held where they
 /// are over the horizon, and a sweeping one moves between re-plans.
 pub const MPC_SAFETY_MARGIN_M: f64 = 0.01;
@@ -118,7 +118,7 @@ pub fn obstacles_at(scenario: &Scenario, t: f64) -> Vec<Obstacle> {
 }
 
 /// The receding-horizon controller for a scenario (horizon 20 x 0.05 s, one SQP
-/// iteration per re-plan, warm-started; the scenario's safety distance plus
+/// iteration per re-plan, warm-started, re-planned every [`MPC_REPLAN_TICKS`]; the scenario's safety distance plus
 /// [`MPC_SAFETY_MARGIN_M`]).
 pub fn mpc(robot: &Robot, scenario: &Scenario) -> Mpc {
     Mpc::new(
