@@ -104,6 +104,16 @@ fn the_mpc_node_tracks_its_task_and_keeps_clear_of_a_sphere() -> anyhow::Result<
         // first plan exists no re-plan fails and the node never holds; a one-iteration
         // re-plan may end a little inside the safety distance, which is reported.
         let statuses = status.drain();
+        // The node's compute time per answered tick, for BENCHMARKS.md (printed, never
+        // asserted: the machines are shared).
+        let mut us: Vec<f64> = statuses.iter().map(|s| s.compute_us).collect();
+        us.sort_by(f64::total_cmp);
+        if let (Some(p50), Some(p99)) = (us.get(us.len() / 2), us.get(us.len() * 99 / 100)) {
+            eprintln!(
+                "optimizer node compute per tick: p50 {p50:.0} us, p99 {p99:.0} us ({} ticks)",
+                us.len()
+            );
+        }
         assert!(statuses.iter().any(|s| s.solver_iterations > 0));
         for s in statuses.iter().filter(|s| s.tick >= 1) {
             if let NodeCondition::Fallback { detail } = &s.condition {

@@ -17,8 +17,8 @@
 //! - With `optimizer.mpc_task` set, the node also tracks that task by receding-horizon
 //!   MPC ([`crate::mpc`]) whenever no plan is being executed (and again once a plan has
 //!   ended): every `optimizer.mpc_replan_ticks` ticks it re-plans from the JointState
-//!   (position and velocity) with the sim's obstacles where they are now (a `Snapshot`
-//!   query; if the sim does not answer, the last obstacles it gave), and it answers every
+//!   (position and velocity) with the sim's obstacles (a `Snapshot` query every 0.05 s
+//!   of sim time; if the sim does not answer, the last obstacles it gave), and it answers every
 //!   tick with the current plan at the next tick's time; a repeated tick gets the same
 //!   answer, a tick that goes backwards (a sim reset) drops the plan. Until the first plan
 //!   exists it holds the measured position; while the last re-plan failed it follows the
@@ -29,8 +29,11 @@
 //! - When the sim's liveliness token goes away, the plan being executed is dropped (it
 //!   belonged to that sim's world and clock), the MPC forgets its plan, and an `Idle`
 //!   status says so; a new plan request starts again.
+//! - A state with newer states queued behind it (the node was busy longer than a tick)
+//!   is passed over: the newest one is answered.
 
-use std::sync::mpsc::{RecvTimeoutError, channel};
+use std::collections::VecDeque;
+use std::sync::mpsc::{Receiver, RecvTimeoutError, channel};
 use std::time::{Duration, Instant};
 
 use zenarm_config::Config;
@@ -52,6 +55,10 @@ use crate::sqp::{SqpSettings, solve};
 
 /// How long a `Snapshot` query for the sim's obstacles may take.
 const SNAPSHOT_WAIT: Duration = Duration::from_secs(2);
+/// The MPC's obstacles are refreshed from the sim this often (sim time, s): 20 Hz, while
+/// it re-plans every `optimizer.mpc_replan_ticks` with the last ones. A `Snapshot` every
+/// tick cost about as much as the re-plan itself (BENCHMARKS.md, the optimizer node).
+const OBSTACLE_REFRESH_S: f64 = 0.05;
 
 /// Why the optimizer node could not start.
 #[derive(Debug, thiserror::Error)]
@@ -66,6 +73,32 @@ pub enum NodeError {
     /// Zenoh refused a declaration.
     #[error("zenoh: {0}")]
     Zenoh(String),
+}
+
+/// The newest of `state` and the states queued right behind it in `rx`, and how many
+/// were passed over: a state with newer ones waiting is stale (the sim moved on while
+/// the node was busy, a re-plan longer than a tick), and answering it would put the node
+/// further behind. The first other message met stops the search and is kept in
+/// `pending`, so that messages keep their order.
+fn newest_state(
+    mut state: JointState,
+    rx: &Receiver<Inbound>,
+    pending: &mut VecDeque<Inbound>,
+) -> (JointState, usize) {
+    let mut skipped = 0;
+    while let Ok(next) = rx.try_recv() {
+        match next {
+            Inbound::State(newer) => {
+                state = newer;
+                skipped += 1;
+            }
+            other => {
+                pending.push_back(other);
+                break;
+            }
+        }
+    }
+    (state, skipped)
 }
 
 enum Inbound {
@@ -90,6 +123,8 @@ struct Tracking {
     replan_ticks: u64,
     /// Tick of the last re-plan.
     last_plan_tick: Option<u64>,
+    /// Sim time of the last obstacle snapshot asked for, s.
+    last_snapshot_s: Option<f64>,
     /// The last tick answered and its target (re-sent for a repeated tick).
     answered: Option<(u64, JointTarget)>,
     last_status: Option<NodeStatus>,
@@ -125,6 +160,7 @@ impl OptimizerNode {
             task,
             replan_ticks: u64::from(o.mpc_replan_ticks.max(1)),
             last_plan_tick: None,
+            last_snapshot_s: None,
             answered: None,
             last_status: None,
             obstacles: None,
@@ -228,11 +264,25 @@ impl OptimizerNode {
             .map_err(zerr)?;
         tracing::info!(robot = %robot, source = %self.source, "optimizer node running");
         let mut execution: Option<Execution> = None;
+        let mut pending: VecDeque<Inbound> = VecDeque::new();
         while !shutdown.is_triggered() {
-            let message = match rx.recv_timeout(Duration::from_millis(50)) {
-                Ok(m) => m,
-                Err(RecvTimeoutError::Timeout) => continue,
-                Err(RecvTimeoutError::Disconnected) => break,
+            let message = match pending.pop_front() {
+                Some(m) => m,
+                None => match rx.recv_timeout(Duration::from_millis(50)) {
+                    Ok(m) => m,
+                    Err(RecvTimeoutError::Timeout) => continue,
+                    Err(RecvTimeoutError::Disconnected) => break,
+                },
+            };
+            let message = match message {
+                Inbound::State(state) if pending.is_empty() => {
+                    let (state, skipped) = newest_state(state, &rx, &mut pending);
+                    if skipped > 0 {
+                        tracing::debug!(skipped, tick = state.tick, "answering the newest state");
+                    }
+                    Inbound::State(state)
+                }
+                m => m,
             };
             match message {
                 Inbound::SimLost => {
@@ -414,6 +464,7 @@ impl Tracking {
         {
             self.mpc.reset();
             self.last_plan_tick = None;
+            self.last_snapshot_s = None;
         }
         let due = self
             .last_plan_tick
@@ -421,9 +472,19 @@ impl Tracking {
             || self.mpc.sample(state.sim_time_s).is_none();
         if due {
             self.last_plan_tick = Some(state.tick);
-            // The sim's obstacles now; if it does not answer, the last ones it gave.
-            if let Some(world) = zenarm_runtime::world_snapshot(session, robot, SNAPSHOT_WAIT) {
-                self.obstacles = Some(world.obstacles.iter().map(Obstacle::from_state).collect());
+            // The sim's obstacles, asked for every OBSTACLE_REFRESH_S of sim time (a
+            // Snapshot round trip costs about as much as a re-plan); if the sim does not
+            // answer, the last ones it gave.
+            let refresh = self.obstacles.is_none()
+                || self
+                    .last_snapshot_s
+                    .is_none_or(|t| state.sim_time_s >= t + OBSTACLE_REFRESH_S - 1e-9);
+            if refresh {
+                self.last_snapshot_s = Some(state.sim_time_s);
+                if let Some(world) = zenarm_runtime::world_snapshot(session, robot, SNAPSHOT_WAIT) {
+                    self.obstacles =
+                        Some(world.obstacles.iter().map(Obstacle::from_state).collect());
+                }
             }
             match &self.obstacles {
                 Some(obstacles) => {
@@ -490,9 +551,47 @@ impl Tracking {
     fn reset(&mut self) {
         self.mpc.reset();
         self.last_plan_tick = None;
+        self.last_snapshot_s = None;
         self.answered = None;
         self.last_status = None;
         self.obstacles = None;
         self.problem = None;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state(tick: u64) -> Inbound {
+        Inbound::State(JointState {
+            tick,
+            sim_time_s: tick as f64 / 240.0,
+            q: vec![0.0; 7],
+            qd: vec![0.0; 7],
+            torque: vec![0.0; 7],
+            flange: zenarm_messages::Pose::at([0.0; 3]),
+        })
+    }
+
+    #[test]
+    fn a_state_with_newer_ones_queued_is_passed_over_and_other_messages_keep_their_place() {
+        let (tx, rx) = channel();
+        for m in [state(1), state(2), state(3), Inbound::SimLost, state(4)] {
+            tx.send(m).expect("send");
+        }
+        let Ok(Inbound::State(first)) = rx.recv() else {
+            panic!("a state first")
+        };
+        let mut pending = VecDeque::new();
+        let (newest, skipped) = newest_state(first, &rx, &mut pending);
+        assert_eq!((newest.tick, skipped), (3, 2));
+        assert!(matches!(pending.pop_front(), Some(Inbound::SimLost)));
+        assert!(pending.is_empty());
+        // The state after the other message is still queued, untouched.
+        assert!(matches!(rx.try_recv(), Ok(Inbound::State(s)) if s.tick == 4));
+        // Nothing queued: the state itself.
+        let (same, skipped) = newest_state(newest, &rx, &mut pending);
+        assert_eq!((same.tick, skipped), (3, 0));
     }
 }
