@@ -92,7 +92,9 @@ impl Banded {
                     sum -= l[i * w + (i - k)] * l[j * w + (j - k)];
                 }
                 if i == j {
-                    if sum <= 0.0 || !sum.is_finite() {
+                    // A pivot lost to rounding against its own diagonal entry counts as
+                    // zero: not positive definite.
+                    if sum <= 1e-14 * self.band[i * w].abs() || !sum.is_finite() {
                         return None;
                     }
                     l[i * w] = sum.sqrt();

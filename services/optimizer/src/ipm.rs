@@ -77,7 +77,8 @@ impl Structure {
         }
         let mut bandwidth = 0;
         for &(r, c, _) in qp.p.entries() {
-            if r >= nb || c >= nb {
+            // The upper triangle, as Clarabel reads it; nothing on the slacks.
+            if r > c || c >= nb {
                 return None;
             }
             bandwidth = bandwidth.max(r.abs_diff(c));
@@ -151,7 +152,11 @@ impl Structure {
                 }
             }
         }
-        if appears.iter().any(|a| !a) || bandwidth > MAX_BANDWIDTH {
+        let zero_slack = row_slack
+            .iter()
+            .zip(&row_slack_coef)
+            .any(|(&slack, &coef)| slack != NONE && coef == 0.0);
+        if zero_slack || appears.iter().any(|a| !a) || bandwidth > MAX_BANDWIDTH {
             return None;
         }
         let mut p = Banded::zeros(nb, bandwidth);
@@ -229,26 +234,30 @@ struct Newton {
 impl Newton {
     fn new(st: &Structure, w: &[f64], scratch: &mut Banded) -> Option<Self> {
         scratch.copy_from(&st.p);
-        let mut slack_diagonal = vec![0.0; st.ns];
+        // M_ss of each slack, split into its coupling row's part and the others'.
+        let mut own = vec![0.0; st.ns];
+        let mut others = vec![0.0; st.ns];
         for (i, wi) in w.iter().enumerate() {
             let slack = st.row_slack[i];
             if slack != NONE {
                 let a = st.row_slack_coef[i];
-                slack_diagonal[slack] += wi * a * a;
+                if st.coupling_row[slack] == i {
+                    own[slack] += wi * a * a;
+                } else {
+                    others[slack] += wi * a * a;
+                }
             }
         }
+        let slack_diagonal: Vec<f64> = own.iter().zip(&others).map(|(a, b)| a + b).collect();
         let mut coupling = vec![0.0; st.ns];
         for (i, wi) in w.iter().enumerate() {
             let slack = st.row_slack[i];
             // The row's weight in the banded block after the slack's elimination:
-            // W_i - (W_i a)^2 / M_ss = W_i * (M_ss - W_i a^2) / M_ss, written so that
-            // nothing cancels.
+            // W_i - (W_i a)^2 / M_ss = W_i * others / M_ss, with `others` summed on its
+            // own so that nothing cancels.
             let weight = if slack != NONE && st.coupling_row[slack] == i {
-                let a = st.row_slack_coef[i];
-                coupling[slack] = wi * a;
-                let own = wi * a * a;
-                let others = (slack_diagonal[slack] - own).max(0.0);
-                wi * others / slack_diagonal[slack]
+                coupling[slack] = wi * st.row_slack_coef[i];
+                wi * others[slack] / slack_diagonal[slack]
             } else {
                 *wi
             };
@@ -312,16 +321,28 @@ impl Newton {
     }
 }
 
+/// The largest magnitude; infinite if any entry is not finite (so that a NaN never
+/// passes for converged).
 fn norm_inf(v: &[f64]) -> f64 {
-    v.iter().fold(0.0, |m, x| m.max(x.abs()))
+    v.iter().fold(0.0, |m, x| {
+        if x.is_finite() {
+            m.max(x.abs())
+        } else {
+            f64::INFINITY
+        }
+    })
 }
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
-/// Largest step in `(0, 1]` keeping `v + alpha dv >= 0`.
+/// Largest step in `(0, 1]` keeping `v + alpha dv >= 0`; NaN if a direction is not
+/// finite.
 fn max_step(v: &[f64], dv: &[f64]) -> f64 {
+    if dv.iter().any(|d| !d.is_finite()) {
+        return f64::NAN;
+    }
     v.iter()
         .zip(dv)
         .filter(|&(_, d)| *d < 0.0)
@@ -365,7 +386,8 @@ pub fn solve(qp: &Qp, tolerance: f64, max_iterations: u32) -> Option<IpmSolution
     let mut z: Vec<f64> = s.iter().map(|v| -v).collect();
     for v in [&mut s, &mut z] {
         let lowest = v.iter().copied().fold(f64::INFINITY, f64::min);
-        if lowest <= 0.0 {
+        let size = v.iter().map(|x| x * x).sum::<f64>().sqrt().max(1.0);
+        if lowest <= 1e-8 * size {
             let shift = 1.0 - lowest;
             v.iter_mut().for_each(|x| *x += shift);
         }
@@ -416,6 +438,9 @@ pub fn solve(qp: &Qp, tolerance: f64, max_iterations: u32) -> Option<IpmSolution
         let rc_affine: Vec<f64> = (0..m).map(|i| s[i] * z[i]).collect();
         let (_, ds_a, dz_a) = direction(&rc_affine, &mut gt, &mut gm);
         let alpha_a = max_step(&s, &ds_a).min(max_step(&z, &dz_a));
+        if alpha_a.is_nan() {
+            return None;
+        }
         let mu_affine = (0..m)
             .map(|i| (s[i] + alpha_a * ds_a[i]) * (z[i] + alpha_a * dz_a[i]))
             .sum::<f64>()
@@ -426,8 +451,12 @@ pub fn solve(qp: &Qp, tolerance: f64, max_iterations: u32) -> Option<IpmSolution
             .map(|i| s[i] * z[i] + ds_a[i] * dz_a[i] - sigma * mu)
             .collect();
         let (dx, ds, dz) = direction(&rc, &mut gt, &mut gm);
-        let alpha = (0.99 * max_step(&s, &ds).min(max_step(&z, &dz))).min(1.0);
-        if alpha.is_nan() || alpha <= 1e-12 {
+        let (alpha_s, alpha_z) = (max_step(&s, &ds), max_step(&z, &dz));
+        if alpha_s.is_nan() || alpha_z.is_nan() || dx.iter().any(|d| !d.is_finite()) {
+            return None;
+        }
+        let alpha = 0.99 * alpha_s.min(alpha_z);
+        if alpha <= 1e-12 {
             return None;
         }
         for i in 0..nv {

@@ -144,7 +144,7 @@ impl Mpc {
         obstacles: Vec<Obstacle>,
     ) -> SolverStats {
         let s = &self.settings;
-        let h = s.horizon;
+        let h = s.horizon.max(1);
         // While the arm follows the last plan, the new one starts from that plan's state
         // at the latest of its waypoint times at or before now (its own start when `t`
         // is still in its first step), on the same time grid. Re-planning from the
@@ -157,6 +157,12 @@ impl Mpc {
         // over its acceleration limits on a third of the ticks), is held, pushed or
         // driven by another source is re-planned from where it is, now.
         let following = self.last.as_ref().filter(|p| {
+            // Within the plan's horizon (short of its end, where it is held)...
+            let steps = ((t - p.t0) / s.dt_s + 1e-6).floor();
+            if steps >= h as f64 {
+                return false;
+            }
+            // ...and the arm within reach of it.
             let (plan_q, _) = p.playback.sample(t - p.t0);
             plan_q
                 .iter()
@@ -170,7 +176,8 @@ impl Mpc {
                     let (q, v, a) = plan.start.clone();
                     (plan.t0, q, v, Some(a))
                 } else {
-                    let since = steps * s.dt_s;
+                    // (Never later than now: `since` may round up by the nudge.)
+                    let since = (steps * s.dt_s).min(t - plan.t0);
                     let (q, v) = plan.playback.sample(since);
                     let a = plan.playback.acceleration(since);
                     (plan.t0 + since, q, v, Some(a))
@@ -197,10 +204,22 @@ impl Mpc {
             l.lower = (l.lower + s.joint_margin_rad).min(*q0);
             l.upper = (l.upper - s.joint_margin_rad).max(*q0);
         }
+        // Within the velocity limits, and not moving further out at a joint the clamp put
+        // on its position limit (a plan could not brake that in its first step).
         let velocity: Vec<f64> = qd
             .iter()
             .zip(&limits)
-            .map(|(v, l)| v.clamp(-l.velocity, l.velocity))
+            .zip(q.iter().zip(&start))
+            .map(|((v, l), (measured, clamped))| {
+                let v = v.clamp(-l.velocity, l.velocity);
+                if clamped > measured {
+                    v.max(0.0)
+                } else if clamped < measured {
+                    v.min(0.0)
+                } else {
+                    v
+                }
+            })
             .collect();
         let problem = Problem {
             start: start.clone(),

@@ -3,7 +3,8 @@
 //! waypoint, so its arm trailed the plan by up to 2.13 rad).
 //!
 //! Per joint, the clamped cubic spline (de Boor, *A Practical Guide to Splines*, ch. IV)
-//! through `q_0..q_T` with zero velocity at both ends (a plan starts and ends at rest):
+//! through `q_0..q_T`, by default with zero velocity at both ends (a plan starts and ends
+//! at rest; [`Playback::with_slopes`] takes other end velocities, or none):
 //! position, velocity and acceleration are continuous, so the drive never sees an
 //! acceleration step at a waypoint. Sampled positions are clamped into the joint position
 //! limits (the spline can bulge past waypoints on a limit) and velocities to the joint
