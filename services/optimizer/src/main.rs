@@ -11,7 +11,7 @@ use anyhow::Context;
 use clap::Parser;
 use zenarm_config::Config;
 use zenarm_optimizer::OptimizerNode;
-use zenarm_runtime::{Role, Shutdown, ZenohArgs};
+use zenarm_runtime::ZenohArgs;
 
 /// The zenarm optimizer: answers plan requests and plays plans back on cmd/optimizer.
 #[derive(Debug, Parser)]
@@ -25,22 +25,13 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    zenarm_runtime::init_logging();
-    match run(Args::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    zenarm_runtime::node_main(|| run(Args::parse()))
 }
 
 fn run(args: Args) -> anyhow::Result<()> {
     let config = Config::load_or_default(args.config.as_deref())?;
     let node = OptimizerNode::new(&config).context("cannot build the optimizer")?;
-    let session = zenarm_runtime::open(args.zenoh.to_config(Role::Node)?)?;
-    let shutdown = Shutdown::on_signals()?;
-    node.run(&session, &shutdown)?;
-    zenoh::Wait::wait(session.close()).map_err(|e| anyhow::anyhow!("closing the session: {e}"))?;
-    Ok(())
+    zenarm_runtime::run_until_signalled(&args.zenoh, |session, shutdown| {
+        Ok(node.run(session, shutdown)?)
+    })
 }

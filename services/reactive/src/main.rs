@@ -11,7 +11,7 @@ use anyhow::Context;
 use clap::Parser;
 use zenarm_config::{Config, ReactiveStrategy};
 use zenarm_reactive::ReactiveNode;
-use zenarm_runtime::{Role, Shutdown, ZenohArgs};
+use zenarm_runtime::ZenohArgs;
 
 /// The zenarm reactive controller: answers every sim tick with a joint target.
 #[derive(Debug, Parser)]
@@ -31,14 +31,7 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    zenarm_runtime::init_logging();
-    match run(Args::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    zenarm_runtime::node_main(|| run(Args::parse()))
 }
 
 fn run(args: Args) -> anyhow::Result<()> {
@@ -53,9 +46,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     }
     config.validate()?;
     let node = ReactiveNode::new(&config).context("cannot build the reactive controller")?;
-    let session = zenarm_runtime::open(args.zenoh.to_config(Role::Node)?)?;
-    let shutdown = Shutdown::on_signals()?;
-    node.run(&session, &shutdown)?;
-    zenoh::Wait::wait(session.close()).map_err(|e| anyhow::anyhow!("closing the session: {e}"))?;
-    Ok(())
+    zenarm_runtime::run_until_signalled(&args.zenoh, |session, shutdown| {
+        Ok(node.run(session, shutdown)?)
+    })
 }

@@ -369,6 +369,35 @@ pub fn spawn_node<E: Send + 'static>(
         })
 }
 
+/// A node binary's `main`: logging ([`init_logging`]), then `run`; an error is printed
+/// with its causes and the process exits with status 1.
+pub fn node_main(run: impl FnOnce() -> anyhow::Result<()>) -> std::process::ExitCode {
+    init_logging();
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+/// Opens the Zenoh session a node binary was asked for (`zenoh`, as a peer node), runs
+/// `node` on it until SIGINT or SIGTERM, then closes the session.
+pub fn run_until_signalled(
+    zenoh: &ZenohArgs,
+    node: impl FnOnce(&zenoh::Session, &Shutdown) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
+    let session = open(zenoh.to_config(Role::Node)?)?;
+    let shutdown = Shutdown::on_signals()?;
+    node(&session, &shutdown)?;
+    session
+        .close()
+        .wait()
+        .map_err(|e| anyhow::anyhow!("closing the session: {e}"))?;
+    Ok(())
+}
+
 /// Logging to stderr, filtered by `RUST_LOG` (default `info`).
 pub fn init_logging() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()

@@ -10,7 +10,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::Parser;
 use zenarm_config::{Config, TimeMode};
-use zenarm_runtime::{Role, Shutdown, ZenohArgs};
+use zenarm_runtime::ZenohArgs;
 use zenarm_sim::SimNode;
 
 /// The zenarm sim node: steps the robot and publishes its state and distances.
@@ -28,14 +28,7 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    zenarm_runtime::init_logging();
-    match run(Args::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    zenarm_runtime::node_main(|| run(Args::parse()))
 }
 
 fn run(args: Args) -> anyhow::Result<()> {
@@ -46,9 +39,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         None => {}
     }
     let node = SimNode::new(&config).context("cannot build the sim")?;
-    let session = zenarm_runtime::open(args.zenoh.to_config(Role::Node)?)?;
-    let shutdown = Shutdown::on_signals()?;
-    node.run(&session, &shutdown)?;
-    zenoh::Wait::wait(session.close()).map_err(|e| anyhow::anyhow!("closing the session: {e}"))?;
-    Ok(())
+    zenarm_runtime::run_until_signalled(&args.zenoh, |session, shutdown| {
+        Ok(node.run(session, shutdown)?)
+    })
 }
