@@ -25,6 +25,17 @@ pub mod watch;
 #[error("{0}")]
 pub struct UsageError(pub String);
 
+/// `seconds` of the option `flag` as a duration, or the usage error when it is not a
+/// positive (representable) number of seconds.
+fn positive_seconds(flag: &str, seconds: f64) -> Result<Duration, UsageError> {
+    match Duration::try_from_secs_f64(seconds) {
+        Ok(d) if seconds > 0.0 => Ok(d),
+        _ => Err(UsageError(format!(
+            "{flag} {seconds} must be a positive number of seconds"
+        ))),
+    }
+}
+
 /// zenarm: a headless robot-arm simulation and motion-planning service over Zenoh.
 #[derive(Debug, Parser)]
 #[command(name = "zenarm", version, about, propagate_version = true)]
@@ -284,18 +295,9 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Record { out, duration } => {
-            let duration = match duration {
-                Some(d) if d > 0.0 && Duration::try_from_secs_f64(d).is_ok() => {
-                    Some(Duration::from_secs_f64(d))
-                }
-                Some(d) => {
-                    return Err(UsageError(format!(
-                        "--duration {d} must be a positive number of seconds"
-                    ))
-                    .into());
-                }
-                None => None,
-            };
+            let duration = duration
+                .map(|d| positive_seconds("--duration", d))
+                .transpose()?;
             let config = load_config(&cli.common)?;
             let session = zenarm_runtime::open(cli.zenoh.to_config(Role::Client)?)?;
             let result = record::record(&session, &config, &out, duration);
@@ -349,12 +351,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Watch { once, timeout } => {
-            if !(timeout > 0.0 && Duration::try_from_secs_f64(timeout).is_ok()) {
-                return Err(UsageError(format!(
-                    "--timeout {timeout} must be a positive number of seconds"
-                ))
-                .into());
-            }
+            positive_seconds("--timeout", timeout)?;
             let config = load_config(&cli.common)?;
             let session = zenarm_runtime::open(cli.zenoh.to_config(Role::Client)?)?;
             let result = watch::run(

@@ -437,10 +437,12 @@ pub fn solve(qp: &Qp, tolerance: f64, max_iterations: u32) -> Option<IpmSolution
         // Predictor: the affine-scaling direction.
         let rc_affine: Vec<f64> = (0..m).map(|i| s[i] * z[i]).collect();
         let (_, ds_a, dz_a) = direction(&rc_affine, &mut gt, &mut gm);
-        let alpha_a = max_step(&s, &ds_a).min(max_step(&z, &dz_a));
-        if alpha_a.is_nan() {
+        let (alpha_s, alpha_z) = (max_step(&s, &ds_a), max_step(&z, &dz_a));
+        // (`f64::min` passes over a NaN, so each is checked.)
+        if alpha_s.is_nan() || alpha_z.is_nan() {
             return None;
         }
+        let alpha_a = alpha_s.min(alpha_z);
         let mu_affine = (0..m)
             .map(|i| (s[i] + alpha_a * ds_a[i]) * (z[i] + alpha_a * dz_a[i]))
             .sum::<f64>()

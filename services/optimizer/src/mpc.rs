@@ -16,7 +16,7 @@ use zenarm_config::scenario::Task;
 use zenarm_messages::{PlanObjective, PlanWeights, SolverStats};
 use zenarm_model::Robot;
 
-use crate::playback::Playback;
+use crate::playback::{Playback, no_further_out};
 use crate::problem::{Obstacle, Problem};
 use crate::sqp::{QpSolver, SqpSettings, solve};
 
@@ -94,6 +94,14 @@ struct Plan {
     start: (Vec<f64>, Vec<f64>, Vec<f64>),
 }
 
+impl Plan {
+    /// Whole horizon steps of `dt` from the plan's start to `t` (a nudge of 1e-6 step
+    /// keeps a time on a waypoint from rounding down to the one before).
+    fn steps_to(&self, t: f64, dt: f64) -> f64 {
+        ((t - self.t0) / dt + 1e-6).floor()
+    }
+}
+
 /// The receding-horizon controller's state between re-solves.
 #[derive(Debug)]
 pub struct Mpc {
@@ -158,8 +166,7 @@ impl Mpc {
         // driven by another source is re-planned from where it is, now.
         let following = self.last.as_ref().filter(|p| {
             // Within the plan's horizon (short of its end, where it is held)...
-            let steps = ((t - p.t0) / s.dt_s + 1e-6).floor();
-            if steps >= h as f64 {
+            if p.steps_to(t, s.dt_s) >= h as f64 {
                 return false;
             }
             // ...and the arm within reach of it.
@@ -171,7 +178,7 @@ impl Mpc {
         });
         let (t_start, q, qd, start_acceleration) = match following {
             Some(plan) => {
-                let steps = ((t - plan.t0) / s.dt_s + 1e-6).floor().max(0.0);
+                let steps = plan.steps_to(t, s.dt_s).max(0.0);
                 if steps == 0.0 {
                     let (q, v, a) = plan.start.clone();
                     (plan.t0, q, v, Some(a))
@@ -211,14 +218,7 @@ impl Mpc {
             .zip(&limits)
             .zip(q.iter().zip(&start))
             .map(|((v, l), (measured, clamped))| {
-                let v = v.clamp(-l.velocity, l.velocity);
-                if clamped > measured {
-                    v.max(0.0)
-                } else if clamped < measured {
-                    v.min(0.0)
-                } else {
-                    v
-                }
+                no_further_out(v.clamp(-l.velocity, l.velocity), *measured, *clamped)
             })
             .collect();
         let problem = Problem {

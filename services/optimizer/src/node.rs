@@ -462,9 +462,7 @@ impl Tracking {
             .as_ref()
             .is_some_and(|(tick, _)| state.tick < *tick)
         {
-            self.mpc.reset();
-            self.last_plan_tick = None;
-            self.last_snapshot_s = None;
+            self.forget_plan();
         }
         let due = self
             .last_plan_tick
@@ -547,11 +545,17 @@ impl Tracking {
         (Some(target), status)
     }
 
-    /// Forgets the plan and the obstacles (the sim went away).
-    fn reset(&mut self) {
+    /// Forgets the plan and when the last re-plan and snapshot were (the sim was reset:
+    /// the next state re-plans with fresh obstacles).
+    fn forget_plan(&mut self) {
         self.mpc.reset();
         self.last_plan_tick = None;
         self.last_snapshot_s = None;
+    }
+
+    /// Forgets the plan and the obstacles (the sim went away).
+    fn reset(&mut self) {
+        self.forget_plan();
         self.answered = None;
         self.last_status = None;
         self.obstacles = None;

@@ -12,6 +12,18 @@
 
 use zenarm_model::JointLimits;
 
+/// `v` with the component that would carry a position clamped from `raw` to `clamped`
+/// further out removed (unchanged when the clamp did nothing).
+pub(crate) fn no_further_out(v: f64, raw: f64, clamped: f64) -> f64 {
+    if clamped > raw {
+        v.max(0.0)
+    } else if clamped < raw {
+        v.min(0.0)
+    } else {
+        v
+    }
+}
+
 /// A plan ready to be sampled at any time.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Playback {
@@ -154,15 +166,8 @@ impl Playback {
                     // A spline through waypoints on a limit can bulge past it: the target
                     // stays on the limit, moving no further out.
                     let clamped = l.clamp(p);
-                    let v = v.clamp(-l.velocity, l.velocity);
                     q.push(clamped);
-                    qd.push(if clamped > p {
-                        v.max(0.0)
-                    } else if clamped < p {
-                        v.min(0.0)
-                    } else {
-                        v
-                    });
+                    qd.push(no_further_out(v.clamp(-l.velocity, l.velocity), p, clamped));
                 }
                 None => {
                     q.push(p);

@@ -920,13 +920,7 @@ pub fn banded_fallbacks() -> u64 {
 fn solve_qp(qp: &Qp, settings: &SqpSettings) -> Option<(Vec<f64>, f64, f64)> {
     if settings.qp_solver == QpSolver::Banded {
         if let Some(solution) = crate::ipm::solve(qp, settings.qp_tolerance, IPM_MAX_ITERATIONS) {
-            let z = &solution.x;
-            let slack_cost: f64 = (qp.steps..qp.variables).map(|i| qp.c[i] * z[i]).sum();
-            return Some((
-                z[..qp.steps].to_vec(),
-                slack_cost,
-                solution.objective - slack_cost,
-            ));
+            return Some(split_solution(qp, &solution.x, solution.objective));
         }
         BANDED_FALLBACKS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         tracing::debug!(
@@ -955,9 +949,13 @@ fn solve_qp(qp: &Qp, settings: &SqpSettings) -> Option<(Vec<f64>, f64, f64)> {
     if !matches!(s.status, SolverStatus::Solved | SolverStatus::AlmostSolved) {
         return None;
     }
-    let z = &s.x;
+    Some(split_solution(qp, &s.x, s.obj_val))
+}
+
+/// A subproblem's solution `z` with objective `1/2 z'Pz + c'z` (over everything) as the
+/// joint steps, the slack cost and the model's change of the smooth cost (the objective
+/// without the slack part).
+fn split_solution(qp: &Qp, z: &[f64], objective: f64) -> (Vec<f64>, f64, f64) {
     let slack_cost: f64 = (qp.steps..qp.variables).map(|i| qp.c[i] * z[i]).sum();
-    // obj_val is 1/2 z'Pz + c'z over everything; remove the slack part.
-    let model = s.obj_val - slack_cost;
-    Some((z[..qp.steps].to_vec(), slack_cost, model))
+    (z[..qp.steps].to_vec(), slack_cost, objective - slack_cost)
 }
