@@ -41,7 +41,7 @@ use zenarm_messages::{
     JointState, JointTarget, NodeCondition, NodeStatus, PlanRequest, SolveStatus, SolverStats,
     Trajectory, decode, encode, keys,
 };
-use zenarm_model::{ModelError, Robot};
+use zenarm_model::Robot;
 use zenarm_runtime::Shutdown;
 use zenoh::Wait;
 use zenoh::query::Query;
@@ -60,20 +60,7 @@ const SNAPSHOT_WAIT: Duration = Duration::from_secs(2);
 /// tick cost about as much as the re-plan itself (BENCHMARKS.md, the optimizer node).
 const OBSTACLE_REFRESH_S: f64 = 0.05;
 
-/// Why the optimizer node could not start.
-#[derive(Debug, thiserror::Error)]
-#[non_exhaustive]
-pub enum NodeError {
-    /// The robot model could not be loaded.
-    #[error(transparent)]
-    Model(#[from] ModelError),
-    /// A key expression could not be formed.
-    #[error("key expression: {0}")]
-    Key(String),
-    /// Zenoh refused a declaration.
-    #[error("zenoh: {0}")]
-    Zenoh(String),
-}
+pub use zenarm_runtime::NodeError;
 
 /// The newest of `state` and the states queued right behind it in `rx`, and how many
 /// were passed over: a state with newer ones waiting is stale (the sim moved on while
@@ -217,51 +204,48 @@ impl OptimizerNode {
 
     /// Runs on `session` until `shutdown` is triggered.
     pub fn run(mut self, session: &zenoh::Session, shutdown: &Shutdown) -> Result<(), NodeError> {
-        let key = |k: Result<String, keys::KeyError>| k.map_err(|e| NodeError::Key(e.to_string()));
-        let zerr = |e: zenoh::Error| NodeError::Zenoh(e.to_string());
         let robot = self.name.clone();
         let (tx, rx) = channel::<Inbound>();
         let cmd = session
-            .declare_publisher(key(keys::cmd(&robot, &self.source))?)
+            .declare_publisher(keys::cmd(&robot, &self.source)?)
             .express(true)
             .wait()
-            .map_err(zerr)?;
+            .map_err(NodeError::zenoh("declare the cmd publisher"))?;
         let status = session
-            .declare_publisher(key(keys::status(&robot, &self.source))?)
+            .declare_publisher(keys::status(&robot, &self.source)?)
             .express(true)
             .wait()
-            .map_err(zerr)?;
+            .map_err(NodeError::zenoh("declare the status publisher"))?;
         let _states = zenarm_runtime::forward_samples(
             session,
-            key(keys::state(&robot))?,
+            keys::state(&robot)?,
             tx.clone(),
             |bytes| decode(bytes).ok().map(Inbound::State),
-        )
-        .map_err(|e| NodeError::Zenoh(e.to_string()))?;
+        )?;
         let lost_tx = tx.clone();
         let _sim_alive = session
             .liveliness()
-            .declare_subscriber(key(keys::alive(&robot, "sim"))?)
+            .declare_subscriber(keys::alive(&robot, "sim")?)
             .callback(move |sample| {
                 if sample.kind() == zenoh::sample::SampleKind::Delete {
                     let _ = lost_tx.send(Inbound::SimLost);
                 }
             })
             .wait()
-            .map_err(zerr)?;
-        let plan_key = key(keys::plan(&robot))?;
+            .map_err(NodeError::zenoh("declare the alive subscriber"))?;
+        let plan_key = keys::plan(&robot)?;
         let _plans = session
             .declare_queryable(plan_key.clone())
             .callback(move |query| {
                 let _ = tx.send(Inbound::Plan(query));
             })
             .wait()
-            .map_err(zerr)?;
+            .map_err(NodeError::zenoh("declare the plan queryable"))?;
         let _alive = session
             .liveliness()
-            .declare_token(key(keys::alive(&robot, &self.source))?)
+            .declare_token(keys::alive(&robot, &self.source)?)
             .wait()
-            .map_err(zerr)?;
+            .map_err(NodeError::zenoh("declare the liveliness token"))?;
         tracing::info!(robot = %robot, source = %self.source, "optimizer node running");
         let mut execution: Option<Execution> = None;
         let mut pending: VecDeque<Inbound> = VecDeque::new();
@@ -411,7 +395,6 @@ impl OptimizerNode {
             session,
             shutdown,
             move |session, shutdown| self.run(session, shutdown),
-            NodeError::Zenoh,
         )
     }
 }

@@ -26,27 +26,14 @@ use zenarm_config::scenario::Task;
 use zenarm_messages::{
     Distances, FlangeGoal, JointState, NodeCondition, NodeStatus, decode, encode, keys,
 };
-use zenarm_model::{ModelError, Robot};
+use zenarm_model::Robot;
 use zenarm_runtime::Shutdown;
 use zenoh::Wait;
 use zenoh::sample::SampleKind;
 
 use crate::{Condition, Controller, FlangeTarget};
 
-/// Why the reactive node could not start.
-#[derive(Debug, thiserror::Error)]
-#[non_exhaustive]
-pub enum NodeError {
-    /// The robot model could not be loaded.
-    #[error(transparent)]
-    Model(#[from] ModelError),
-    /// A key expression could not be formed.
-    #[error("key expression: {0}")]
-    Key(String),
-    /// Zenoh refused a declaration.
-    #[error("zenoh: {0}")]
-    Zenoh(String),
-}
+pub use zenarm_runtime::NodeError;
 
 enum Inbound {
     State(JointState),
@@ -90,61 +77,59 @@ impl ReactiveNode {
 
     /// Runs on `session` until `shutdown` is triggered.
     pub fn run(mut self, session: &zenoh::Session, shutdown: &Shutdown) -> Result<(), NodeError> {
-        let key = |k: Result<String, keys::KeyError>| k.map_err(|e| NodeError::Key(e.to_string()));
-        let zerr = |e: zenoh::Error| NodeError::Zenoh(e.to_string());
         let robot = self.robot.clone();
         let (tx, rx) = channel::<Inbound>();
         let cmd = session
-            .declare_publisher(key(keys::cmd(&robot, &self.source))?)
+            .declare_publisher(keys::cmd(&robot, &self.source)?)
             .express(true)
             .wait()
-            .map_err(zerr)?;
+            .map_err(NodeError::zenoh("declare the cmd publisher"))?;
         let status = session
-            .declare_publisher(key(keys::status(&robot, &self.source))?)
+            .declare_publisher(keys::status(&robot, &self.source)?)
             .express(true)
             .wait()
-            .map_err(zerr)?;
+            .map_err(NodeError::zenoh("declare the status publisher"))?;
         let state_tx = tx.clone();
         let _states = session
-            .declare_subscriber(key(keys::state(&robot))?)
+            .declare_subscriber(keys::state(&robot)?)
             .callback(move |sample| match decode(&sample.payload().to_bytes()) {
                 Ok(state) => drop(state_tx.send(Inbound::State(state))),
                 Err(e) => tracing::debug!("skipping a bad joint state: {e}"),
             })
             .wait()
-            .map_err(zerr)?;
+            .map_err(NodeError::zenoh("declare the state subscriber"))?;
         let distances_tx = tx.clone();
         let _distances = session
-            .declare_subscriber(key(keys::distances(&robot))?)
+            .declare_subscriber(keys::distances(&robot)?)
             .callback(move |sample| match decode(&sample.payload().to_bytes()) {
                 Ok(d) => drop(distances_tx.send(Inbound::Distances(d))),
                 Err(e) => tracing::debug!("skipping bad distances: {e}"),
             })
             .wait()
-            .map_err(zerr)?;
+            .map_err(NodeError::zenoh("declare the distances subscriber"))?;
         let sim_tx = tx.clone();
         let _sim_alive = session
             .liveliness()
-            .declare_subscriber(key(keys::alive(&robot, "sim"))?)
+            .declare_subscriber(keys::alive(&robot, "sim")?)
             .callback(move |sample| {
                 let _ = sim_tx.send(Inbound::Sim(sample.kind() == SampleKind::Put));
             })
             .wait()
-            .map_err(zerr)?;
+            .map_err(NodeError::zenoh("declare the alive subscriber"))?;
         let goal_tx = tx;
         let _goals = session
-            .declare_subscriber(key(keys::reactive_goal(&robot))?)
+            .declare_subscriber(keys::reactive_goal(&robot)?)
             .callback(move |sample| match decode(&sample.payload().to_bytes()) {
                 Ok(goal) => drop(goal_tx.send(Inbound::Goal(goal))),
                 Err(e) => tracing::warn!("ignoring a bad flange goal: {e}"),
             })
             .wait()
-            .map_err(zerr)?;
+            .map_err(NodeError::zenoh("declare the reactive goal subscriber"))?;
         let _alive = session
             .liveliness()
-            .declare_token(key(keys::alive(&robot, &self.source))?)
+            .declare_token(keys::alive(&robot, &self.source)?)
             .wait()
-            .map_err(zerr)?;
+            .map_err(NodeError::zenoh("declare the liveliness token"))?;
         tracing::info!(
             robot = %robot,
             source = %self.source,
@@ -297,7 +282,6 @@ impl ReactiveNode {
             session,
             shutdown,
             move |session, shutdown| self.run(session, shutdown),
-            NodeError::Zenoh,
         )
     }
 }

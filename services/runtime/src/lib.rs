@@ -230,16 +230,17 @@ pub fn forward_samples<T: Send + 'static>(
     key: String,
     tx: std::sync::mpsc::Sender<T>,
     convert: fn(&[u8]) -> Option<T>,
-) -> anyhow::Result<zenoh::pubsub::Subscriber<()>> {
+) -> Result<zenoh::pubsub::Subscriber<()>, NodeError> {
+    let what = format!("subscribe to {key}");
     session
-        .declare_subscriber(key.clone())
+        .declare_subscriber(key)
         .callback(move |sample| {
             if let Some(value) = convert(&sample.payload().to_bytes()) {
                 let _ = tx.send(value);
             }
         })
         .wait()
-        .map_err(|e| anyhow::anyhow!("cannot subscribe to {key}: {e}"))
+        .map_err(NodeError::zenoh(what))
 }
 
 /// Asks the sim of robot `robot` for a snapshot of its world (a `Snapshot` request on
@@ -346,17 +347,55 @@ impl Shutdown {
     }
 }
 
+/// Why a node could not start or went down: one error type for every node (sim,
+/// reactive, optimizer), each variant keeping its cause as its `source`.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum NodeError {
+    /// The robot model could not be loaded.
+    #[error(transparent)]
+    Model(#[from] zenarm_model::ModelError),
+    /// The node's own state could not be built from the config (the sim's world, say).
+    #[error("cannot build the {node} node")]
+    Build {
+        /// The node.
+        node: &'static str,
+        /// Why.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+    /// A key expression could not be formed (a bad robot or source name).
+    #[error("bad key expression")]
+    Key(#[from] zenarm_messages::keys::KeyError),
+    /// Zenoh refused an operation: a declaration, a put, closing the session.
+    #[error("zenoh: cannot {what}")]
+    Zenoh {
+        /// What the node was doing ("declare a publisher on zenarm/panda/sim/state").
+        what: String,
+        /// Zenoh's error.
+        #[source]
+        source: zenoh::Error,
+    },
+}
+
+impl NodeError {
+    /// The error for a Zenoh call that failed while the node tried to do `what`, for
+    /// `map_err`: `.map_err(NodeError::zenoh("declare the liveliness token"))`.
+    pub fn zenoh(what: impl Into<String>) -> impl FnOnce(zenoh::Error) -> Self {
+        let what = what.into();
+        move |source| Self::Zenoh { what, source }
+    }
+}
+
 /// Runs a node on a thread of its own named `name`: `run(&session, &shutdown)` until the
 /// signal, then closes `session`; the thread returns what `run` returned, or else the
-/// close error turned into the node's error type by `close_error`. One lifecycle for
-/// every node (sim, reactive, optimizer).
-pub fn spawn_node<E: Send + 'static>(
+/// close error. One lifecycle for every node (sim, reactive, optimizer).
+pub fn spawn_node(
     name: &str,
     session: zenoh::Session,
     shutdown: Shutdown,
-    run: impl FnOnce(&zenoh::Session, &Shutdown) -> Result<(), E> + Send + 'static,
-    close_error: fn(String) -> E,
-) -> std::io::Result<std::thread::JoinHandle<Result<(), E>>> {
+    run: impl FnOnce(&zenoh::Session, &Shutdown) -> Result<(), NodeError> + Send + 'static,
+) -> std::io::Result<std::thread::JoinHandle<Result<(), NodeError>>> {
     std::thread::Builder::new()
         .name(name.to_owned())
         .spawn(move || {
@@ -364,7 +403,7 @@ pub fn spawn_node<E: Send + 'static>(
             let closed = session
                 .close()
                 .wait()
-                .map_err(|e| close_error(format!("closing the session: {e}")));
+                .map_err(NodeError::zenoh("close the session"));
             result.and(closed)
         })
 }

@@ -27,7 +27,7 @@ use zenarm_messages::{
     ControlReply, ControlRequest, NodeCondition, NodeStatus, SimEventKind, decode, encode,
     encode_into, keys,
 };
-use zenarm_model::{ModelError, Robot};
+use zenarm_model::Robot;
 use zenarm_runtime::Shutdown;
 use zenoh::Wait;
 use zenoh::qos::CongestionControl;
@@ -35,25 +35,8 @@ use zenoh::query::Query;
 use zenoh::sample::SampleKind;
 
 use crate::core::{ControlOutcome, SimCore};
-use crate::world::WorldError;
 
-/// Why the sim node could not start.
-#[derive(Debug, thiserror::Error)]
-#[non_exhaustive]
-pub enum NodeError {
-    /// The robot model could not be loaded.
-    #[error(transparent)]
-    Model(#[from] ModelError),
-    /// The world could not be built.
-    #[error(transparent)]
-    World(#[from] WorldError),
-    /// A key expression could not be formed (bad robot name).
-    #[error("key expression: {0}")]
-    Key(String),
-    /// Zenoh refused a declaration.
-    #[error("zenoh: {0}")]
-    Zenoh(String),
-}
+pub use zenarm_runtime::NodeError;
 
 enum Inbound {
     Command {
@@ -84,7 +67,12 @@ impl SimNode {
     /// besides reading the robot's files).
     pub fn new(config: &Config) -> Result<Self, NodeError> {
         let robot = Robot::from_config(config)?;
-        let core = SimCore::new(robot, &config.sim, &config.robot.home)?;
+        let core = SimCore::new(robot, &config.sim, &config.robot.home).map_err(|e| {
+            NodeError::Build {
+                node: "sim",
+                source: Box::new(e),
+            }
+        })?;
         Ok(Self {
             core,
             robot: config.robot.name.clone(),
@@ -95,8 +83,6 @@ impl SimNode {
 
     /// Runs on `session` until `shutdown` is triggered.
     pub fn run(mut self, session: &zenoh::Session, shutdown: &Shutdown) -> Result<(), NodeError> {
-        let key = |k: Result<String, keys::KeyError>| k.map_err(|e| NodeError::Key(e.to_string()));
-        let zerr = |e: zenoh::Error| NodeError::Zenoh(e.to_string());
         let robot = self.robot.clone();
         let (tx, rx) = channel::<Inbound>();
 
@@ -109,33 +95,33 @@ impl SimNode {
             TimeMode::Realtime => CongestionControl::Drop,
         };
         let state_pub = session
-            .declare_publisher(key(keys::state(&robot))?)
+            .declare_publisher(keys::state(&robot)?)
             .congestion_control(congestion)
             .express(true)
             .wait()
-            .map_err(zerr)?;
+            .map_err(NodeError::zenoh("declare the state publisher"))?;
         let distances_pub = session
-            .declare_publisher(key(keys::distances(&robot))?)
+            .declare_publisher(keys::distances(&robot)?)
             .congestion_control(congestion)
             .express(true)
             .wait()
-            .map_err(zerr)?;
+            .map_err(NodeError::zenoh("declare the distances publisher"))?;
         let events_pub = session
-            .declare_publisher(key(keys::events(&robot))?)
+            .declare_publisher(keys::events(&robot)?)
             .congestion_control(congestion)
             .wait()
-            .map_err(zerr)?;
+            .map_err(NodeError::zenoh("declare the events publisher"))?;
         let status_pub = session
-            .declare_publisher(key(keys::status(&robot, "sim"))?)
+            .declare_publisher(keys::status(&robot, "sim")?)
             .congestion_control(congestion)
             .express(true)
             .wait()
-            .map_err(zerr)?;
+            .map_err(NodeError::zenoh("declare the status publisher"))?;
 
         let cmd_tx = tx.clone();
         let cmd_robot = robot.clone();
         let _cmd_sub = session
-            .declare_subscriber(key(keys::cmd_all(&robot))?)
+            .declare_subscriber(keys::cmd_all(&robot)?)
             .callback(move |sample| {
                 let key = sample.key_expr().as_str();
                 let source = keys::cmd_source(&cmd_robot, key).unwrap_or_else(|| keys_tail(key));
@@ -145,10 +131,10 @@ impl SimNode {
                 });
             })
             .wait()
-            .map_err(zerr)?;
+            .map_err(NodeError::zenoh("declare the command subscriber"))?;
         let obstacle_tx = tx.clone();
         let _obstacle_sub = session
-            .declare_subscriber(key(keys::obstacles_all(&robot))?)
+            .declare_subscriber(keys::obstacles_all(&robot)?)
             .callback(move |sample| {
                 let payload = match sample.kind() {
                     SampleKind::Put => Some(sample.payload().to_bytes().into_owned()),
@@ -160,20 +146,20 @@ impl SimNode {
                 });
             })
             .wait()
-            .map_err(zerr)?;
+            .map_err(NodeError::zenoh("declare the obstacle subscriber"))?;
         let control_tx = tx;
         let _control = session
-            .declare_queryable(key(keys::control(&robot))?)
+            .declare_queryable(keys::control(&robot)?)
             .callback(move |query| {
                 let _ = control_tx.send(Inbound::Control(query));
             })
             .wait()
-            .map_err(zerr)?;
+            .map_err(NodeError::zenoh("declare the control queryable"))?;
         let _alive = session
             .liveliness()
-            .declare_token(key(keys::alive(&robot, "sim"))?)
+            .declare_token(keys::alive(&robot, "sim")?)
             .wait()
-            .map_err(zerr)?;
+            .map_err(NodeError::zenoh("declare the liveliness token"))?;
         tracing::info!(robot = %robot, mode = ?self.core.mode(), rate_hz = self.rate_hz, "sim node running");
 
         let mut out = Outputs {
@@ -182,7 +168,7 @@ impl SimNode {
             events: events_pub,
             status: status_pub,
             buffer: Vec::with_capacity(4096),
-            control_key: key(keys::control(&robot))?,
+            control_key: keys::control(&robot)?,
             waiting_steps: Vec::new(),
         };
         out.publish_tick(&mut self.core);
@@ -207,7 +193,6 @@ impl SimNode {
             session,
             shutdown,
             move |session, shutdown| self.run(session, shutdown),
-            NodeError::Zenoh,
         )
     }
 

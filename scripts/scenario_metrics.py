@@ -1,0 +1,114 @@
+#!/usr/bin/env python3
+"""Every shipped scenario under every strategy: run them, and compare two such runs.
+
+A behaviour-preserving change keeps every scenario metric bit-identical except the
+timings (wall-clock figures that differ from run to run). This script is how we show it:
+
+    # before the change (a build of the old commit) and after it (the new build)
+    python3 scripts/scenario_metrics.py run --zenarm /tmp/zenarm-old --out /tmp/before
+    python3 scripts/scenario_metrics.py run --zenarm target/release/zenarm --out /tmp/after
+    python3 scripts/scenario_metrics.py compare /tmp/before /tmp/after
+
+`run` writes `<scenario>.<strategy>.json` per pair (the `--json` output of
+`zenarm scenario run`, lockstep); `compare` exits 1 and names every metric that differs,
+comparing the numbers' JSON text (serde_json prints the shortest text that reads back as
+the same f64, so equal text is equal bits). Only the standard library is needed.
+"""
+
+import argparse
+import json
+import pathlib
+import subprocess
+import sys
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+STRATEGIES = ["script", "seed", "qp", "sqp", "mpc"]
+# Wall-clock figures: they differ between any two runs and are not compared.
+TIMINGS = {
+    "controller_tick_us_p50",
+    "controller_tick_us_p99",
+    "controller_tick_us_max",
+    "sim_tick_us_p50",
+    "sim_tick_us_p99",
+    "sim_tick_us_max",
+    "planner_compute_us_p50",
+    "planner_compute_us_p99",
+    "plan_solve_s",
+    "wall_time_s",
+    "realtime_factor",
+}
+
+
+def scenarios():
+    return sorted((ROOT / "config" / "scenarios").glob("*.toml"))
+
+
+def run(args):
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    failed = 0
+    for scenario in scenarios():
+        if args.scenarios and scenario.stem not in args.scenarios:
+            continue
+        for strategy in args.strategies or STRATEGIES:
+            target = out / f"{scenario.stem}.{strategy}.json"
+            cmd = [args.zenarm, "scenario", "run", str(scenario), "--strategy", strategy,
+                   "--json", str(target)]
+            done = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                  text=True)
+            if done.returncode != 0:
+                failed += 1
+                print(f"FAILED {scenario.stem} {strategy}: {done.stderr.strip()}")
+            else:
+                print(f"ran {scenario.stem} {strategy}")
+    return 1 if failed else 0
+
+
+def load(path):
+    # Numbers kept as their JSON text: equal text is the same f64.
+    return json.loads(path.read_text(), parse_float=str, parse_int=str)
+
+
+def compare(args):
+    a, b = pathlib.Path(args.before), pathlib.Path(args.after)
+    names = sorted({p.name for p in a.glob("*.json")} | {p.name for p in b.glob("*.json")})
+    if not names:
+        print("no metrics files to compare")
+        return 1
+    differ = 0
+    for name in names:
+        pa, pb = a / name, b / name
+        if not pa.exists() or not pb.exists():
+            print(f"{name}: only in {'after' if not pa.exists() else 'before'}")
+            differ += 1
+            continue
+        ma, mb = load(pa), load(pb)
+        keys = sorted((set(ma) | set(mb)) - TIMINGS)
+        diffs = [(k, ma.get(k, "<absent>"), mb.get(k, "<absent>")) for k in keys
+                 if ma.get(k, "<absent>") != mb.get(k, "<absent>")]
+        if diffs:
+            differ += 1
+            print(f"{name}: {len(diffs)} metrics differ")
+            for k, x, y in diffs:
+                print(f"    {k}: {x} -> {y}")
+    print(f"{len(names) - differ} of {len(names)} identical (timings aside)")
+    return 1 if differ else 0
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="run every scenario under every strategy")
+    r.add_argument("--zenarm", default=str(ROOT / "target" / "release" / "zenarm"))
+    r.add_argument("--out", required=True)
+    r.add_argument("--strategies", nargs="*")
+    r.add_argument("--scenarios", nargs="*", help="scenario file stems")
+    c = sub.add_parser("compare", help="compare two runs' metrics, timings aside")
+    c.add_argument("before")
+    c.add_argument("after")
+    args = parser.parse_args()
+    sys.exit(run(args) if args.command == "run" else compare(args))
+
+
+if __name__ == "__main__":
+    main()
