@@ -12,11 +12,17 @@
 //!
 //! Both are pure cores: [`Controller::step`] takes the tick's [`JointState`], its
 //! [`Distances`] and the [`FlangeTarget`] to reach, and returns the [`JointTarget`]
-//! answering that tick plus a [`StepReport`]. No Zenoh, no clock: the node
-//! ([`node::ReactiveNode`]) times the call and publishes.
+//! answering that tick plus a [`StepReport`].
+//!
+//! [`ReactiveCore`] is the node's logic around the controller: which state and distances
+//! make a tick, repeated and backward ticks, which goal to track, the state timeout and
+//! the sim's loss; decoded messages and a clock value in, what to publish out. No Zenoh,
+//! no clock read in either: the node ([`node::ReactiveNode`]) forwards what it receives,
+//! times the core's answer and publishes.
 //!
 //! The formulation, its references and its parameters are in `services/reactive/README.md`.
 
+mod core;
 pub mod node;
 pub mod qp;
 pub mod seed;
@@ -26,6 +32,7 @@ use zenarm_config::{ReactiveConfig, ReactiveStrategy};
 use zenarm_messages::{Distances, JointState, JointTarget};
 use zenarm_model::Robot;
 
+pub use core::{Command, Inbound, Outputs, ReactiveCore};
 pub use node::{NodeError, ReactiveNode};
 
 /// Where the flange should be at the end of the tick being answered, and how fast that

@@ -1,0 +1,263 @@
+//! The reactive node's logic without Zenoh: everything the node receives (the sim's
+//! JointState and Distances, a client's FlangeGoal, the sim's liveliness) goes in as a
+//! decoded [`Inbound`] with the time it arrived, and what to publish comes out as
+//! [`Outputs`]. The node (`node.rs`) feeds it from Zenoh and a monotonic clock; tests
+//! drive it directly with scripted inputs and a stepped clock.
+//!
+//! The rules, in the order they apply after each input:
+//!
+//! - **Pairing.** Tick N is answered once the latest JointState and the latest Distances
+//!   both carry tick N; a newer one of either replaces the older (only the latest of each
+//!   is kept), and a pair with different ticks waits.
+//! - **Repeats and resets.** A tick answered already (the lockstep sim republishes an
+//!   unanswered tick every 100 ms) gets the same bytes again, without a status and
+//!   without stepping the controller. A tick below the last answered one means the sim
+//!   was reset: the controller and the hold position start over.
+//! - **Goal.** The last [`FlangeGoal`] received (nothing clears it), else the configured
+//!   task at `(N+1) dt`, else the flange position of the first state answered since the
+//!   last start-over (hold).
+//! - **State timeout.** When no JointState came for longer than `state_timeout_s` (by
+//!   the clock passed in), the core says so once in an `Idle` status and forgets the
+//!   controller's carried state and the last answer; the next answered tick ends it.
+//! - **Sim loss.** When the sim's liveliness token goes away, the core says so in an
+//!   `Idle` status and forgets everything about that sim (pending inputs, last answer,
+//!   hold, the controller's carried state); a new sim is picked up with its first state.
+//!
+//! The core reads no clock: the times passed in are only compared with each other, and
+//! the compute time in a status is the node's to measure.
+
+use std::time::Duration;
+
+use nalgebra::Vector3;
+use zenarm_config::scenario::Task;
+use zenarm_config::{ReactiveConfig, ReactiveStrategy};
+use zenarm_messages::{Distances, FlangeGoal, JointState, NodeCondition, NodeStatus, encode};
+use zenarm_model::Robot;
+
+use crate::{Condition, Controller, FlangeTarget};
+
+/// A decoded message, or a change of the sim's liveliness, for [`ReactiveCore::handle`].
+#[derive(Debug, Clone, PartialEq)]
+pub enum Inbound {
+    /// A JointState from `sim/state`.
+    State(JointState),
+    /// Distances from `sim/distances`.
+    Distances(Distances),
+    /// A FlangeGoal from `reactive/goal`.
+    Goal(FlangeGoal),
+    /// The sim's liveliness token appeared.
+    SimAlive,
+    /// The sim's liveliness token went away.
+    SimGone,
+}
+
+/// What to publish on `cmd/<source>` (and `status/<source>`) for a tick.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Command {
+    /// A tick answered for the first time: publish `target` on `cmd/<source>`, then
+    /// `status` on `status/<source>`.
+    Answer {
+        /// The encoded [`zenarm_messages::JointTarget`].
+        target: Vec<u8>,
+        /// The tick's status. Its `compute_us` is 0: the core reads no clock, the node
+        /// sets it to what the call that answered took.
+        status: NodeStatus,
+    },
+    /// A tick answered already: the same encoded target again, and no status.
+    Repeat(Vec<u8>),
+}
+
+/// What one call to the core asks the node to publish, in this order.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Outputs {
+    /// An `Idle` status for `status/<source>` (the sim is gone, or its states stopped),
+    /// published first.
+    pub idle: Option<NodeStatus>,
+    /// The answer to a tick, published after the idle status.
+    pub command: Option<Command>,
+}
+
+/// The reactive node's state between inputs: the controller, the pending inputs, the
+/// goal, the last answer and the state timeout.
+#[derive(Debug)]
+pub struct ReactiveCore {
+    controller: Controller,
+    task: Option<Task>,
+    dt: f64,
+    state_timeout: Duration,
+    pending_state: Option<JointState>,
+    pending_distances: Option<Distances>,
+    goal: Option<FlangeGoal>,
+    /// Where the flange was at the first state answered since the last start-over (the
+    /// goal when there is neither a FlangeGoal nor a task).
+    hold: Option<Vector3<f64>>,
+    /// The last tick answered and its encoded target.
+    answered: Option<(u64, Vec<u8>)>,
+    /// When the last JointState arrived (at first: time zero, when the node starts).
+    last_state: Duration,
+    /// Whether an `Idle` status has been published since the last answered tick.
+    idle_reported: bool,
+}
+
+impl ReactiveCore {
+    /// Builds the `[reactive]` strategy for `robot`, ticking every `dt` seconds, with
+    /// `home` as the posture the QP pulls towards; the task and the state timeout come
+    /// from `config` too. The clock starts at zero: pass times measured from when the
+    /// node starts listening.
+    pub fn new(robot: Robot, config: &ReactiveConfig, home: &[f64], dt: f64) -> Self {
+        Self {
+            controller: Controller::new(robot, config, home, dt),
+            task: config.task.clone(),
+            dt,
+            state_timeout: Duration::from_secs_f64(config.state_timeout_s),
+            pending_state: None,
+            pending_distances: None,
+            goal: None,
+            hold: None,
+            answered: None,
+            last_state: Duration::ZERO,
+            idle_reported: false,
+        }
+    }
+
+    /// The controller's strategy.
+    pub fn strategy(&self) -> ReactiveStrategy {
+        self.controller.strategy()
+    }
+
+    /// How long without a JointState before the core reports itself idle.
+    pub fn state_timeout(&self) -> Duration {
+        self.state_timeout
+    }
+
+    /// Takes one input that arrived at `now` (time since the node started), then checks
+    /// the state timeout and answers the tick if its pair is complete.
+    pub fn handle(&mut self, inbound: Inbound, now: Duration) -> Outputs {
+        let mut out = Outputs::default();
+        match inbound {
+            Inbound::State(state) => {
+                self.last_state = now;
+                self.pending_state = Some(state);
+            }
+            Inbound::Distances(distances) => self.pending_distances = Some(distances),
+            Inbound::Goal(goal) => self.goal = Some(goal),
+            Inbound::SimAlive => tracing::info!("a sim is alive"),
+            Inbound::SimGone => {
+                // The sim is gone: stop, forget the reference, say so; a new sim is
+                // picked up with its first state (its tick starts over).
+                tracing::warn!("the sim's liveliness token went away; holding off");
+                self.controller.reset();
+                self.answered = None;
+                self.hold = None;
+                self.pending_state = None;
+                self.pending_distances = None;
+                self.idle_reported = true;
+                out.idle = Some(NodeStatus::idle(
+                    0,
+                    "the sim is gone (its liveliness token was dropped)",
+                ));
+            }
+        }
+        self.advance(now, &mut out);
+        out
+    }
+
+    /// Nothing arrived up to `now` (time since the node started): checks the state
+    /// timeout (and answers a complete pair, as after any input).
+    pub fn poll(&mut self, now: Duration) -> Outputs {
+        let mut out = Outputs::default();
+        self.advance(now, &mut out);
+        out
+    }
+
+    /// What follows every input, or a wait without one: the state timeout, then the tick.
+    fn advance(&mut self, now: Duration, out: &mut Outputs) {
+        if now.saturating_sub(self.last_state) > self.state_timeout && !self.idle_reported {
+            self.idle_reported = true;
+            self.controller.reset();
+            self.answered = None;
+            let tick = self.pending_state.as_ref().map_or(0, |s| s.tick);
+            out.idle = Some(NodeStatus::idle(
+                tick,
+                format!(
+                    "no joint state for {:.1} s: is the sim running?",
+                    self.state_timeout.as_secs_f64()
+                ),
+            ));
+            tracing::warn!("no joint state for {:?}; holding off", self.state_timeout);
+        }
+        out.command = self.answer();
+    }
+
+    /// Answers the pending pair if it is one tick's state and distances.
+    fn answer(&mut self) -> Option<Command> {
+        let (Some(s), Some(d)) = (&self.pending_state, &self.pending_distances) else {
+            return None;
+        };
+        if s.tick != d.tick {
+            return None;
+        }
+        let (state, distances) = match (self.pending_state.take(), self.pending_distances.take()) {
+            (Some(s), Some(d)) => (s, d),
+            _ => return None,
+        };
+        self.idle_reported = false;
+        match &self.answered {
+            Some((tick, bytes)) if *tick == state.tick => {
+                return Some(Command::Repeat(bytes.clone()));
+            }
+            Some((tick, _)) if *tick > state.tick => {
+                tracing::info!(
+                    from = tick,
+                    to = state.tick,
+                    "tick went back: starting over"
+                );
+                self.controller.reset();
+                self.hold = None;
+            }
+            _ => {}
+        }
+        let t_next = (state.tick + 1) as f64 * self.dt;
+        let target = match (&self.goal, &self.task) {
+            (Some(g), _) => FlangeTarget {
+                position: Vector3::from(g.position),
+                velocity: Vector3::from(g.velocity),
+            },
+            (None, Some(task)) => FlangeTarget {
+                position: Vector3::from(task.target(t_next)),
+                velocity: Vector3::from(task.velocity(t_next)),
+            },
+            (None, None) => FlangeTarget {
+                position: *self
+                    .hold
+                    .get_or_insert(Vector3::from(state.flange.position)),
+                velocity: Vector3::zeros(),
+            },
+        };
+        match self.controller.step(&state, &distances, &target) {
+            Ok((joint_target, report)) => {
+                let bytes = encode(&joint_target);
+                self.answered = Some((state.tick, bytes.clone()));
+                let condition = match report.condition {
+                    Condition::Nominal => NodeCondition::Nominal,
+                    Condition::Fallback(detail) => NodeCondition::Fallback { detail },
+                };
+                Some(Command::Answer {
+                    target: bytes,
+                    status: NodeStatus {
+                        tick: state.tick,
+                        compute_us: 0.0,
+                        condition,
+                        solver_iterations: report.iterations,
+                        active_constraints: report.active_constraints,
+                        min_distance_m: report.min_distance_m,
+                    },
+                })
+            }
+            Err(e) => {
+                tracing::warn!(tick = state.tick, "cannot answer the tick: {e}");
+                None
+            }
+        }
+    }
+}
