@@ -10,8 +10,10 @@ use zenarm_config::{Config, IkConfig};
 
 mod dynamics;
 mod error;
+pub mod inertia;
 mod kinematics;
 mod robot;
+mod urdf;
 
 pub use dynamics::DynamicsWorkspace;
 pub use error::{IkError, KinematicsError, ModelError};
