@@ -538,18 +538,18 @@ mod tests {
     fn peek_kind_reads_the_header() {
         assert_eq!(peek_kind(&encode(&target())), Ok(MessageKind::JointTarget));
         assert_eq!(
-            peek_kind(&[1, 0, 99, 0]),
+            peek_kind(&[2, 0, 99, 0]),
             Err(DecodeError::UnknownKind { got: 99 })
         );
         assert_eq!(
-            peek_kind(&[1, 0]),
+            peek_kind(&[2, 0]),
             Err(DecodeError::Truncated { got: 2, needed: 4 })
         );
         assert_eq!(
-            peek_kind(&[2, 0, 4, 0]),
+            peek_kind(&[1, 0, 4, 0]),
             Err(DecodeError::UnsupportedVersion {
-                got: 2,
-                expected: 1
+                got: 1,
+                expected: 2
             })
         );
     }
@@ -643,6 +643,7 @@ mod tests {
             stats: crate::types::SolverStats {
                 status: crate::types::SolveStatus::Converged,
                 iterations: 1,
+                banded_fallbacks: 0,
                 solve_time_s: 0.0,
                 final_cost: 0.0,
                 min_clearance_m: 0.0,
@@ -658,7 +659,7 @@ mod tests {
     #[test]
     fn too_large_frames_are_refused_before_decoding() {
         let mut bytes = vec![0u8; MAX_MESSAGE_BYTES + 1];
-        bytes[..4].copy_from_slice(&[1, 0, 5, 0]);
+        bytes[..4].copy_from_slice(&[2, 0, 5, 0]);
         assert_eq!(
             decode::<ObstacleUpdate>(&bytes),
             Err(DecodeError::TooLarge {

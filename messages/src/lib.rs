@@ -38,7 +38,10 @@ pub use validate::{
 /// Version of the wire format, the first two bytes (u16 LE) of every frame. Bumped on any
 /// change of a message's layout or meaning; a receiver rejects other versions
 /// ([`DecodeError::UnsupportedVersion`]).
-pub const PROTOCOL_VERSION: u16 = 1;
+///
+/// - 1: the first layout.
+/// - 2: [`SolverStats::banded_fallbacks`] (u32) after [`SolverStats::iterations`].
+pub const PROTOCOL_VERSION: u16 = 2;
 
 /// Most parts a [`Shape::Compound`] may have.
 pub const MAX_COMPOUND_PARTS: usize = 16;

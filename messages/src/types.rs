@@ -527,6 +527,9 @@ pub struct SolverStats {
     pub status: SolveStatus,
     /// Iterations done.
     pub iterations: u32,
+    /// QP subproblems of this solve that the banded interior-point solver refused or
+    /// failed and Clarabel solved instead (0 when the banded solver is not used).
+    pub banded_fallbacks: u32,
     /// Wall time of the solve, seconds.
     pub solve_time_s: f64,
     /// Final cost.

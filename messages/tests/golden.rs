@@ -23,7 +23,7 @@ fn golden<M: Message + PartialEq + Debug>(msg: &M, expected: Bytes) {
 }
 
 /// The README's worked JointState example.
-const JOINT_STATE_HEX: &str = "01000100\
+const JOINT_STATE_HEX: &str = "02000100\
      f000000000000000\
      000000000000f03f\
      0200000000000000 000000000000e03f 000000000000f0bf\
@@ -34,7 +34,7 @@ const JOINT_STATE_HEX: &str = "01000100\
 
 /// The README's worked ObstacleUpdate example: a sphere of radius 0.1 m at
 /// (0.5, 0, 0.25), identity orientation.
-const OBSTACLE_UPDATE_HEX: &str = "01000500\
+const OBSTACLE_UPDATE_HEX: &str = "02000500\
      00\
      00000000\
      000000000000e03f 0000000000000000 000000000000d03f\
@@ -119,7 +119,7 @@ fn primitive_encodings() {
     assert_eq!(
         encode(&msg),
         [
-            &[1u8, 0, 4, 0][..],
+            &[2u8, 0, 4, 0][..],
             &1u64.to_le_bytes(),
             &1u64.to_le_bytes(),
             &2.0f64.to_le_bytes(),
@@ -412,6 +412,7 @@ fn trajectory_every_status() {
             .vec_f64(&[0.125, 0.5])
             .variant(index as u32)
             .u32(7)
+            .u32(3)
             .f64(0.75)
             .f64(2.5)
             .f64(0.0625)

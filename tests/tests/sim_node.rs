@@ -103,7 +103,7 @@ fn garbage_on_every_key_gives_events_and_no_crash() -> anyhow::Result<()> {
     let garbage: Vec<Vec<u8>> = vec![
         vec![],
         vec![0xff; 3],
-        vec![1, 0, 4, 0, 0xde, 0xad],
+        vec![2, 0, 4, 0, 0xde, 0xad],
         (0..500u32).map(|i| (i * 7 + 3) as u8).collect(),
     ];
     for bytes in &garbage {

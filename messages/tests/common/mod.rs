@@ -13,9 +13,9 @@ use zenarm_messages::*;
 pub struct Bytes(pub Vec<u8>);
 
 impl Bytes {
-    /// A frame header: protocol version 1, then `kind`.
+    /// A frame header: protocol version 2, then `kind`.
     pub fn header(kind: u16) -> Self {
-        Self::default().u16(1).u16(kind)
+        Self::default().u16(2).u16(kind)
     }
     pub fn raw(mut self, bytes: &[u8]) -> Self {
         self.0.extend_from_slice(bytes);
@@ -341,6 +341,7 @@ pub fn trajectory(status: SolveStatus) -> Trajectory {
         stats: SolverStats {
             status,
             iterations: 7,
+            banded_fallbacks: 3,
             solve_time_s: 0.75,
             final_cost: 2.5,
             min_clearance_m: 0.0625,

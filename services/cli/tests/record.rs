@@ -155,7 +155,8 @@ fn a_recorded_scenario_opens_with_foxglove_schemas_and_its_raw_channel_is_the_si
     let raw_states = on(&messages, &format!("/raw/{state_key}"));
     assert!(raw_states.iter().all(|m| m.encoding == RAW_ENCODING
         && m.metadata.get("zenoh_key") == Some(&state_key)
-        && m.metadata.get("protocol_version") == Some(&"1".to_owned())));
+        && m.metadata.get("protocol_version")
+            == Some(&zenarm_messages::PROTOCOL_VERSION.to_string())));
     let mut decoded: Vec<JointState> = raw_states
         .iter()
         .map(|m| decode(&m.data))

@@ -192,6 +192,7 @@ impl OptimizerNode {
                 stats: SolverStats {
                     status: SolveStatus::Failed,
                     iterations: 0,
+                    banded_fallbacks: 0,
                     solve_time_s: started.elapsed().as_secs_f64(),
                     final_cost: 0.0,
                     min_clearance_m: 0.0,
@@ -318,6 +319,7 @@ impl OptimizerNode {
                             stats: SolverStats {
                                 status: SolveStatus::Failed,
                                 iterations: 0,
+                                banded_fallbacks: 0,
                                 solve_time_s: 0.0,
                                 final_cost: 0.0,
                                 min_clearance_m: 0.0,

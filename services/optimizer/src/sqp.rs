@@ -631,6 +631,7 @@ pub(crate) fn finish(
         stats: SolverStats {
             status,
             iterations,
+            banded_fallbacks: 0,
             solve_time_s: 0.0,
             final_cost,
             min_clearance_m: min_clearance,
