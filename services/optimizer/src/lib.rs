@@ -7,9 +7,12 @@
 //! ([`mpc`]), its subproblems solved by a banded interior-point method ([`ipm`]).
 //!
 //! The cores are pure: no Zenoh, no clock (the caller times a solve and fills
-//! `solve_time_s`). [`node::OptimizerNode`] serves them on Zenoh.
+//! `solve_time_s`). The node's logic is a core too ([`core::OptimizerCore`]: plan
+//! requests and playback in [`serving`], MPC tracking of a task in [`tracking`]), driven
+//! by messages and the sim's ticks; [`node::OptimizerNode`] serves it on Zenoh.
 
 mod banded;
+pub mod core;
 pub mod ipm;
 pub mod mpc;
 pub mod newton;
@@ -17,9 +20,12 @@ pub mod node;
 pub mod playback;
 pub mod problem;
 pub mod report;
+pub mod serving;
 pub mod sparse;
 pub mod sqp;
+pub mod tracking;
 
+pub use core::{Inbound, Mailbox, OptimizerCore, Output};
 pub use mpc::{Mpc, MpcSettings};
 pub use node::{NodeError, OptimizerNode};
 pub use playback::Playback;

@@ -1,0 +1,277 @@
+//! The tracking core: a task followed by receding-horizon MPC ([`crate::mpc`]), one
+//! answer per sim tick, without Zenoh and without a clock of its own.
+//!
+//! Time is the sim's: the tick and sim time of each `JointState`. Every
+//! `optimizer.mpc_replan_ticks` ticks (or whenever the current plan does not cover now)
+//! the core re-plans from the state (position and velocity) with the sim's obstacles,
+//! and it answers every tick with the current plan at the next tick's time. The
+//! obstacles are refreshed every [`OBSTACLE_REFRESH_S`] of sim time: the core then
+//! answers [`TrackingAnswer::NeedSnapshot`], the node performs the `Snapshot` query and
+//! hands the world (or `None`, the sim did not answer: the last obstacles it gave are
+//! kept) to [`TrackingCore::snapshot`], which finishes that tick's answer.
+//!
+//! - A repeated tick (a waiting lockstep sim re-sends it) gets the same answer again, no
+//!   re-plan; a tick that goes backwards (a sim reset) drops the plan.
+//! - Until the first plan exists it holds the measured position; while the last re-plan
+//!   failed it follows the previous plan; a re-plan that ends infeasible (one SQP
+//!   iteration may leave a capsule a little inside the safety distance) is followed. All
+//!   three are reported as `Fallback`, with the reason.
+//! - A state that does not fit the robot is not answered (`Fallback` status).
+//!
+//! `compute_us` in the statuses is left 0: the node measures the call and fills it.
+
+use zenarm_config::scenario::Task;
+use zenarm_messages::{
+    JointState, JointTarget, NodeCondition, NodeStatus, SolveStatus, WorldSnapshot,
+};
+
+use crate::mpc::Mpc;
+use crate::problem::Obstacle;
+
+/// The MPC's obstacles are refreshed from the sim this often (sim time, s): 20 Hz, while
+/// it re-plans every `optimizer.mpc_replan_ticks` with the last ones. A `Snapshot` every
+/// tick cost about as much as the re-plan itself (BENCHMARKS.md, the optimizer node).
+pub const OBSTACLE_REFRESH_S: f64 = 0.05;
+
+/// One tick's answer: the target to publish on `cmd/<source>` (none for a state that
+/// does not fit the robot), then the status on `status/<source>`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TickAnswer {
+    /// The target answering the state's tick.
+    pub target: Option<JointTarget>,
+    /// The status to publish after it (`compute_us` 0: the node fills it).
+    pub status: NodeStatus,
+}
+
+/// What a state asks of the node.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TrackingAnswer {
+    /// Publish this.
+    Publish(TickAnswer),
+    /// A re-plan is due with fresh obstacles: query the sim's world and hand it to
+    /// [`TrackingCore::snapshot`], which returns this tick's answer.
+    NeedSnapshot,
+}
+
+/// The receding-horizon tracking of a task, between ticks.
+#[derive(Debug)]
+pub struct TrackingCore {
+    mpc: Mpc,
+    task: Task,
+    /// The sim's tick, s (the answer is the plan at the next tick's time).
+    dt: f64,
+    replan_ticks: u64,
+    /// Tick of the last re-plan.
+    last_plan_tick: Option<u64>,
+    /// Sim time of the last obstacle snapshot asked for, s.
+    last_snapshot_s: Option<f64>,
+    /// The last tick answered and its target (re-sent for a repeated tick).
+    answered: Option<(u64, JointTarget)>,
+    last_status: Option<NodeStatus>,
+    /// The sim's obstacles from the last snapshot that answered.
+    obstacles: Option<Vec<Obstacle>>,
+    /// Why the last re-plan did not give a new plan, while that holds.
+    problem: Option<String>,
+    /// The state whose answer waits for a snapshot.
+    waiting: Option<JointState>,
+}
+
+impl TrackingCore {
+    /// Tracks `task` with `mpc`, re-planning every `replan_ticks` ticks (at least 1) of
+    /// `dt` s each.
+    pub fn new(mpc: Mpc, task: Task, replan_ticks: u32, dt: f64) -> Self {
+        Self {
+            mpc,
+            task,
+            dt,
+            replan_ticks: u64::from(replan_ticks.max(1)),
+            last_plan_tick: None,
+            last_snapshot_s: None,
+            answered: None,
+            last_status: None,
+            obstacles: None,
+            problem: None,
+            waiting: None,
+        }
+    }
+
+    /// The controller (its current plan: [`Mpc::sample`]).
+    pub fn mpc(&self) -> &Mpc {
+        &self.mpc
+    }
+
+    /// Whether a state's answer waits for [`TrackingCore::snapshot`].
+    pub fn awaits_snapshot(&self) -> bool {
+        self.waiting.is_some()
+    }
+
+    /// The answer to `state` (re-planning first when one is due), or a request for the
+    /// sim's world first. A state handed in while another waits for its snapshot
+    /// replaces it.
+    pub fn state(&mut self, state: &JointState) -> TrackingAnswer {
+        self.waiting = None;
+        let mut status = nominal(state.tick);
+        let n = self.mpc.robot().dof();
+        if self.mpc.robot().check_q(&state.q).is_err() || state.qd.len() != n {
+            status.condition = NodeCondition::Fallback {
+                detail: format!(
+                    "a JointState of {} positions and {} velocities does not fit this {n}-joint robot",
+                    state.q.len(),
+                    state.qd.len()
+                ),
+            };
+            return TrackingAnswer::Publish(TickAnswer {
+                target: None,
+                status,
+            });
+        }
+        // A repeat of the tick just answered (a waiting lockstep sim re-sends it): the
+        // same answer again, no re-plan.
+        if let Some((tick, target)) = &self.answered
+            && *tick == state.tick
+        {
+            return TrackingAnswer::Publish(TickAnswer {
+                target: Some(target.clone()),
+                status: self.last_status.clone().unwrap_or(status),
+            });
+        }
+        // Time went backwards (the sim was reset): the plan belongs to another run.
+        if self
+            .answered
+            .as_ref()
+            .is_some_and(|(tick, _)| state.tick < *tick)
+        {
+            self.forget_plan();
+        }
+        let due = self
+            .last_plan_tick
+            .is_none_or(|t| state.tick >= t + self.replan_ticks)
+            || self.mpc.sample(state.sim_time_s).is_none();
+        if due {
+            self.last_plan_tick = Some(state.tick);
+            // The sim's obstacles, asked for every OBSTACLE_REFRESH_S of sim time (a
+            // Snapshot round trip costs about as much as a re-plan); if the sim does not
+            // answer, the last ones it gave.
+            let refresh = self.obstacles.is_none()
+                || self
+                    .last_snapshot_s
+                    .is_none_or(|t| state.sim_time_s >= t + OBSTACLE_REFRESH_S - 1e-9);
+            if refresh {
+                self.last_snapshot_s = Some(state.sim_time_s);
+                self.waiting = Some(state.clone());
+                return TrackingAnswer::NeedSnapshot;
+            }
+        }
+        TrackingAnswer::Publish(self.finish(state, status, due))
+    }
+
+    /// Finishes the answer of the state that asked for a snapshot, with the sim's world
+    /// (`None`: the sim did not answer, the last obstacles it gave are used); `None` if
+    /// no state waits.
+    pub fn snapshot(&mut self, world: Option<&WorldSnapshot>) -> Option<TickAnswer> {
+        let state = self.waiting.take()?;
+        if let Some(world) = world {
+            self.obstacles = Some(world.obstacles.iter().map(Obstacle::from_state).collect());
+        }
+        let status = nominal(state.tick);
+        Some(self.finish(&state, status, true))
+    }
+
+    /// Re-plans (when `due`) and samples the plan at the next tick's time.
+    fn finish(&mut self, state: &JointState, mut status: NodeStatus, due: bool) -> TickAnswer {
+        let n = self.mpc.robot().dof();
+        if due {
+            match &self.obstacles {
+                Some(obstacles) => {
+                    let stats = self.mpc.solve(
+                        state.sim_time_s,
+                        &state.q,
+                        &state.qd,
+                        &self.task,
+                        obstacles.clone(),
+                    );
+                    status.solver_iterations = stats.iterations;
+                    self.problem = match stats.status {
+                        SolveStatus::Failed => Some(if stats.detail.is_empty() {
+                            "following the previous plan: the last re-plan failed".to_owned()
+                        } else {
+                            format!(
+                                "following the previous plan: the last re-plan failed ({})",
+                                stats.detail
+                            )
+                        }),
+                        // The MPC follows it (the next re-plan refines it): say so.
+                        SolveStatus::Infeasible => Some(format!(
+                            "following a plan that is not feasible ({})",
+                            stats.detail
+                        )),
+                        _ => None,
+                    };
+                    status.min_distance_m = Some(stats.min_clearance_m);
+                }
+                None => {
+                    self.problem =
+                        Some("no obstacle snapshot from the sim yet: not planning".into());
+                }
+            }
+        }
+        let (q, qd) = match self.mpc.sample(state.sim_time_s + self.dt) {
+            Some(plan) => plan,
+            None => {
+                status.condition = NodeCondition::Fallback {
+                    detail: format!(
+                        "holding the measured position: {}",
+                        self.problem.as_deref().unwrap_or("no MPC plan yet")
+                    ),
+                };
+                (state.q.clone(), vec![0.0; n])
+            }
+        };
+        if let (NodeCondition::Nominal, Some(problem)) = (&status.condition, &self.problem) {
+            status.condition = NodeCondition::Fallback {
+                detail: problem.clone(),
+            };
+        }
+        let target = JointTarget {
+            tick: state.tick,
+            q,
+            qd: Some(qd),
+        };
+        self.answered = Some((state.tick, target.clone()));
+        self.last_status = Some(status.clone());
+        TickAnswer {
+            target: Some(target),
+            status,
+        }
+    }
+
+    /// Forgets the plan and when the last re-plan and snapshot were (the sim was reset:
+    /// the next state re-plans with fresh obstacles).
+    fn forget_plan(&mut self) {
+        self.mpc.reset();
+        self.last_plan_tick = None;
+        self.last_snapshot_s = None;
+    }
+
+    /// Forgets the plan and the obstacles (the sim went away).
+    pub fn reset(&mut self) {
+        self.forget_plan();
+        self.answered = None;
+        self.last_status = None;
+        self.obstacles = None;
+        self.problem = None;
+        self.waiting = None;
+    }
+}
+
+/// A nominal status for `tick`, nothing solved yet.
+fn nominal(tick: u64) -> NodeStatus {
+    NodeStatus {
+        tick,
+        compute_us: 0.0,
+        condition: NodeCondition::Nominal,
+        solver_iterations: 0,
+        active_constraints: 0,
+        min_distance_m: None,
+    }
+}

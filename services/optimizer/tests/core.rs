@@ -1,0 +1,388 @@
+//! The optimizer node's logic without Zenoh ([`OptimizerCore`], [`TrackingCore`]),
+//! driven by scripted messages and a stepped sim clock (tick `k` at `k / 240` s): the
+//! re-plan cadence, the snapshot cadence, repeated and backwards ticks, the sim's loss,
+//! and a plan request served and played.
+
+use zenarm_config::Config;
+use zenarm_config::scenario::Task;
+use zenarm_messages::{
+    JointState, NodeCondition, ObstacleState, PlanObjective, PlanObstacles, PlanRequest, PlanTask,
+    PlanWeights, Pose, Primitive, Shape, SolveStatus, TimedWaypoint, WorldSnapshot, encode,
+};
+use zenarm_model::{PANDA_READY, Robot};
+use zenarm_optimizer::tracking::{TickAnswer, TrackingAnswer, TrackingCore};
+use zenarm_optimizer::{Inbound, Mpc, MpcSettings, OptimizerCore, Output, Playback};
+
+const RATE_HZ: f64 = 240.0;
+
+/// The arm at rest at the ready pose at `tick`.
+fn state(tick: u64) -> JointState {
+    JointState {
+        tick,
+        sim_time_s: tick as f64 / RATE_HZ,
+        q: PANDA_READY.to_vec(),
+        qd: vec![0.0; 7],
+        torque: vec![0.0; 7],
+        flange: Pose::default(),
+    }
+}
+
+/// The flange's position at the ready pose.
+fn ready_flange() -> [f64; 3] {
+    let robot = Robot::panda();
+    let p = robot.forward_kinematics(&PANDA_READY).expect("fk")[robot.end_effector()].translation;
+    [p.x, p.y, p.z]
+}
+
+/// A world with one sphere well away from the arm, as the sim's `Snapshot` gives it.
+fn world() -> WorldSnapshot {
+    WorldSnapshot {
+        tick: 0,
+        sim_time_s: 0.0,
+        dt_s: 1.0 / RATE_HZ,
+        paused: false,
+        lockstep: true,
+        active_source: "optimizer".into(),
+        link_names: Vec::new(),
+        q: PANDA_READY.to_vec(),
+        capsules: Vec::new(),
+        obstacles: vec![ObstacleState {
+            id: "ball".into(),
+            pose: Pose::at([0.0, 0.8, 0.3]),
+            shape: Shape::Primitive(Primitive::Sphere { radius_m: 0.05 }),
+        }],
+    }
+}
+
+/// Tracking of holding the flange where it is, re-planning every `replan_ticks`.
+fn tracking(replan_ticks: u32) -> TrackingCore {
+    let mpc = Mpc::new(Robot::panda(), MpcSettings::default());
+    TrackingCore::new(
+        mpc,
+        Task::Hold { p: ready_flange() },
+        replan_ticks,
+        1.0 / RATE_HZ,
+    )
+}
+
+/// The answer to `s`, answering a snapshot request with `world()`; whether one was
+/// asked for.
+fn answer(core: &mut TrackingCore, s: &JointState) -> (TickAnswer, bool) {
+    match core.state(s) {
+        TrackingAnswer::Publish(a) => (a, false),
+        TrackingAnswer::NeedSnapshot => (core.snapshot(Some(&world())).expect("waiting"), true),
+    }
+}
+
+/// A re-plan is the only thing that reports a clearance in the status.
+fn replanned(a: &TickAnswer) -> bool {
+    a.status.min_distance_m.is_some()
+}
+
+/// Re-plan due: with `mpc_replan_ticks = 3` the MPC re-plans at ticks 0, 3, 6, ... and
+/// answers the ticks between from the current plan (a target every tick, nominal).
+#[test]
+fn a_replan_is_due_every_replan_ticks() {
+    let mut core = tracking(3);
+    for tick in 0..10 {
+        let (a, _) = answer(&mut core, &state(tick));
+        assert_eq!(replanned(&a), tick % 3 == 0, "tick {tick}");
+        assert_eq!(a.status.condition, NodeCondition::Nominal, "tick {tick}");
+        let target = a.target.expect("a target every tick");
+        assert_eq!(target.tick, tick);
+        // The plan holds the arm near where it is.
+        for (q, r) in target.q.iter().zip(PANDA_READY) {
+            assert!((q - r).abs() < 0.05, "tick {tick}: {q} vs {r}");
+        }
+    }
+}
+
+/// Snapshot cadence: re-planning every tick, the sim's world is asked for every 0.05 s
+/// of sim time (every 12 ticks at 240 Hz), the ticks between re-plan with the last one.
+#[test]
+fn the_snapshot_is_asked_for_every_fiftieth_of_a_second_of_sim_time() {
+    let mut core = tracking(1);
+    let asked: Vec<u64> = (0..30)
+        .filter(|&tick| {
+            let (a, asked) = answer(&mut core, &state(tick));
+            assert!(replanned(&a), "tick {tick} re-plans");
+            asked
+        })
+        .collect();
+    assert_eq!(asked, vec![0, 12, 24]);
+}
+
+/// Until a snapshot has answered, the MPC does not plan: the measured position is held
+/// and the status says why; the snapshot is asked for again on the next due re-plan.
+#[test]
+fn without_an_answering_sim_the_measured_position_is_held() {
+    let mut core = tracking(1);
+    for tick in 0..3 {
+        assert_eq!(core.state(&state(tick)), TrackingAnswer::NeedSnapshot);
+        let a = core.snapshot(None).expect("waiting");
+        assert_eq!(a.target.expect("target").q, PANDA_READY.to_vec());
+        assert!(
+            matches!(&a.status.condition, NodeCondition::Fallback { detail } if detail.contains("no obstacle snapshot")),
+            "{:?}",
+            a.status.condition
+        );
+    }
+}
+
+/// A repeated tick (a waiting lockstep sim re-sends it) gets the same target and status
+/// again, without a re-plan or a snapshot even when one would be due; a tick that goes
+/// backwards (a sim reset) forgets the plan: it re-plans and asks for a fresh snapshot
+/// although the last one is younger than 0.05 s.
+#[test]
+fn a_repeated_tick_is_answered_again_and_a_backwards_tick_replans() {
+    let mut core = tracking(1);
+    for tick in 0..6 {
+        answer(&mut core, &state(tick));
+    }
+    let (first, _) = answer(&mut core, &state(6));
+    assert!(replanned(&first));
+    let again = core.state(&state(6));
+    assert_eq!(again, TrackingAnswer::Publish(first.clone()));
+    // Backwards: tick 3 (its snapshot would not be due for 0.05 s after tick 0's).
+    let (back, asked) = answer(&mut core, &state(3));
+    assert!(asked, "a fresh snapshot after a reset");
+    assert!(replanned(&back));
+    assert_eq!(back.target.expect("target").tick, 3);
+    // The next tick is not a repeat of tick 6 any more: answered and re-planned.
+    let (next, asked) = answer(&mut core, &state(4));
+    assert!(!asked);
+    assert!(replanned(&next));
+}
+
+/// A state that does not fit the robot gets no target, a `Fallback` status naming the
+/// lengths, and does not disturb the answers that follow.
+#[test]
+fn a_state_that_does_not_fit_the_robot_is_not_answered() {
+    let mut core = tracking(1);
+    let mut bad = state(0);
+    bad.qd.pop();
+    let TrackingAnswer::Publish(a) = core.state(&bad) else {
+        panic!("no snapshot for a bad state")
+    };
+    assert!(a.target.is_none());
+    assert!(
+        matches!(&a.status.condition, NodeCondition::Fallback { detail } if detail.contains("7 positions and 6 velocities"))
+    );
+    let (good, asked) = answer(&mut core, &state(0));
+    assert!(asked && good.target.is_some());
+}
+
+fn config(mpc: bool) -> Config {
+    let mut config = Config::default();
+    if mpc {
+        config.optimizer.mpc_task = Some(Task::Hold { p: ready_flange() });
+    }
+    config
+}
+
+/// Feeds `inbound`, answering a snapshot request with `world`.
+fn handle(
+    core: &mut OptimizerCore<u32>,
+    inbound: Inbound<u32>,
+    world: Option<&WorldSnapshot>,
+) -> Output<u32> {
+    match core.handle(inbound) {
+        Output::NeedSnapshot => core.snapshot(world),
+        other => other,
+    }
+}
+
+/// A plan from the ready pose 5 cm up in 0.5 s, fixed start.
+fn request(obstacles: PlanObstacles) -> PlanRequest {
+    let start = ready_flange();
+    let goal = [start[0], start[1], start[2] + 0.05];
+    PlanRequest {
+        start: PANDA_READY.to_vec(),
+        free_start: false,
+        task: PlanTask::Waypoints(vec![
+            TimedWaypoint {
+                time_s: 0.0,
+                position: start,
+            },
+            TimedWaypoint {
+                time_s: 0.5,
+                position: goal,
+            },
+        ]),
+        steps: 10,
+        dt_s: 0.05,
+        weights: PlanWeights {
+            tracking: 1000.0,
+            velocity: 0.0,
+            acceleration: 0.02,
+            jerk: 1e-4,
+        },
+        safety_distance_m: 0.05,
+        obstacles,
+        objective: PlanObjective::Constrained,
+        max_iterations: 30,
+    }
+}
+
+/// A plan request (obstacles from the sim) asks for the snapshot, is replied to through
+/// its handle with the solved trajectory (to be timed), and is then played: tick `N` is
+/// answered with the plan's spline at `(N - first + 1) dt`, the plan's iterations in the
+/// status; past its end the last waypoint is held (no MPC task).
+#[test]
+fn a_plan_request_is_served_and_played() {
+    let mut core: OptimizerCore<u32> = OptimizerCore::new(Robot::panda(), &config(false));
+    assert!(matches!(
+        handle(&mut core, Inbound::State(state(0)), None),
+        Output::Nothing
+    ));
+    let ask = core.handle(Inbound::Plan {
+        payload: encode(&request(PlanObstacles::FromSim)),
+        reply_to: 7,
+    });
+    assert!(matches!(ask, Output::NeedSnapshot));
+    let Output::Reply {
+        to,
+        trajectory,
+        timed,
+    } = core.snapshot(Some(&world()))
+    else {
+        panic!("a reply")
+    };
+    assert_eq!((to, timed), (7, true));
+    assert!(
+        matches!(
+            trajectory.stats.status,
+            SolveStatus::Converged | SolveStatus::IterationLimit
+        ),
+        "{:?}: {}",
+        trajectory.stats.status,
+        trajectory.stats.detail
+    );
+    assert_eq!(trajectory.waypoints.len(), 11);
+    assert!(core.serving().is_playing());
+    let playback = Playback::new(
+        trajectory.waypoints.clone(),
+        trajectory.dt_s,
+        Robot::panda().limits(),
+    );
+    let dt = 1.0 / RATE_HZ;
+    for tick in 100..100 + 200 {
+        let Output::Tick(a) = handle(&mut core, Inbound::State(state(tick)), None) else {
+            panic!("tick {tick} answered")
+        };
+        let target = a.target.expect("target");
+        let (q, qd) = playback.sample((tick - 100 + 1) as f64 * dt);
+        assert_eq!(
+            (target.tick, &target.q, target.qd.as_ref()),
+            (tick, &q, Some(&qd))
+        );
+        assert_eq!(a.status.solver_iterations, trajectory.stats.iterations);
+        assert_eq!(a.status.condition, NodeCondition::Nominal);
+    }
+    // 200 ticks is past the plan's 0.5 s: the last waypoint, held.
+    let last = trajectory.waypoints.last().expect("waypoints");
+    let Output::Tick(a) = handle(&mut core, Inbound::State(state(300)), None) else {
+        panic!("held")
+    };
+    for (q, w) in a.target.expect("target").q.iter().zip(last) {
+        assert!((q - w).abs() < 1e-9);
+    }
+}
+
+/// With an MPC task, a plan that is over hands the arm back to the MPC: the first state
+/// past its end is not answered, the next one is the MPC's (re-planned, snapshot asked).
+#[test]
+fn a_plan_that_is_over_hands_over_to_the_mpc() {
+    let mut core: OptimizerCore<u32> = OptimizerCore::new(Robot::panda(), &config(true));
+    let given = PlanObstacles::Given(world().obstacles);
+    let Output::Reply { timed, .. } = core.handle(Inbound::Plan {
+        payload: encode(&request(given)),
+        reply_to: 1,
+    }) else {
+        panic!("a reply without a snapshot")
+    };
+    assert!(timed);
+    let mut tick = 0;
+    while let Output::Tick(_) = handle(&mut core, Inbound::State(state(tick)), None) {
+        tick += 1;
+        assert!(tick < 240, "the 0.5 s plan ends");
+    }
+    // The plan covers (tick + 1) / 240 <= 0.5 s: tick 119 was its last.
+    assert_eq!(tick, 120);
+    assert!(!core.serving().is_playing());
+    assert!(matches!(
+        core.handle(Inbound::State(state(tick + 1))),
+        Output::NeedSnapshot
+    ));
+    let Output::Tick(a) = core.snapshot(Some(&world())) else {
+        panic!("the MPC's answer")
+    };
+    assert!(a.status.min_distance_m.is_some(), "re-planned");
+}
+
+/// Sim loss: the plan being played is dropped, the MPC forgets its plan and obstacles,
+/// and an `Idle` status says so; the next state is the MPC's again, from scratch (a
+/// snapshot asked for; with no sim answering, the measured position held).
+#[test]
+fn sim_loss_drops_the_plan_and_the_mpc_starts_again() {
+    let mut core: OptimizerCore<u32> = OptimizerCore::new(Robot::panda(), &config(true));
+    for tick in 0..5 {
+        let Output::Tick(a) = handle(&mut core, Inbound::State(state(tick)), Some(&world())) else {
+            panic!("tick {tick}")
+        };
+        assert_eq!(a.status.condition, NodeCondition::Nominal);
+    }
+    let given = PlanObstacles::Given(world().obstacles);
+    assert!(matches!(
+        core.handle(Inbound::Plan {
+            payload: encode(&request(given)),
+            reply_to: 2
+        }),
+        Output::Reply { .. }
+    ));
+    assert!(core.serving().is_playing());
+    let Output::Status(idle) = core.handle(Inbound::SimLost) else {
+        panic!("a status")
+    };
+    assert!(matches!(idle.condition, NodeCondition::Idle { .. }));
+    assert!(!core.serving().is_playing());
+    assert!(
+        core.tracking()
+            .is_some_and(|t| t.mpc().sample(5.0 / RATE_HZ).is_none())
+    );
+    // A new sim, from tick 0: the MPC asks for the world; nobody answers.
+    assert!(matches!(
+        core.handle(Inbound::State(state(0))),
+        Output::NeedSnapshot
+    ));
+    let Output::Tick(a) = core.snapshot(None) else {
+        panic!("answered")
+    };
+    assert_eq!(a.target.expect("target").q, PANDA_READY.to_vec());
+    assert!(matches!(
+        &a.status.condition,
+        NodeCondition::Fallback { detail } if detail.contains("no obstacle snapshot")
+    ));
+}
+
+/// A plan request that cannot be decoded is replied to with a `Failed` trajectory that
+/// says so, not to be timed (nothing was solved); nothing is played.
+#[test]
+fn a_bad_plan_request_is_replied_to_as_failed() {
+    let mut core: OptimizerCore<u32> = OptimizerCore::new(Robot::panda(), &config(false));
+    let Output::Reply {
+        to,
+        trajectory,
+        timed,
+    } = core.handle(Inbound::Plan {
+        payload: vec![1, 2, 3],
+        reply_to: 9,
+    })
+    else {
+        panic!("a reply")
+    };
+    assert_eq!((to, timed), (9, false));
+    assert_eq!(trajectory.stats.status, SolveStatus::Failed);
+    assert!(trajectory.stats.detail.starts_with("bad plan request"));
+    assert!(!core.serving().is_playing());
+}
