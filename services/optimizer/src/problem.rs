@@ -8,11 +8,11 @@
 
 use nalgebra::Vector3;
 use zenarm_config::scenario::{Task, TimedPoint};
+use zenarm_geometry::{Pose, PosedObstacle};
 use zenarm_messages::{
     ObstacleState, PlanObjective, PlanRequest, PlanTask, PlanWeights, Primitive, Shape,
 };
 use zenarm_model::{JointLimits, Robot};
-use zenarm_sim::obstacles::{Part, parts_of, pose_from_wire};
 
 /// Why a request cannot become a problem.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -34,15 +34,14 @@ pub enum ProblemError {
     UnsupportedTask,
 }
 
-/// One obstacle, as parry parts at a pose.
+/// One obstacle of a problem: its geometry posed in the world, and what the report's
+/// objective needs of it.
 #[derive(Debug, Clone)]
 pub struct Obstacle {
     /// Its id.
     pub id: String,
-    /// World pose of the obstacle frame.
-    pub pose: zenarm_sim::obstacles::Pose,
-    /// Its parts, in the obstacle frame.
-    pub parts: Vec<Part>,
+    /// Its parts at its pose (the pose of waypoint `k` is [`Problem::obstacle_pose`]).
+    pub geometry: PosedObstacle,
     /// For a sphere: its centre and radius (the report's penalty uses these).
     pub sphere: Option<(Vector3<f64>, f64)>,
 }
@@ -58,8 +57,7 @@ impl Obstacle {
         };
         Self {
             id: state.id.clone(),
-            pose: pose_from_wire(&state.pose),
-            parts: parts_of(&state.shape),
+            geometry: PosedObstacle::from_state(state),
             sphere,
         }
     }
@@ -89,9 +87,9 @@ pub struct Problem {
     /// The robot's joint limits, in joint order.
     pub limits: Vec<JointLimits>,
     /// Moving obstacles: the pose of obstacle `o` at waypoint `k` is
-    /// `obstacle_path[k][o]` (`None`: every obstacle stays at its `pose`). Only the pure
+    /// `obstacle_path[k][o]` (`None`: every obstacle stays at its pose). Only the pure
     /// solver takes this; a `PlanRequest` carries static obstacles.
-    pub obstacle_path: Option<Vec<Vec<zenarm_sim::obstacles::Pose>>>,
+    pub obstacle_path: Option<Vec<Vec<Pose>>>,
     /// Joint velocity at a fixed start, rad/s (`None`: at rest). The acceleration row of
     /// the first step is `|q_1 - q_0 - v_0 dt| <= a dt^2`; when given, the acceleration
     /// and jerk costs also cover the first steps, measured from this velocity and
@@ -151,13 +149,13 @@ impl Problem {
     }
 
     /// The pose of obstacle `o` at waypoint `k`.
-    pub fn obstacle_pose(&self, o: usize, k: usize) -> zenarm_sim::obstacles::Pose {
+    pub fn obstacle_pose(&self, o: usize, k: usize) -> Pose {
         self.obstacle_path
             .as_ref()
             .and_then(|path| path.get(k))
             .and_then(|poses| poses.get(o))
             .copied()
-            .unwrap_or(self.obstacles[o].pose)
+            .unwrap_or(self.obstacles[o].geometry.pose)
     }
 
     /// Index of the first waypoint that is a variable (0 with a free start, else 1).

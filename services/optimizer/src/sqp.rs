@@ -28,9 +28,9 @@
 
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus};
 use nalgebra::{Matrix3xX, Matrix6xX, Vector3};
+use zenarm_geometry::capsule_distance;
 use zenarm_messages::{IterationRecord, PlanObjective, SolveStatus, SolverStats};
 use zenarm_model::{Frame, PosedCapsule, Robot};
-use zenarm_sim::obstacles::capsule_distance;
 
 use crate::problem::Problem;
 use crate::report;
@@ -204,7 +204,7 @@ impl<'a> Evaluator<'a> {
         for (o, obstacle) in self.problem.obstacles.iter().enumerate() {
             let pose = self.problem.obstacle_pose(o, k);
             for (i, capsule) in self.capsules.iter().enumerate() {
-                let d = capsule_distance(capsule, i as u16, &pose, &obstacle.parts);
+                let d = capsule_distance(capsule, i as u16, &pose, &obstacle.geometry.parts);
                 out.push(PairDistance {
                     link: capsule.link_index,
                     distance: d.distance_m,
@@ -372,7 +372,7 @@ pub fn distances_and_gradients(
 pub fn clearance(robot: &Robot, problem: &Problem, waypoints: &[Vec<f64>]) -> (f64, f64) {
     let mut eval = Evaluator::new(robot, problem);
     let mut worst: f64 = 0.0;
-    let mut min = zenarm_sim::obstacles::FAR_M;
+    let mut min = zenarm_geometry::FAR_M;
     for (k, q) in waypoints.iter().enumerate() {
         for pair in eval.pairs(k, q) {
             worst = worst.max(problem.safety_distance_m - pair.distance);
