@@ -3,7 +3,7 @@
 //!
 //! - [`World`]: the pure physics core (no clock, no I/O): a rapier multibody built from
 //!   the model crate's URDF, computed PD joint drives, kinematic obstacles, signed
-//!   distances from parry.
+//!   distances from the geometry crate (`zenarm-geometry`, on parry).
 //! - [`CommandGate`]: which command source is followed, rejection and clamping of
 //!   targets, the watchdog.
 //! - [`SimCore`]: the node's logic without Zenoh (inputs in, messages of each tick out).
@@ -13,7 +13,6 @@
 mod core;
 mod gate;
 mod node;
-pub mod obstacles;
 mod world;
 
 pub use core::{ControlOutcome, MAX_PENDING_UPDATES, SimCore};

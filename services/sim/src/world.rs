@@ -1,42 +1,28 @@
 //! The physics world: the robot as a rapier multibody, kinematic obstacles, joint drives.
 //!
-//! **Drives.** rapier's built-in multibody motors leave a steady-state error under gravity
-//! and, with the Panda's torque caps, overshoot steps strongly (measured with a prototype),
-//! so the world computes the drive torques itself every tick and applies them as joint
-//! torques (equal and opposite on the two bodies of each joint, which rapier maps exactly
-//! onto that joint's degree of freedom):
-//!
-//! `tau = M(q) (w^2 (q* - q) + 2 z w (qd* - qd)) + g(q)`, each joint clamped to its cap,
-//!
-//! a PD law towards the commanded position and velocity (PyBullet's POSITION_CONTROL
-//! semantics as the study used them: PD towards the target, torque capped per joint),
-//! scaled by the joint-space mass matrix `M(q)` so every joint and pose has the same
-//! closed-loop response, with gravity compensation `g(q)`; both terms come from the URDF
-//! inertials through the model crate. The configured viscous joint damping `c` is applied
-//! by rapier (implicitly), and the drive compensates it with `+ c qd` the way it
-//! compensates gravity: without that, 0.1 N m s/rad on the wrist's ~1e-3 kg m^2 would
-//! make joint 7 crawl towards its target. With the drives off the damping acts alone.
-//! When a torque cap is reached the PD acceleration is scaled down as a whole, so the
-//! arm slows down along the same joint-space direction instead of being thrown off it;
-//! likewise the PD's velocity demand is scaled to stay inside the joint velocity limits.
-//! Targets are clamped into the joint limits (rapier's limit constraints are a backstop),
-//! so a target beyond a limit brings the joint to the limit, not through it.
-//!
-//! **Bodies.** Each movable joint's child link is a dynamic body; links behind fixed
-//! joints are merged into their parent body (mass, inertia and capsules). The root is
-//! fixed at the world origin. Arm links never collide with each other (self-contacts
-//! off); they collide with obstacles, which are kinematic bodies moved to their commanded
-//! pose at the next step. The arm never sleeps.
+//! - drives (`world/drives.rs`): the world computes the drive torques itself every tick
+//!   (a PD law scaled by the joint-space mass matrix, with gravity compensation and
+//!   torque caps) and applies them as joint torques;
+//! - the arm (`world/arm.rs`): rapier bodies and multibody joints built from the URDF,
+//!   and the joint state read back after every step;
+//! - obstacles (here): kinematic bodies moved to their commanded pose at the next step,
+//!   whose parts, pose and distances are [`zenarm_geometry::PosedObstacle`]'s; the
+//!   distances are computed between every robot capsule and every obstacle.
 
 use std::collections::BTreeMap;
 
 use nalgebra::{DMatrix, DVector, Vector3};
 use rapier3d_f64::prelude::*;
 use zenarm_config::SimConfig;
+use zenarm_geometry::PosedObstacle;
+use zenarm_geometry::shape::to_na;
 use zenarm_messages::{CapsuleDistance, Distances, ObstacleDistances, Shape};
-use zenarm_model::{DynamicsWorkspace, Frame, JointKind, PosedCapsule, Robot};
+use zenarm_model::{DynamicsWorkspace, Frame, PosedCapsule, Robot};
 
-use crate::obstacles::{self, Part, from_na, pose_from_wire, to_na};
+use arm::{Dof, Physics};
+
+mod arm;
+mod drives;
 
 /// Why a world could not be built or changed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -115,85 +101,13 @@ impl WorldSettings {
     }
 }
 
-/// rapier's sets and pipeline.
-struct Physics {
-    gravity: Vector,
-    params: IntegrationParameters,
-    pipeline: PhysicsPipeline,
-    islands: IslandManager,
-    broad_phase: BroadPhaseBvh,
-    narrow_phase: NarrowPhase,
-    bodies: RigidBodySet,
-    colliders: ColliderSet,
-    impulse_joints: ImpulseJointSet,
-    multibody_joints: MultibodyJointSet,
-    soft_bodies: SoftBodySet,
-    ccd: CCDSolver,
-}
-
-impl Physics {
-    fn new(settings: &WorldSettings) -> Self {
-        Self {
-            gravity: from_na(&settings.gravity),
-            params: IntegrationParameters {
-                dt: settings.dt,
-                ..IntegrationParameters::default()
-            },
-            pipeline: PhysicsPipeline::new(),
-            islands: IslandManager::new(),
-            broad_phase: BroadPhaseBvh::new(),
-            narrow_phase: NarrowPhase::new(),
-            bodies: RigidBodySet::new(),
-            colliders: ColliderSet::new(),
-            impulse_joints: ImpulseJointSet::new(),
-            multibody_joints: MultibodyJointSet::new(),
-            soft_bodies: SoftBodySet::new(),
-            ccd: CCDSolver::new(),
-        }
-    }
-
-    fn step(&mut self) {
-        self.pipeline.step(
-            self.gravity,
-            &self.params,
-            &mut self.islands,
-            &mut self.broad_phase,
-            &mut self.narrow_phase,
-            &mut self.bodies,
-            &mut self.colliders,
-            &mut self.impulse_joints,
-            &mut self.multibody_joints,
-            &mut self.soft_bodies,
-            &mut self.ccd,
-            &(),
-            &(),
-        );
-    }
-}
-
-/// One degree of freedom of the arm in rapier terms.
-#[derive(Debug, Clone, Copy)]
-struct Dof {
-    kind: JointKind,
-    /// Index into `World::arm_bodies` of the joint's child body.
-    child_body: usize,
-    /// Index into `World::arm_bodies` of the joint's parent body.
-    parent_body: usize,
-    /// Index of the joint's child link in the robot (its frame is the joint frame).
-    child_link: usize,
-    /// The joint axis in the child link frame.
-    axis: Vector3<f64>,
-    /// Multibody link id of the child body.
-    multibody_link: usize,
-}
-
-/// An obstacle in the world.
+/// An obstacle in the world: as the wire gave it (kept for snapshots and resets), its
+/// geometry, and its kinematic body.
 #[derive(Debug, Clone)]
 struct Obstacle {
     pose_wire: zenarm_messages::Pose,
-    pose: Pose,
     shape: Shape,
-    parts: Vec<Part>,
+    geometry: PosedObstacle,
     body: RigidBodyHandle,
 }
 
@@ -300,157 +214,6 @@ impl World {
         Ok(())
     }
 
-    fn build_arm(&mut self, start: &[f64]) -> Result<(), WorldError> {
-        let robot = &self.robot;
-        let physics = &mut self.physics;
-        // Which body each link belongs to, and the link's pose in that body's frame.
-        let mut link_body: Vec<(usize, Pose)> = vec![(0, Pose::IDENTITY)];
-        let mut body_links: Vec<Vec<usize>> = vec![vec![0]];
-        let mut joint_frames: Vec<(usize, usize, Pose, usize)> = Vec::new();
-        for (j, joint) in robot.joints().iter().enumerate() {
-            let (parent_body, parent_offset) = link_body[j];
-            let origin = pose_from_matrix(&joint.origin_rotation, &joint.origin_translation);
-            if joint.kind == JointKind::Fixed {
-                link_body.push((parent_body, parent_offset * origin));
-                body_links[parent_body].push(j + 1);
-            } else {
-                let body = body_links.len();
-                body_links.push(vec![j + 1]);
-                link_body.push((body, Pose::IDENTITY));
-                joint_frames.push((parent_body, body, parent_offset * origin, j));
-            }
-        }
-        let arm_groups =
-            InteractionGroups::new(ARM_GROUP, OBSTACLE_GROUP, InteractionTestMode::And);
-        let mut handles = Vec::with_capacity(body_links.len());
-        for (b, links) in body_links.iter().enumerate() {
-            let mut mass = MassProperties::default();
-            for &l in links {
-                if let Some(inertial) = &robot.links()[l].inertial {
-                    let local = MassProperties::with_inertia_matrix(
-                        from_na(&inertial.com),
-                        inertial.mass,
-                        mat3(&inertial.inertia),
-                    );
-                    mass += local.transform_by(&link_body[l].1);
-                }
-            }
-            let builder = if b == 0 {
-                RigidBodyBuilder::fixed()
-            } else {
-                if mass.mass() <= 0.0 {
-                    return Err(WorldError::MasslessLink {
-                        link: robot.links()[links[0]].name.clone(),
-                    });
-                }
-                RigidBodyBuilder::dynamic()
-                    .additional_mass_properties(mass)
-                    .can_sleep(false)
-            };
-            let handle = physics.bodies.insert(builder);
-            for capsule in robot
-                .capsules()
-                .iter()
-                .filter(|c| links.contains(&c.link_index))
-            {
-                let offset = link_body[capsule.link_index].1;
-                let collider = ColliderBuilder::capsule_from_endpoints(
-                    offset * from_na(&capsule.a),
-                    offset * from_na(&capsule.b),
-                    capsule.radius,
-                )
-                .density(0.0)
-                .collision_groups(arm_groups);
-                physics
-                    .colliders
-                    .insert_with_parent(collider, handle, &mut physics.bodies);
-            }
-            handles.push(handle);
-        }
-        let mut dofs = Vec::with_capacity(joint_frames.len());
-        let mut root = None;
-        for (parent_body, child_body, frame, j) in joint_frames {
-            let joint = &robot.joints()[j];
-            let axis = from_na(&joint.axis);
-            // rapier's free axis is local x of the joint frames: rotate x onto the URDF axis.
-            let align = Pose::from_rotation(Rotation::from_rotation_arc(Vector::X, axis));
-            let (mask, free_axis) = match joint.kind {
-                JointKind::Prismatic => (JointAxesMask::LOCKED_PRISMATIC_AXES, JointAxis::LinX),
-                _ => (JointAxesMask::LOCKED_REVOLUTE_AXES, JointAxis::AngX),
-            };
-            let mut builder = GenericJointBuilder::new(mask)
-                .local_frame1(frame * align)
-                .local_frame2(align)
-                .contacts_enabled(false);
-            if let Some(limits) = joint.limits
-                && limits.lower.is_finite()
-                && limits.upper.is_finite()
-            {
-                builder = builder.limits(free_axis, [limits.lower, limits.upper]);
-            }
-            let handle = physics
-                .multibody_joints
-                .insert(handles[parent_body], handles[child_body], builder, true)
-                .ok_or_else(|| WorldError::Multibody {
-                    joint: joint.name.clone(),
-                })?;
-            root.get_or_insert(handle);
-            dofs.push(Dof {
-                kind: joint.kind,
-                child_body,
-                parent_body,
-                child_link: j + 1,
-                axis: joint.axis,
-                multibody_link: 0,
-            });
-        }
-        self.arm_bodies = handles;
-        let Some(root) = root else {
-            // No movable joint: nothing to drive, nothing to simulate but obstacles.
-            self.dofs = dofs;
-            return Ok(());
-        };
-        self.root_joint = root;
-        let bodies = &mut physics.bodies;
-        let Some((multibody, _)) = physics.multibody_joints.get_mut(root) else {
-            return Err(WorldError::Multibody {
-                joint: robot.joints()[0].name.clone(),
-            });
-        };
-        // A new multibody root starts as a free 6-DoF joint and collapses to fixed on its
-        // first forward kinematics: do that now so per-DoF data is indexed by our DoFs.
-        multibody.forward_kinematics(bodies, true);
-        multibody.set_self_contacts_enabled(false);
-        multibody.damping_mut().fill(self.settings.joint_damping);
-        multibody.apply_displacements(start);
-        multibody.forward_kinematics(bodies, false);
-        multibody.update_rigid_bodies(bodies, false);
-        for dof in &mut dofs {
-            let handle = self.arm_bodies[dof.child_body];
-            if let Some(link) = physics.multibody_joints.rigid_body_link(handle) {
-                dof.multibody_link = link.id;
-            }
-        }
-        self.dofs = dofs;
-        Ok(())
-    }
-
-    fn read_joint_state(&mut self) {
-        let Some((multibody, _)) = self.physics.multibody_joints.get(self.root_joint) else {
-            return;
-        };
-        for (k, dof) in self.dofs.iter().enumerate() {
-            if let Some(link) = multibody.link(dof.multibody_link) {
-                let coordinate = match dof.kind {
-                    JointKind::Prismatic => 0,
-                    _ => 3,
-                };
-                self.q[k] = link.joint().coords()[coordinate];
-                self.qd[k] = multibody.joint_velocity(link)[0];
-            }
-        }
-    }
-
     fn update_kinematics(&mut self) {
         // q comes from the physics and is finite; a failure here would leave the previous
         // frames, which is the safest thing to publish.
@@ -461,116 +224,6 @@ impl World {
         {
             self.robot
                 .posed_capsules_into(&self.frames, &mut self.capsules);
-        }
-    }
-
-    /// Computes the drive torques for the current state and target into `self.torque`.
-    ///
-    /// `tau = M a + b` with the PD acceleration `a` and the bias `b = c qd + g(q)`. When a
-    /// joint's cap would be exceeded, `a` is scaled down as a whole (the largest
-    /// `s` in `[0, 1]` with `|M s a + b| <= cap` on every joint) rather than clipping
-    /// joints one by one: clipping one joint of a mass-matrix-coupled law leaves the
-    /// others with coupling torques nothing cancels, which throws them past their target.
-    fn compute_drive_torques(&mut self) {
-        if !self.drives_enabled {
-            self.torque.fill(0.0);
-            return;
-        }
-        let w = self.settings.natural_frequency;
-        let z = self.settings.damping_ratio;
-        // PD as a velocity loop: v* = w/(2z) (q* - q) + qd*, a = 2zw (v* - qd), which is
-        // exactly w^2 (q* - q) + 2zw (qd* - qd); v* is scaled down as a whole to stay
-        // inside the joint velocity limits, so a far target is approached at the
-        // limit speed instead of with an unbounded PD push.
-        let mut velocity_scale: f64 = 1.0;
-        for k in 0..self.q.len() {
-            let v = w / (2.0 * z) * (self.target_q[k] - self.q[k]) + self.target_qd[k];
-            self.accel[k] = v;
-            if v.abs() > self.velocity_limit[k] {
-                velocity_scale = velocity_scale.min(self.velocity_limit[k] / v.abs());
-            }
-        }
-        for k in 0..self.q.len() {
-            self.accel[k] = 2.0 * z * w * (velocity_scale * self.accel[k] - self.qd[k]);
-        }
-        if self
-            .robot
-            .mass_matrix_into(&self.frames, &mut self.workspace, &mut self.mass)
-            .is_ok()
-        {
-            self.mass.mul_to(&self.accel, &mut self.drive_torque);
-        } else {
-            self.drive_torque.copy_from(&self.accel);
-        }
-        for (b, qd) in self.bias_torque.iter_mut().zip(&self.qd) {
-            *b = self.settings.joint_damping * qd;
-        }
-        if self.settings.gravity_compensation
-            && self
-                .robot
-                .gravity_torques_into(
-                    &self.frames,
-                    &self.settings.gravity,
-                    &mut self.workspace,
-                    &mut self.gravity_torque,
-                )
-                .is_ok()
-        {
-            self.bias_torque += &self.gravity_torque;
-        }
-        let mut scale: f64 = 1.0;
-        for k in 0..self.torque.len() {
-            let (m, b, cap) = (
-                self.drive_torque[k],
-                self.bias_torque[k],
-                self.settings.max_torque[k],
-            );
-            let room = if m > 0.0 { cap - b } else { -cap - b };
-            if m != 0.0 {
-                scale = scale.min((room / m).max(0.0));
-            }
-        }
-        for (k, tau) in self.torque.iter_mut().enumerate() {
-            let cap = self.settings.max_torque[k];
-            *tau = (scale * self.drive_torque[k] + self.bias_torque[k]).clamp(-cap, cap);
-        }
-    }
-
-    fn apply_torques(&mut self) {
-        let bodies = &mut self.physics.bodies;
-        for handle in &self.arm_bodies {
-            if let Some(body) = bodies.get_mut(*handle) {
-                body.reset_torques(false);
-                body.reset_forces(false);
-            }
-        }
-        for (dof, &tau) in self.dofs.iter().zip(&self.torque) {
-            let frame = &self.frames[dof.child_link];
-            let axis = from_na(&(frame.rotation * dof.axis));
-            let (child, parent) = (
-                self.arm_bodies[dof.child_body],
-                self.arm_bodies[dof.parent_body],
-            );
-            match dof.kind {
-                JointKind::Prismatic => {
-                    // Equal and opposite forces at one point: no moment on other joints.
-                    let point = from_na(&frame.translation);
-                    if let Some(b) = bodies.get_mut(child) {
-                        b.add_force_at_point(axis * tau, point, true);
-                    }
-                    if let Some(b) = bodies.get_mut(parent) {
-                        b.add_force_at_point(-axis * tau, point, true);
-                    }
-                }
-                _ => {
-                    if let Some(b) = bodies.get_mut(child) {
-                        b.add_torque(axis * tau, true);
-                    }
-                    if let Some(b) = bodies.get_mut(parent) {
-                        b.add_torque(-axis * tau, true);
-                    }
-                }
-            }
         }
     }
 
@@ -621,9 +274,9 @@ impl World {
         match (self.obstacles.get_mut(id), shape) {
             (Some(obstacle), None) => {
                 obstacle.pose_wire = pose;
-                obstacle.pose = pose_from_wire(&pose);
+                obstacle.geometry.set_pose(&pose);
                 if let Some(body) = self.physics.bodies.get_mut(obstacle.body) {
-                    body.set_next_kinematic_position(obstacle.pose);
+                    body.set_next_kinematic_position(obstacle.geometry.pose);
                 }
             }
             (Some(_), Some(shape)) => {
@@ -637,14 +290,13 @@ impl World {
     }
 
     fn insert_obstacle(&mut self, id: String, pose_wire: zenarm_messages::Pose, shape: Shape) {
-        let pose = pose_from_wire(&pose_wire);
-        let parts = obstacles::parts_of(&shape);
+        let geometry = PosedObstacle::new(&pose_wire, &shape);
         let physics = &mut self.physics;
         let body = physics
             .bodies
-            .insert(RigidBodyBuilder::kinematic_position_based().pose(pose));
+            .insert(RigidBodyBuilder::kinematic_position_based().pose(geometry.pose));
         let groups = InteractionGroups::new(OBSTACLE_GROUP, ARM_GROUP, InteractionTestMode::And);
-        for part in &parts {
+        for part in &geometry.parts {
             let collider = ColliderBuilder::new(part.shape.clone())
                 .position(part.local)
                 .collision_groups(groups);
@@ -656,9 +308,8 @@ impl World {
             id,
             Obstacle {
                 pose_wire,
-                pose,
                 shape,
-                parts,
+                geometry,
                 body,
             },
         );
@@ -703,12 +354,7 @@ impl World {
             entry.capsules.clear();
             let mut closest = 0;
             for (index, capsule) in self.capsules.iter().enumerate() {
-                let d: CapsuleDistance = obstacles::capsule_distance(
-                    capsule,
-                    index as u16,
-                    &obstacle.pose,
-                    &obstacle.parts,
-                );
+                let d: CapsuleDistance = obstacle.geometry.capsule_distance(capsule, index as u16);
                 if d.distance_m
                     < entry
                         .capsules
@@ -794,17 +440,4 @@ impl World {
             .map(|b| to_na(b.translation()))
             .collect()
     }
-}
-
-fn pose_from_matrix(rotation: &nalgebra::Matrix3<f64>, translation: &Vector3<f64>) -> Pose {
-    Pose::from_translation(from_na(translation))
-        * Pose::from_rotation(Rotation::from_mat3(&mat3(rotation)))
-}
-
-fn mat3(m: &nalgebra::Matrix3<f64>) -> Matrix {
-    Matrix::from_cols(
-        Vector::new(m[(0, 0)], m[(1, 0)], m[(2, 0)]),
-        Vector::new(m[(0, 1)], m[(1, 1)], m[(2, 1)]),
-        Vector::new(m[(0, 2)], m[(1, 2)], m[(2, 2)]),
-    )
 }

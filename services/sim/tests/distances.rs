@@ -17,12 +17,11 @@ fn sphere(r: f64) -> Shape {
     Shape::Primitive(Primitive::Sphere { radius_m: r })
 }
 
-/// Distance from a point to a segment, minus both radii: the textbook answer.
+/// Distance from a point to a segment, minus both radii: the textbook answer (the shared
+/// oracle, independent of parry), with the closest point on the capsule's axis.
 fn analytic(capsule: &PosedCapsule, centre: &Vector3<f64>, radius: f64) -> (f64, Vector3<f64>) {
-    let ab = capsule.b - capsule.a;
-    let t = ((centre - capsule.a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0);
-    let closest = capsule.a + ab * t;
-    ((centre - closest).norm() - capsule.radius - radius, closest)
+    let r = zenarm_geometry::oracle::capsule_sphere(capsule, centre, radius);
+    (r.distance_m, r.on_axis)
 }
 
 #[test]
