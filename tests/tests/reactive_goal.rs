@@ -1,5 +1,7 @@
 //! A client steers the reactive controller with `FlangeGoal`s on `reactive/goal` over
-//! real Zenoh sessions: the sim's flange ends at the goal, the body kept clear.
+//! real Zenoh sessions (the default world, no obstacle): the sim's flange ends within
+//! 2 mm of the goal within 20 s. The test fails at that deadline, naming the last
+//! distance to the goal, or saying the sim's states stopped if none came in meanwhile.
 
 use std::time::{Duration, Instant};
 
@@ -27,6 +29,8 @@ fn streamed_flange_goals_move_the_arm_there() -> anyhow::Result<()> {
         let goal = [0.45, 0.15, 0.45];
         let key = keys::reactive_goal("panda")?;
         let deadline = Instant::now() + Duration::from_secs(20);
+        let mut last: Option<(f64, [f64; 3])> = None;
+        let mut last_state_at = Instant::now();
         loop {
             // Streamed like a client would, several times a second.
             put(
@@ -38,8 +42,7 @@ fn streamed_flange_goals_move_the_arm_there() -> anyhow::Result<()> {
                 }),
             )?;
             std::thread::sleep(Duration::from_millis(50));
-            let latest = states.drain().pop();
-            if let Some(s) = latest {
+            if let Some(s) = states.drain().pop() {
                 let p = s.flange.position;
                 let e = ((p[0] - goal[0]).powi(2)
                     + (p[1] - goal[1]).powi(2)
@@ -48,10 +51,21 @@ fn streamed_flange_goals_move_the_arm_there() -> anyhow::Result<()> {
                 if e < 0.002 {
                     return Ok(());
                 }
-                anyhow::ensure!(
-                    Instant::now() < deadline,
-                    "the flange is still {e} m from the goal at {p:?}"
-                );
+                last = Some((e, p));
+                last_state_at = Instant::now();
+            }
+            if Instant::now() >= deadline {
+                let stalled = last_state_at.elapsed();
+                return Err(match last {
+                    Some((e, p)) if stalled < Duration::from_secs(1) => {
+                        anyhow::anyhow!("the flange is still {e} m from the goal at {p:?}")
+                    }
+                    Some((e, p)) => anyhow::anyhow!(
+                        "the sim's states stopped: none for {stalled:?}; the flange was last \
+                         {e} m from the goal at {p:?}"
+                    ),
+                    None => anyhow::anyhow!("no JointState arrived before the deadline"),
+                });
             }
         }
     })();

@@ -1,18 +1,18 @@
 //! `zenarm demo`: the main job. All nodes in this process, the front circle with a sphere
-//! sweeping across the arm, run in lockstep under every strategy this build has, and a
-//! short summary table printed.
+//! sweeping across the arm, run in lockstep under every strategy, and a short summary
+//! table printed.
 
 use zenarm_config::Config;
 use zenarm_config::scenario::Scenario;
 
-use crate::scenario::{self, Metrics, STRATEGIES};
+use crate::scenario::{self, Metrics, Strategy};
 
 /// The demo scenario, built in so the demo runs from anywhere.
 pub const DEMO_SCENARIO: &str =
     include_str!("../../../config/scenarios/front-circle-sweeping-sphere.toml");
 
-fn cell(m: &Metrics, key: &str, scale: f64, digits: usize) -> String {
-    match m.get(key).and_then(|v| v.as_f64()) {
+fn cell(value: Option<f64>, scale: f64, digits: usize) -> String {
+    match value {
         Some(v) => format!("{:.*}", digits, v * scale),
         None => "-".into(),
     }
@@ -32,25 +32,16 @@ pub fn table(runs: &[Metrics]) -> String {
     ];
     let mut rows = vec![header.iter().map(|s| s.to_string()).collect::<Vec<_>>()];
     for m in runs {
-        let violations = [
-            "joint_limit_violation_ticks",
-            "velocity_limit_violation_ticks",
-        ]
-        .iter()
-        .filter_map(|k| m.get(*k).and_then(|v| v.as_u64()))
-        .sum::<u64>();
+        let violations = m.joint_limit_violation_ticks + m.velocity_limit_violation_ticks;
         rows.push(vec![
-            m.get("strategy")
-                .and_then(|v| v.as_str())
-                .unwrap_or("?")
-                .to_owned(),
-            cell(m, "min_clearance_m", 1e3, 1),
-            cell(m, "penetration_ticks", 1.0, 0),
-            cell(m, "tracking_rms_m", 1e3, 1),
-            cell(m, "tracking_max_m", 1e3, 1),
-            cell(m, "jitter_peak_above_2hz_rad", 1e3, 3),
+            m.strategy.clone(),
+            cell(m.min_clearance_m, 1e3, 1),
+            cell(Some(m.penetration_ticks as f64), 1.0, 0),
+            cell(m.tracking_rms_m, 1e3, 1),
+            cell(m.tracking_max_m, 1e3, 1),
+            cell(m.jitter_peak_above_2hz_rad, 1e3, 3),
             violations.to_string(),
-            cell(m, "realtime_factor", 1.0, 1),
+            cell(m.realtime_factor, 1.0, 1),
         ]);
     }
     let widths: Vec<usize> = (0..header.len())
@@ -86,12 +77,7 @@ pub fn run(config: &Config) -> anyhow::Result<String> {
         std::path::Path::new("front-circle-sweeping-sphere.toml"),
     )?;
     let mut runs = Vec::new();
-    let mut skipped = Vec::new();
-    for (strategy, available) in STRATEGIES {
-        if !available {
-            skipped.push(strategy);
-            continue;
-        }
+    for strategy in Strategy::ALL {
         let (metrics, _) = scenario::run(config, &scenario, strategy, false)?;
         runs.push(metrics);
     }
@@ -101,12 +87,6 @@ pub fn run(config: &Config) -> anyhow::Result<String> {
         scenario.name, scenario.duration_s
     );
     out.push_str(&table(&runs));
-    if !skipped.is_empty() {
-        out.push_str(&format!(
-            "\nnot in this build yet: {}\n",
-            skipped.join(", ")
-        ));
-    }
     out.push_str(
         "\nscript: replays joint waypoints solved offline by IK on the circle; it knows nothing of obstacles.\n\
          seed: the report's lift-IK controller; qp: the velocity QP with whole-arm clearance.\n\

@@ -69,15 +69,14 @@ pub struct CommonArgs {
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// The main job: all nodes in one process, the front circle with a sphere sweeping
-    /// across the arm, every available strategy, a summary table.
+    /// across the arm, every strategy, a summary table.
     Demo,
     /// Kinematics queries on the robot model (no network).
     #[command(subcommand)]
     Kin(kin::KinCommand),
     /// Run nodes in this process until Ctrl-C.
     Up {
-        /// Comma-separated nodes to run: sim, reactive, optimizer (default: all this
-        /// build has).
+        /// Comma-separated nodes to run: sim, reactive, optimizer (default: all three).
         #[arg(long, value_name = "NODES")]
         only: Option<String>,
         /// Override `sim.mode`.
@@ -94,7 +93,7 @@ pub enum Command {
     Plan {
         /// The report's problem: 15 waypoints 0.05 s apart on a circle of radius 0.25 m
         /// at z = 0.6 m around the base, from the all-zero pose (the only problem this
-        /// command poses so far; the optimizer node will take any PlanRequest).
+        /// command poses so far; the optimizer node takes any PlanRequest).
         #[arg(long)]
         report_problem: bool,
         /// The 5 cm sphere on the path at (0.25, 0, 0.6) instead of the report's.
@@ -169,7 +168,7 @@ pub enum ScenarioCommand {
     Run {
         /// The scenario (TOML, see config/scenarios/README.md).
         file: PathBuf,
-        /// The strategy that drives the arm.
+        /// The strategy that drives the arm: script, seed, qp, sqp or mpc.
         #[arg(long, default_value = "script")]
         strategy: String,
         /// Also write the metrics to this file.
@@ -237,8 +236,9 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }) => {
             let config = load_config(&cli.common)?;
             let scenario = zenarm_config::scenario::Scenario::load(&file)?;
+            let strategy: scenario::Strategy = strategy.parse()?;
             let options = scenario::RunOptions { realtime, record };
-            let (metrics, run) = scenario::run_with(&config, &scenario, &strategy, &options)?;
+            let (metrics, run) = scenario::run_with(&config, &scenario, strategy, &options)?;
             // The metrics first: a plot that cannot be drawn must not lose a long run.
             let text = serde_json::to_string_pretty(&metrics)?;
             if let Some(path) = json {
@@ -248,7 +248,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             println!("{text}");
             if let Some(dir) = plots {
                 let robot = zenarm_model::Robot::from_config_unchecked(&config)?;
-                for path in plots::write_all(&dir, &scenario, &strategy, &robot, &run)? {
+                for path in plots::write_all(&dir, &scenario, strategy.name(), &robot, &run)? {
                     eprintln!("wrote {}", path.display());
                 }
             }
@@ -264,8 +264,8 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         } => {
             if !report_problem {
                 return Err(UsageError(
-                    "only --report-problem is posed so far (the optimizer node, which takes any \
-                     PlanRequest, is not part of this build yet)"
+                    "only --report-problem is posed so far (any PlanRequest goes to the optimizer \
+                     node's optimizer/plan queryable: zenarm up --only optimizer)"
                         .into(),
                 )
                 .into());

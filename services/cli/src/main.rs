@@ -1,5 +1,6 @@
-//! `zenarm`: the one command users meet. It runs kinematics queries now; the launcher,
-//! obstacle clients and scenarios join it as their nodes land.
+//! `zenarm`: the one command users meet: the launcher (`up`, `router`), the obstacle
+//! and watch clients, scenarios and the demo, planning, recording, replay and the live
+//! view, and kinematics queries.
 //!
 //! Thin by design: parse the command line, hand it to the library, turn errors into a
 //! message on stderr and an exit code (2 for usage errors, 1 for failures).

@@ -21,35 +21,26 @@ use zenoh::Wait;
 
 use crate::UsageError;
 
-/// The nodes zenarm knows, and whether this build has them.
-pub const NODES: [(&str, bool); 3] = [("sim", true), ("reactive", true), ("optimizer", true)];
+/// The nodes zenarm runs.
+pub const NODES: [&str; 3] = ["sim", "reactive", "optimizer"];
 
-/// Which nodes to run: `only` is a comma-separated list (None: all available).
+/// Which nodes to run: `only` is a comma-separated list (None: all of them).
 pub fn select(only: Option<&str>) -> Result<Vec<&'static str>, UsageError> {
     let Some(list) = only else {
-        for (name, available) in NODES {
-            if !available {
-                eprintln!("note: the {name} node is not part of this build yet; not started");
-            }
-        }
-        return Ok(NODES.iter().filter(|(_, a)| *a).map(|(n, _)| *n).collect());
+        return Ok(NODES.to_vec());
     };
     let mut chosen = Vec::new();
     for name in list.split(',').map(str::trim).filter(|s| !s.is_empty()) {
-        match NODES.iter().find(|(n, _)| *n == name) {
-            Some((n, true)) => {
+        match NODES.iter().find(|n| **n == name) {
+            Some(n) => {
                 if !chosen.contains(n) {
                     chosen.push(*n);
                 }
             }
-            Some((n, false)) => {
-                return Err(UsageError(format!(
-                    "the {n} node is not part of this build yet"
-                )));
-            }
             None => {
                 return Err(UsageError(format!(
-                    "unknown node {name:?}; the nodes are sim, reactive, optimizer"
+                    "unknown node {name:?}; the nodes are {}",
+                    NODES.join(", ")
                 )));
             }
         }

@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use zenarm_cli::scenario::{self, Metrics};
+use zenarm_cli::scenario::{self, Metrics, Strategy};
 use zenarm_config::Config;
 use zenarm_config::scenario::Scenario;
 
@@ -13,41 +13,54 @@ fn run(name: &str) -> anyhow::Result<(Scenario, Metrics)> {
         .join("../../config/scenarios")
         .join(format!("{name}.toml"));
     let s = Scenario::load(&file)?;
-    let (metrics, _) = scenario::run(&Config::default(), &s, "sqp", false)?;
+    let (metrics, _) = scenario::run(&Config::default(), &s, Strategy::Sqp, false)?;
     Ok((s, metrics))
 }
 
-fn number(m: &Metrics, key: &str) -> f64 {
-    m.get(key)
-        .and_then(serde_json::Value::as_f64)
-        .unwrap_or_else(|| panic!("{key} is not a number in {m:?}"))
+fn number(value: Option<f64>, what: &str, m: &Metrics) -> f64 {
+    value.unwrap_or_else(|| panic!("{what} is null in {m:?}"))
+}
+
+/// The counts that stay 0 within every limit, by name.
+fn limit_counts(m: &Metrics) -> [(&'static str, u64); 5] {
+    [
+        ("joint_limit_violation_ticks", m.joint_limit_violation_ticks),
+        (
+            "velocity_limit_violation_ticks",
+            m.velocity_limit_violation_ticks,
+        ),
+        (
+            "acceleration_limit_violation_ticks",
+            m.acceleration_limit_violation_ticks,
+        ),
+        ("clamped_commands", m.clamped_commands),
+        ("missed_ticks", m.missed_ticks),
+    ]
 }
 
 fn check(name: &str) -> anyhow::Result<()> {
     let (s, m) = run(name)?;
-    assert_eq!(number(&m, "penetration_ticks"), 0.0, "{m:?}");
+    assert_eq!(m.penetration_ticks, 0, "{m:?}");
     assert!(
-        number(&m, "min_clearance_m") >= s.safety_distance_m - 0.002,
+        number(m.min_clearance_m, "min_clearance_m", &m) >= s.safety_distance_m - 0.002,
         "{m:?}"
     );
-    assert!(number(&m, "jitter_peak_above_2hz_rad") <= 0.001, "{m:?}");
-    for key in [
-        "joint_limit_violation_ticks",
-        "velocity_limit_violation_ticks",
-        "acceleration_limit_violation_ticks",
-        "clamped_commands",
-        "missed_ticks",
-    ] {
-        assert_eq!(number(&m, key), 0.0, "{key}: {m:?}");
+    assert!(
+        number(m.jitter_peak_above_2hz_rad, "jitter", &m) <= 0.001,
+        "{m:?}"
+    );
+    for (key, n) in limit_counts(&m) {
+        assert_eq!(n, 0, "{key}: {m:?}");
     }
     // The plan's own figures are in the metrics, its clearance checked exactly.
-    assert!(number(&m, "plan_iterations") >= 1.0);
-    assert!(number(&m, "plan_solve_s") > 0.0);
+    assert!(m.plan_iterations.is_some_and(|n| n >= 1), "{m:?}");
+    assert!(number(m.plan_solve_s, "plan_solve_s", &m) > 0.0);
     assert!(
-        number(&m, "plan_min_clearance_m") >= s.safety_distance_m,
+        number(m.plan_min_clearance_m, "plan_min_clearance_m", &m) >= s.safety_distance_m,
         "{m:?}"
     );
-    assert_ne!(m["plan_status"], "infeasible", "{m:?}");
+    assert!(m.plan_status.is_some(), "{m:?}");
+    assert_ne!(m.plan_status.as_deref(), Some("infeasible"), "{m:?}");
     Ok(())
 }
 
@@ -59,24 +72,18 @@ fn mpc_keeps_clear_of_both_spheres_within_every_limit() -> anyhow::Result<()> {
             .join("../../config/scenarios")
             .join(format!("{name}.toml"));
         let s = Scenario::load(&file)?;
-        let (m, _) = scenario::run(&Config::default(), &s, "mpc", false)?;
-        assert_eq!(number(&m, "penetration_ticks"), 0.0, "{m:?}");
+        let (m, _) = scenario::run(&Config::default(), &s, Strategy::Mpc, false)?;
+        assert_eq!(m.penetration_ticks, 0, "{m:?}");
         assert!(
-            number(&m, "min_clearance_m") >= s.safety_distance_m - 0.002,
+            number(m.min_clearance_m, "min_clearance_m", &m) >= s.safety_distance_m - 0.002,
             "{m:?}"
         );
-        for key in [
-            "joint_limit_violation_ticks",
-            "velocity_limit_violation_ticks",
-            "acceleration_limit_violation_ticks",
-            "clamped_commands",
-            "missed_ticks",
-        ] {
-            assert_eq!(number(&m, key), 0.0, "{key}: {m:?}");
+        for (key, n) in limit_counts(&m) {
+            assert_eq!(n, 0, "{key}: {m:?}");
         }
-        assert!(number(&m, "solver_iterations_p50") >= 1.0);
+        assert!(number(m.solver_iterations_p50, "solver_iterations_p50", &m) >= 1.0);
         assert!(
-            number(&m, "jitter_peak_above_2hz_rad") <= 0.001,
+            number(m.jitter_peak_above_2hz_rad, "jitter", &m) <= 0.001,
             "jitter: {m:?}"
         );
     }

@@ -4,11 +4,11 @@
 
 use std::path::Path;
 
-use zenarm_cli::scenario::{self, Metrics};
+use zenarm_cli::scenario::{self, Metrics, Strategy};
 use zenarm_config::Config;
 use zenarm_config::scenario::Scenario;
 
-fn run(name: &str, strategy: &str) -> anyhow::Result<(Scenario, Metrics)> {
+fn run(name: &str, strategy: Strategy) -> anyhow::Result<(Scenario, Metrics)> {
     let file = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../config/scenarios")
         .join(format!("{name}.toml"));
@@ -17,58 +17,71 @@ fn run(name: &str, strategy: &str) -> anyhow::Result<(Scenario, Metrics)> {
     Ok((s, metrics))
 }
 
-fn number(m: &Metrics, key: &str) -> f64 {
-    m.get(key)
-        .and_then(serde_json::Value::as_f64)
-        .unwrap_or_else(|| panic!("{key} is not a number in {m:?}"))
+fn number(value: Option<f64>, what: &str, m: &Metrics) -> f64 {
+    value.unwrap_or_else(|| panic!("{what} is null in {m:?}"))
 }
 
 fn no_limit_violated(m: &Metrics) {
-    for key in [
-        "joint_limit_violation_ticks",
-        "velocity_limit_violation_ticks",
-        "acceleration_limit_violation_ticks",
-        "clamped_commands",
-        "rejected_commands",
-        "missed_ticks",
-        "fallback_ticks",
+    for (key, n) in [
+        ("joint_limit_violation_ticks", m.joint_limit_violation_ticks),
+        (
+            "velocity_limit_violation_ticks",
+            m.velocity_limit_violation_ticks,
+        ),
+        (
+            "acceleration_limit_violation_ticks",
+            m.acceleration_limit_violation_ticks,
+        ),
+        ("clamped_commands", m.clamped_commands),
+        ("rejected_commands", m.rejected_commands),
+        ("missed_ticks", m.missed_ticks),
     ] {
-        assert_eq!(number(m, key), 0.0, "{key}: {m:?}");
+        assert_eq!(n, 0, "{key}: {m:?}");
     }
+    assert_eq!(m.fallback_ticks, Some(0), "fallback_ticks: {m:?}");
 }
 
 #[test]
 fn qp_tracks_the_free_front_circle_within_2_mm() -> anyhow::Result<()> {
-    let (_, m) = run("front-circle-free", "qp")?;
-    assert!(number(&m, "tracking_rms_m") <= 0.002, "{m:?}");
+    let (_, m) = run("front-circle-free", Strategy::Qp)?;
+    assert!(
+        number(m.tracking_rms_m, "tracking_rms_m", &m) <= 0.002,
+        "{m:?}"
+    );
     no_limit_violated(&m);
     // The timing figures come from the nodes' statuses.
-    assert!(number(&m, "controller_tick_us_p50") > 0.0);
-    assert!(number(&m, "sim_tick_us_p50") > 0.0);
-    assert!(number(&m, "solver_iterations_p50") >= 1.0);
+    assert!(number(m.controller_tick_us_p50, "controller_tick_us_p50", &m) > 0.0);
+    assert!(number(m.sim_tick_us_p50, "sim_tick_us_p50", &m) > 0.0);
+    assert!(number(m.solver_iterations_p50, "solver_iterations_p50", &m) >= 1.0);
     Ok(())
 }
 
 #[test]
 fn qp_goes_around_a_static_sphere_on_the_path() -> anyhow::Result<()> {
-    let (s, m) = run("front-circle-static-sphere", "qp")?;
-    assert_eq!(number(&m, "penetration_ticks"), 0.0, "{m:?}");
+    let (s, m) = run("front-circle-static-sphere", Strategy::Qp)?;
+    assert_eq!(m.penetration_ticks, 0, "{m:?}");
     assert!(
-        number(&m, "min_clearance_m") >= s.safety_distance_m - 0.002,
+        number(m.min_clearance_m, "min_clearance_m", &m) >= s.safety_distance_m - 0.002,
         "{m:?}"
     );
-    assert!(number(&m, "tracking_rms_free_m") <= 0.005, "{m:?}");
-    assert!(number(&m, "jitter_peak_above_2hz_rad") <= 0.001, "{m:?}");
+    assert!(
+        number(m.tracking_rms_free_m, "tracking_rms_free_m", &m) <= 0.005,
+        "{m:?}"
+    );
+    assert!(
+        number(m.jitter_peak_above_2hz_rad, "jitter", &m) <= 0.001,
+        "{m:?}"
+    );
     no_limit_violated(&m);
     Ok(())
 }
 
 #[test]
 fn qp_keeps_clear_of_a_sphere_sweeping_across_the_arm() -> anyhow::Result<()> {
-    let (s, m) = run("front-circle-sweeping-sphere", "qp")?;
-    assert_eq!(number(&m, "penetration_ticks"), 0.0, "{m:?}");
+    let (s, m) = run("front-circle-sweeping-sphere", Strategy::Qp)?;
+    assert_eq!(m.penetration_ticks, 0, "{m:?}");
     assert!(
-        number(&m, "min_clearance_m") >= s.safety_distance_m - 0.005,
+        number(m.min_clearance_m, "min_clearance_m", &m) >= s.safety_distance_m - 0.005,
         "{m:?}"
     );
     no_limit_violated(&m);
@@ -77,16 +90,16 @@ fn qp_keeps_clear_of_a_sphere_sweeping_across_the_arm() -> anyhow::Result<()> {
 
 #[test]
 fn the_reports_scenario_under_seed_and_qp() -> anyhow::Result<()> {
-    let (s, seed) = run("report-helicopter-tree", "seed")?;
-    let (_, qp) = run("report-helicopter-tree", "qp")?;
+    let (s, seed) = run("report-helicopter-tree", Strategy::Seed)?;
+    let (_, qp) = run("report-helicopter-tree", Strategy::Qp)?;
     // The report's controller: its IK ignores the joint limits (the sim clamps and
     // counts), and the body comes inside the distance it was told to keep.
-    assert!(number(&seed, "clamped_commands") > 0.0, "{seed:?}");
-    assert!(number(&seed, "ticks_below_safety") > 0.0, "{seed:?}");
+    assert!(seed.clamped_commands > 0, "{seed:?}");
+    assert!(seed.ticks_below_safety > 0, "{seed:?}");
     // The QP keeps every capsule at the safety distance and every limit.
-    assert_eq!(number(&qp, "penetration_ticks"), 0.0);
+    assert_eq!(qp.penetration_ticks, 0);
     assert!(
-        number(&qp, "min_clearance_m") >= s.safety_distance_m - 0.002,
+        number(qp.min_clearance_m, "min_clearance_m", &qp) >= s.safety_distance_m - 0.002,
         "{qp:?}"
     );
     no_limit_violated(&qp);

@@ -101,7 +101,7 @@ fn a_recorded_scenario_opens_with_foxglove_schemas_and_its_raw_channel_is_the_si
         realtime: false,
         record: Some(path.clone()),
     };
-    let (_, run) = scenario::run_with(&config, &scenario, "qp", &options)?;
+    let (_, run) = scenario::run_with(&config, &scenario, scenario::Strategy::Qp, &options)?;
     let messages = read(&path)?;
     let ticks = run.states.len();
     assert!(ticks > 2000, "a 12 s run has {ticks} states");
@@ -216,7 +216,7 @@ fn a_recorded_scenario_opens_with_foxglove_schemas_and_its_raw_channel_is_the_si
     );
 
     // A recording is never silently overwritten.
-    let again = scenario::run_with(&config, &scenario, "qp", &options);
+    let again = scenario::run_with(&config, &scenario, scenario::Strategy::Qp, &options);
     let error = again.err().map(|e| e.to_string()).unwrap_or_default();
     assert!(error.contains("exists"), "{error}");
 

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use nalgebra::Vector3;
-use zenarm_cli::scenario::{self, Metrics, RunRecord};
+use zenarm_cli::scenario::{self, Metrics, RunRecord, Strategy};
 use zenarm_config::Config;
 use zenarm_config::scenario::{PrimitiveSpec, Scenario, ShapeSpec};
 use zenarm_model::Robot;
@@ -24,10 +24,8 @@ fn scenarios() -> Vec<PathBuf> {
     files
 }
 
-fn number(m: &Metrics, key: &str) -> f64 {
-    m.get(key)
-        .and_then(|v| v.as_f64())
-        .unwrap_or_else(|| panic!("metric {key} missing or null"))
+fn number(value: Option<f64>, key: &str) -> f64 {
+    value.unwrap_or_else(|| panic!("metric {key} is null"))
 }
 
 /// Min clearance and tracking recomputed from the recorded joint states alone.
@@ -92,9 +90,9 @@ fn every_shipped_scenario_runs_and_its_metrics_match_a_direct_computation() -> a
     assert!(files.len() >= 3);
     for file in files {
         let s = Scenario::load(&file)?;
-        let (metrics, record) = scenario::run(&Config::default(), &s, "script", false)?;
+        let (metrics, record) = scenario::run(&Config::default(), &s, Strategy::Script, false)?;
         let ticks = (s.duration_s * 240.0).round() as u64;
-        assert_eq!(number(&metrics, "ticks") as u64, ticks, "{}", s.name);
+        assert_eq!(metrics.ticks, ticks, "{}", s.name);
         assert_eq!(
             record.states.len() as u64,
             ticks + 1,
@@ -104,16 +102,15 @@ fn every_shipped_scenario_runs_and_its_metrics_match_a_direct_computation() -> a
             assert_eq!((state.tick, d.tick), (k as u64, k as u64));
         }
         assert_eq!(
-            number(&metrics, "missed_ticks"),
-            0.0,
+            metrics.missed_ticks, 0,
             "{}: lockstep never timed out",
             s.name
         );
-        assert_eq!(number(&metrics, "rejected_commands"), 0.0);
+        assert_eq!(metrics.rejected_commands, 0);
         let (clearance, exact, rms) = direct(&s, &record);
         match clearance {
             Some(c) if exact => {
-                let reported = number(&metrics, "min_clearance_m");
+                let reported = number(metrics.min_clearance_m, "min_clearance_m");
                 assert!(
                     (reported - c).abs() < 1e-9,
                     "{}: clearance {reported} vs direct {c}",
@@ -122,7 +119,7 @@ fn every_shipped_scenario_runs_and_its_metrics_match_a_direct_computation() -> a
             }
             Some(c) => {
                 // A compound with a cylinder: the sphere parts bound the clearance.
-                let reported = number(&metrics, "min_clearance_m");
+                let reported = number(metrics.min_clearance_m, "min_clearance_m");
                 assert!(
                     reported <= c + 1e-9,
                     "{}: clearance {reported} vs spheres {c}",
@@ -130,12 +127,12 @@ fn every_shipped_scenario_runs_and_its_metrics_match_a_direct_computation() -> a
                 );
             }
             None => assert!(
-                metrics["min_clearance_m"].is_null(),
+                metrics.min_clearance_m.is_none(),
                 "{}: no obstacle, no clearance",
                 s.name
             ),
         }
-        let reported = number(&metrics, "tracking_rms_m");
+        let reported = number(metrics.tracking_rms_m, "tracking_rms_m");
         assert!(
             (reported - rms).abs() < 1e-9,
             "{}: tracking {reported} vs direct {rms}",
@@ -144,19 +141,9 @@ fn every_shipped_scenario_runs_and_its_metrics_match_a_direct_computation() -> a
         // Without contact the script follows its joint waypoints inside every limit (in the
         // static-sphere scenario the blind script hits the sphere, and the impacts do
         // push joints past their speed limits).
-        if number(&metrics, "penetration_ticks") == 0.0 {
-            assert_eq!(
-                number(&metrics, "joint_limit_violation_ticks"),
-                0.0,
-                "{}",
-                s.name
-            );
-            assert_eq!(
-                number(&metrics, "velocity_limit_violation_ticks"),
-                0.0,
-                "{}",
-                s.name
-            );
+        if metrics.penetration_ticks == 0 {
+            assert_eq!(metrics.joint_limit_violation_ticks, 0, "{}", s.name);
+            assert_eq!(metrics.velocity_limit_violation_ticks, 0, "{}", s.name);
         }
     }
     Ok(())
@@ -167,20 +154,14 @@ fn the_same_scenario_twice_gives_identical_metrics() -> anyhow::Result<()> {
     let file = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../config/scenarios/front-circle-sweeping-sphere.toml");
     let s = Scenario::load(&file)?;
-    let timing = |k: &String| {
-        k.starts_with("controller_tick_us")
-            || k.starts_with("sim_tick_us")
-            || k == "wall_time_s"
-            || k == "realtime_factor"
-    };
-    let strip = |m: Metrics| -> Metrics { m.into_iter().filter(|(k, _)| !timing(k)).collect() };
-    let (a, ra) = scenario::run(&Config::default(), &s, "script", false)?;
-    let (b, rb) = scenario::run(&Config::default(), &s, "script", false)?;
+    let (a, ra) = scenario::run(&Config::default(), &s, Strategy::Script, false)?;
+    let (b, rb) = scenario::run(&Config::default(), &s, Strategy::Script, false)?;
     assert!(
         ra.states == rb.states && ra.distances == rb.distances,
         "the streams are bit-identical"
     );
-    assert_eq!(strip(a), strip(b));
+    assert!(a.wall_time_s.is_some() && a.controller_tick_us_p50.is_some());
+    assert_eq!(a.without_timings(), b.without_timings());
     Ok(())
 }
 
@@ -200,6 +181,16 @@ fn the_binary_writes_the_metrics_json_and_refuses_unknown_strategies() -> anyhow
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    // The keys in alphabetical order, as serde_json printed the sorted map they were.
+    let keys: Vec<&str> = std::str::from_utf8(&out.stdout)?
+        .lines()
+        .filter_map(|l| l.trim_start().strip_prefix('"'))
+        .filter_map(|l| l.split('"').next())
+        .collect();
+    let mut sorted = keys.clone();
+    sorted.sort_unstable();
+    assert_eq!(keys, sorted);
+    let _: Metrics = serde_json::from_slice(&out.stdout)?;
     let printed: serde_json::Value = serde_json::from_slice(&out.stdout)?;
     let written: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out_file)?)?;
     assert_eq!(printed, written);

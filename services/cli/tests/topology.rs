@@ -115,12 +115,40 @@ fn nodes_behind_a_router_talk_and_survive_a_router_restart() -> anyhow::Result<(
 #[test]
 fn the_shipped_zenoh_configs_load() -> anyhow::Result<()> {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/zenoh");
-    for name in ["peer-loopback.json5", "client.json5", "router.json5"] {
+    // What each file is for: its mode, where it listens and connects, scouting off.
+    let none: &[&str] = &[];
+    for (name, mode, listen, connect) in [
+        (
+            "peer-loopback.json5",
+            "peer",
+            &["tcp/127.0.0.1:7447"][..],
+            none,
+        ),
+        ("client.json5", "client", none, &["tcp/127.0.0.1:7447"][..]),
+        ("router.json5", "router", &["tcp/0.0.0.0:7447"][..], none),
+    ] {
         let path = dir.join(name);
         let config = zenoh::Config::from_file(&path)
             .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        let text = format!("{config:?}");
-        assert!(!text.is_empty());
+        let get = |key: &str| -> anyhow::Result<serde_json::Value> {
+            let json = config
+                .get_json(key)
+                .map_err(|e| anyhow::anyhow!("{name}: {key}: {e}"))?;
+            Ok(serde_json::from_str(&json)?)
+        };
+        assert_eq!(get("mode")?, mode, "{name}");
+        assert_eq!(
+            get("listen/endpoints")?,
+            serde_json::json!(listen),
+            "{name}"
+        );
+        assert_eq!(
+            get("connect/endpoints")?,
+            serde_json::json!(connect),
+            "{name}"
+        );
+        assert_eq!(get("scouting/multicast/enabled")?, false, "{name}");
+        assert_eq!(get("scouting/gossip/enabled")?, false, "{name}");
     }
     Ok(())
 }

@@ -7,8 +7,7 @@
 //! - *tracking ticks* are the run's ticks with `t >= metrics_from_s`;
 //! - percentiles are nearest-rank: the `ceil(p n)`-th smallest of `n` values.
 
-use std::collections::BTreeMap;
-
+use serde::{Deserialize, Serialize};
 use zenarm_config::scenario::Scenario;
 use zenarm_messages::{Distances, JointState, Pose, SimEvent, SimEventKind};
 use zenarm_model::Robot;
@@ -42,9 +41,132 @@ pub struct RunRecord {
     pub wall_time_s: f64,
 }
 
-/// The metrics: one flat JSON object (`None` values are `null`: not applicable, e.g.
-/// clearance with no obstacle).
-pub type Metrics = BTreeMap<String, serde_json::Value>;
+/// The metrics of a run: one flat JSON object (`zenarm scenario run --json`).
+///
+/// The fields are declared in alphabetical order, which is the order of the JSON's keys
+/// (the JSON text is that of the sorted map the metrics were before they were a struct).
+/// A value that does not apply is `None` (`null`), e.g. clearance with no obstacle; a
+/// computed figure that is not finite is `null` too (see [`finite`]). Counts are integers.
+/// The definitions, with the run's ticks, tracking ticks and percentiles as in the module
+/// documentation, are also in `config/scenarios/README.md` ("Metrics"): keep both in sync.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Metrics {
+    /// Run's ticks k >= 2 with any joint's `abs(qd[k] - qd[k-1]) / dt` above its
+    /// acceleration limit by more than 1e-9 rad/s^2.
+    pub acceleration_limit_violation_ticks: u64,
+    /// CommandClamped events.
+    pub clamped_commands: u64,
+    /// Largest wall time the strategy spent computing a tick's command, us (see
+    /// `controller_tick_us_p50`).
+    pub controller_tick_us_max: Option<f64>,
+    /// Median wall time the strategy spent computing a tick's command, us: for `script`,
+    /// `sqp` and `mpc` the runner's own; for a controller node the `compute_us` of its
+    /// NodeStatus (`status/<strategy>`) answering ticks 0..T-1.
+    pub controller_tick_us_p50: Option<f64>,
+    /// 99th percentile of the same, us.
+    pub controller_tick_us_p99: Option<f64>,
+    /// Ticks the controller answered with its braking fallback, or the `mpc` strategy's
+    /// failed re-plans (`None` for `script` and `sqp`).
+    pub fallback_ticks: Option<u64>,
+    /// For each joint, the position over the run's ticks with its mean removed, times a
+    /// Hann window; the largest single-sided amplitude-spectrum value above 2 Hz, over all
+    /// joints, rad ([`spectral_peak_above`]). A sinusoid of amplitude A on a bin reads A.
+    pub jitter_peak_above_2hz_rad: Option<f64>,
+    /// Root mean square over consecutive run's ticks and all joints of
+    /// `(qd[k] - qd[k-1]) / dt`, rad/s^2.
+    pub joint_acc_rms: Option<f64>,
+    /// Run's ticks with any joint position outside its limits by more than 1e-9 rad.
+    pub joint_limit_violation_ticks: u64,
+    /// Smallest clearance (smallest signed capsule-obstacle distance of a tick, negative
+    /// inside) over the run's ticks, m; `None` without obstacles.
+    pub min_clearance_m: Option<f64>,
+    /// LockstepMiss events (the sim stepped without every answer).
+    pub missed_ticks: u64,
+    /// Run's ticks whose clearance is below 0.
+    pub penetration_ticks: u64,
+    /// The offline plan's SQP iterations (`None` except for `sqp`).
+    pub plan_iterations: Option<u32>,
+    /// The offline plan's smallest exact capsule-obstacle distance over its waypoints, m
+    /// (`None` except for `sqp`).
+    pub plan_min_clearance_m: Option<f64>,
+    /// Wall time of the offline plan, s (`None` except for `sqp`).
+    pub plan_solve_s: Option<f64>,
+    /// The offline plan's solver status: `converged`, `infeasible`, `iterationlimit` or
+    /// `failed` (`None` except for `sqp`).
+    pub plan_status: Option<String>,
+    /// `duration_s / wall_time_s`.
+    pub realtime_factor: Option<f64>,
+    /// CommandRejected events.
+    pub rejected_commands: u64,
+    /// The scenario's name.
+    pub scenario: String,
+    /// Largest sim step time, us (see `sim_tick_us_p50`).
+    pub sim_tick_us_max: Option<f64>,
+    /// Median of the sim's `compute_us` (physics step plus distance queries, from its
+    /// NodeStatus on `status/sim`) of the steps producing ticks 1..=T, us.
+    pub sim_tick_us_p50: Option<f64>,
+    /// 99th percentile of the same, us.
+    pub sim_tick_us_p99: Option<f64>,
+    /// Most solver iterations of an answered tick (see `solver_iterations_p50`).
+    pub solver_iterations_max: Option<f64>,
+    /// Median of the controller's solver iterations per answered tick (the IK iterations
+    /// for `seed`, one per re-plan for `mpc`; `None` for `script` and `sqp`).
+    pub solver_iterations_p50: Option<f64>,
+    /// 99th percentile of the same.
+    pub solver_iterations_p99: Option<f64>,
+    /// The strategy's name.
+    pub strategy: String,
+    /// T, the number of the run's ticks recorded.
+    pub ticks: u64,
+    /// Run's ticks whose clearance is below the scenario's `safety_distance_m`.
+    pub ticks_below_safety: u64,
+    /// Number of tracking ticks whose target is free (see `tracking_rms_free_m`).
+    pub tracking_free_ticks: u64,
+    /// Largest tracking error (flange position to task target at `t`) over the tracking
+    /// ticks, m.
+    pub tracking_max_m: Option<f64>,
+    /// Root mean square of the tracking error over only the tracking ticks whose task
+    /// target is farther than `safety_distance_m` plus the largest robot capsule radius
+    /// from every obstacle (posed by the scenario's motion at `t`), m.
+    pub tracking_rms_free_m: Option<f64>,
+    /// Root mean square of the tracking error over the tracking ticks, m.
+    pub tracking_rms_m: Option<f64>,
+    /// Number of tracking ticks.
+    pub tracking_ticks: u64,
+    /// Run's ticks with any joint speed above its limit by more than 1e-9 rad/s.
+    pub velocity_limit_violation_ticks: u64,
+    /// Wall time from the first tick answered to the last tick received, s.
+    pub wall_time_s: Option<f64>,
+    /// WatchdogHold events.
+    pub watchdog_holds: u64,
+}
+
+impl Metrics {
+    /// These metrics without the wall-clock figures, which differ between any two runs:
+    /// the controller's and the sim's tick times, the plan's solve time, the wall time and
+    /// the real-time factor (`None`).
+    pub fn without_timings(self) -> Self {
+        Self {
+            controller_tick_us_max: None,
+            controller_tick_us_p50: None,
+            controller_tick_us_p99: None,
+            plan_solve_s: None,
+            realtime_factor: None,
+            sim_tick_us_max: None,
+            sim_tick_us_p50: None,
+            sim_tick_us_p99: None,
+            wall_time_s: None,
+            ..self
+        }
+    }
+}
+
+/// `value` if it is a finite number: the metrics carry no NaN or infinity (JSON has
+/// none), such a figure is `null`.
+pub fn finite(value: Option<f64>) -> Option<f64> {
+    value.filter(|v| v.is_finite())
+}
 
 /// Nearest-rank percentile of `values` (`p` in (0, 1]); `None` when empty.
 pub fn percentile(values: &[f64], p: f64) -> Option<f64> {
@@ -89,18 +211,6 @@ pub fn spectral_peak_above(x: &[f64], dt: f64, min_hz: f64) -> f64 {
     peak
 }
 
-fn put(m: &mut Metrics, key: &str, value: Option<f64>) {
-    let v = value
-        .filter(|v| v.is_finite())
-        .and_then(serde_json::Number::from_f64)
-        .map_or(serde_json::Value::Null, serde_json::Value::Number);
-    m.insert(key.to_owned(), v);
-}
-
-fn put_count(m: &mut Metrics, key: &str, value: usize) {
-    m.insert(key.to_owned(), serde_json::Value::from(value as u64));
-}
-
 /// The obstacles of a scenario as parry parts, posed at time `t`.
 struct ScenarioObstacles {
     parts: Vec<(Vec<Part>, usize)>,
@@ -130,9 +240,6 @@ impl ScenarioObstacles {
 
 /// Computes the metrics of a run.
 pub fn compute(scenario: &Scenario, strategy: &str, robot: &Robot, record: &RunRecord) -> Metrics {
-    let mut m = Metrics::new();
-    m.insert("scenario".into(), scenario.name.clone().into());
-    m.insert("strategy".into(), strategy.into());
     let dt = record.dt_s;
     let last_tick = (scenario.duration_s / dt).round() as u64;
     let run: Vec<(&JointState, &Distances)> = record
@@ -141,28 +248,10 @@ pub fn compute(scenario: &Scenario, strategy: &str, robot: &Robot, record: &RunR
         .zip(&record.distances)
         .filter(|(s, _)| s.tick >= 1 && s.tick <= last_tick)
         .collect();
-    put_count(&mut m, "ticks", run.len());
+    let count = |n: usize| n as u64;
 
     // Clearance.
     let minima: Vec<f64> = run.iter().filter_map(|(_, d)| d.min_distance()).collect();
-    put(
-        &mut m,
-        "min_clearance_m",
-        minima.iter().copied().reduce(f64::min),
-    );
-    put_count(
-        &mut m,
-        "ticks_below_safety",
-        minima
-            .iter()
-            .filter(|d| **d < scenario.safety_distance_m)
-            .count(),
-    );
-    put_count(
-        &mut m,
-        "penetration_ticks",
-        minima.iter().filter(|d| **d < 0.0).count(),
-    );
 
     // Tracking.
     let obstacles = ScenarioObstacles::new(scenario);
@@ -192,41 +281,10 @@ pub fn compute(scenario: &Scenario, strategy: &str, robot: &Robot, record: &RunR
     let rms = |v: &[f64]| {
         (!v.is_empty()).then(|| (v.iter().map(|e| e * e).sum::<f64>() / v.len() as f64).sqrt())
     };
-    put(&mut m, "tracking_rms_m", rms(&errors));
-    put(
-        &mut m,
-        "tracking_max_m",
-        errors.iter().copied().reduce(f64::max),
-    );
-    put(&mut m, "tracking_rms_free_m", rms(&free_errors));
-    put_count(&mut m, "tracking_ticks", errors.len());
-    put_count(&mut m, "tracking_free_ticks", free_errors.len());
 
     // Limits.
     let limits = robot.limits();
     let tolerance = 1e-9;
-    put_count(
-        &mut m,
-        "joint_limit_violation_ticks",
-        run.iter()
-            .filter(|(s, _)| {
-                s.q.iter()
-                    .zip(&limits)
-                    .any(|(q, l)| *q < l.lower - tolerance || *q > l.upper + tolerance)
-            })
-            .count(),
-    );
-    put_count(
-        &mut m,
-        "velocity_limit_violation_ticks",
-        run.iter()
-            .filter(|(s, _)| {
-                s.qd.iter()
-                    .zip(&limits)
-                    .any(|(v, l)| v.abs() > l.velocity + tolerance)
-            })
-            .count(),
-    );
     let mut acc_sq = Vec::new();
     let mut acc_violations = 0;
     for pair in run.windows(2) {
@@ -239,12 +297,6 @@ pub fn compute(scenario: &Scenario, strategy: &str, robot: &Robot, record: &RunR
         }
         acc_violations += usize::from(violated);
     }
-    put_count(&mut m, "acceleration_limit_violation_ticks", acc_violations);
-    put(
-        &mut m,
-        "joint_acc_rms",
-        (!acc_sq.is_empty()).then(|| (acc_sq.iter().sum::<f64>() / acc_sq.len() as f64).sqrt()),
-    );
     let joints = run.first().map_or(0, |(s, _)| s.q.len());
     let jitter = (0..joints)
         .map(|j| {
@@ -252,84 +304,77 @@ pub fn compute(scenario: &Scenario, strategy: &str, robot: &Robot, record: &RunR
             spectral_peak_above(&x, dt, 2.0)
         })
         .fold(0.0, f64::max);
-    put(&mut m, "jitter_peak_above_2hz_rad", Some(jitter));
 
     // Timing and events.
     let us = &record.controller_tick_us;
-    put(&mut m, "controller_tick_us_p50", percentile(us, 0.5));
-    put(&mut m, "controller_tick_us_p99", percentile(us, 0.99));
-    put(
-        &mut m,
-        "controller_tick_us_max",
-        us.iter().copied().reduce(f64::max),
-    );
     let sim = &record.sim_tick_us;
-    put(&mut m, "sim_tick_us_p50", percentile(sim, 0.5));
-    put(&mut m, "sim_tick_us_p99", percentile(sim, 0.99));
-    put(
-        &mut m,
-        "sim_tick_us_max",
-        sim.iter().copied().reduce(f64::max),
-    );
     let it = &record.solver_iterations;
-    put(&mut m, "solver_iterations_p50", percentile(it, 0.5));
-    put(&mut m, "solver_iterations_p99", percentile(it, 0.99));
-    put(
-        &mut m,
-        "solver_iterations_max",
-        it.iter().copied().reduce(f64::max),
-    );
-    m.insert(
-        "fallback_ticks".into(),
-        record
-            .fallback_ticks
-            .map_or(serde_json::Value::Null, |n| (n as u64).into()),
-    );
     let plan = record.plan.as_ref();
-    m.insert(
-        "plan_status".into(),
-        plan.map_or(serde_json::Value::Null, |p| {
-            format!("{:?}", p.status).to_lowercase().into()
-        }),
-    );
-    m.insert(
-        "plan_iterations".into(),
-        plan.map_or(serde_json::Value::Null, |p| p.iterations.into()),
-    );
-    put(&mut m, "plan_solve_s", plan.map(|p| p.solve_time_s));
-    put(
-        &mut m,
-        "plan_min_clearance_m",
-        plan.map(|p| p.min_clearance_m),
-    );
-    let count = |f: fn(&SimEventKind) -> bool| record.events.iter().filter(|e| f(&e.kind)).count();
-    put_count(
-        &mut m,
-        "missed_ticks",
-        count(|k| matches!(k, SimEventKind::LockstepMiss { .. })),
-    );
-    put_count(
-        &mut m,
-        "watchdog_holds",
-        count(|k| matches!(k, SimEventKind::WatchdogHold { .. })),
-    );
-    put_count(
-        &mut m,
-        "rejected_commands",
-        count(|k| matches!(k, SimEventKind::CommandRejected { .. })),
-    );
-    put_count(
-        &mut m,
-        "clamped_commands",
-        count(|k| matches!(k, SimEventKind::CommandClamped { .. })),
-    );
-    put(&mut m, "wall_time_s", Some(record.wall_time_s));
-    put(
-        &mut m,
-        "realtime_factor",
-        (record.wall_time_s > 0.0).then(|| scenario.duration_s / record.wall_time_s),
-    );
-    m
+    let events =
+        |f: fn(&SimEventKind) -> bool| count(record.events.iter().filter(|e| f(&e.kind)).count());
+    Metrics {
+        acceleration_limit_violation_ticks: count(acc_violations),
+        clamped_commands: events(|k| matches!(k, SimEventKind::CommandClamped { .. })),
+        controller_tick_us_max: finite(us.iter().copied().reduce(f64::max)),
+        controller_tick_us_p50: finite(percentile(us, 0.5)),
+        controller_tick_us_p99: finite(percentile(us, 0.99)),
+        fallback_ticks: record.fallback_ticks.map(count),
+        jitter_peak_above_2hz_rad: finite(Some(jitter)),
+        joint_acc_rms: finite(
+            (!acc_sq.is_empty()).then(|| (acc_sq.iter().sum::<f64>() / acc_sq.len() as f64).sqrt()),
+        ),
+        joint_limit_violation_ticks: count(
+            run.iter()
+                .filter(|(s, _)| {
+                    s.q.iter()
+                        .zip(&limits)
+                        .any(|(q, l)| *q < l.lower - tolerance || *q > l.upper + tolerance)
+                })
+                .count(),
+        ),
+        min_clearance_m: finite(minima.iter().copied().reduce(f64::min)),
+        missed_ticks: events(|k| matches!(k, SimEventKind::LockstepMiss { .. })),
+        penetration_ticks: count(minima.iter().filter(|d| **d < 0.0).count()),
+        plan_iterations: plan.map(|p| p.iterations),
+        plan_min_clearance_m: finite(plan.map(|p| p.min_clearance_m)),
+        plan_solve_s: finite(plan.map(|p| p.solve_time_s)),
+        plan_status: plan.map(|p| format!("{:?}", p.status).to_lowercase()),
+        realtime_factor: finite(
+            (record.wall_time_s > 0.0).then(|| scenario.duration_s / record.wall_time_s),
+        ),
+        rejected_commands: events(|k| matches!(k, SimEventKind::CommandRejected { .. })),
+        scenario: scenario.name.clone(),
+        sim_tick_us_max: finite(sim.iter().copied().reduce(f64::max)),
+        sim_tick_us_p50: finite(percentile(sim, 0.5)),
+        sim_tick_us_p99: finite(percentile(sim, 0.99)),
+        solver_iterations_max: finite(it.iter().copied().reduce(f64::max)),
+        solver_iterations_p50: finite(percentile(it, 0.5)),
+        solver_iterations_p99: finite(percentile(it, 0.99)),
+        strategy: strategy.to_owned(),
+        ticks: count(run.len()),
+        ticks_below_safety: count(
+            minima
+                .iter()
+                .filter(|d| **d < scenario.safety_distance_m)
+                .count(),
+        ),
+        tracking_free_ticks: count(free_errors.len()),
+        tracking_max_m: finite(errors.iter().copied().reduce(f64::max)),
+        tracking_rms_free_m: finite(rms(&free_errors)),
+        tracking_rms_m: finite(rms(&errors)),
+        tracking_ticks: count(errors.len()),
+        velocity_limit_violation_ticks: count(
+            run.iter()
+                .filter(|(s, _)| {
+                    s.qd.iter()
+                        .zip(&limits)
+                        .any(|(v, l)| v.abs() > l.velocity + tolerance)
+                })
+                .count(),
+        ),
+        wall_time_s: finite(Some(record.wall_time_s)),
+        watchdog_holds: events(|k| matches!(k, SimEventKind::WatchdogHold { .. })),
+    }
 }
 
 #[cfg(test)]
@@ -360,5 +405,57 @@ mod tests {
             .collect();
         let leak = spectral_peak_above(&slow, dt, 2.0);
         assert!(leak < 1e-4, "a 0.5 Hz motion leaks {leak} above 2 Hz");
+    }
+
+    fn empty_run_metrics(wall_time_s: f64) -> Metrics {
+        let scenario = Scenario::from_toml_str(
+            include_str!("../../../../config/scenarios/front-circle-static-sphere.toml"),
+            std::path::Path::new("front-circle-static-sphere.toml"),
+        )
+        .expect("the shipped scenario parses");
+        let record = RunRecord {
+            dt_s: 1.0 / 240.0,
+            wall_time_s,
+            ..RunRecord::default()
+        };
+        compute(&scenario, "script", &Robot::panda(), &record)
+    }
+
+    #[test]
+    fn the_json_is_one_flat_object_with_its_keys_sorted_as_the_map_it_was() {
+        let m = empty_run_metrics(2.0);
+        let text = serde_json::to_string_pretty(&m).expect("serialises");
+        let keys: Vec<&str> = text
+            .lines()
+            .filter_map(|l| l.trim_start().strip_prefix('"'))
+            .filter_map(|l| l.split('"').next())
+            .collect();
+        assert_eq!(keys.len(), 36, "{text}");
+        let mut sorted = keys.clone();
+        sorted.sort_unstable();
+        sorted.dedup();
+        assert_eq!(keys, sorted, "keys in byte order, each once");
+        // The same text as the sorted map of JSON values the metrics used to be.
+        let map: std::collections::BTreeMap<String, serde_json::Value> =
+            serde_json::from_str(&text).expect("a flat object");
+        assert_eq!(serde_json::to_string_pretty(&map).ok(), Some(text.clone()));
+        // Counts are integers, what does not apply is null.
+        assert!(text.contains("\"ticks\": 0,"), "{text}");
+        assert!(text.contains("\"min_clearance_m\": null,"), "{text}");
+        assert!(text.contains("\"plan_status\": null,"), "{text}");
+        assert!(text.contains("\"realtime_factor\": 6.0,"), "{text}");
+        let back: Metrics = serde_json::from_str(&text).expect("reads back");
+        assert_eq!(back, m);
+    }
+
+    #[test]
+    fn a_figure_that_is_not_finite_is_null() {
+        let m = empty_run_metrics(f64::NAN);
+        assert_eq!((m.wall_time_s, m.realtime_factor), (None, None));
+        let m = empty_run_metrics(f64::INFINITY);
+        assert_eq!(m.wall_time_s, None);
+        assert_eq!(m.realtime_factor, Some(0.0));
+        assert_eq!(finite(Some(f64::NEG_INFINITY)), None);
+        assert_eq!(finite(Some(-1.5)), Some(-1.5));
     }
 }

@@ -1,0 +1,310 @@
+//! The collector: files what the run's subscriptions deliver (states, distances, events,
+//! the sim's and the controller's statuses) into the [`RunRecord`], and says which tick
+//! is ready to be answered.
+//!
+//! A tick is ready when its state and its distances are both in and every earlier tick
+//! has been answered; a repeated message of a tick keeps the first, and one of a tick
+//! already answered is dropped. Statuses keep one figure per tick.
+
+use std::collections::BTreeMap;
+
+use zenarm_messages::{Distances, JointState, NodeCondition, NodeStatus, SimEvent};
+
+use super::metrics::RunRecord;
+
+/// A message the runner received.
+pub enum Seen {
+    /// The sim's state of a tick.
+    State(JointState),
+    /// The sim's distances of a tick.
+    Distances(Distances),
+    /// A sim event.
+    Event(SimEvent),
+    /// The sim's status of a step.
+    SimStatus(NodeStatus),
+    /// The controller node's status of an answer.
+    ControllerStatus(NodeStatus),
+}
+
+/// Everything received so far, sorted into the run's record.
+pub struct Collector {
+    last_tick: u64,
+    expected: u64,
+    states: BTreeMap<u64, JointState>,
+    distances: BTreeMap<u64, Distances>,
+    statuses: Statuses,
+    record: RunRecord,
+}
+
+impl Collector {
+    /// A collector for ticks 0..=`last_tick` at tick period `dt` (s).
+    pub fn new(dt: f64, last_tick: u64) -> Self {
+        Self {
+            last_tick,
+            expected: 0,
+            states: BTreeMap::new(),
+            distances: BTreeMap::new(),
+            statuses: Statuses::default(),
+            record: RunRecord {
+                dt_s: dt,
+                ..RunRecord::default()
+            },
+        }
+    }
+
+    /// The next tick to answer.
+    pub fn expected(&self) -> u64 {
+        self.expected
+    }
+
+    /// Whether every tick up to the last is in.
+    pub fn done(&self) -> bool {
+        self.expected > self.last_tick
+    }
+
+    /// Files one received message.
+    pub fn take(&mut self, seen: Seen) {
+        match seen {
+            Seen::SimStatus(s) => self.statuses.sim(s),
+            Seen::ControllerStatus(s) => self.statuses.controller(s),
+            Seen::State(s) if s.tick >= self.expected => {
+                self.states.entry(s.tick).or_insert(s);
+            }
+            Seen::Distances(d) if d.tick >= self.expected => {
+                self.distances.entry(d.tick).or_insert(d);
+            }
+            Seen::Event(e) => self.record.events.push(e),
+            Seen::State(_) | Seen::Distances(_) => {}
+        }
+    }
+
+    /// The state of the next tick to answer, when its state and distances are both in
+    /// (and the run is not over).
+    pub fn ready(&self) -> Option<&JointState> {
+        if self.done() {
+            return None;
+        }
+        match (
+            self.states.get(&self.expected),
+            self.distances.get(&self.expected),
+        ) {
+            (Some(s), Some(_)) => Some(s),
+            _ => None,
+        }
+    }
+
+    /// Moves the ready tick's state and distances into the record and expects the next.
+    pub fn advance(&mut self) {
+        if let (Some(s), Some(d)) = (
+            self.states.remove(&self.expected),
+            self.distances.remove(&self.expected),
+        ) {
+            self.record.states.push(s);
+            self.record.distances.push(d);
+        }
+        self.expected += 1;
+    }
+
+    /// Records the time the runner spent computing a command of its own, us.
+    pub fn command_computed(&mut self, us: f64) {
+        self.record.controller_tick_us.push(us);
+    }
+
+    /// Whether the statuses of the run's ticks are in: the sim's of every step, the
+    /// controller's of `controller_ticks` answers.
+    pub fn statuses_complete(&self, controller_ticks: u64) -> bool {
+        self.statuses.sim_us.len() as u64 >= self.last_tick
+            && self.statuses.controller_us.len() as u64 >= controller_ticks
+    }
+
+    /// The record, with the run's wall time (s) and the statuses' figures.
+    pub fn finish(mut self, wall_time_s: f64) -> RunRecord {
+        self.record.wall_time_s = wall_time_s;
+        self.statuses.into_record(&mut self.record, self.last_tick);
+        self.record
+    }
+}
+
+/// Per-tick statuses of the sim and the controller, one per tick: the first of the sim's;
+/// of the controller's (idle ones aside) the first one's iterations and fallback, the
+/// last one's compute time.
+#[derive(Default)]
+struct Statuses {
+    sim_us: BTreeMap<u64, f64>,
+    controller_us: BTreeMap<u64, f64>,
+    iterations: BTreeMap<u64, u32>,
+    fallback_ticks: usize,
+}
+
+impl Statuses {
+    fn sim(&mut self, s: NodeStatus) {
+        self.sim_us.entry(s.tick).or_insert(s.compute_us);
+    }
+
+    fn controller(&mut self, s: NodeStatus) {
+        if matches!(s.condition, NodeCondition::Idle { .. }) {
+            return;
+        }
+        if self.controller_us.insert(s.tick, s.compute_us).is_none() {
+            self.iterations.insert(s.tick, s.solver_iterations);
+            if matches!(s.condition, NodeCondition::Fallback { .. }) {
+                self.fallback_ticks += 1;
+            }
+        }
+    }
+
+    /// Moves the figures of the run's ticks into `record`: the sim's steps that produced
+    /// ticks 1..=T, the controller's answers to ticks 0..T.
+    fn into_record(self, record: &mut RunRecord, last_tick: u64) {
+        record.sim_tick_us = self.sim_us.range(1..=last_tick).map(|(_, v)| *v).collect();
+        if !self.controller_us.is_empty() {
+            record.controller_tick_us = self
+                .controller_us
+                .range(..last_tick)
+                .map(|(_, v)| *v)
+                .collect();
+            record.solver_iterations = self
+                .iterations
+                .range(..last_tick)
+                .map(|(_, v)| f64::from(*v))
+                .collect();
+            record.fallback_ticks = Some(self.fallback_ticks);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use zenarm_messages::{Pose, SimEventKind};
+
+    use super::*;
+
+    fn state(tick: u64, q: f64) -> JointState {
+        JointState {
+            tick,
+            sim_time_s: tick as f64 / 240.0,
+            q: vec![q],
+            qd: vec![0.0],
+            torque: vec![0.0],
+            flange: Pose::at([0.0; 3]),
+        }
+    }
+
+    fn distances(tick: u64) -> Distances {
+        Distances {
+            tick,
+            sim_time_s: tick as f64 / 240.0,
+            obstacles: Vec::new(),
+        }
+    }
+
+    fn status(tick: u64, compute_us: f64, condition: NodeCondition) -> NodeStatus {
+        NodeStatus {
+            compute_us,
+            solver_iterations: 3,
+            condition,
+            ..NodeStatus::idle(tick, "")
+        }
+    }
+
+    #[test]
+    fn a_tick_is_ready_once_its_state_and_distances_are_in_and_the_first_copy_wins() {
+        let mut c = Collector::new(0.5, 2);
+        c.take(Seen::State(state(0, 1.0)));
+        assert!(c.ready().is_none(), "no distances yet");
+        c.take(Seen::State(state(0, 2.0)));
+        c.take(Seen::Distances(distances(0)));
+        assert_eq!(c.ready().map(|s| s.q[0]), Some(1.0));
+        c.advance();
+        assert_eq!(c.expected(), 1);
+        // Tick 2 before tick 1: it waits its turn; a late copy of tick 0 is dropped.
+        c.take(Seen::State(state(2, 0.0)));
+        c.take(Seen::Distances(distances(2)));
+        assert!(c.ready().is_none());
+        c.take(Seen::State(state(0, 9.0)));
+        c.take(Seen::Distances(distances(1)));
+        c.take(Seen::State(state(1, 0.0)));
+        assert_eq!(c.ready().map(|s| s.tick), Some(1));
+        c.advance();
+        assert_eq!(c.ready().map(|s| s.tick), Some(2));
+        c.advance();
+        assert!(c.done());
+        c.take(Seen::State(state(3, 0.0)));
+        c.take(Seen::Distances(distances(3)));
+        assert!(c.ready().is_none(), "past the last tick");
+        let record = c.finish(4.0);
+        let ticks: Vec<u64> = record.states.iter().map(|s| s.tick).collect();
+        assert_eq!(ticks, [0, 1, 2]);
+        assert_eq!(record.states[0].q, [1.0]);
+        assert_eq!(record.distances.len(), 3);
+        assert_eq!((record.dt_s, record.wall_time_s), (0.5, 4.0));
+    }
+
+    #[test]
+    fn statuses_keep_one_figure_per_tick_of_the_run_and_count_fallbacks() {
+        let mut c = Collector::new(0.5, 2);
+        c.command_computed(7.0);
+        for tick in 0..=3 {
+            c.take(Seen::SimStatus(status(
+                tick,
+                tick as f64,
+                NodeCondition::Nominal,
+            )));
+        }
+        c.take(Seen::SimStatus(status(1, 100.0, NodeCondition::Nominal)));
+        assert!(c.statuses_complete(0));
+        assert!(!c.statuses_complete(2));
+        let fallback = NodeCondition::Fallback {
+            detail: String::new(),
+        };
+        c.take(Seen::ControllerStatus(status(
+            0,
+            10.0,
+            NodeCondition::Idle {
+                detail: String::new(),
+            },
+        )));
+        c.take(Seen::ControllerStatus(status(0, 11.0, fallback.clone())));
+        c.take(Seen::ControllerStatus(status(0, 12.0, fallback)));
+        c.take(Seen::ControllerStatus(status(
+            1,
+            13.0,
+            NodeCondition::Nominal,
+        )));
+        c.take(Seen::ControllerStatus(status(
+            2,
+            14.0,
+            NodeCondition::Nominal,
+        )));
+        assert!(c.statuses_complete(2));
+        c.take(Seen::Event(SimEvent {
+            tick: 1,
+            sim_time_s: 0.5,
+            kind: SimEventKind::LockstepMiss {
+                participant: "qp".into(),
+                total: 1,
+            },
+        }));
+        let record = c.finish(1.0);
+        assert_eq!(record.sim_tick_us, [1.0, 2.0], "steps to ticks 1..=2");
+        // A repeated answer's compute time replaces the first's (as before the runner was
+        // split); its iterations and fallback count once.
+        assert_eq!(
+            record.controller_tick_us,
+            [12.0, 13.0],
+            "answers to ticks 0..2"
+        );
+        assert_eq!(record.solver_iterations, [3.0, 3.0]);
+        assert_eq!(record.fallback_ticks, Some(1));
+        assert_eq!(record.events.len(), 1);
+    }
+
+    #[test]
+    fn without_a_controller_the_runners_own_timings_stay() {
+        let mut c = Collector::new(0.5, 1);
+        c.command_computed(7.0);
+        let record = c.finish(1.0);
+        assert_eq!(record.controller_tick_us, [7.0]);
+        assert_eq!(record.fallback_ticks, None);
+    }
+}

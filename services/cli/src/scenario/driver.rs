@@ -1,0 +1,326 @@
+//! The scenario driver: what the runner publishes in answer to each tick, as a state
+//! machine without Zenoh.
+//!
+//! Fed the JointState of tick N (once the sim's state and distances of N are both in),
+//! it returns the obstacle updates for tick N+1 (each obstacle posed by its motion at
+//! `(N + 1) dt`, tagged with N+1 in lockstep; at tick 0 every obstacle is first added
+//! with its shape at its start pose) and, for the strategies the runner answers itself,
+//! the JointTarget answering tick N: the script's waypoints, the `sqp` plan's playback, or
+//! the `mpc` controller's latest plan (re-solved from the state first). The last tick is
+//! not answered: the run ends there.
+
+use zenarm_config::scenario::{Scenario, Script};
+use zenarm_messages::{
+    JointState, JointTarget, ObstacleAction, ObstacleUpdate, Pose, SolveStatus, SolverStats,
+};
+use zenarm_optimizer::Mpc;
+
+use super::metrics::RunRecord;
+use super::planned::{self, Planned};
+use super::shapes::wire_shape;
+
+/// Where the commands of a run come from.
+pub enum Commands<'a> {
+    /// A node answers the ticks (the reactive strategies): the driver sends none.
+    Node,
+    /// The scenario's joint waypoints (the `script` strategy).
+    Script(&'a Script),
+    /// The playback of an offline plan of the whole scenario (the `sqp` strategy).
+    Plan(Planned),
+    /// A receding-horizon controller re-planned every [`planned::MPC_REPLAN_TICKS`] from
+    /// the tick's state, the obstacles held where they are (the `mpc` strategy).
+    Mpc(Box<Mpc>),
+}
+
+/// What to publish in answer to one tick, in this order.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TickOutput {
+    /// Obstacle updates, each with the index of its obstacle in the scenario.
+    pub obstacles: Vec<(usize, ObstacleUpdate)>,
+    /// The command answering the tick, on `cmd/<strategy>`.
+    pub command: Option<JointTarget>,
+}
+
+/// The per-tick driver of a scenario run.
+pub struct Driver<'a> {
+    scenario: &'a Scenario,
+    dt: f64,
+    last_tick: u64,
+    lockstep: bool,
+    commands: Commands<'a>,
+    mpc_stats: Vec<SolverStats>,
+}
+
+impl<'a> Driver<'a> {
+    /// A driver for `scenario` at tick period `dt` (s), answering with `commands`;
+    /// `lockstep` tags the obstacle updates with the tick they apply to.
+    pub fn new(scenario: &'a Scenario, dt: f64, lockstep: bool, commands: Commands<'a>) -> Self {
+        Self {
+            scenario,
+            dt,
+            last_tick: (scenario.duration_s / dt).round() as u64,
+            lockstep,
+            commands,
+            mpc_stats: Vec::new(),
+        }
+    }
+
+    /// The scenario it drives.
+    pub fn scenario(&self) -> &'a Scenario {
+        self.scenario
+    }
+
+    /// The run's last tick, `round(duration_s / dt)`.
+    pub fn last_tick(&self) -> u64 {
+        self.last_tick
+    }
+
+    /// Whether the driver answers the ticks with commands of its own.
+    pub fn commands(&self) -> bool {
+        !matches!(self.commands, Commands::Node)
+    }
+
+    /// What to publish in answer to `state` (nothing at or past the last tick).
+    pub fn tick(&mut self, state: &JointState) -> TickOutput {
+        let tick = state.tick;
+        if tick >= self.last_tick {
+            return TickOutput::default();
+        }
+        let dt = self.dt;
+        let t_next = (tick + 1) as f64 * dt;
+        let obstacles = &self.scenario.obstacles;
+        let mut out = TickOutput::default();
+        if tick == 0 {
+            // Add every obstacle with its shape at its start pose first.
+            out.obstacles
+                .extend(obstacles.iter().enumerate().map(|(i, o)| {
+                    let add = ObstacleUpdate {
+                        apply_at_tick: None,
+                        action: ObstacleAction::Set {
+                            pose: Pose::at(o.motion.position(0.0)),
+                            shape: Some(wire_shape(&o.shape)),
+                        },
+                    };
+                    (i, add)
+                }));
+        }
+        out.obstacles
+            .extend(obstacles.iter().enumerate().map(|(i, o)| {
+                let update = ObstacleUpdate {
+                    apply_at_tick: self.lockstep.then_some(tick + 1),
+                    action: ObstacleAction::Set {
+                        pose: Pose::at(o.motion.position(t_next)),
+                        shape: None,
+                    },
+                };
+                (i, update)
+            }));
+        let target = match &mut self.commands {
+            Commands::Node => None,
+            Commands::Script(script) => {
+                let q = script.q(t_next);
+                let q_now = script.q(tick as f64 * dt);
+                let qd = q.iter().zip(&q_now).map(|(a, b)| (a - b) / dt).collect();
+                Some((q, qd))
+            }
+            Commands::Plan(p) => Some(p.playback.sample(t_next)),
+            Commands::Mpc(mpc) => {
+                if tick.is_multiple_of(planned::MPC_REPLAN_TICKS) {
+                    let t_now = tick as f64 * dt;
+                    let obstacles = planned::obstacles_at(self.scenario, t_now);
+                    self.mpc_stats.push(mpc.solve(
+                        t_now,
+                        &state.q,
+                        &state.qd,
+                        &self.scenario.task,
+                        obstacles,
+                    ));
+                }
+                mpc.sample(t_next)
+            }
+        };
+        out.command = target.map(|(q, qd)| JointTarget {
+            tick,
+            q,
+            qd: Some(qd),
+        });
+        out
+    }
+
+    /// Adds the driver's solver figures to `record`: the offline plan's statistics, and
+    /// the MPC's iterations per re-plan and its failed re-plans (replacing a controller
+    /// node's, as there is none then).
+    pub fn finish(self, record: &mut RunRecord) {
+        if let Commands::Plan(p) = &self.commands {
+            record.plan = Some(p.stats.clone());
+        }
+        let stats = &self.mpc_stats;
+        if !stats.is_empty() {
+            record.solver_iterations = stats.iter().map(|s| f64::from(s.iterations)).collect();
+            record.fallback_ticks = Some(
+                stats
+                    .iter()
+                    .filter(|s| s.status == SolveStatus::Failed)
+                    .count(),
+            );
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use zenarm_model::Robot;
+    use zenarm_optimizer::Playback;
+
+    use super::*;
+
+    const DT: f64 = 1.0 / 240.0;
+
+    fn scenario() -> Scenario {
+        Scenario::from_toml_str(
+            include_str!("../../../../config/scenarios/front-circle-sweeping-sphere.toml"),
+            std::path::Path::new("front-circle-sweeping-sphere.toml"),
+        )
+        .expect("the shipped scenario parses")
+    }
+
+    fn state(s: &Scenario, tick: u64) -> JointState {
+        JointState {
+            tick,
+            sim_time_s: tick as f64 * DT,
+            q: s.start.clone(),
+            qd: vec![0.0; s.start.len()],
+            torque: vec![0.0; s.start.len()],
+            flange: Pose::at([0.0; 3]),
+        }
+    }
+
+    fn set(pose: [f64; 3], shape: bool, s: &Scenario, at: Option<u64>) -> ObstacleUpdate {
+        ObstacleUpdate {
+            apply_at_tick: at,
+            action: ObstacleAction::Set {
+                pose: Pose::at(pose),
+                shape: shape.then(|| wire_shape(&s.obstacles[0].shape)),
+            },
+        }
+    }
+
+    #[test]
+    fn the_script_answers_each_tick_with_its_next_waypoint_and_the_ball_moves_ahead() {
+        let s = scenario();
+        let script = s.script.as_ref().expect("a script");
+        let mut driver = Driver::new(&s, DT, true, Commands::Script(script));
+        let last = driver.last_tick();
+        assert_eq!(last, (s.duration_s * 240.0).round() as u64);
+        assert!(driver.commands());
+        let motion = &s.obstacles[0].motion;
+
+        // Tick 0: the ball is added with its shape, then posed for tick 1.
+        let out = driver.tick(&state(&s, 0));
+        assert_eq!(
+            out.obstacles,
+            [
+                (0, set(motion.position(0.0), true, &s, None)),
+                (0, set(motion.position(DT), false, &s, Some(1))),
+            ]
+        );
+        let qd: Vec<f64> = script
+            .q(DT)
+            .iter()
+            .zip(script.q(0.0))
+            .map(|(a, b)| (a - b) / DT)
+            .collect();
+        assert_eq!(
+            out.command,
+            Some(JointTarget {
+                tick: 0,
+                q: script.q(DT),
+                qd: Some(qd),
+            })
+        );
+
+        // A later tick: one update for the next tick, the command answering this one.
+        let out = driver.tick(&state(&s, 600));
+        let t = 601.0 * DT;
+        assert_eq!(
+            out.obstacles,
+            [(0, set(motion.position(t), false, &s, Some(601)))]
+        );
+        let target = out.command.expect("a command");
+        assert_eq!((target.tick, target.q), (600, script.q(t)));
+
+        // The last tick ends the run: nothing to answer.
+        assert_eq!(driver.tick(&state(&s, last)), TickOutput::default());
+        let mut record = RunRecord::default();
+        driver.finish(&mut record);
+        assert!(record.plan.is_none() && record.fallback_ticks.is_none());
+        assert!(record.solver_iterations.is_empty());
+    }
+
+    #[test]
+    fn a_node_strategy_gets_the_obstacles_only_and_realtime_updates_are_untagged() {
+        let s = scenario();
+        let mut driver = Driver::new(&s, DT, false, Commands::Node);
+        assert!(!driver.commands());
+        let out = driver.tick(&state(&s, 0));
+        assert_eq!(out.obstacles.len(), 2);
+        assert!(out.obstacles.iter().all(|(_, u)| u.apply_at_tick.is_none()));
+        assert_eq!(out.command, None);
+        let out = driver.tick(&state(&s, 1));
+        let pose = s.obstacles[0].motion.position(2.0 * DT);
+        assert_eq!(out.obstacles, [(0, set(pose, false, &s, None))]);
+        assert_eq!(out.command, None);
+    }
+
+    #[test]
+    fn a_plan_is_played_back_at_the_next_tick_and_its_figures_recorded() {
+        let s = scenario();
+        let robot = Robot::panda();
+        let waypoints = vec![s.start.clone(), s.start.iter().map(|q| q + 0.01).collect()];
+        // Any solver's figures will do: one MPC solve's.
+        let stats = planned::mpc(&robot, &s).solve(
+            0.0,
+            &s.start,
+            &vec![0.0; s.start.len()],
+            &s.task,
+            Vec::new(),
+        );
+        let plan = || Planned {
+            playback: Playback::new(waypoints.clone(), 0.05, robot.limits()),
+            stats: stats.clone(),
+        };
+        let mut driver = Driver::new(&s, DT, true, Commands::Plan(plan()));
+        let out = driver.tick(&state(&s, 3));
+        let (q, qd) = plan().playback.sample(4.0 * DT);
+        assert_eq!(
+            out.command,
+            Some(JointTarget {
+                tick: 3,
+                q,
+                qd: Some(qd),
+            })
+        );
+        let mut record = RunRecord::default();
+        driver.finish(&mut record);
+        assert_eq!(record.plan, Some(stats));
+    }
+
+    #[test]
+    fn the_mpc_re_plans_from_each_state_and_reports_its_iterations() {
+        let s = scenario();
+        let robot = Robot::panda();
+        let mpc = planned::mpc(&robot, &s);
+        let mut driver = Driver::new(&s, DT, true, Commands::Mpc(Box::new(mpc)));
+        for tick in 0..3 {
+            let out = driver.tick(&state(&s, tick));
+            let target = out.command.expect("a plan after the first solve");
+            assert_eq!(target.tick, tick);
+            assert_eq!(target.q.len(), s.start.len());
+        }
+        let mut record = RunRecord::default();
+        driver.finish(&mut record);
+        assert_eq!(record.solver_iterations.len(), 3, "one re-plan per tick");
+        assert!(record.solver_iterations.iter().all(|i| *i >= 1.0));
+        assert!(record.fallback_ticks.is_some());
+    }
+}

@@ -1,0 +1,346 @@
+//! The harness of a scenario run: the in-process Zenoh network, the runner's
+//! subscriptions and publishers, the nodes the strategy needs, the recorder's lifecycle,
+//! the loop that hands each ready tick to the [`Driver`] and publishes its answer, and the
+//! teardown.
+//!
+//! The network is a loopback router (port chosen by the OS); every node and the runner
+//! have a session of their own on it. The runner publishes with blocking congestion
+//! control in lockstep, so that nothing it sends is lost, to the sim or to a recorder.
+
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, channel};
+use std::time::{Duration, Instant};
+
+use zenarm_config::Config;
+use zenarm_messages::{decode, encode, keys};
+use zenarm_model::Robot;
+use zenarm_reactive::ReactiveNode;
+use zenarm_runtime::{LoopbackNet, Shutdown};
+use zenarm_sim::SimNode;
+use zenoh::Wait;
+use zenoh::pubsub::Publisher;
+
+use super::collector::{Collector, Seen};
+use super::driver::Driver;
+use super::metrics::RunRecord;
+use super::strategy::Strategy;
+
+/// How long the runner waits for the sim before giving up.
+const STALL: Duration = Duration::from_secs(20);
+
+/// How long the recorder may lag behind the run's last tick before the recording is
+/// called incomplete.
+const RECORDER_LAG: Duration = Duration::from_secs(10);
+
+/// Runs the nodes of `strategy` under `config` (already set up for the run), answers
+/// every tick with `driver`, and returns what was received; records the run to `record`
+/// when given.
+pub fn run(
+    config: &Config,
+    strategy: Strategy,
+    robot: &Robot,
+    mut driver: Driver<'_>,
+    realtime: bool,
+    record: Option<&Path>,
+) -> anyhow::Result<RunRecord> {
+    let robot_name = config.robot.name.clone();
+    let dt = 1.0 / config.sim.rate_hz;
+    let last_tick = driver.last_tick();
+
+    // Create the recording first: a path that cannot be written fails before the run.
+    let recording = Recording::create(record)?;
+    let net = LoopbackNet::new()?;
+    let session = net.session()?;
+    let (tx, rx) = channel::<Seen>();
+    let forward = zenarm_runtime::forward_samples::<Seen>;
+    let _states = forward(&session, keys::state(&robot_name)?, tx.clone(), |b| {
+        decode(b).ok().map(Seen::State)
+    })?;
+    let _distances = forward(&session, keys::distances(&robot_name)?, tx.clone(), |b| {
+        decode(b).ok().map(Seen::Distances)
+    })?;
+    let _events = forward(&session, keys::events(&robot_name)?, tx.clone(), |b| {
+        decode(b).ok().map(Seen::Event)
+    })?;
+    let _sim_status = forward(
+        &session,
+        keys::status(&robot_name, "sim")?,
+        tx.clone(),
+        |b| decode(b).ok().map(Seen::SimStatus),
+    )?;
+    let _controller_status = forward(
+        &session,
+        keys::status(&robot_name, strategy.name())?,
+        tx,
+        |b| decode(b).ok().map(Seen::ControllerStatus),
+    )?;
+    let congestion = if realtime {
+        zenoh::qos::CongestionControl::Drop
+    } else {
+        zenoh::qos::CongestionControl::Block
+    };
+    let publisher = |key: String| {
+        session
+            .declare_publisher(key.clone())
+            .congestion_control(congestion)
+            .express(true)
+            .wait()
+            .map_err(|e| anyhow::anyhow!("cannot publish on {key}: {e}"))
+    };
+    let cmd = publisher(keys::cmd(&robot_name, strategy.name())?)?;
+    let obstacles = driver
+        .scenario()
+        .obstacles
+        .iter()
+        .map(|o| publisher(keys::obstacle(&robot_name, &o.id)?))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+
+    // The recorder subscribes before any node runs: waiting until the driver's command
+    // publisher matches it (nothing else subscribes yet) makes sure it sees tick 0.
+    // From then on the recorder's `**` subscriber matches every publisher of the driver,
+    // so the later `wait_matched` calls return at once; that is safe because the driver
+    // publishes nothing before it has received the sim's tick 0 (the sim's subscribers
+    // are declared before its first state).
+    let recorder_session = net.session()?;
+    let tap = recording.tap(&recorder_session, &robot_name, robot, &cmd)?;
+    let shutdown = Shutdown::new();
+    let controller = match strategy.reactive() {
+        Some(_) => {
+            let node = ReactiveNode::new(config)?;
+            let handle = node.spawn(net.session()?, shutdown.clone())?;
+            let alive = keys::alive(&robot_name, strategy.name())?;
+            if let Err(e) = zenarm_runtime::wait_alive(&session, &alive, STALL) {
+                shutdown.trigger();
+                let _ = handle.join();
+                return Err(e);
+            }
+            Some(handle)
+        }
+        None => None,
+    };
+    let node = SimNode::new(config)?;
+    let sim = node.spawn(net.session()?, shutdown.clone())?;
+    let result = (|| -> anyhow::Result<RunRecord> {
+        if driver.commands() {
+            zenarm_runtime::wait_matched(&cmd, STALL)?;
+        }
+        for p in &obstacles {
+            zenarm_runtime::wait_matched(p, STALL)?;
+        }
+        let start = Instant::now();
+        let mut collector = Collector::new(dt, last_tick);
+        while !collector.done() {
+            match rx.recv_timeout(STALL) {
+                Ok(seen) => collector.take(seen),
+                Err(RecvTimeoutError::Timeout) => anyhow::bail!(
+                    "the sim published nothing for {STALL:?} (at tick {})",
+                    collector.expected()
+                ),
+                Err(RecvTimeoutError::Disconnected) => anyhow::bail!("the sim's streams closed"),
+            }
+            // Answer every tick whose state and distances are both in.
+            while let Some(state) = collector.ready() {
+                let compute = Instant::now();
+                let out = driver.tick(state);
+                let updates: Vec<(usize, Vec<u8>)> =
+                    out.obstacles.iter().map(|(i, u)| (*i, encode(u))).collect();
+                let command = out.command.as_ref().map(encode);
+                if command.is_some() {
+                    collector.command_computed(compute.elapsed().as_secs_f64() * 1e6);
+                }
+                for (i, bytes) in updates {
+                    put(&obstacles[i], bytes)?;
+                }
+                if let Some(command) = command {
+                    put(&cmd, command)?;
+                }
+                collector.advance();
+            }
+        }
+        let wall_time_s = start.elapsed().as_secs_f64();
+        // Events and statuses of the last ticks may still be in flight: wait a little
+        // for the statuses the run must have, and take what has arrived.
+        let controller_ticks = if strategy.reactive().is_some() {
+            last_tick
+        } else {
+            0
+        };
+        drain(&rx, &mut collector, controller_ticks);
+        let mut record = collector.finish(wall_time_s);
+        driver.finish(&mut record);
+        Ok(record)
+    })();
+    shutdown.trigger();
+    let sim_result = sim
+        .join()
+        .map_err(|_| anyhow::anyhow!("the sim thread panicked"))?;
+    let controller_result = match controller {
+        Some(handle) => Some(
+            handle
+                .join()
+                .map_err(|_| anyhow::anyhow!("the controller thread panicked"))?,
+        ),
+        None => None,
+    };
+    let recorded = recording.finish(tap, &robot_name, last_tick, result.is_ok());
+    let _ = recorder_session.close().wait();
+    let _ = session.close().wait();
+    let record = result?;
+    recorded?;
+    sim_result?;
+    if let Some(r) = controller_result {
+        r?;
+    }
+    Ok(record)
+}
+
+fn put(publisher: &Publisher<'_>, bytes: Vec<u8>) -> anyhow::Result<()> {
+    publisher
+        .put(bytes)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("put: {e}"))
+}
+
+/// Takes what arrives within 500 ms, or until the statuses are complete and nothing more
+/// is waiting.
+fn drain(rx: &Receiver<Seen>, collector: &mut Collector, controller_ticks: u64) {
+    let deadline = Instant::now() + Duration::from_millis(500);
+    loop {
+        let complete = collector.statuses_complete(controller_ticks);
+        let wait = deadline.saturating_duration_since(Instant::now());
+        let seen = if complete || wait.is_zero() {
+            match rx.try_recv() {
+                Ok(seen) => seen,
+                Err(_) => break,
+            }
+        } else {
+            match rx.recv_timeout(wait) {
+                Ok(seen) => seen,
+                Err(_) => continue,
+            }
+        };
+        // Only events and statuses: the run's ticks are all in.
+        if matches!(
+            seen,
+            Seen::Event(_) | Seen::SimStatus(_) | Seen::ControllerStatus(_)
+        ) {
+            collector.take(seen);
+        }
+    }
+}
+
+/// The MCAP recording of a run, if asked for: created before the run, fed by a recorder
+/// tapping the run's network, closed after it.
+struct Recording {
+    path: Option<PathBuf>,
+    file: Option<(
+        std::sync::Arc<zenarm_recorder::foxglove::Context>,
+        zenarm_recorder::McapFile,
+    )>,
+    /// Until the recorder has taken a state, a failure removes the (empty) file, so it is
+    /// not in the way of a rerun.
+    empty: Option<RemoveOnDrop>,
+}
+
+impl Recording {
+    fn create(path: Option<&Path>) -> anyhow::Result<Self> {
+        Ok(Self {
+            path: path.map(Path::to_path_buf),
+            file: match path {
+                Some(path) => Some(zenarm_recorder::create_mcap(path)?),
+                None => None,
+            },
+            empty: path.map(|p| RemoveOnDrop(p.to_path_buf())),
+        })
+    }
+
+    /// Starts the recorder on `session` and waits until the command publisher `cmd`
+    /// matches it (so it sees tick 0).
+    fn tap(
+        &self,
+        session: &zenoh::Session,
+        robot_name: &str,
+        robot: &Robot,
+        cmd: &Publisher<'_>,
+    ) -> anyhow::Result<Option<zenarm_recorder::live::Tap>> {
+        let Some((ctx, _)) = &self.file else {
+            return Ok(None);
+        };
+        let recorder = zenarm_recorder::Recorder::new(
+            ctx,
+            robot_name,
+            robot.clone(),
+            zenarm_recorder::LogClock::Sim {
+                epoch_ns: zenarm_recorder::now_ns(),
+            },
+        )?;
+        let tap = zenarm_recorder::live::tap(session, robot_name, recorder)?;
+        zenarm_runtime::wait_matched(cmd, STALL)?;
+        Ok(Some(tap))
+    }
+
+    /// Stops the recorder once it has the last tick (unless the run failed) and closes
+    /// the file; keeps it if it holds a state or the run succeeded. An error when the
+    /// recorder did not see the last tick in time.
+    fn finish(
+        mut self,
+        tap: Option<zenarm_recorder::live::Tap>,
+        robot_name: &str,
+        last_tick: u64,
+        run_ok: bool,
+    ) -> anyhow::Result<()> {
+        let (Some(tap), Some((_ctx, writer))) = (tap, self.file.take()) else {
+            return Ok(());
+        };
+        // Wait for the last tick's state, distances and sim status: they are sent in
+        // that order, so the tick's events are in by then too.
+        let sim_keys = [
+            keys::state(robot_name)?,
+            keys::distances(robot_name)?,
+            keys::status(robot_name, "sim")?,
+        ];
+        let complete = !run_ok || tap.wait_for_tick(&sim_keys, last_tick, RECORDER_LAG);
+        let recorder = tap.stop()?;
+        let recorded_states = recorder.stats().joint_states;
+        if recorder.stats().missed_ticks > 0 {
+            eprintln!(
+                "warning: the recording misses the states of {} ticks (dropped by Zenoh on \
+                 the way to the recorder)",
+                recorder.stats().missed_ticks
+            );
+        }
+        drop(recorder);
+        let path = self.path.as_deref().unwrap_or(Path::new("?"));
+        writer
+            .close()
+            .map_err(|e| anyhow::anyhow!("cannot finish {}: {e}", path.display()))?;
+        if (recorded_states > 0 || run_ok)
+            && let Some(file) = self.empty.take()
+        {
+            file.keep();
+        }
+        if complete {
+            Ok(())
+        } else {
+            Err(anyhow::anyhow!(
+                "the recording {} is incomplete: the recorder did not see tick {last_tick} within {RECORDER_LAG:?}",
+                path.display()
+            ))
+        }
+    }
+}
+
+/// A file removed when this is dropped, unless kept.
+struct RemoveOnDrop(PathBuf);
+
+impl RemoveOnDrop {
+    fn keep(self) {
+        std::mem::forget(self);
+    }
+}
+
+impl Drop for RemoveOnDrop {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
+}
