@@ -92,16 +92,19 @@ fn mpc(c: &mut Criterion) {
         let (mut q, mut qd) = (q0.clone(), vec![0.0; 7]);
         let period = 1.0 / 240.0;
         let mut us = Vec::new();
+        // Subproblems the banded solver handed to Clarabel, over the 2,400 re-solves.
+        let mut fallbacks = 0u32;
         for i in 0..2400 {
             let t = i as f64 * period;
             let started = std::time::Instant::now();
-            black_box(mpc.solve(t, &q, &qd, &task, vec![sphere.clone()]));
+            let stats = black_box(mpc.solve(t, &q, &qd, &task, vec![sphere.clone()]));
+            fallbacks += stats.banded_fallbacks;
             us.push(started.elapsed().as_secs_f64() * 1e3);
             (q, qd) = mpc.sample(t + period).expect("plan");
         }
         us.sort_by(f64::total_cmp);
         let at = |p: f64| us[((p * us.len() as f64).ceil() as usize).clamp(1, us.len()) - 1];
-        (mpc, q, qd, at(0.5), at(0.99), at(1.0))
+        (mpc, q, qd, at(0.5), at(0.99), at(1.0), fallbacks)
     };
     let clarabel = MpcSettings {
         qp_solver: QpSolver::Clarabel,
@@ -121,9 +124,7 @@ fn mpc(c: &mut Criterion) {
             clarabel_defaults,
         ),
     ] {
-        let fallbacks = zenarm_optimizer::sqp::banded_fallbacks();
-        let (.., p50, p99, max) = run(settings);
-        let fallbacks = zenarm_optimizer::sqp::banded_fallbacks() - fallbacks;
+        let (.., p50, p99, max, fallbacks) = run(settings);
         eprintln!(
             "mpc re-solve, {name}, 2400 along the circle (10 s): p50 {p50:.2} ms, p99 {p99:.2} ms, max {max:.2} ms; {fallbacks} subproblems handed to Clarabel"
         );

@@ -5,6 +5,9 @@
 //! resolution shared by the node and the CLI ([`problem`]); and smooth playback of a
 //! plan at the sim's rate ([`playback`]); receding-horizon MPC on the same SQP
 //! ([`mpc`]), its subproblems solved by a banded interior-point method ([`ipm`]).
+//! Beside the SQP loop: exact evaluation (`evaluate`), the cost (`cost`), the
+//! subproblem's assembly (`qp_build`) and its solve and solver choice (`qp_solve`),
+//! reached through [`sqp`].
 //!
 //! The cores are pure: no Zenoh, no clock (the caller times a solve and fills
 //! `solve_time_s`). The node's logic is a core too ([`core::OptimizerCore`]: plan
@@ -13,12 +16,16 @@
 
 mod banded;
 pub mod core;
+mod cost;
+mod evaluate;
 pub mod ipm;
 pub mod mpc;
 pub mod newton;
 pub mod node;
 pub mod playback;
 pub mod problem;
+mod qp_build;
+mod qp_solve;
 pub mod report;
 pub mod serving;
 pub mod sparse;

@@ -270,6 +270,8 @@ pub fn solve(
         crate::sqp::Outcome {
             status,
             iterations,
+            // No QP subproblems here (the Newton system has its own banded Cholesky).
+            banded_fallbacks: 0,
             history,
             final_cost: model.terms.total(),
             detail,

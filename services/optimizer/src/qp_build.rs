@@ -1,0 +1,216 @@
+//! The SQP's convex subproblem around the current waypoints, assembled in Clarabel's
+//! form (see [`crate::sqp`] for what each term and row is): the Gauss-Newton tracking
+//! term, the exact smoothness terms, the trust-region box and joint limits, the velocity
+//! and acceleration rows and the linearised clearance rows with their slacks.
+
+use zenarm_messages::PlanObjective;
+use zenarm_model::Robot;
+
+use crate::cost::{point, smoothness_stencils, start_history};
+use crate::evaluate::Evaluator;
+use crate::problem::Problem;
+use crate::report;
+use crate::sparse::Triplets;
+use crate::sqp::SqpSettings;
+
+/// One convex subproblem in Clarabel's form: minimise `1/2 z^T P z + c^T z` subject to
+/// `A z <= b`, with `z = (steps, slacks)`.
+pub struct Qp {
+    /// Variables: `steps` joint steps then the slacks.
+    pub variables: usize,
+    /// Number of joint-step variables (`n` per free waypoint).
+    pub steps: usize,
+    /// Upper triangle of P.
+    pub p: Triplets,
+    /// Linear cost.
+    pub c: Vec<f64>,
+    /// Constraint rows.
+    pub a: Triplets,
+    /// Right-hand sides.
+    pub b: Vec<f64>,
+}
+
+/// Assembles the subproblem around `x` (see the module docs).
+#[allow(clippy::needless_range_loop)] // (waypoint, joint) index pairs address variables
+pub fn build_qp(
+    robot: &Robot,
+    problem: &Problem,
+    x: &[Vec<f64>],
+    radius: f64,
+    damping: f64,
+    mu: f64,
+    settings: &SqpSettings,
+) -> Qp {
+    let n = robot.dof();
+    let t = problem.steps();
+    let first = problem.first_free();
+    let free = t + 1 - first;
+    let steps = n * free;
+    let var = |k: usize, j: usize| (k - first) * n + j;
+    let report_mode = problem.objective == PlanObjective::Report;
+    let mut p = Triplets::new();
+    let mut c = vec![0.0; steps];
+    let mut eval = Evaluator::new(robot, problem);
+    let w_track = if report_mode {
+        report::TRACKING_WEIGHT
+    } else {
+        problem.weights.tracking
+    };
+    let mut clearance_rows: Vec<(usize, Vec<f64>, f64)> = Vec::new();
+    for k in first..=t {
+        let (pos, jac) = eval.flange(&x[k]);
+        let r = pos - problem.targets[k];
+        // w |r + J d|^2 = const + 2 w r^T J d + d^T (w J^T J) d; P holds twice the
+        // quadratic form's matrix.
+        let jtj = jac.transpose() * &jac;
+        let jtr = jac.transpose() * r;
+        for a in 0..n {
+            c[var(k, a)] += 2.0 * w_track * jtr[a];
+            for b in a..n {
+                p.push_symmetric(var(k, a), var(k, b), 2.0 * w_track * jtj[(a, b)]);
+            }
+        }
+        if report_mode {
+            for (g, d) in report::penalty_gradients(problem, &pos, &jac) {
+                let (d1, d2) = report::penalty_derivatives(d);
+                for a in 0..n {
+                    c[var(k, a)] += d1 * g[a];
+                    for b in a..n {
+                        p.push_symmetric(var(k, a), var(k, b), d2 * g[a] * g[b]);
+                    }
+                }
+            }
+        } else {
+            let pairs = eval.pairs(k, &x[k]);
+            for pair in pairs
+                .iter()
+                .filter(|p| p.distance < problem.safety_distance_m + settings.active_margin_m)
+            {
+                let g = eval.distance_gradient(pair);
+                clearance_rows.push((k, g, pair.distance));
+            }
+        }
+    }
+    let history = start_history(problem);
+    for stencil in smoothness_stencils(problem) {
+        let w = stencil.weight;
+        for j in 0..n {
+            let value: f64 = stencil
+                .terms
+                .iter()
+                .map(|&(k, coef)| coef * point(x, &history, k, j))
+                .sum();
+            let free_terms: Vec<(usize, f64)> = stencil
+                .terms
+                .iter()
+                .filter_map(|&(k, coef)| {
+                    let k = usize::try_from(k).ok().filter(|&k| k >= first)?;
+                    Some((var(k, j), coef))
+                })
+                .collect();
+            for &(va, ca) in &free_terms {
+                c[va] += 2.0 * w * value * ca;
+                for &(vb, cb) in &free_terms {
+                    if va <= vb {
+                        p.push_symmetric(va, vb, 2.0 * w * ca * cb);
+                    }
+                }
+            }
+        }
+    }
+    // A tiny proximal term keeps P positive definite where the cost is flat (a joint the
+    // flange does not depend on), so every subproblem has a unique solution.
+    // `damping` is the Levenberg-Marquardt term lambda |d|^2 (P holds 2 lambda).
+    for v in 0..steps {
+        p.push(v, v, 1e-9 + 2.0 * damping);
+    }
+
+    let slacks = clearance_rows.len();
+    let variables = steps + slacks;
+    c.extend(std::iter::repeat_n(mu, slacks));
+    let mut a = Triplets::new();
+    let mut b = Vec::new();
+    let mut row = 0;
+    let mut push_row = |a: &mut Triplets, b: &mut Vec<f64>, entries: &[(usize, f64)], rhs: f64| {
+        for &(v, coef) in entries {
+            a.push(row, v, coef);
+        }
+        b.push(rhs);
+        row += 1;
+    };
+    // Box: trust region and joint position limits.
+    for k in first..=t {
+        for j in 0..n {
+            let l = &problem.limits[j];
+            let hi = radius.min(l.upper - x[k][j]);
+            let lo = (-radius).max(l.lower - x[k][j]);
+            push_row(&mut a, &mut b, &[(var(k, j), 1.0)], hi.max(lo));
+            push_row(&mut a, &mut b, &[(var(k, j), -1.0)], -lo.min(hi));
+        }
+    }
+    if !report_mode {
+        let dt = problem.dt;
+        // Velocity rows, k = 1..T.
+        for k in 1..=t {
+            for j in 0..n {
+                let v_max = problem.limits[j].velocity * dt;
+                let now = x[k][j] - x[k - 1][j];
+                let mut e = vec![(var(k, j), 1.0)];
+                if k > first {
+                    e.push((var(k - 1, j), -1.0));
+                }
+                let neg: Vec<(usize, f64)> = e.iter().map(|&(v, c)| (v, -c)).collect();
+                push_row(&mut a, &mut b, &e, v_max - now);
+                push_row(&mut a, &mut b, &neg, v_max + now);
+            }
+        }
+        // Acceleration rows (and a fixed start at rest).
+        for k in 0..t {
+            for j in 0..n {
+                let a_max = problem.limits[j].acceleration * dt * dt;
+                let (now, e): (f64, Vec<(usize, f64)>) = if k == 0 {
+                    if problem.free_start {
+                        continue;
+                    }
+                    let v0 = problem
+                        .start_velocity
+                        .as_ref()
+                        .and_then(|v| v.get(j))
+                        .copied()
+                        .unwrap_or(0.0);
+                    (x[1][j] - x[0][j] - v0 * dt, vec![(var(1, j), 1.0)])
+                } else {
+                    let now = x[k + 1][j] - 2.0 * x[k][j] + x[k - 1][j];
+                    let e = [(k + 1, 1.0), (k, -2.0), (k - 1, 1.0)]
+                        .into_iter()
+                        .filter(|&(kk, _)| kk >= first)
+                        .map(|(kk, coef)| (var(kk, j), coef))
+                        .collect();
+                    (now, e)
+                };
+                let neg: Vec<(usize, f64)> = e.iter().map(|&(v, c)| (v, -c)).collect();
+                push_row(&mut a, &mut b, &e, a_max - now);
+                push_row(&mut a, &mut b, &neg, a_max + now);
+            }
+        }
+        // Clearance: d + g^T d_k + s >= safety  <=>  -g^T d_k - s <= d - safety.
+        for (i, (k, g, d)) in clearance_rows.iter().enumerate() {
+            let mut e: Vec<(usize, f64)> = g
+                .iter()
+                .enumerate()
+                .map(|(j, gj)| (var(*k, j), -gj))
+                .collect();
+            e.push((steps + i, -1.0));
+            push_row(&mut a, &mut b, &e, d - problem.safety_distance_m);
+            push_row(&mut a, &mut b, &[(steps + i, -1.0)], 0.0);
+        }
+    }
+    Qp {
+        variables,
+        steps,
+        p,
+        c,
+        a,
+        b,
+    }
+}
