@@ -9,6 +9,12 @@
 //! of a fixed ladder of sizes that holds the input, so a string claiming 2^60 bytes is
 //! refused ([`DecodeError::LengthOverLimit`]) instead of allocated; sequences are
 //! preallocated by serde at most 1 MiB at a time and then fail on the missing bytes.
+//!
+//! One file over 600 lines on purpose: about 500 lines of one job (frame <-> message:
+//! kinds, the error type, the header, the limit ladder and the byte-tracking reader that
+//! turns bincode's errors into offsets) and 200 of unit tests that reach its private
+//! reader and ladder. Split, the error classification would sit apart from the reader
+//! whose offsets it reads, and the tests from the private parts they pin.
 
 use bincode::config::{Configuration, Fixint, LittleEndian, NoLimit};
 use bincode::de::read::Reader;

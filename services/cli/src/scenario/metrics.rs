@@ -9,9 +9,9 @@
 
 use serde::{Deserialize, Serialize};
 use zenarm_config::scenario::Scenario;
+use zenarm_geometry::{PosedObstacle, point_distance, pose_from_wire};
 use zenarm_messages::{Distances, JointState, Pose, SimEvent, SimEventKind};
 use zenarm_model::Robot;
-use zenarm_sim::obstacles::{Part, parts_of, pose_from_wire};
 
 use super::shapes::wire_shape;
 
@@ -211,30 +211,34 @@ pub fn spectral_peak_above(x: &[f64], dt: f64, min_hz: f64) -> f64 {
     peak
 }
 
-/// The obstacles of a scenario as parry parts, posed at time `t`.
+/// The obstacles of a scenario, each posed by its motion (at its start when built; at
+/// time `t` in [`ScenarioObstacles::clear_of_all`]).
 struct ScenarioObstacles {
-    parts: Vec<(Vec<Part>, usize)>,
+    obstacles: Vec<PosedObstacle>,
 }
 
 impl ScenarioObstacles {
     fn new(scenario: &Scenario) -> Self {
         Self {
-            parts: scenario
+            obstacles: scenario
                 .obstacles
                 .iter()
-                .enumerate()
-                .map(|(i, o)| (parts_of(&wire_shape(&o.shape)), i))
+                .map(|o| {
+                    PosedObstacle::new(&Pose::at(o.motion.position(0.0)), &wire_shape(&o.shape))
+                })
                 .collect(),
         }
     }
 
     /// Whether the point `p` is farther than `margin` from every obstacle at time `t`.
     fn clear_of_all(&self, scenario: &Scenario, t: f64, p: [f64; 3], margin: f64) -> bool {
-        use zenarm_sim::obstacles::point_distance;
-        self.parts.iter().all(|(parts, i)| {
-            let pose = pose_from_wire(&Pose::at(scenario.obstacles[*i].motion.position(t)));
-            point_distance(&p, &pose, parts) > margin
-        })
+        self.obstacles
+            .iter()
+            .zip(&scenario.obstacles)
+            .all(|(obstacle, o)| {
+                let pose = pose_from_wire(&Pose::at(o.motion.position(t)));
+                point_distance(&p, &pose, &obstacle.parts) > margin
+            })
     }
 }
 

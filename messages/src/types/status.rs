@@ -1,0 +1,61 @@
+//! Node status (`status/<node>`): what a tick cost and how it went.
+
+use serde::{Deserialize, Serialize};
+
+/// What a node was doing on a tick, in a [`NodeStatus`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
+pub enum NodeCondition {
+    /// Normal operation (the sim stepped; a controller solved its problem).
+    Nominal,
+    /// A controller could not solve its problem and is braking to a stop within its
+    /// limits; it recovers by itself when the problem is feasible again.
+    Fallback {
+        /// Why, in words (e.g. the solver status).
+        detail: String,
+    },
+    /// The node is not commanding (no goal yet, no state, the sim lost, paused).
+    Idle {
+        /// Why, in words.
+        detail: String,
+    },
+}
+
+/// Published by every node that works per tick on `zenarm/<robot>/status/<node>`: what
+/// the tick cost and how it went. Kept apart from the state streams so that those stay
+/// bit-identical between runs (compute times never are).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NodeStatus {
+    /// The tick this status is about (the JointState tick a controller answered, the
+    /// tick the sim just produced).
+    pub tick: u64,
+    /// Wall time the node spent computing this tick, microseconds (the sim: physics
+    /// step plus distance queries; a controller: from receiving the state to having the
+    /// target ready, solver included).
+    pub compute_us: f64,
+    /// How the tick went.
+    pub condition: NodeCondition,
+    /// Solver iterations spent on this tick (0 for nodes without a solver).
+    pub solver_iterations: u32,
+    /// Constraints the controller's problem held on this tick (0 for the sim).
+    pub active_constraints: u32,
+    /// Smallest robot-obstacle distance the node saw on this tick, metres; `None` when
+    /// there is no obstacle.
+    pub min_distance_m: Option<f64>,
+}
+
+impl NodeStatus {
+    /// A node that is not commanding, and why.
+    pub fn idle(tick: u64, detail: impl Into<String>) -> Self {
+        Self {
+            tick,
+            compute_us: 0.0,
+            condition: NodeCondition::Idle {
+                detail: detail.into(),
+            },
+            solver_iterations: 0,
+            active_constraints: 0,
+            min_distance_m: None,
+        }
+    }
+}
