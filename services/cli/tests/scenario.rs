@@ -11,6 +11,7 @@ use nalgebra::Vector3;
 use zenarm_cli::scenario::{self, Metrics, RunRecord, Strategy};
 use zenarm_config::Config;
 use zenarm_config::scenario::{PrimitiveSpec, Scenario, ShapeSpec};
+use zenarm_geometry::oracle;
 use zenarm_model::Robot;
 
 fn scenarios() -> Vec<PathBuf> {
@@ -68,9 +69,7 @@ fn direct(scenario: &Scenario, record: &RunRecord) -> (Option<f64>, bool, f64) {
             };
             for (c, radius_m) in spheres {
                 for cap in &capsules {
-                    let ab = cap.b - cap.a;
-                    let s = ((c - cap.a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0);
-                    let d = (c - (cap.a + ab * s)).norm() - cap.radius - radius_m;
+                    let d = oracle::capsule_sphere(cap, &c, radius_m).distance_m;
                     min_clearance = Some(min_clearance.map_or(d, |m| m.min(d)));
                 }
             }

@@ -5,6 +5,7 @@
 use nalgebra::Vector3;
 use zenarm_config::scenario::Task;
 use zenarm_config::{QpConfig, ReactiveConfig, ReactiveStrategy, SeedConfig};
+use zenarm_geometry::oracle;
 use zenarm_messages::{CapsuleDistance, Distances, JointState, ObstacleDistances, Pose};
 use zenarm_model::{PANDA_READY, Robot};
 use zenarm_reactive::qp::QpController;
@@ -25,7 +26,8 @@ fn state(robot: &Robot, tick: u64, q: &[f64], qd: &[f64]) -> JointState {
     }
 }
 
-/// Distances between every capsule at `q` and spheres `(id, centre, radius)`.
+/// Distances between every capsule at `q` and spheres `(id, centre, radius)`, from the
+/// shared analytic oracle (what the sim would publish, without parry).
 fn sphere_distances(
     robot: &Robot,
     tick: u64,
@@ -42,18 +44,14 @@ fn sphere_distances(
                 .iter()
                 .enumerate()
                 .map(|(k, c)| {
-                    let ab = c.b - c.a;
-                    let s =
-                        ((centre - c.a).dot(&ab) / ab.norm_squared().max(1e-18)).clamp(0.0, 1.0);
-                    let p = c.a + ab * s;
-                    let n = (centre - p).normalize();
+                    let exact = oracle::capsule_sphere(c, centre, *radius);
                     CapsuleDistance {
                         link_index: c.link_index as u16,
                         capsule_index: k as u16,
-                        distance_m: (centre - p).norm() - c.radius - radius,
-                        point_on_robot: (p + n * c.radius).into(),
-                        point_on_obstacle: (centre - n * *radius).into(),
-                        normal: n.into(),
+                        distance_m: exact.distance_m,
+                        point_on_robot: exact.point_on_capsule.into(),
+                        point_on_obstacle: exact.point_on_sphere.into(),
+                        normal: exact.normal.into(),
                     }
                 })
                 .collect();

@@ -11,6 +11,7 @@ use foxglove::messages::{
     SceneEntityDeletion, SceneUpdate, SpherePrimitive, Timestamp, Vector3 as FgVector3,
 };
 use nalgebra::{UnitQuaternion, Vector3};
+use zenarm_geometry::primitives;
 use zenarm_messages::{ObstacleAction, ObstacleUpdate, Pose, Primitive, Shape};
 use zenarm_model::{Frame, Robot};
 
@@ -273,7 +274,9 @@ fn obstacle_entity_id(id: &str) -> String {
 }
 
 /// One obstacle as a scene entity in the world frame: every part of its shape at its
-/// offset (wire convention: capsules and cylinders along local z, as Foxglove's).
+/// offset (wire convention: capsules and cylinders along local z, as Foxglove's, so no
+/// axis rotation is needed here, unlike parry's cylinders in the geometry crate). Poses
+/// are composed in nalgebra, as the scene's transforms are.
 pub fn obstacle_entity(id: &str, pose: &Pose, shape: &Shape, stamp: Timestamp) -> SceneEntity {
     let mut entity = SceneEntity {
         timestamp: Some(stamp),
@@ -282,14 +285,10 @@ pub fn obstacle_entity(id: &str, pose: &Pose, shape: &Shape, stamp: Timestamp) -
         ..SceneEntity::default()
     };
     let origin = isometry(pose);
-    let parts: Vec<(nalgebra::Isometry3<f64>, Primitive)> = match shape {
-        Shape::Primitive(p) => vec![(origin, *p)],
-        Shape::Compound(parts) => parts
-            .iter()
-            .map(|p| (origin * isometry(&p.offset), p.shape))
-            .collect(),
-    };
-    for (iso, primitive) in parts {
+    // The geometry crate's reading of the shape (the one the sim's parts come from): a
+    // lone primitive at the obstacle's origin, a compound's parts at their offsets.
+    for (offset, &primitive) in primitives(shape) {
+        let iso = offset.map_or(origin, |offset| origin * isometry(offset));
         let centre = iso.translation.vector;
         let r = iso.rotation.quaternion();
         let pose = FgPose {

@@ -11,11 +11,11 @@
 
 use nalgebra::Vector3;
 use zenarm_config::scenario::Scenario;
+use zenarm_geometry::pose_from_wire;
 use zenarm_messages::{ObstacleState, PlanObjective, PlanWeights, Pose, SolverStats};
 use zenarm_model::Robot;
 use zenarm_optimizer::problem::{Obstacle, Problem};
 use zenarm_optimizer::{Mpc, MpcSettings, Playback, SqpSettings, solve};
-use zenarm_sim::obstacles::pose_from_wire;
 
 use super::shapes::wire_shape;
 
