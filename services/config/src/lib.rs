@@ -291,12 +291,7 @@ impl Config {
             message,
         };
         let name = &self.robot.name;
-        if name.is_empty()
-            || name.len() > 64
-            || !name
-                .chars()
-                .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
-        {
+        if !is_key_segment(name) {
             return Err(invalid(
                 "robot.name",
                 format!(
@@ -336,12 +331,7 @@ impl Config {
                 format!("{} is above 10 kHz", sim.rate_hz),
             ));
         }
-        if !(sim.joint_damping.is_finite() && sim.joint_damping >= 0.0) {
-            return Err(invalid(
-                "sim.joint_damping",
-                format!("{} must be finite and >= 0", sim.joint_damping),
-            ));
-        }
+        non_negative(sim.joint_damping).map_err(|m| invalid("sim.joint_damping", m))?;
         if sim.gravity_m_s2.iter().any(|g| !g.is_finite()) {
             return Err(invalid("sim.gravity_m_s2", "must be finite".into()));
         }
@@ -389,11 +379,21 @@ impl Config {
     }
 }
 
+/// `value` finite and > 0; else the message every config and scenario check gives.
 fn positive(value: f64) -> Result<(), String> {
     if value.is_finite() && value > 0.0 {
         Ok(())
     } else {
         Err(format!("{value} must be finite and > 0"))
+    }
+}
+
+/// `value` finite and >= 0; else the message every config check gives.
+fn non_negative(value: f64) -> Result<(), String> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(())
+    } else {
+        Err(format!("{value} must be finite and >= 0"))
     }
 }
 

@@ -204,9 +204,7 @@ impl ReactiveConfig {
             ("qp.tolerance", q.tolerance),
         ];
         for (name, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                return Err((field(name), format!("{v} must be finite and > 0")));
-            }
+            crate::positive(v).map_err(|m| (field(name), m))?;
         }
         let non_negative = [
             ("seed.trigger_distance_m", s.trigger_distance_m),
@@ -221,9 +219,7 @@ impl ReactiveConfig {
             ("qp.joint_margin_rad", q.joint_margin_rad),
         ];
         for (name, v) in non_negative {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err((field(name), format!("{v} must be finite and >= 0")));
-            }
+            crate::non_negative(v).map_err(|m| (field(name), m))?;
         }
         for (name, v) in [
             ("seed.beta", s.beta),
