@@ -244,7 +244,7 @@ fn the_binary_writes_the_metrics_json_and_refuses_unknown_strategies() -> anyhow
 }
 
 #[test]
-fn the_demo_prints_a_summary_row_per_available_strategy() -> anyhow::Result<()> {
+fn the_demo_prints_a_summary_row_per_strategy() -> anyhow::Result<()> {
     let out = Command::new(env!("CARGO_BIN_EXE_zenarm"))
         .arg("demo")
         .output()?;
@@ -282,6 +282,12 @@ fn the_demo_prints_a_summary_row_per_available_strategy() -> anyhow::Result<()> 
     assert!(sqp[1].parse::<f64>()? >= 45.0 && sqp[2] == "0", "{text}");
     let mpc = row("mpc");
     assert!(mpc[1].parse::<f64>()? >= 45.0 && mpc[2] == "0", "{text}");
-    assert!(!text.contains("not in this build yet"), "{text}");
+    // Header, rule and one row per strategy, nothing else in the table.
+    let table: Vec<&str> = text
+        .lines()
+        .skip_while(|l| !l.trim_start().starts_with("strategy "))
+        .take_while(|l| !l.is_empty())
+        .collect();
+    assert_eq!(table.len(), 2 + Strategy::ALL.len(), "{text}");
     Ok(())
 }
