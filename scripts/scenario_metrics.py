@@ -69,6 +69,15 @@ def load(path):
     return json.loads(path.read_text(), parse_float=str, parse_int=str)
 
 
+def short(value):
+    """A metric for a table: numbers to 4 significant digits."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        return str(value)
+    return str(int(number)) if str(value).isdigit() else f"{number:.4g}"
+
+
 def compare(args):
     a, b = pathlib.Path(args.before), pathlib.Path(args.after)
     names = sorted({p.name for p in a.glob("*.json")} | {p.name for p in b.glob("*.json")})
@@ -88,9 +97,14 @@ def compare(args):
                  if ma.get(k, "<absent>") != mb.get(k, "<absent>")]
         if diffs:
             differ += 1
-            print(f"{name}: {len(diffs)} metrics differ")
-            for k, x, y in diffs:
-                print(f"    {k}: {x} -> {y}")
+            if args.markdown:
+                print(f"\n**{name[:-len('.json')]}**\n\n| metric | before | after |\n|---|---|---|")
+                for k, x, y in diffs:
+                    print(f"| {k} | {short(x)} | {short(y)} |")
+            else:
+                print(f"{name}: {len(diffs)} metrics differ")
+                for k, x, y in diffs:
+                    print(f"    {k}: {x} -> {y}")
     print(f"{len(names) - differ} of {len(names)} identical (timings aside)")
     return 1 if differ else 0
 
@@ -106,6 +120,8 @@ def main():
     c = sub.add_parser("compare", help="compare two runs' metrics, timings aside")
     c.add_argument("before")
     c.add_argument("after")
+    c.add_argument("--markdown", action="store_true",
+                   help="print the differences as one markdown table per file")
     args = parser.parse_args()
     sys.exit(run(args) if args.command == "run" else compare(args))
 

@@ -67,12 +67,11 @@ impl SimNode {
     /// besides reading the robot's files).
     pub fn new(config: &Config) -> Result<Self, NodeError> {
         let robot = Robot::from_config(config)?;
-        let core = SimCore::new(robot, &config.sim, &config.robot.home).map_err(|e| {
-            NodeError::Build {
+        let core =
+            SimCore::new(robot, &config.sim, &config.robot.home).map_err(|e| NodeError::Build {
                 node: "sim",
                 source: Box::new(e),
-            }
-        })?;
+            })?;
         Ok(Self {
             core,
             robot: config.robot.name.clone(),
@@ -188,12 +187,9 @@ impl SimNode {
         shutdown: Shutdown,
     ) -> std::io::Result<std::thread::JoinHandle<Result<(), NodeError>>> {
         let name: String = "sim".into();
-        zenarm_runtime::spawn_node(
-            &name,
-            session,
-            shutdown,
-            move |session, shutdown| self.run(session, shutdown),
-        )
+        zenarm_runtime::spawn_node(&name, session, shutdown, move |session, shutdown| {
+            self.run(session, shutdown)
+        })
     }
 
     fn run_realtime(&mut self, rx: &Receiver<Inbound>, out: &mut Outputs, shutdown: &Shutdown) {
