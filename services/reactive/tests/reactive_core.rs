@@ -393,41 +393,47 @@ fn no_state_for_longer_than_the_timeout_is_reported_idle_once() {
             |tick| NodeStatus::idle(tick, "no joint state for 0.5 s: is the sim running?");
 
         let (first, _) = answer(feed(&mut c, 0, &q, ms(0)));
-        // Tick 1's state, then only distances of other ticks and a goal.
+        for tick in 1..3 {
+            answer(feed(&mut c, tick, &q, ms(4 * tick)));
+        }
+        // Tick 3's state, then only distances of other ticks and a goal.
         assert_eq!(
-            c.handle(Inbound::State(state(1, &q)), ms(100)),
+            c.handle(Inbound::State(state(3, &q)), ms(100)),
             Outputs::default()
         );
         assert_eq!(
             c.handle(Inbound::Distances(distances(0)), ms(300)),
             Outputs::default()
         );
+        let goal = FlangeGoal {
+            position: task.target(0.0),
+            velocity: [0.0; 3],
+        };
+        assert_eq!(c.handle(Inbound::Goal(goal), ms(400)), Outputs::default());
         assert_eq!(
             c.poll(ms(600)),
             Outputs::default(),
             "0.5 s exactly is not over"
         );
         assert_eq!(
-            c.handle(Inbound::Distances(distances(2)), ms(601)),
+            c.handle(Inbound::Distances(distances(4)), ms(601)),
             Outputs {
-                idle: Some(timed_out(1)),
+                idle: Some(timed_out(3)),
                 command: None,
             }
         );
         assert_eq!(c.poll(ms(700)), Outputs::default(), "reported once");
         assert_eq!(c.poll(ms(5_000)), Outputs::default(), "reported once");
 
-        // The sim comes back with tick 0 again: a fresh answer, not the old one repeated.
+        // The states come back with the last tick answered: a fresh answer (towards the
+        // goal), not the old one repeated nor one from a controller carried over the gap.
         let mut oracle = reference(&config);
-        let resumed = answer(feed(&mut c, 0, &q, ms(5_100)));
+        let resumed = answer(feed(&mut c, 2, &q, ms(5_100)));
         assert_eq!(
             resumed,
-            expected(&mut oracle, &state(0, &q), &task_target(&task, 0))
+            expected(&mut oracle, &state(2, &q), &still_at(goal.position))
         );
-        assert_eq!(
-            resumed.0, first,
-            "a fresh controller answers tick 0 as before"
-        );
+        assert_ne!(resumed.0, first, "the goal came during the gap");
 
         // Answering ended the idle spell: the next gap is reported again.
         assert_eq!(
@@ -475,16 +481,16 @@ fn losing_the_sim_reports_idle_and_the_next_sim_starts_afresh() {
             )),
             command: None,
         };
-        for tick in 0..2 {
-            answer(feed(&mut c, tick, &old, ms(4 * tick)));
-        }
+        // The old sim dies right after its first tick: the new sim's tick 0 is not a
+        // repeat of it.
+        answer(feed(&mut c, 0, &old, ms(0)));
         assert_eq!(
-            c.handle(Inbound::State(state(2, &old)), ms(8)),
+            c.handle(Inbound::State(state(1, &old)), ms(4)),
             Outputs::default()
         );
         assert_eq!(c.handle(Inbound::SimGone, ms(9)), gone);
         assert_eq!(
-            c.handle(Inbound::Distances(distances(2)), ms(10)),
+            c.handle(Inbound::Distances(distances(1)), ms(10)),
             Outputs::default(),
             "the old sim's pending state was dropped"
         );
