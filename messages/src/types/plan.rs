@@ -134,7 +134,8 @@ pub struct SolverStats {
     /// Iterations done.
     pub iterations: u32,
     /// QP subproblems of this solve that the banded interior-point solver refused or
-    /// failed and Clarabel solved instead (0 when the banded solver is not used).
+    /// failed and that were handed to Clarabel instead (0 when the banded solver is not
+    /// used).
     pub banded_fallbacks: u32,
     /// Wall time of the solve, seconds.
     pub solve_time_s: f64,

@@ -2,6 +2,9 @@
 //! with `--record` read back with an MCAP reader; `zenarm replay` into a fresh
 //! subscriber; `zenarm record` against a live sim; a WebSocket client of `zenarm view`;
 //! `scenario run --plots` writing PNG files.
+//!
+//! (Over 600 lines: one user path per test over shared helpers for starting a sim and
+//! reading an MCAP file back; split, each file would repeat those helpers.)
 
 use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader};
