@@ -66,7 +66,16 @@
     <inertial>
       <origin xyz="-0.05113 0.05825 0.01698" rpy="0 0 0"/>
       <mass value="2.2037"/>
-      <inertia ixx="0.00784585566" ixy="-0.00339591957" ixz="0.00158704074" iyy="0.00649543136" iyz="-0.00181477884" izz="0.01003079917"/>
+      <!-- Repaired: the published tensor (ixx="0.00784585566" ixy="-0.00339591957"
+           ixz="0.00158704074" iyy="0.00649543136" iyz="-0.00181477884" izz="0.01003079917")
+           has principal moments 0.00368, 0.00796 and 0.01274 kg m^2, whose two smaller sum to
+           less than the largest: no rigid body has that, and MuJoCo refuses the file. The two
+           smaller moments are raised by half the 0.00110 kg m^2 deficit each (to 0.00423 and
+           0.00851; the least change that satisfies the inequality), the principal axes, the
+           mass and the centre of mass kept, then rounded to 11 decimals with 1e-10 kg m^2 to
+           spare (zenarm_model::inertia::repair; the print_the_repaired_link4_tensor test in
+           services/model/tests/loading.rs prints these numbers). -->
+      <inertia ixx="0.00822357627" ixy="-0.00324246366" ixz="0.00138273740" iyy="0.00690976202" iyz="-0.00163339750" izz="0.01033988680"/>
     </inertial>
     <!-- link4: axis z -->
     <collision name="link4">

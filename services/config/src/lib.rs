@@ -88,6 +88,11 @@ pub struct RobotConfig {
     /// Home configuration, rad: the default start of the sim and of IK. Default: the
     /// Panda's ready pose `(0, -pi/4, 0, -3pi/4, 0, pi/2, pi/4)`.
     pub home: Vec<f64>,
+    /// Repair a URDF inertial whose principal moments break the triangle inequality
+    /// (no rigid body has one; MuJoCo refuses such a file) by raising the two smaller
+    /// moments to the least values that satisfy it, axes, mass and centre of mass kept.
+    /// Default `false`: the model loader refuses the file and names the link.
+    pub repair_inertia: bool,
 }
 
 impl Default for RobotConfig {
@@ -107,6 +112,7 @@ impl Default for RobotConfig {
                 FRAC_PI_2,
                 FRAC_PI_4,
             ],
+            repair_inertia: false,
         }
     }
 }

@@ -107,6 +107,16 @@ pub enum ModelError {
         /// What is expected.
         why: &'static str,
     },
+    /// A link's inertial is one no rigid body can have.
+    #[error("link {link:?}: {problem} (principal moments {moments:?} kg m^2)")]
+    ImplausibleInertia {
+        /// The link.
+        link: String,
+        /// The principal moments found, ascending, kg m^2.
+        moments: [f64; 3],
+        /// What is wrong.
+        problem: crate::inertia::InertiaProblem,
+    },
     /// The configuration does not fit the robot (e.g. a home pose of the wrong length).
     #[error("config field {field}: {detail}")]
     ConfigMismatch {

@@ -58,9 +58,9 @@ impl PrincipalInertia {
         let mut order = [0usize, 1, 2];
         order.sort_by(|a, b| eigen.eigenvalues[*a].total_cmp(&eigen.eigenvalues[*b]));
         let moments = order.map(|i| eigen.eigenvalues[i]);
-        let axes = Matrix3::from_columns(&order.map(|i| -> nalgebra::Vector3<f64> {
-            eigen.eigenvectors.column(i).into_owned()
-        }));
+        let axes = Matrix3::from_columns(
+            &order.map(|i| -> nalgebra::Vector3<f64> { eigen.eigenvectors.column(i).into_owned() }),
+        );
         Self { moments, axes }
     }
 

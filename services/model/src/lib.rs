@@ -80,6 +80,7 @@ impl Robot {
         let spec = ChainSpec {
             tip: config.robot.tip.clone(),
             end_effector: config.robot.end_effector.clone(),
+            repair_inertia: config.robot.repair_inertia,
         };
         match &config.robot.urdf {
             Some(path) => Robot::from_urdf_file(&config.resolve_path(path), &spec),

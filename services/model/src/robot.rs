@@ -148,6 +148,11 @@ pub struct ChainSpec {
     pub tip: Option<String>,
     /// The end-effector link ("flange"); `None` means the tip.
     pub end_effector: Option<String>,
+    /// Repair an inertial whose principal moments break the triangle inequality (the two
+    /// smaller ones raised to the least values a rigid body can have, axes, mass and
+    /// centre of mass kept: [`crate::inertia::repair`]) instead of refusing the file.
+    /// Default `false`: such a link is a [`ModelError::ImplausibleInertia`].
+    pub repair_inertia: bool,
 }
 
 impl Robot {

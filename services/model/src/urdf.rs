@@ -7,6 +7,7 @@ use std::collections::{HashMap, HashSet};
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
 use crate::error::ModelError;
+use crate::inertia::{self, InertiaProblem, PrincipalInertia};
 use crate::robot::{
     Capsule, ChainSpec, Inertial, Joint, JointDynamics, JointKind, JointLimits, Link, Robot,
 };
@@ -165,7 +166,7 @@ pub(crate) fn build(urdf: &urdf_rs::Robot, spec: &ChainSpec) -> Result<Robot, Mo
         let link = link_by_name[name];
         links.push(Link {
             name: link.name.clone(),
-            inertial: build_inertial(link)?,
+            inertial: build_inertial(link, spec.repair_inertia)?,
         });
         for collision in &link.collision {
             capsules.push(build_capsule(index, link, collision)?);
@@ -200,7 +201,7 @@ pub(crate) fn build(urdf: &urdf_rs::Robot, spec: &ChainSpec) -> Result<Robot, Mo
     })
 }
 
-fn build_inertial(link: &urdf_rs::Link) -> Result<Option<Inertial>, ModelError> {
+fn build_inertial(link: &urdf_rs::Link, repair: bool) -> Result<Option<Inertial>, ModelError> {
     let name = link.name.as_str();
     let inertial = &link.inertial;
     let mass = finite("link", name, "inertial mass", inertial.mass.value)?;
@@ -213,11 +214,6 @@ fn build_inertial(link: &urdf_rs::Link) -> Result<Option<Inertial>, ModelError> 
             why: "mass must be >= 0",
         });
     }
-    if mass == 0.0 {
-        return Ok(None);
-    }
-    let com = finite3("link", name, "inertial origin xyz", &inertial.origin.xyz)?;
-    let rpy = finite3("link", name, "inertial origin rpy", &inertial.origin.rpy)?;
     let i = &inertial.inertia;
     for (field, v) in [
         ("ixx", i.ixx),
@@ -232,6 +228,34 @@ fn build_inertial(link: &urdf_rs::Link) -> Result<Option<Inertial>, ModelError> 
     let local = Matrix3::new(
         i.ixx, i.ixy, i.ixz, i.ixy, i.iyy, i.iyz, i.ixz, i.iyz, i.izz,
     );
+    if mass == 0.0 {
+        // A link without `<inertial>` reads as mass 0 and a zero tensor: massless. A zero
+        // mass with a tensor is a mistake, not a massless link.
+        if local.iter().all(|v| *v == 0.0) {
+            return Ok(None);
+        }
+        return Err(ModelError::InvalidValue {
+            element: "link",
+            name: name.to_owned(),
+            field: "inertial mass",
+            value: mass,
+            why: "mass must be > 0 for a link with an inertia tensor",
+        });
+    }
+    let com = finite3("link", name, "inertial origin xyz", &inertial.origin.xyz)?;
+    let rpy = finite3("link", name, "inertial origin rpy", &inertial.origin.rpy)?;
+    let implausible = |problem| ModelError::ImplausibleInertia {
+        link: name.to_owned(),
+        moments: PrincipalInertia::of(&local).moments,
+        problem,
+    };
+    let local = match inertia::check(&local) {
+        Ok(()) => local,
+        Err(InertiaProblem::TriangleInequality { .. }) if repair => {
+            inertia::repair(&local).map_err(implausible)?
+        }
+        Err(problem) => return Err(implausible(problem)),
+    };
     let r = rpy_matrix(rpy);
     Ok(Some(Inertial {
         mass,

@@ -3,6 +3,7 @@
 
 use std::path::Path;
 
+use zenarm_model::inertia::{InertiaProblem, PrincipalInertia};
 use zenarm_model::{ChainSpec, JointKind, ModelError, Robot};
 
 fn load(urdf: &str) -> Result<Robot, ModelError> {
@@ -135,7 +136,7 @@ fn a_tip_picks_one_chain_out_of_a_tree() {
     }
     let spec = ChainSpec {
         tip: Some("right".into()),
-        end_effector: None,
+        ..ChainSpec::default()
     };
     let robot = Robot::from_urdf_str(&urdf, &spec).expect("tip chooses the chain");
     assert_eq!(
@@ -314,4 +315,154 @@ fn the_config_chooses_the_robot_and_its_home_must_fit() {
             ..
         })
     ));
+}
+
+/// The inertia tensor of `panda_link4` as the asset had it before the repair: principal
+/// moments 0.00368, 0.00796 and 0.01274 kg m^2 (the two smaller sum to less than the
+/// largest).
+const OLD_LINK4_INERTIA: &str = r#"ixx="0.00784585566" ixy="-0.00339591957" ixz="0.00158704074" iyy="0.00649543136" iyz="-0.00181477884" izz="0.01003079917""#;
+
+fn one_link_with_inertia(mass: &str, inertia: &str) -> String {
+    robot(&format!(
+        r#"<link name="base"/><link name="arm"><inertial><origin xyz="0.1 0.2 0.3" rpy="0.1 0.2 0.3"/>
+           <mass value="{mass}"/><inertia {inertia}/></inertial></link>{}"#,
+        joint("j", "revolute", "base", "arm")
+    ))
+}
+
+#[test]
+fn an_inertia_no_rigid_body_can_have_is_refused_with_the_link_named() {
+    let urdf = one_link_with_inertia("2.2037", OLD_LINK4_INERTIA);
+    match load(&urdf) {
+        Err(ModelError::ImplausibleInertia {
+            link,
+            moments,
+            problem: InertiaProblem::TriangleInequality { .. },
+        }) => {
+            assert_eq!(link, "arm");
+            assert!(moments[0] + moments[1] < moments[2], "{moments:?}");
+            assert!((moments[2] - 0.01274).abs() < 1e-5, "{moments:?}");
+        }
+        other => panic!("expected the link's implausible inertia, got {other:?}"),
+    }
+    // Not positive definite; a zero mass with a tensor; a negative mass.
+    let indefinite = r#"ixx="-0.01" ixy="0" ixz="0" iyy="0.02" iyz="0" izz="0.02""#;
+    assert!(matches!(
+        load(&one_link_with_inertia("1", indefinite)),
+        Err(ModelError::ImplausibleInertia { problem: InertiaProblem::NotPositiveDefinite, ref link, .. }) if link == "arm"
+    ));
+    let fine = r#"ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01""#;
+    assert!(matches!(
+        load(&one_link_with_inertia("0", fine)),
+        Err(ModelError::InvalidValue { field: "inertial mass", ref name, .. }) if name == "arm"
+    ));
+    assert!(matches!(
+        load(&one_link_with_inertia("-1", fine)),
+        Err(ModelError::InvalidValue {
+            field: "inertial mass",
+            ..
+        })
+    ));
+}
+
+#[test]
+fn the_repair_is_opt_in_and_keeps_mass_centre_and_axes() {
+    let urdf = one_link_with_inertia("2.2037", OLD_LINK4_INERTIA);
+    let spec = ChainSpec {
+        repair_inertia: true,
+        ..ChainSpec::default()
+    };
+    let robot = Robot::from_urdf_str(&urdf, &spec).expect("repaired");
+    let inertial = robot.links()[1].inertial.expect("arm has mass");
+    assert_eq!(inertial.mass, 2.2037);
+    assert_eq!(inertial.com, nalgebra::Vector3::new(0.1, 0.2, 0.3));
+    assert_eq!(zenarm_model::inertia::check(&inertial.inertia), Ok(()));
+    let before = PrincipalInertia::of(&{
+        let r = nalgebra::Rotation3::from_euler_angles(0.1, 0.2, 0.3).into_inner();
+        let i = nalgebra::Matrix3::new(
+            0.00784585566,
+            -0.00339591957,
+            0.00158704074,
+            -0.00339591957,
+            0.00649543136,
+            -0.00181477884,
+            0.00158704074,
+            -0.00181477884,
+            0.01003079917,
+        );
+        r * i * r.transpose()
+    });
+    let after = PrincipalInertia::of(&inertial.inertia);
+    let deficit = before.moments[2] - before.moments[0] - before.moments[1];
+    assert!(deficit > 1e-3, "the old tensor's deficit {deficit}");
+    assert!((after.moments[0] - before.moments[0] - deficit / 2.0).abs() < 1e-12);
+    assert!((after.moments[1] - before.moments[1] - deficit / 2.0).abs() < 1e-12);
+    assert!((after.moments[2] - before.moments[2]).abs() < 1e-12);
+    for i in 0..3 {
+        let dot = before.axes.column(i).dot(&after.axes.column(i)).abs();
+        assert!((dot - 1.0).abs() < 1e-9, "axis {i} moved");
+    }
+}
+
+#[test]
+fn every_shipped_inertial_is_a_rigid_bodys_without_repair() {
+    let robot = Robot::panda();
+    for link in robot.links() {
+        if let Some(inertial) = link.inertial {
+            assert_eq!(
+                zenarm_model::inertia::check(&inertial.inertia),
+                Ok(()),
+                "{}: {:?}",
+                link.name,
+                PrincipalInertia::of(&inertial.inertia).moments
+            );
+            // And strictly, as MuJoCo's compiler checks (no tolerance).
+            let [a, b, c] = PrincipalInertia::of(&inertial.inertia).moments;
+            assert!(a + b >= c, "{}: {a} + {b} < {c}", link.name);
+        }
+    }
+}
+
+/// Prints the repaired local tensor of the old link 4 as written into the asset: the least
+/// repair, then rounded to the file's 11 decimals so that the inequality still holds,
+/// strictly as MuJoCo checks it (no tolerance) with 1e-10 kg m^2 to spare for another
+/// program's eigen-decomposition: each smaller moment raised by a further 1e-11 kg m^2
+/// until the rounded tensor has that margin.
+#[test]
+#[ignore = "prints the repaired link-4 tensor written into assets/panda/panda.urdf"]
+fn print_the_repaired_link4_tensor() {
+    let i = nalgebra::Matrix3::new(
+        0.00784585566,
+        -0.00339591957,
+        0.00158704074,
+        -0.00339591957,
+        0.00649543136,
+        -0.00181477884,
+        0.00158704074,
+        -0.00181477884,
+        0.01003079917,
+    );
+    let least = zenarm_model::inertia::repair(&i).expect("repairable");
+    let mut principal = PrincipalInertia::of(&least);
+    for extra in 0..100 {
+        let r = principal.tensor();
+        let rounded = r.map(|v| (v * 1e11).round() / 1e11);
+        let [a, b, c] = PrincipalInertia::of(&rounded).moments;
+        if a + b - c >= 1e-10 {
+            println!(
+                "extra {extra}e-11: ixx=\"{:.11}\" ixy=\"{:.11}\" ixz=\"{:.11}\" iyy=\"{:.11}\" iyz=\"{:.11}\" izz=\"{:.11}\"",
+                rounded[(0, 0)],
+                rounded[(0, 1)],
+                rounded[(0, 2)],
+                rounded[(1, 1)],
+                rounded[(1, 2)],
+                rounded[(2, 2)]
+            );
+            println!("moments {:?}, margin {:e}", [a, b, c], a + b - c);
+            return;
+        }
+        principal.moments[0] += 1e-11;
+        principal.moments[1] += 1e-11;
+    }
+    panic!("no rounding passed");
 }
