@@ -322,6 +322,21 @@ fn the_config_chooses_the_robot_and_its_home_must_fit() {
 /// largest).
 const OLD_LINK4_INERTIA: &str = r#"ixx="0.00784585566" ixy="-0.00339591957" ixz="0.00158704074" iyy="0.00649543136" iyz="-0.00181477884" izz="0.01003079917""#;
 
+/// [`OLD_LINK4_INERTIA`] as a matrix.
+fn old_link4_tensor() -> nalgebra::Matrix3<f64> {
+    nalgebra::Matrix3::new(
+        0.00784585566,
+        -0.00339591957,
+        0.00158704074,
+        -0.00339591957,
+        0.00649543136,
+        -0.00181477884,
+        0.00158704074,
+        -0.00181477884,
+        0.01003079917,
+    )
+}
+
 fn one_link_with_inertia(mass: &str, inertia: &str) -> String {
     robot(&format!(
         r#"<link name="base"/><link name="arm"><inertial><origin xyz="0.1 0.2 0.3" rpy="0.1 0.2 0.3"/>
@@ -379,17 +394,7 @@ fn the_repair_is_opt_in_and_keeps_mass_centre_and_axes() {
     assert_eq!(zenarm_model::inertia::check(&inertial.inertia), Ok(()));
     let before = PrincipalInertia::of(&{
         let r = nalgebra::Rotation3::from_euler_angles(0.1, 0.2, 0.3).into_inner();
-        let i = nalgebra::Matrix3::new(
-            0.00784585566,
-            -0.00339591957,
-            0.00158704074,
-            -0.00339591957,
-            0.00649543136,
-            -0.00181477884,
-            0.00158704074,
-            -0.00181477884,
-            0.01003079917,
-        );
+        let i = old_link4_tensor();
         r * i * r.transpose()
     });
     let after = PrincipalInertia::of(&inertial.inertia);
@@ -431,17 +436,7 @@ fn every_shipped_inertial_is_a_rigid_bodys_without_repair() {
 #[test]
 #[ignore = "prints the repaired link-4 tensor written into assets/panda/panda.urdf"]
 fn print_the_repaired_link4_tensor() {
-    let i = nalgebra::Matrix3::new(
-        0.00784585566,
-        -0.00339591957,
-        0.00158704074,
-        -0.00339591957,
-        0.00649543136,
-        -0.00181477884,
-        0.00158704074,
-        -0.00181477884,
-        0.01003079917,
-    );
+    let i = old_link4_tensor();
     let least = zenarm_model::inertia::repair(&i).expect("repairable");
     let mut principal = PrincipalInertia::of(&least);
     for extra in 0..100 {
