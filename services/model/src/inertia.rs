@@ -22,7 +22,8 @@ pub enum InertiaProblem {
     /// An entry is NaN or infinite.
     #[error("the inertia tensor is not finite")]
     NotFinite,
-    /// The tensor is not symmetric.
+    /// The tensor is not symmetric (a URDF's six numbers make a symmetric tensor by
+    /// construction; this is for callers that pass a full matrix).
     #[error("the inertia tensor is not symmetric")]
     NotSymmetric,
     /// A principal moment is zero or negative.

@@ -97,7 +97,8 @@ pub struct Inertial {
 pub struct Link {
     /// URDF name.
     pub name: String,
-    /// Mass properties; `None` for a massless link (no `<inertial>` or zero mass).
+    /// Mass properties; `None` for a massless link (no `<inertial>`: zero mass and a zero
+    /// tensor; a zero mass with a tensor is refused when the URDF loads).
     pub inertial: Option<Inertial>,
 }
 

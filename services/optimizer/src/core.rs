@@ -115,7 +115,15 @@ impl<Q> OptimizerCore<Q> {
     /// One message. A message handed in while a snapshot is awaited drops the message
     /// that asked for it (a plan request then gets no reply).
     pub fn handle(&mut self, inbound: Inbound<Q>) -> Output<Q> {
-        self.awaiting = None;
+        match self.awaiting.take() {
+            Some(Awaiting::Plan) => self.serving.abandon_snapshot(),
+            Some(Awaiting::Tracking) => {
+                if let Some(tracking) = self.tracking.as_mut() {
+                    tracking.abandon_snapshot();
+                }
+            }
+            None => {}
+        }
         match inbound {
             Inbound::SimLost => {
                 // Stop executing: the plan belonged to that sim's world and time.

@@ -11,7 +11,8 @@
 //!   JointState on, every tick N is answered with the plan's C2 spline at the time since
 //!   the plan started plus one tick, its velocity as feed-forward; after the plan's end
 //!   the last waypoint is held, or, when the node also tracks an MPC task, the plan is
-//!   over and the state goes to the tracking.
+//!   over: that state gets no answer from the plan ([`Playing::Over`]) and the states
+//!   after it go to the tracking.
 //! - When the sim goes away the plan being executed is dropped (it belonged to that
 //!   sim's world and clock).
 
@@ -97,6 +98,11 @@ impl<Q> ServingCore<Q> {
         self.waiting.is_some()
     }
 
+    /// Drops the request waiting for its snapshot (it gets no reply).
+    pub fn abandon_snapshot(&mut self) {
+        self.waiting = None;
+    }
+
     /// A plan request's bytes, replied to through `reply_to`. A request handed in while
     /// another waits for its snapshot replaces it (that one gets no reply).
     pub fn request(&mut self, payload: &[u8], reply_to: Q) -> Served<Q> {
@@ -158,7 +164,7 @@ impl<Q> ServingCore<Q> {
             return Playing::Idle;
         };
         let first = *run.first_tick.get_or_insert(state.tick);
-        let t = (state.tick.saturating_sub(first) + 1) as f64 * self.dt;
+        let t = state.tick.saturating_sub(first).saturating_add(1) as f64 * self.dt;
         if hand_over && t > run.playback.duration() {
             // The plan is over: back to tracking the MPC task (from the next state; a
             // waiting lockstep sim re-sends this one).

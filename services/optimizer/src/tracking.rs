@@ -105,6 +105,11 @@ impl TrackingCore {
         self.waiting.is_some()
     }
 
+    /// Drops the state waiting for its snapshot (it gets no answer).
+    pub fn abandon_snapshot(&mut self) {
+        self.waiting = None;
+    }
+
     /// The answer to `state` (re-planning first when one is due), or a request for the
     /// sim's world first. A state handed in while another waits for its snapshot
     /// replaces it.
@@ -145,7 +150,7 @@ impl TrackingCore {
         }
         let due = self
             .last_plan_tick
-            .is_none_or(|t| state.tick >= t + self.replan_ticks)
+            .is_none_or(|t| state.tick >= t.saturating_add(self.replan_ticks))
             || self.mpc.sample(state.sim_time_s).is_none();
         if due {
             self.last_plan_tick = Some(state.tick);

@@ -386,3 +386,20 @@ fn a_bad_plan_request_is_replied_to_as_failed() {
     assert!(trajectory.stats.detail.starts_with("bad plan request"));
     assert!(!core.serving().is_playing());
 }
+
+/// A plan request waiting for the sim's world is dropped, as the core's doc says, when
+/// another message is handed in first: the serving core no longer holds it (its querier
+/// would otherwise wait for a reply that never comes), and a late snapshot answers nothing.
+#[test]
+fn a_message_before_the_snapshot_drops_the_request_that_asked_for_it() {
+    let mut core: OptimizerCore<u32> = OptimizerCore::new(Robot::panda(), &config(false));
+    let ask = core.handle(Inbound::Plan {
+        payload: encode(&request(PlanObstacles::FromSim)),
+        reply_to: 7,
+    });
+    assert!(matches!(ask, Output::NeedSnapshot));
+    assert!(core.serving().awaits_snapshot());
+    let _ = core.handle(Inbound::State(state(0)));
+    assert!(!core.serving().awaits_snapshot());
+    assert!(matches!(core.snapshot(Some(&world())), Output::Nothing));
+}

@@ -217,7 +217,7 @@ impl ReactiveCore {
             }
             _ => {}
         }
-        let t_next = (state.tick + 1) as f64 * self.dt;
+        let t_next = state.tick.saturating_add(1) as f64 * self.dt;
         let target = match (&self.goal, &self.task) {
             (Some(g), _) => FlangeTarget {
                 position: Vector3::from(g.position),
