@@ -45,6 +45,19 @@ pub struct NodeStatus {
 }
 
 impl NodeStatus {
+    /// A tick that went as it should, with no figures yet (the caller sets compute time,
+    /// solver figures and distance where it has them).
+    pub fn nominal(tick: u64) -> Self {
+        Self {
+            tick,
+            compute_us: 0.0,
+            condition: NodeCondition::Nominal,
+            solver_iterations: 0,
+            active_constraints: 0,
+            min_distance_m: None,
+        }
+    }
+
     /// A node that is not commanding, and why.
     pub fn idle(tick: u64, detail: impl Into<String>) -> Self {
         Self {

@@ -17,8 +17,8 @@
 //!   sim's world and clock).
 
 use zenarm_messages::{
-    JointState, JointTarget, NodeCondition, NodeStatus, ObstacleState, PlanObstacles, PlanRequest,
-    SolveStatus, SolverStats, Trajectory, WorldSnapshot, decode,
+    JointState, JointTarget, NodeStatus, ObstacleState, PlanObstacles, PlanRequest, SolveStatus,
+    SolverStats, Trajectory, WorldSnapshot, decode,
 };
 use zenarm_model::Robot;
 
@@ -179,12 +179,8 @@ impl<Q> ServingCore<Q> {
                 qd: Some(qd),
             }),
             status: NodeStatus {
-                tick: state.tick,
-                compute_us: 0.0,
-                condition: NodeCondition::Nominal,
                 solver_iterations: run.iterations,
-                active_constraints: 0,
-                min_distance_m: None,
+                ..NodeStatus::nominal(state.tick)
             },
         })
     }

@@ -115,7 +115,7 @@ impl TrackingCore {
     /// replaces it.
     pub fn state(&mut self, state: &JointState) -> TrackingAnswer {
         self.waiting = None;
-        let mut status = nominal(state.tick);
+        let mut status = NodeStatus::nominal(state.tick);
         let n = self.mpc.robot().dof();
         if self.mpc.robot().check_q(&state.q).is_err() || state.qd.len() != n {
             status.condition = NodeCondition::Fallback {
@@ -178,7 +178,7 @@ impl TrackingCore {
         if let Some(world) = world {
             self.obstacles = Some(world.obstacles.iter().map(Obstacle::from_state).collect());
         }
-        let status = nominal(state.tick);
+        let status = NodeStatus::nominal(state.tick);
         Some(self.finish(&state, status, true))
     }
 
@@ -266,17 +266,5 @@ impl TrackingCore {
         self.obstacles = None;
         self.problem = None;
         self.waiting = None;
-    }
-}
-
-/// A nominal status for `tick`, nothing solved yet.
-fn nominal(tick: u64) -> NodeStatus {
-    NodeStatus {
-        tick,
-        compute_us: 0.0,
-        condition: NodeCondition::Nominal,
-        solver_iterations: 0,
-        active_constraints: 0,
-        min_distance_m: None,
     }
 }

@@ -24,8 +24,7 @@ use std::time::{Duration, Instant};
 
 use zenarm_config::{Config, TimeMode};
 use zenarm_messages::{
-    ControlReply, ControlRequest, NodeCondition, NodeStatus, SimEventKind, decode, encode,
-    encode_into, keys,
+    ControlReply, ControlRequest, NodeStatus, SimEventKind, decode, encode, encode_into, keys,
 };
 use zenarm_model::Robot;
 use zenarm_runtime::Shutdown;
@@ -361,12 +360,9 @@ impl Outputs {
     /// queries) cost, after the tick's state is out so it never delays a controller.
     fn publish_status(&mut self, core: &SimCore, compute_us: f64) {
         let status = NodeStatus {
-            tick: core.tick(),
             compute_us,
-            condition: NodeCondition::Nominal,
-            solver_iterations: 0,
-            active_constraints: 0,
             min_distance_m: core.distances().min_distance(),
+            ..NodeStatus::nominal(core.tick())
         };
         encode_into(&status, &mut self.buffer);
         if let Err(e) = self.status.put(self.buffer.as_slice()).wait() {
