@@ -9,7 +9,7 @@
 
 use serde::{Deserialize, Serialize};
 use zenarm_config::scenario::Scenario;
-use zenarm_geometry::{PosedObstacle, point_distance, pose_from_wire};
+use zenarm_geometry::PosedObstacle;
 use zenarm_messages::{Distances, JointState, Pose, SimEvent, SimEventKind};
 use zenarm_model::Robot;
 
@@ -230,14 +230,15 @@ impl ScenarioObstacles {
         }
     }
 
-    /// Whether the point `p` is farther than `margin` from every obstacle at time `t`.
-    fn clear_of_all(&self, scenario: &Scenario, t: f64, p: [f64; 3], margin: f64) -> bool {
+    /// Whether the point `p` is farther than `margin` from every obstacle, each moved to
+    /// where its motion has it at time `t`.
+    fn clear_of_all(&mut self, scenario: &Scenario, t: f64, p: [f64; 3], margin: f64) -> bool {
         self.obstacles
-            .iter()
+            .iter_mut()
             .zip(&scenario.obstacles)
             .all(|(obstacle, o)| {
-                let pose = pose_from_wire(&Pose::at(o.motion.position(t)));
-                point_distance(&p, &pose, &obstacle.parts) > margin
+                obstacle.set_pose(&Pose::at(o.motion.position(t)));
+                obstacle.point_distance(&p) > margin
             })
     }
 }
@@ -258,7 +259,7 @@ pub fn compute(scenario: &Scenario, strategy: &str, robot: &Robot, record: &RunR
     let minima: Vec<f64> = run.iter().filter_map(|(_, d)| d.min_distance()).collect();
 
     // Tracking.
-    let obstacles = ScenarioObstacles::new(scenario);
+    let mut obstacles = ScenarioObstacles::new(scenario);
     let largest_radius = robot
         .capsules()
         .iter()
