@@ -242,16 +242,14 @@ impl ReactiveCore {
                     Condition::Nominal => NodeCondition::Nominal,
                     Condition::Fallback(detail) => NodeCondition::Fallback { detail },
                 };
+                let mut status = NodeStatus::nominal(state.tick);
+                status.condition = condition;
+                status.solver_iterations = report.iterations;
+                status.active_constraints = report.active_constraints;
+                status.min_distance_m = report.min_distance_m;
                 Some(Command::Answer {
                     target: bytes,
-                    status: NodeStatus {
-                        tick: state.tick,
-                        compute_us: 0.0,
-                        condition,
-                        solver_iterations: report.iterations,
-                        active_constraints: report.active_constraints,
-                        min_distance_m: report.min_distance_m,
-                    },
+                    status,
                 })
             }
             Err(e) => {

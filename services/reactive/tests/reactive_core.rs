@@ -121,14 +121,11 @@ fn expected(
         Condition::Nominal => NodeCondition::Nominal,
         Condition::Fallback(detail) => NodeCondition::Fallback { detail },
     };
-    let status = NodeStatus {
-        tick: state.tick,
-        compute_us: 0.0,
-        condition,
-        solver_iterations: report.iterations,
-        active_constraints: report.active_constraints,
-        min_distance_m: report.min_distance_m,
-    };
+    let mut status = NodeStatus::nominal(state.tick);
+    status.condition = condition;
+    status.solver_iterations = report.iterations;
+    status.active_constraints = report.active_constraints;
+    status.min_distance_m = report.min_distance_m;
     (encode(&joint_target), status)
 }
 
