@@ -1,8 +1,9 @@
 //! The `[optimizer]` section: the optimizer node (plans on request; with an MPC task,
-//! receding-horizon tracking streamed on `cmd/<source>`).
+//! receding-horizon tracking streamed on `cmd/<source>`; with a hybrid task, plans over
+//! seconds published on `optimizer/trajectory`, `[optimizer.hybrid]`).
 //!
-//! `config/zenarm.toml` holds the same defaults with comments; the MPC's formulation is
-//! in `services/optimizer/README.md`.
+//! `config/zenarm.toml` holds the same defaults with comments; the MPC's and the hybrid
+//! planner's formulations are in `services/optimizer/README.md`.
 
 use serde::{Deserialize, Serialize};
 
@@ -24,6 +25,129 @@ pub struct OptimizerConfig {
     pub mpc_replan_ticks: u32,
     /// Minimum capsule-obstacle distance the MPC keeps, m.
     pub mpc_safety_distance_m: f64,
+    /// With a task (same format as a scenario's `[task]`), the node is the hybrid's
+    /// planner: it plans the task over `hybrid.horizon_s` with the obstacles as sensed
+    /// and predicted, re-plans when `[optimizer.hybrid]` says so, and publishes each plan
+    /// on `optimizer/trajectory` (a `PlannedTrajectory`) and a status every tick; it
+    /// never publishes on `cmd/`. Exclusive with `mpc_task`. `None` (default): no
+    /// hybrid planning.
+    pub hybrid_task: Option<Task>,
+    /// The hybrid planner's settings (used with `hybrid_task`).
+    pub hybrid: HybridConfig,
+}
+
+/// `[optimizer.hybrid]`: the hybrid planner (services/optimizer/README.md, "Hybrid").
+///
+/// A plan covers `horizon_s` in knots `knot_dt_s` apart and starts at a knot at least
+/// `lead_s` after the state it is planned from (on the previous plan's time grid while
+/// the arm follows it), from that plan's position, velocity and acceleration there, so a
+/// new plan joins the old one without a jump. A re-plan is due when there is no plan,
+/// when the plan covers less than `min_remaining_s` beyond now, when a sensed obstacle
+/// is more than `deviation_threshold_m` from where the plan predicted it, when an
+/// obstacle appears or goes, and every `replan_period_s`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HybridConfig {
+    /// Length of a plan, s (from its first knot to its last). Default 3.
+    pub horizon_s: f64,
+    /// Time between the plan's knots, s. Default 0.1 (BENCHMARKS.md: 0.05 s doubles the
+    /// re-plan's time for a tracking error between knots already under 0.1 mm).
+    pub knot_dt_s: f64,
+    /// SQP iterations of a re-plan warm-started from the previous plan. Default 3.
+    pub iterations: u32,
+    /// SQP iterations of a plan made without a previous one (cold, from the arm held
+    /// where it is). Default 30.
+    pub cold_iterations: u32,
+    /// A plan starts at a knot at least this far after the state it is planned from, s
+    /// of sim time: it covers the solve (and its delivery) in realtime, so that the plan
+    /// arrives before it starts. Default 0.1.
+    pub lead_s: f64,
+    /// Re-plan at least this often, s of sim time (refreshing the plan with what the
+    /// node has sensed since). Default 0.25.
+    pub replan_period_s: f64,
+    /// Re-plan when the plan covers less than this beyond now, s. Default 1.
+    pub min_remaining_s: f64,
+    /// Re-plan when a sensed obstacle is further than this from where the plan
+    /// predicted it, m. Default 0.02.
+    pub deviation_threshold_m: f64,
+    /// Minimum capsule-obstacle distance the plan keeps, m (the scenario runner sets
+    /// the scenario's safety distance plus a margin). Default 0.06.
+    pub safety_distance_m: f64,
+    /// A re-plan starts from the previous plan when every joint of the measured arm is
+    /// within this of it, rad; from the measured state, extrapolated over the lead, when
+    /// not. Default 0.02.
+    pub follow_plan_within_rad: f64,
+}
+
+impl Default for HybridConfig {
+    fn default() -> Self {
+        Self {
+            horizon_s: 3.0,
+            knot_dt_s: 0.1,
+            iterations: 3,
+            cold_iterations: 30,
+            lead_s: 0.1,
+            replan_period_s: 0.25,
+            min_remaining_s: 1.0,
+            deviation_threshold_m: 0.02,
+            safety_distance_m: 0.06,
+            follow_plan_within_rad: 0.02,
+        }
+    }
+}
+
+impl HybridConfig {
+    /// Checks the values; on error, the offending field (dotted, under `prefix`) and why.
+    pub fn check(&self, prefix: &str) -> Result<(), (String, String)> {
+        let field = |name: &str| format!("{prefix}.{name}");
+        for (name, value) in [
+            ("horizon_s", self.horizon_s),
+            ("knot_dt_s", self.knot_dt_s),
+            ("lead_s", self.lead_s),
+            ("replan_period_s", self.replan_period_s),
+            ("deviation_threshold_m", self.deviation_threshold_m),
+            ("follow_plan_within_rad", self.follow_plan_within_rad),
+        ] {
+            crate::positive(value).map_err(|m| (field(name), m))?;
+        }
+        for (name, value) in [
+            ("min_remaining_s", self.min_remaining_s),
+            ("safety_distance_m", self.safety_distance_m),
+        ] {
+            crate::non_negative(value).map_err(|m| (field(name), m))?;
+        }
+        for (name, value) in [
+            ("iterations", self.iterations),
+            ("cold_iterations", self.cold_iterations),
+        ] {
+            if value == 0 {
+                return Err((field(name), "must be >= 1".into()));
+            }
+        }
+        let knots = self.horizon_s / self.knot_dt_s;
+        if !(2.0 - 1e-9..=1000.0).contains(&knots) {
+            return Err((
+                field("knot_dt_s"),
+                format!(
+                    "{} s gives {knots:.1} steps over the {} s horizon: 2 to 1000 needed",
+                    self.knot_dt_s, self.horizon_s
+                ),
+            ));
+        }
+        // A plan must still reach past the re-plan threshold when it starts (at most a
+        // lead and a knot ahead), or every state would re-plan.
+        if self.lead_s + self.knot_dt_s + self.min_remaining_s >= self.horizon_s {
+            return Err((
+                field("horizon_s"),
+                format!(
+                    "{} s must exceed lead_s + knot_dt_s + min_remaining_s ({} s)",
+                    self.horizon_s,
+                    self.lead_s + self.knot_dt_s + self.min_remaining_s
+                ),
+            ));
+        }
+        Ok(())
+    }
 }
 
 impl Default for OptimizerConfig {
@@ -33,6 +157,8 @@ impl Default for OptimizerConfig {
             mpc_task: None,
             mpc_replan_ticks: 1,
             mpc_safety_distance_m: 0.05,
+            hybrid_task: None,
+            hybrid: HybridConfig::default(),
         }
     }
 }
@@ -58,6 +184,69 @@ impl OptimizerConfig {
         if let Some(task) = &self.mpc_task {
             task.check("optimizer.mpc_task")?;
         }
+        if let Some(task) = &self.hybrid_task {
+            if self.mpc_task.is_some() {
+                return Err((
+                    "optimizer.hybrid_task".into(),
+                    "cannot be set together with optimizer.mpc_task (the node tracks one task, by MPC or as the hybrid's planner)".into(),
+                ));
+            }
+            task.check("optimizer.hybrid_task")?;
+        }
+        self.hybrid.check("optimizer.hybrid")?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn hold() -> Task {
+        Task::Hold { p: [0.4, 0.0, 0.5] }
+    }
+
+    #[test]
+    fn the_defaults_pass_and_a_hybrid_task_alone_is_fine() {
+        let mut c = OptimizerConfig::default();
+        assert_eq!(c.check(), Ok(()));
+        c.hybrid_task = Some(hold());
+        assert_eq!(c.check(), Ok(()));
+    }
+
+    #[test]
+    fn a_hybrid_task_beside_an_mpc_task_is_refused_naming_the_field() {
+        let c = OptimizerConfig {
+            mpc_task: Some(hold()),
+            hybrid_task: Some(hold()),
+            ..OptimizerConfig::default()
+        };
+        let (field, message) = c.check().expect_err("exclusive");
+        assert_eq!(field, "optimizer.hybrid_task");
+        assert!(message.contains("mpc_task"), "{message}");
+    }
+
+    #[test]
+    fn bad_hybrid_values_name_the_field() {
+        let cases: [(fn(&mut HybridConfig), &str); 7] = [
+            (|h| h.knot_dt_s = 0.0, "optimizer.hybrid.knot_dt_s"),
+            (|h| h.knot_dt_s = 2.0, "optimizer.hybrid.knot_dt_s"),
+            (|h| h.lead_s = f64::NAN, "optimizer.hybrid.lead_s"),
+            (|h| h.iterations = 0, "optimizer.hybrid.iterations"),
+            (
+                |h| h.safety_distance_m = -0.1,
+                "optimizer.hybrid.safety_distance_m",
+            ),
+            (|h| h.min_remaining_s = 2.9, "optimizer.hybrid.horizon_s"),
+            (
+                |h| h.replan_period_s = 0.0,
+                "optimizer.hybrid.replan_period_s",
+            ),
+        ];
+        for (change, expected) in cases {
+            let mut c = OptimizerConfig::default();
+            change(&mut c.hybrid);
+            assert_eq!(c.check().map_err(|(f, _)| f), Err(expected.to_owned()));
+        }
     }
 }
