@@ -25,7 +25,7 @@ use serde::de::DeserializeOwned;
 
 use crate::types::{
     ControlReply, ControlRequest, Distances, FlangeGoal, JointState, JointTarget, NodeStatus,
-    ObstacleUpdate, PlanRequest, SimEvent, Trajectory,
+    ObstacleUpdate, PlanRequest, PlannedTrajectory, SimEvent, Trajectory,
 };
 use crate::validate::ValidationError;
 use crate::{MAX_MESSAGE_BYTES, PROTOCOL_VERSION};
@@ -61,11 +61,13 @@ pub enum MessageKind {
     NodeStatus = 10,
     /// [`FlangeGoal`].
     FlangeGoal = 11,
+    /// [`PlannedTrajectory`].
+    PlannedTrajectory = 12,
 }
 
 impl MessageKind {
     /// Every kind, in code order.
-    pub const ALL: [MessageKind; 11] = [
+    pub const ALL: [MessageKind; 12] = [
         MessageKind::JointState,
         MessageKind::Distances,
         MessageKind::SimEvent,
@@ -77,6 +79,7 @@ impl MessageKind {
         MessageKind::Trajectory,
         MessageKind::NodeStatus,
         MessageKind::FlangeGoal,
+        MessageKind::PlannedTrajectory,
     ];
 
     /// The code written in the frame header.
@@ -108,7 +111,7 @@ mod sealed {
 ///
 /// Implemented by [`JointState`], [`Distances`], [`SimEvent`], [`JointTarget`],
 /// [`ObstacleUpdate`], [`ControlRequest`], [`ControlReply`], [`PlanRequest`],
-/// [`Trajectory`], [`NodeStatus`] and [`FlangeGoal`]; sealed.
+/// [`Trajectory`], [`NodeStatus`], [`FlangeGoal`] and [`PlannedTrajectory`]; sealed.
 pub trait Message: Serialize + DeserializeOwned + sealed::Sealed {
     /// The kind code written in the frame header.
     const KIND: MessageKind;
@@ -143,6 +146,7 @@ impl_message!(
     Trajectory,
     NodeStatus,
     FlangeGoal,
+    PlannedTrajectory,
 );
 
 /// Why bytes did not decode into a message. Offsets count bytes from the start of the
@@ -513,12 +517,12 @@ mod tests {
     #[test]
     fn kind_codes_are_stable_and_round_trip() {
         let codes: Vec<u16> = MessageKind::ALL.iter().map(|k| k.code()).collect();
-        assert_eq!(codes, (1..=11).collect::<Vec<u16>>());
+        assert_eq!(codes, (1..=12).collect::<Vec<u16>>());
         for kind in MessageKind::ALL {
             assert_eq!(MessageKind::from_code(kind.code()), Some(kind));
         }
         assert_eq!(MessageKind::from_code(0), None);
-        assert_eq!(MessageKind::from_code(12), None);
+        assert_eq!(MessageKind::from_code(13), None);
         assert_eq!(JointState::KIND, MessageKind::JointState);
         assert_eq!(Distances::KIND.code(), 2);
         assert_eq!(SimEvent::KIND.code(), 3);
@@ -528,6 +532,7 @@ mod tests {
         assert_eq!(ControlReply::KIND.code(), 7);
         assert_eq!(PlanRequest::KIND.code(), 8);
         assert_eq!(Trajectory::KIND.code(), 9);
+        assert_eq!(PlannedTrajectory::KIND.code(), 12);
         assert_eq!(MessageKind::Trajectory.to_string(), "Trajectory (9)");
     }
 
@@ -544,7 +549,7 @@ mod tests {
     fn peek_kind_reads_the_header() {
         assert_eq!(peek_kind(&encode(&target())), Ok(MessageKind::JointTarget));
         assert_eq!(
-            peek_kind(&[2, 0, 99, 0]),
+            peek_kind(&[3, 0, 99, 0]),
             Err(DecodeError::UnknownKind { got: 99 })
         );
         assert_eq!(
@@ -555,7 +560,7 @@ mod tests {
             peek_kind(&[1, 0, 4, 0]),
             Err(DecodeError::UnsupportedVersion {
                 got: 1,
-                expected: 2
+                expected: 3
             })
         );
     }
@@ -665,7 +670,7 @@ mod tests {
     #[test]
     fn too_large_frames_are_refused_before_decoding() {
         let mut bytes = vec![0u8; MAX_MESSAGE_BYTES + 1];
-        bytes[..4].copy_from_slice(&[2, 0, 5, 0]);
+        bytes[..4].copy_from_slice(&[3, 0, 5, 0]);
         assert_eq!(
             decode::<ObstacleUpdate>(&bytes),
             Err(DecodeError::TooLarge {

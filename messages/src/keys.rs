@@ -16,6 +16,7 @@
 //! | `zenarm/<robot>/obstacles/<id>` | [`ObstacleUpdate`](crate::ObstacleUpdate) | obstacle clients | sim |
 //! | `zenarm/<robot>/sim/control` | queryable [`ControlRequest`](crate::ControlRequest) -> [`ControlReply`](crate::ControlReply) | sim | CLI, scenarios, optimizer |
 //! | `zenarm/<robot>/optimizer/plan` | queryable [`PlanRequest`](crate::PlanRequest) -> [`Trajectory`](crate::Trajectory) | optimizer | CLI, scenarios |
+//! | `zenarm/<robot>/optimizer/trajectory` | [`PlannedTrajectory`](crate::PlannedTrajectory) | optimizer (hybrid mode) | reactive (hybrid), clients |
 //! | `zenarm/<robot>/alive/<node>` | liveliness token | every node | launcher, sim (lockstep) |
 //! | `zenarm/<robot>/reactive/goal` | [`FlangeGoal`](crate::FlangeGoal) | clients | reactive |
 //! | `zenarm/<robot>/status/<node>` | [`NodeStatus`](crate::NodeStatus) | sim, reactive, optimizer (every tick) | scenario runner, `zenarm watch`, tests |
@@ -111,6 +112,14 @@ pub fn control(robot: &str) -> Result<String, KeyError> {
 /// by the CLI, scenario drivers and tests.
 pub fn plan(robot: &str) -> Result<String, KeyError> {
     robot_key(robot, "optimizer/plan")
+}
+
+/// `zenarm/<robot>/optimizer/trajectory`. Payload
+/// [`PlannedTrajectory`](crate::PlannedTrajectory); published by the optimizer in hybrid
+/// mode whenever it has a new plan; subscribed to by the reactive node in hybrid mode,
+/// recorders and clients.
+pub fn trajectory(robot: &str) -> Result<String, KeyError> {
+    robot_key(robot, "optimizer/trajectory")
 }
 
 /// `zenarm/<robot>/alive/<node>`. Liveliness token (no payload) declared by every node
@@ -210,6 +219,7 @@ mod tests {
         assert_eq!(obstacles_all(r).unwrap(), "zenarm/panda/obstacles/*");
         assert_eq!(control(r).unwrap(), "zenarm/panda/sim/control");
         assert_eq!(plan(r).unwrap(), "zenarm/panda/optimizer/plan");
+        assert_eq!(trajectory(r).unwrap(), "zenarm/panda/optimizer/trajectory");
         assert_eq!(alive(r, "sim").unwrap(), "zenarm/panda/alive/sim");
         assert_eq!(alive_all(r).unwrap(), "zenarm/panda/alive/*");
         assert_eq!(reactive_goal(r).unwrap(), "zenarm/panda/reactive/goal");

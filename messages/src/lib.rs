@@ -3,7 +3,8 @@
 //!
 //! - The wire types, re-exported at the crate root: the payloads ([`JointState`], [`Distances`], [`SimEvent`],
 //!   [`JointTarget`], [`ObstacleUpdate`], [`ControlRequest`], [`ControlReply`],
-//!   [`PlanRequest`], [`Trajectory`]) and their parts.
+//!   [`PlanRequest`], [`Trajectory`], [`NodeStatus`], [`FlangeGoal`],
+//!   [`PlannedTrajectory`]) and their parts.
 //! - [`encode`] / [`decode`]: the only way bytes are made and read. A frame is
 //!   `[u16 LE protocol version][u16 LE kind][bincode body]`, the body being bincode 2 over
 //!   serde with fixed-width little-endian integers. `messages/README.md` documents every
@@ -41,7 +42,9 @@ pub use validate::{
 ///
 /// - 1: the first layout.
 /// - 2: [`SolverStats::banded_fallbacks`] (u32) after [`SolverStats::iterations`].
-pub const PROTOCOL_VERSION: u16 = 2;
+/// - 3: [`NodeStatus::replans`] and [`NodeStatus::late_ticks`] (u64 each) at its end;
+///   [`PlanRequest::obstacle_tracks`] at its end; the new [`PlannedTrajectory`] (kind 12).
+pub const PROTOCOL_VERSION: u16 = 3;
 
 /// Most parts a [`Shape::Compound`] may have.
 pub const MAX_COMPOUND_PARTS: usize = 16;

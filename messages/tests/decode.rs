@@ -63,7 +63,7 @@ fn trailing_bytes_are_rejected() {
 
 #[test]
 fn other_versions_are_rejected() {
-    for version in [0u16, 1, 3, 0x0200, u16::MAX] {
+    for version in [0u16, 1, 2, 4, 0x0300, u16::MAX] {
         let mut bytes = encode(&joint_state());
         bytes[..2].copy_from_slice(&version.to_le_bytes());
         assert_eq!(

@@ -23,7 +23,7 @@ fn golden<M: Message + PartialEq + Debug>(msg: &M, expected: Bytes) {
 }
 
 /// The README's worked JointState example.
-const JOINT_STATE_HEX: &str = "02000100\
+const JOINT_STATE_HEX: &str = "03000100\
      f000000000000000\
      000000000000f03f\
      0200000000000000 000000000000e03f 000000000000f0bf\
@@ -34,7 +34,7 @@ const JOINT_STATE_HEX: &str = "02000100\
 
 /// The README's worked ObstacleUpdate example: a sphere of radius 0.1 m at
 /// (0.5, 0, 0.25), identity orientation.
-const OBSTACLE_UPDATE_HEX: &str = "02000500\
+const OBSTACLE_UPDATE_HEX: &str = "03000500\
      00\
      00000000\
      000000000000e03f 0000000000000000 000000000000d03f\
@@ -119,7 +119,7 @@ fn primitive_encodings() {
     assert_eq!(
         encode(&msg),
         [
-            &[2u8, 0, 4, 0][..],
+            &[3u8, 0, 4, 0][..],
             &1u64.to_le_bytes(),
             &1u64.to_le_bytes(),
             &2.0f64.to_le_bytes(),
@@ -364,7 +364,8 @@ fn plan_request_every_task_obstacles_and_objective() {
         .f64(0.05)
         .variant(0) // PlanObstacles::FromSim
         .variant(0) // PlanObjective::Constrained
-        .u32(30);
+        .u32(30)
+        .len(0); // no obstacle tracks
     golden(&plan_request(), waypoints);
 
     let circle = Bytes::header(8)
@@ -381,17 +382,53 @@ fn plan_request_every_task_obstacles_and_objective() {
     let circle = weights(circle).f64(0.05).variant(1).len(1); // PlanObstacles::Given
     let circle = obstacle_state_bytes(circle)
         .variant(1) // PlanObjective::Report
-        .u32(30);
+        .u32(30)
+        .len(1) // one obstacle track
+        .str("tree")
+        .len(2)
+        .f64(0.0)
+        .pose([0.6, 0.1, 0.0], [0.0, 0.0, 0.0, 1.0])
+        .f64(0.5)
+        .pose([0.6, -0.1, 0.0], [0.0, 0.0, 0.0, 1.0]);
     golden(
         &PlanRequest {
             free_start: true,
             task: circle_task(),
             obstacles: PlanObstacles::Given(vec![obstacle_state()]),
             objective: PlanObjective::Report,
+            obstacle_tracks: vec![tree_track()],
             ..plan_request()
         },
         circle,
     );
+}
+
+#[test]
+fn planned_trajectory_every_status() {
+    for (index, status) in [
+        SolveStatus::Converged,
+        SolveStatus::Infeasible,
+        SolveStatus::IterationLimit,
+        SolveStatus::Failed,
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let layout = Bytes::header(12)
+            .u64(3)
+            .u64(240)
+            .f64(1.25)
+            .f64(0.125)
+            .len(2)
+            .vec_f64(&[0.0, 0.5])
+            .vec_f64(&[0.25, 0.5])
+            .len(2)
+            .vec_f64(&[0.0, 0.0])
+            .vec_f64(&[1.0, -0.5])
+            .variant(index as u32)
+            .f64(0.0625);
+        golden(&planned_trajectory(status), layout);
+    }
 }
 
 #[test]
@@ -435,7 +472,7 @@ fn flange_goal() {
 
 #[test]
 fn node_status_every_condition() {
-    let body = |b: Bytes| b.u32(8).u32(3).some().f64(0.125);
+    let body = |b: Bytes| b.u32(8).u32(3).some().f64(0.125).u64(5).u64(2);
     golden(
         &node_status(NodeCondition::Nominal),
         body(Bytes::header(10).u64(42).f64(12.5).variant(0)),
@@ -475,7 +512,9 @@ fn node_status_every_condition() {
             .variant(0)
             .u32(8)
             .u32(3)
-            .none(),
+            .none()
+            .u64(5)
+            .u64(2),
     );
 }
 

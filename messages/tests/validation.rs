@@ -530,3 +530,156 @@ fn node_status_rules() {
         ValidationError::TooLong { field, len: 4097, max: 4096 } if field == "condition.detail"
     );
 }
+
+#[test]
+fn obstacle_track_rules() {
+    let given = |tracks: Vec<ObstacleTrack>| PlanRequest {
+        obstacles: PlanObstacles::Given(vec![obstacle_state()]),
+        obstacle_tracks: tracks,
+        ..plan_request()
+    };
+    assert_eq!(given(vec![tree_track()]).validate(), Ok(()));
+    // From the sim the ids cannot be checked against the request.
+    assert_eq!(
+        PlanRequest {
+            obstacle_tracks: vec![tree_track()],
+            ..plan_request()
+        }
+        .validate(),
+        Ok(())
+    );
+    let other = ObstacleTrack {
+        obstacle_id: "ball".into(),
+        ..tree_track()
+    };
+    assert_invalid!(
+        given(vec![other.clone()]),
+        ValidationError::UnknownObstacle { field, id }
+            if field == "obstacle_tracks[0].obstacle_id" && id == "ball"
+    );
+    // Sorted by id, no duplicates.
+    assert_invalid!(
+        given(vec![tree_track(), tree_track()]),
+        ValidationError::NotIncreasing { field, .. } if field == "obstacle_tracks[1].obstacle_id"
+    );
+    assert_invalid!(
+        given(vec![ObstacleTrack {
+            obstacle_id: "a/b".into(),
+            ..tree_track()
+        }]),
+        ValidationError::BadId { field, .. } if field == "obstacle_tracks[0].obstacle_id"
+    );
+    let with_samples = |samples: Vec<TimedPose>| {
+        given(vec![ObstacleTrack {
+            obstacle_id: "tree".into(),
+            samples,
+        }])
+    };
+    assert_invalid!(
+        with_samples(vec![]),
+        ValidationError::Empty { field } if field == "obstacle_tracks[0].samples"
+    );
+    let at = |time_s: f64| TimedPose {
+        time_s,
+        pose: Pose::at([0.5, 0.0, 0.5]),
+    };
+    assert_invalid!(
+        with_samples(vec![at(0.5), at(0.5)]),
+        ValidationError::NotIncreasing { field, .. } if field == "obstacle_tracks[0].samples[1].time_s"
+    );
+    assert_invalid!(
+        with_samples(vec![at(-0.1)]),
+        ValidationError::Negative { field, .. } if field == "obstacle_tracks[0].samples[0].time_s"
+    );
+    let mut bad = at(1.0);
+    bad.pose.position[2] = f64::NAN;
+    assert_invalid!(
+        with_samples(vec![at(0.0), bad]),
+        ValidationError::NonFinite { field, .. } if field.starts_with("obstacle_tracks[0].samples[1].pose")
+    );
+}
+
+#[test]
+fn obstacle_track_interpolates_and_holds() {
+    let track = tree_track(); // (0.6, 0.1, 0) at 0 s, (0.6, -0.1, 0) at 0.5 s
+    assert_eq!(track.pose_at(-1.0).position, [0.6, 0.1, 0.0]);
+    assert_eq!(track.pose_at(0.0).position, [0.6, 0.1, 0.0]);
+    let mid = track.pose_at(0.25).position;
+    assert!((mid[1] - 0.0).abs() < 1e-15 && mid[0] == 0.6, "{mid:?}");
+    assert_eq!(track.pose_at(0.5).position, [0.6, -0.1, 0.0]);
+    assert_eq!(track.pose_at(9.0).position, [0.6, -0.1, 0.0]);
+}
+
+#[test]
+fn planned_trajectory_rules() {
+    let p = || planned_trajectory(SolveStatus::Converged);
+    assert_eq!(p().validate(), Ok(()));
+    assert_invalid!(
+        PlannedTrajectory { dt_s: 0.0, ..p() },
+        ValidationError::NotPositive { field, .. } if field == "dt_s"
+    );
+    assert_invalid!(
+        PlannedTrajectory { start_time_s: f64::INFINITY, ..p() },
+        ValidationError::NonFinite { field, .. } if field == "start_time_s"
+    );
+    assert_invalid!(
+        PlannedTrajectory {
+            positions: vec![vec![0.0, 0.5]],
+            velocities: vec![vec![0.0, 0.0]],
+            ..p()
+        },
+        ValidationError::OutOfRange { field, .. } if field == "positions"
+    );
+    assert_invalid!(
+        PlannedTrajectory {
+            velocities: vec![vec![0.0, 0.0]],
+            ..p()
+        },
+        ValidationError::WrongLength { field, .. } if field == "velocities"
+    );
+    assert_invalid!(
+        PlannedTrajectory {
+            velocities: vec![vec![0.0, 0.0], vec![1.0]],
+            ..p()
+        },
+        ValidationError::WrongLength { field, .. } if field == "velocities[1]"
+    );
+    assert_invalid!(
+        PlannedTrajectory {
+            positions: vec![vec![0.0, 0.5], vec![0.25, f64::NAN]],
+            ..p()
+        },
+        ValidationError::NonFinite { field, .. } if field == "positions[1][1]"
+    );
+    assert_invalid!(
+        PlannedTrajectory { min_clearance_m: f64::NAN, ..p() },
+        ValidationError::NonFinite { field, .. } if field == "min_clearance_m"
+    );
+}
+
+/// The Hermite segments pass through every knot with its velocity, are continuous in
+/// position and velocity, match a cubic exactly, and are `None` outside the plan.
+#[test]
+fn planned_trajectory_samples_the_hermite_spline() {
+    // q(t) = t^3 - t on knots 0, 0.5, 1.0 (from start time 2.0): a cubic is reproduced.
+    let q = |t: f64| t * t * t - t;
+    let v = |t: f64| 3.0 * t * t - 1.0;
+    let plan = PlannedTrajectory {
+        sequence: 1,
+        planned_at_tick: 0,
+        start_time_s: 2.0,
+        dt_s: 0.5,
+        positions: [0.0, 0.5, 1.0].iter().map(|&t| vec![q(t)]).collect(),
+        velocities: [0.0, 0.5, 1.0].iter().map(|&t| vec![v(t)]).collect(),
+        status: SolveStatus::Converged,
+        min_clearance_m: 1.0,
+    };
+    assert_eq!(plan.end_time_s(), 3.0);
+    for t in [0.0, 0.1, 0.25, 0.5, 0.77, 1.0] {
+        let (qs, vs) = plan.sample(2.0 + t).expect("inside the plan");
+        assert!((qs[0] - q(t)).abs() < 1e-12, "q at {t}");
+        assert!((vs[0] - v(t)).abs() < 1e-12, "v at {t}");
+    }
+    assert_eq!(plan.sample(1.99), None);
+    assert_eq!(plan.sample(3.01), None);
+}

@@ -42,6 +42,12 @@ pub struct NodeStatus {
     /// Smallest robot-obstacle distance the node saw on this tick, metres; `None` when
     /// there is no obstacle.
     pub min_distance_m: Option<f64>,
+    /// Re-plans this node has made since it started (cumulative; 0 for nodes that do not
+    /// plan).
+    pub replans: u64,
+    /// Ticks this node answered late since it started (cumulative): states passed over
+    /// unanswered, and answers finished after the next state had already arrived.
+    pub late_ticks: u64,
 }
 
 impl NodeStatus {
@@ -55,6 +61,8 @@ impl NodeStatus {
             solver_iterations: 0,
             active_constraints: 0,
             min_distance_m: None,
+            replans: 0,
+            late_ticks: 0,
         }
     }
 
@@ -69,6 +77,8 @@ impl NodeStatus {
             solver_iterations: 0,
             active_constraints: 0,
             min_distance_m: None,
+            replans: 0,
+            late_ticks: 0,
         }
     }
 }

@@ -135,6 +135,15 @@ pub enum ValidationError {
         /// Length of the indexed vector.
         len: usize,
     },
+    /// An id refers to an obstacle the message does not hold (a plan request's track of
+    /// an obstacle that is not among its obstacles).
+    #[error("{field} = {id:?} names no obstacle of the message")]
+    UnknownObstacle {
+        /// Path of the id.
+        field: String,
+        /// The id.
+        id: String,
+    },
     /// A sequence that must be strictly increasing is not (waypoint times, ids sorted
     /// without duplicates).
     #[error("{field} = {value} does not come strictly after the previous {previous}")]

@@ -3,15 +3,16 @@
 
 use super::control::obstacle_states;
 use super::error::ValidationError;
+use super::geometry::pose;
 use super::rules::{
-    Path, finite, finite_all, joints, max_len, non_empty, non_negative, positive, positive_count,
-    same_len, text,
+    Path, finite, finite_all, id, joints, max_len, non_empty, non_negative, positive,
+    positive_count, same_len, text,
 };
 use crate::types::{
-    IterationRecord, PlanObstacles, PlanRequest, PlanTask, PlanWeights, SolverStats, TimedWaypoint,
-    Trajectory,
+    IterationRecord, ObstacleTrack, PlanObstacles, PlanRequest, PlanTask, PlanWeights,
+    PlannedTrajectory, SolverStats, TimedWaypoint, Trajectory,
 };
-use crate::{MAX_HISTORY, MAX_WAYPOINTS};
+use crate::{MAX_HISTORY, MAX_OBSTACLES, MAX_WAYPOINTS};
 
 fn timed_waypoints(path: Path<'_>, waypoints: &[TimedWaypoint]) -> Result<(), ValidationError> {
     non_empty(path, waypoints.len())?;
@@ -90,7 +91,95 @@ impl PlanRequest {
         if let PlanObstacles::Given(obstacles) = &self.obstacles {
             obstacle_states(Path::root("obstacles"), obstacles)?;
         }
-        positive_count(Path::root("max_iterations"), self.max_iterations)
+        positive_count(Path::root("max_iterations"), self.max_iterations)?;
+        obstacle_tracks(Path::root("obstacle_tracks"), self)
+    }
+}
+
+/// Tracks sorted by obstacle id without duplicates, each of an obstacle the request gives
+/// (not checkable for obstacles "from the sim"), with samples at finite, non-negative,
+/// strictly increasing times and valid poses.
+fn obstacle_tracks(path: Path<'_>, request: &PlanRequest) -> Result<(), ValidationError> {
+    let tracks = &request.obstacle_tracks;
+    max_len(path, tracks.len(), MAX_OBSTACLES)?;
+    let mut previous: Option<&str> = None;
+    for (i, track) in tracks.iter().enumerate() {
+        let item = path.index(i);
+        let id_path = item.field("obstacle_id");
+        id(id_path, &track.obstacle_id)?;
+        if let Some(previous) = previous
+            && previous >= track.obstacle_id.as_str()
+        {
+            return Err(ValidationError::NotIncreasing {
+                field: id_path.render(),
+                previous: previous.to_owned(),
+                value: track.obstacle_id.clone(),
+            });
+        }
+        previous = Some(&track.obstacle_id);
+        if let PlanObstacles::Given(obstacles) = &request.obstacles
+            && !obstacles.iter().any(|o| o.id == track.obstacle_id)
+        {
+            return Err(ValidationError::UnknownObstacle {
+                field: id_path.render(),
+                id: track.obstacle_id.clone(),
+            });
+        }
+        track_samples(item.field("samples"), track)?;
+    }
+    Ok(())
+}
+
+fn track_samples(path: Path<'_>, track: &ObstacleTrack) -> Result<(), ValidationError> {
+    non_empty(path, track.samples.len())?;
+    max_len(path, track.samples.len(), MAX_WAYPOINTS)?;
+    let mut previous: Option<f64> = None;
+    for (i, sample) in track.samples.iter().enumerate() {
+        let item = path.index(i);
+        let time = item.field("time_s");
+        non_negative(time, sample.time_s)?;
+        if let Some(previous) = previous
+            && sample.time_s <= previous
+        {
+            return Err(ValidationError::NotIncreasing {
+                field: time.render(),
+                previous: previous.to_string(),
+                value: sample.time_s.to_string(),
+            });
+        }
+        previous = Some(sample.time_s);
+        pose(item.field("pose"), &sample.pose)?;
+    }
+    Ok(())
+}
+
+impl PlannedTrajectory {
+    pub(crate) fn check(&self) -> Result<(), ValidationError> {
+        finite(Path::root("start_time_s"), self.start_time_s)?;
+        positive(Path::root("dt_s"), self.dt_s)?;
+        let positions = Path::root("positions");
+        let knots = self.positions.len();
+        if knots < 2 {
+            return Err(ValidationError::OutOfRange {
+                field: positions.render(),
+                value: knots as f64,
+                min: 2.0,
+                max: MAX_WAYPOINTS as f64,
+            });
+        }
+        max_len(positions, knots, MAX_WAYPOINTS)?;
+        let velocities = Path::root("velocities");
+        same_len(velocities, knots, self.velocities.len())?;
+        let joints_per_knot = self.positions[0].len();
+        for (i, (q, qd)) in self.positions.iter().zip(&self.velocities).enumerate() {
+            let item = positions.index(i);
+            same_len(item, joints_per_knot, q.len())?;
+            joints(item, q)?;
+            let item = velocities.index(i);
+            same_len(item, joints_per_knot, qd.len())?;
+            joints(item, qd)?;
+        }
+        finite(Path::root("min_clearance_m"), self.min_clearance_m)
     }
 }
 

@@ -13,9 +13,9 @@ use zenarm_messages::*;
 pub struct Bytes(pub Vec<u8>);
 
 impl Bytes {
-    /// A frame header: protocol version 2, then `kind`.
+    /// A frame header: protocol version 3, then `kind`.
     pub fn header(kind: u16) -> Self {
-        Self::default().u16(2).u16(kind)
+        Self::default().u16(3).u16(kind)
     }
     pub fn raw(mut self, bytes: &[u8]) -> Self {
         self.0.extend_from_slice(bytes);
@@ -98,6 +98,7 @@ pub fn decode_as(kind: MessageKind, bytes: &[u8]) -> Result<(), DecodeError> {
         MessageKind::Trajectory => decode::<Trajectory>(bytes).map(drop),
         MessageKind::NodeStatus => decode::<NodeStatus>(bytes).map(drop),
         MessageKind::FlangeGoal => decode::<FlangeGoal>(bytes).map(drop),
+        MessageKind::PlannedTrajectory => decode::<PlannedTrajectory>(bytes).map(drop),
         other => panic!("no test decoder for {other}"),
     }
 }
@@ -116,6 +117,7 @@ pub fn reencode(kind: MessageKind, bytes: &[u8]) -> Result<Vec<u8>, DecodeError>
         MessageKind::Trajectory => decode::<Trajectory>(bytes).map(|m| encode(&m)),
         MessageKind::NodeStatus => decode::<NodeStatus>(bytes).map(|m| encode(&m)),
         MessageKind::FlangeGoal => decode::<FlangeGoal>(bytes).map(|m| encode(&m)),
+        MessageKind::PlannedTrajectory => decode::<PlannedTrajectory>(bytes).map(|m| encode(&m)),
         other => panic!("no test decoder for {other}"),
     }
 }
@@ -240,6 +242,8 @@ pub fn node_status(condition: NodeCondition) -> NodeStatus {
         solver_iterations: 8,
         active_constraints: 3,
         min_distance_m: Some(0.125),
+        replans: 5,
+        late_ticks: 2,
     }
 }
 
@@ -309,6 +313,38 @@ pub fn plan_request() -> PlanRequest {
         obstacles: PlanObstacles::FromSim,
         objective: PlanObjective::Constrained,
         max_iterations: 30,
+        obstacle_tracks: Vec::new(),
+    }
+}
+
+/// A track of the `tree` obstacle ([`obstacle_state`]): two samples.
+pub fn tree_track() -> ObstacleTrack {
+    ObstacleTrack {
+        obstacle_id: "tree".into(),
+        samples: vec![
+            TimedPose {
+                time_s: 0.0,
+                pose: Pose::at([0.6, 0.1, 0.0]),
+            },
+            TimedPose {
+                time_s: 0.5,
+                pose: Pose::at([0.6, -0.1, 0.0]),
+            },
+        ],
+    }
+}
+
+/// A two-knot plan of a two-joint arm.
+pub fn planned_trajectory(status: SolveStatus) -> PlannedTrajectory {
+    PlannedTrajectory {
+        sequence: 3,
+        planned_at_tick: 240,
+        start_time_s: 1.25,
+        dt_s: 0.125,
+        positions: vec![vec![0.0, 0.5], vec![0.25, 0.5]],
+        velocities: vec![vec![0.0, 0.0], vec![1.0, -0.5]],
+        status,
+        min_clearance_m: 0.0625,
     }
 }
 
@@ -408,8 +444,20 @@ pub fn samples() -> Vec<(MessageKind, Vec<u8>)> {
         }),
     ));
     out.push((
+        MessageKind::PlanRequest,
+        encode(&PlanRequest {
+            obstacles: PlanObstacles::Given(vec![obstacle_state()]),
+            obstacle_tracks: vec![tree_track()],
+            ..plan_request()
+        }),
+    ));
+    out.push((
         MessageKind::Trajectory,
         encode(&trajectory(SolveStatus::Converged)),
+    ));
+    out.push((
+        MessageKind::PlannedTrajectory,
+        encode(&planned_trajectory(SolveStatus::Converged)),
     ));
     out
 }
