@@ -77,6 +77,7 @@ pub fn request(
         }]),
         objective,
         max_iterations: 200,
+        obstacle_tracks: Vec::new(),
     }
 }
 
