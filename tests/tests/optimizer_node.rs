@@ -57,6 +57,7 @@ fn a_plan_request_is_answered_and_executed_by_the_sim() -> anyhow::Result<()> {
             obstacles: PlanObstacles::FromSim,
             objective: PlanObjective::Constrained,
             max_iterations: 50,
+            obstacle_tracks: Vec::new(),
         };
         let states: Inbox<JointState> = Inbox::new(&client, &keys::state("panda")?)?;
         let replies = client

@@ -221,6 +221,7 @@ fn request(obstacles: PlanObstacles) -> PlanRequest {
         obstacles,
         objective: PlanObjective::Constrained,
         max_iterations: 30,
+        obstacle_tracks: Vec::new(),
     }
 }
 
