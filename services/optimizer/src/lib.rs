@@ -27,6 +27,7 @@ pub mod problem;
 mod qp_build;
 mod qp_solve;
 pub mod report;
+pub mod sensed;
 pub mod serving;
 pub mod sparse;
 pub mod sqp;

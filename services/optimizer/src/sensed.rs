@@ -1,0 +1,373 @@
+//! The obstacles as the sim reports them, and where they will be: what a planner that
+//! sees the world only through the sim (`Snapshot`) knows of it.
+//!
+//! Each snapshot ([`SensedObstacles::observe`]) gives every obstacle's pose at a sim
+//! time. An obstacle's velocity is the finite difference of its last two sightings,
+//! `(p_now - p_before) / (t_now - t_before)`, its speed capped at [`MAX_SPEED_M_S`]; its
+//! future is predicted at that constant velocity from its last sighting, its
+//! orientation held ([`SensedObstacles::path`]). Constant velocity is exact for the
+//! shipped obstacles between the ends of their motion (static or linear) and is what
+//! the issue asks for; a turning obstacle is followed one snapshot late, and every
+//! snapshot says how far the world departed from the prediction
+//! ([`Change::max_deviation_m`]) so a planner can re-plan when it matters.
+//!
+//! Pure: the caller supplies the sim time of each snapshot.
+
+use std::collections::BTreeMap;
+
+use zenarm_geometry::pose_from_wire;
+use zenarm_messages::{ObstacleState, Pose};
+
+use crate::problem::Obstacle;
+
+/// The largest speed an estimate takes, m/s. A sighting that implies more (a teleported
+/// obstacle, a client that moved one in a jump, two snapshots a tick apart with a pose
+/// update between them) is believed in direction but not in speed, so one bad sighting
+/// cannot throw the prediction of a 1 s horizon further than 5 m (and the next sighting
+/// corrects it). Faster than any obstacle the shipped scenarios move (0.1 m/s) or than
+/// the arm can avoid.
+pub const MAX_SPEED_M_S: f64 = 5.0;
+
+/// What one snapshot changed.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Change {
+    /// Ids seen now and not in the previous snapshot, sorted.
+    pub appeared: Vec<String>,
+    /// Ids of the previous snapshot missing from this one, sorted.
+    pub gone: Vec<String>,
+    /// The largest distance between an obstacle's sensed position and where the previous
+    /// estimate predicted it at this snapshot's time, m (0 for obstacles seen for the
+    /// first time, and with none).
+    pub max_deviation_m: f64,
+}
+
+impl Change {
+    /// Whether an obstacle appeared or went.
+    pub fn membership_changed(&self) -> bool {
+        !self.appeared.is_empty() || !self.gone.is_empty()
+    }
+}
+
+/// One obstacle's estimate.
+#[derive(Debug, Clone)]
+struct Track {
+    /// As last sensed (its pose and shape).
+    state: ObstacleState,
+    /// The same as a problem's obstacle (its parts built once per sighting).
+    obstacle: Obstacle,
+    /// Sim time of the last sighting, s.
+    seen_s: f64,
+    /// Estimated velocity, m/s.
+    velocity: [f64; 3],
+}
+
+impl Track {
+    /// The predicted position at time `t` (constant velocity from the last sighting).
+    fn position_at(&self, t: f64) -> [f64; 3] {
+        let since = t - self.seen_s;
+        let p = self.state.pose.position;
+        let v = self.velocity;
+        // A non-finite time predicts nothing: the last sighting.
+        if !since.is_finite() {
+            return p;
+        }
+        [
+            p[0] + v[0] * since,
+            p[1] + v[1] * since,
+            p[2] + v[2] * since,
+        ]
+    }
+}
+
+/// The obstacles as last sensed, with their estimated velocities, by id.
+#[derive(Debug, Default, Clone)]
+pub struct SensedObstacles {
+    tracks: BTreeMap<String, Track>,
+}
+
+impl SensedObstacles {
+    /// Nothing sensed yet.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// A snapshot of the sim's obstacles at sim time `t` (s): new poses; each obstacle's
+    /// velocity estimated by finite difference from its previous sighting (zero for one
+    /// seen once, or when `dt <= 0`, as after a sim reset); returns what changed: ids that
+    /// appeared or went, and the largest distance between an obstacle's sensed position
+    /// and where the previous estimate predicted it at `t` (0 for new ones). An id listed
+    /// twice in `world` counts once, its last entry.
+    pub fn observe(&mut self, t: f64, world: &[ObstacleState]) -> Change {
+        let mut previous = std::mem::take(&mut self.tracks);
+        let mut change = Change::default();
+        for state in world {
+            let (velocity, deviation) = match previous.get(&state.id) {
+                Some(track) => {
+                    let predicted = track.position_at(t);
+                    let deviation = distance(&predicted, &state.pose.position);
+                    let dt = t - track.seen_s;
+                    let velocity = if dt > 0.0 && dt.is_finite() {
+                        let p0 = track.state.pose.position;
+                        let p1 = state.pose.position;
+                        capped([
+                            (p1[0] - p0[0]) / dt,
+                            (p1[1] - p0[1]) / dt,
+                            (p1[2] - p0[2]) / dt,
+                        ])
+                    } else {
+                        [0.0; 3]
+                    };
+                    (velocity, deviation)
+                }
+                None => {
+                    if !self.tracks.contains_key(&state.id) {
+                        change.appeared.push(state.id.clone());
+                    }
+                    ([0.0; 3], 0.0)
+                }
+            };
+            if deviation.is_finite() && deviation > change.max_deviation_m {
+                change.max_deviation_m = deviation;
+            }
+            self.tracks.insert(
+                state.id.clone(),
+                Track {
+                    state: state.clone(),
+                    obstacle: Obstacle::from_state(state),
+                    seen_s: t,
+                    velocity,
+                },
+            );
+        }
+        previous.retain(|id, _| !self.tracks.contains_key(id));
+        change.gone = previous.into_keys().collect();
+        change.appeared.sort();
+        change
+    }
+
+    /// The obstacles at their last sensed poses, by id.
+    pub fn obstacles(&self) -> Vec<Obstacle> {
+        self.tracks.values().map(|t| t.obstacle.clone()).collect()
+    }
+
+    /// How many obstacles are sensed.
+    pub fn len(&self) -> usize {
+        self.tracks.len()
+    }
+
+    /// Whether none is.
+    pub fn is_empty(&self) -> bool {
+        self.tracks.is_empty()
+    }
+
+    /// Predicted poses at times `t0 + k dt`, `k = 0..=steps`, one `Vec` per `k` in
+    /// [`SensedObstacles::obstacles`] order (constant velocity from the last sighting,
+    /// orientation held), as [`crate::problem::Problem::obstacle_path`] takes them.
+    pub fn path(&self, t0: f64, dt: f64, steps: usize) -> Vec<Vec<zenarm_geometry::Pose>> {
+        (0..=steps)
+            .map(|k| {
+                let t = t0 + k as f64 * dt;
+                self.tracks
+                    .values()
+                    .map(|track| {
+                        pose_from_wire(&Pose {
+                            position: track.position_at(t),
+                            orientation_xyzw: track.state.pose.orientation_xyzw,
+                        })
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// The estimated velocity of obstacle `id`, m/s (`None`: not sensed).
+    pub fn velocity(&self, id: &str) -> Option<[f64; 3]> {
+        self.tracks.get(id).map(|t| t.velocity)
+    }
+
+    /// Forgets everything (the next snapshot's obstacles all appear, at rest).
+    pub fn reset(&mut self) {
+        self.tracks.clear();
+    }
+}
+
+fn distance(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+/// `v` with its speed capped at [`MAX_SPEED_M_S`] (direction kept; a non-finite
+/// estimate is zero).
+fn capped(v: [f64; 3]) -> [f64; 3] {
+    let speed = distance(&v, &[0.0; 3]);
+    if !speed.is_finite() {
+        return [0.0; 3];
+    }
+    if speed <= MAX_SPEED_M_S {
+        return v;
+    }
+    let s = MAX_SPEED_M_S / speed;
+    [v[0] * s, v[1] * s, v[2] * s]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use zenarm_messages::{Primitive, Shape};
+
+    fn ball(id: &str, p: [f64; 3]) -> ObstacleState {
+        ObstacleState {
+            id: id.into(),
+            pose: Pose::at(p),
+            shape: Shape::Primitive(Primitive::Sphere { radius_m: 0.05 }),
+        }
+    }
+
+    fn close(a: [f64; 3], b: [f64; 3], tol: f64) -> bool {
+        distance(&a, &b) <= tol
+    }
+
+    fn translation(p: &zenarm_geometry::Pose) -> [f64; 3] {
+        let t = p.translation;
+        [t.x, t.y, t.z]
+    }
+
+    /// Seen once: at rest, appeared, no deviation; seen again 0.05 s later 5 mm further
+    /// along y: 0.1 m/s along y, and the deviation is the 5 mm the rest estimate missed.
+    #[test]
+    fn velocity_is_the_finite_difference_of_two_sightings() {
+        let mut s = SensedObstacles::new();
+        let c = s.observe(1.0, &[ball("ball", [0.45, -0.4, 0.5])]);
+        assert_eq!(c.appeared, vec!["ball".to_owned()]);
+        assert!(c.gone.is_empty());
+        assert_eq!(c.max_deviation_m, 0.0);
+        assert_eq!(s.velocity("ball"), Some([0.0; 3]));
+        let c = s.observe(1.05, &[ball("ball", [0.45, -0.395, 0.5])]);
+        assert!(!c.membership_changed());
+        assert!((c.max_deviation_m - 0.005).abs() < 1e-12, "{c:?}");
+        let v = s.velocity("ball").expect("sensed");
+        assert!(close(v, [0.0, 0.1, 0.0], 1e-9), "{v:?}");
+        // The next sighting on the line: predicted exactly.
+        let c = s.observe(1.10, &[ball("ball", [0.45, -0.39, 0.5])]);
+        assert!(c.max_deviation_m < 1e-12, "{c:?}");
+    }
+
+    /// The path: one Vec per time t0 + k dt, obstacles by id; constant velocity from the
+    /// last sighting (before it too), orientation held.
+    #[test]
+    fn the_path_extrapolates_at_constant_velocity_in_id_order() {
+        let mut s = SensedObstacles::new();
+        let mut turned = ball("b-box", [1.0, 0.0, 0.0]);
+        turned.pose.orientation_xyzw = [0.0, 0.0, 1.0, 0.0];
+        s.observe(0.0, &[ball("z-ball", [0.0, 0.0, 0.0]), turned.clone()]);
+        turned.pose.position = [1.0, 0.0, 0.1];
+        s.observe(0.5, &[turned, ball("z-ball", [0.1, 0.0, 0.0])]);
+        let ids: Vec<String> = s.obstacles().into_iter().map(|o| o.id).collect();
+        assert_eq!(ids, vec!["b-box".to_owned(), "z-ball".to_owned()]);
+        let path = s.path(0.25, 0.25, 4);
+        assert_eq!(path.len(), 5);
+        // k = 0 is t = 0.25, before the last sighting at 0.5: extrapolated back.
+        let expect_ball = [0.05, 0.1, 0.15, 0.2, 0.25];
+        let expect_box = [0.05, 0.1, 0.15, 0.2, 0.25];
+        for (k, poses) in path.iter().enumerate() {
+            assert_eq!(poses.len(), 2);
+            assert!(close(
+                translation(&poses[0]),
+                [1.0, 0.0, expect_box[k]],
+                1e-12
+            ));
+            assert!(close(
+                translation(&poses[1]),
+                [expect_ball[k], 0.0, 0.0],
+                1e-12
+            ));
+            // Held orientation: the box is turned half a turn about z.
+            let x = poses[0].rotation * zenarm_geometry::parry::math::Vector::new(1.0, 0.0, 0.0);
+            assert!((x.x + 1.0).abs() < 1e-12, "{x:?}");
+        }
+        // The obstacles themselves are at their last sensed poses.
+        let o = s.obstacles();
+        assert!(close(
+            translation(&o[1].geometry.pose),
+            [0.1, 0.0, 0.0],
+            1e-12
+        ));
+    }
+
+    /// A sighting implying 100 m/s is believed in direction, capped in speed.
+    #[test]
+    fn speed_is_capped() {
+        let mut s = SensedObstacles::new();
+        s.observe(0.0, &[ball("ball", [0.0, 0.0, 0.0])]);
+        s.observe(0.01, &[ball("ball", [0.0, 0.0, -1.0])]);
+        let v = s.velocity("ball").expect("sensed");
+        assert!(close(v, [0.0, 0.0, -MAX_SPEED_M_S], 1e-9), "{v:?}");
+        let path = s.path(0.01, 0.1, 10);
+        assert!(close(
+            translation(&path[10][0]),
+            [0.0, 0.0, -1.0 - MAX_SPEED_M_S],
+            1e-9
+        ));
+    }
+
+    /// The same time again, or time backwards (a sim reset): zero velocity, and the
+    /// deviation is measured from the prediction at that time.
+    #[test]
+    fn no_velocity_without_time_between_sightings() {
+        let mut s = SensedObstacles::new();
+        s.observe(2.0, &[ball("ball", [0.0, 0.0, 0.0])]);
+        s.observe(2.1, &[ball("ball", [0.01, 0.0, 0.0])]);
+        let c = s.observe(2.1, &[ball("ball", [0.01, 0.0, 0.0])]);
+        assert_eq!(c.max_deviation_m, 0.0);
+        assert_eq!(s.velocity("ball"), Some([0.0; 3]));
+        s.observe(2.2, &[ball("ball", [0.02, 0.0, 0.0])]);
+        // Back to t = 0: predicted at x = -0.2 (0.1 m/s for 2.2 s back from 0.02).
+        let c = s.observe(0.0, &[ball("ball", [0.0, 0.0, 0.0])]);
+        assert!((c.max_deviation_m - 0.2).abs() < 1e-9, "{c:?}");
+        assert_eq!(s.velocity("ball"), Some([0.0; 3]));
+    }
+
+    /// Appeared and gone are reported sorted, a gone obstacle leaves the estimate, one
+    /// that comes back starts at rest; `reset` forgets all of them.
+    #[test]
+    fn appearing_and_going_are_reported() {
+        let mut s = SensedObstacles::new();
+        s.observe(0.0, &[ball("c", [0.0; 3]), ball("a", [1.0, 0.0, 0.0])]);
+        let c = s.observe(
+            0.1,
+            &[ball("c", [0.01, 0.0, 0.0]), ball("b", [2.0, 0.0, 0.0])],
+        );
+        assert_eq!(c.appeared, vec!["b".to_owned()]);
+        assert_eq!(c.gone, vec!["a".to_owned()]);
+        assert!(c.membership_changed());
+        assert_eq!(s.len(), 2);
+        assert_eq!(s.velocity("a"), None);
+        let c = s.observe(0.2, &[ball("a", [1.0, 0.0, 0.0])]);
+        assert_eq!(c.appeared, vec!["a".to_owned()]);
+        assert_eq!(c.gone, vec!["b".to_owned(), "c".to_owned()]);
+        assert_eq!(c.max_deviation_m, 0.0);
+        assert_eq!(s.velocity("a"), Some([0.0; 3]));
+        s.reset();
+        assert!(s.is_empty());
+        assert!(s.obstacles().is_empty());
+        assert_eq!(
+            s.path(0.0, 0.1, 2),
+            vec![Vec::new(), Vec::new(), Vec::new()]
+        );
+        let c = s.observe(0.3, &[]);
+        assert_eq!(c, Change::default());
+    }
+
+    /// An id listed twice counts once (its last entry), reported as appeared once.
+    #[test]
+    fn a_repeated_id_counts_once() {
+        let mut s = SensedObstacles::new();
+        let c = s.observe(0.0, &[ball("a", [0.0; 3]), ball("a", [1.0, 0.0, 0.0])]);
+        assert_eq!(c.appeared, vec!["a".to_owned()]);
+        assert_eq!(s.len(), 1);
+        assert!(close(
+            translation(&s.obstacles()[0].geometry.pose),
+            [1.0, 0.0, 0.0],
+            1e-12
+        ));
+    }
+}
