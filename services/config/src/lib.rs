@@ -232,6 +232,11 @@ pub struct LockstepConfig {
     /// Obstacle ids whose update tagged for tick N+1 must arrive before tick N+1 is
     /// stepped (a scenario driver's obstacles). Default none.
     pub obstacles: Vec<String>,
+    /// Node names whose `NodeStatus` for tick N (on `status/<node>`) must arrive before
+    /// tick N+1 is stepped: a node that works on every tick without commanding the arm
+    /// (the hybrid planner, so that its re-plans happen at the same ticks in every run).
+    /// Default none.
+    pub participants: Vec<String>,
     /// Give up waiting after this long, s of wall time; the sim then holds the last
     /// target and counts a miss. Default 1.
     pub timeout_s: f64,
@@ -242,6 +247,7 @@ impl Default for LockstepConfig {
         Self {
             wait_for_active_source: true,
             obstacles: Vec::new(),
+            participants: Vec::new(),
             timeout_s: 1.0,
         }
     }
@@ -364,6 +370,17 @@ impl Config {
         if let Some(bad) = sim.lockstep.obstacles.iter().find(|id| !is_key_segment(id)) {
             return Err(invalid(
                 "sim.lockstep.obstacles",
+                format!("{bad:?} is not a key segment"),
+            ));
+        }
+        if let Some(bad) = sim
+            .lockstep
+            .participants
+            .iter()
+            .find(|id| !is_key_segment(id))
+        {
+            return Err(invalid(
+                "sim.lockstep.participants",
                 format!("{bad:?} is not a key segment"),
             ));
         }

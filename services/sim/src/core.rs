@@ -7,7 +7,7 @@ use std::collections::{BTreeMap, BTreeSet};
 
 use zenarm_config::{SimConfig, TimeMode};
 use zenarm_messages::{
-    CapsuleState, ControlReply, ControlRequest, Distances, JointState, ObstacleAction,
+    CapsuleState, ControlReply, ControlRequest, Distances, JointState, NodeStatus, ObstacleAction,
     ObstacleState, ObstacleUpdate, Pose, SimEvent, SimEventKind, WorldSnapshot, decode,
     validate_id,
 };
@@ -42,6 +42,7 @@ pub struct SimCore {
     pending_count: usize,
     answered_active: bool,
     answered_obstacles: BTreeSet<String>,
+    answered_participants: BTreeSet<String>,
     contacts: BTreeSet<(String, u16)>,
     events: Vec<SimEventKind>,
     lockstep_misses: u64,
@@ -72,6 +73,7 @@ impl SimCore {
             pending_count: 0,
             answered_active: false,
             answered_obstacles: BTreeSet::new(),
+            answered_participants: BTreeSet::new(),
             contacts: BTreeSet::new(),
             events: Vec::new(),
             lockstep_misses: 0,
@@ -160,6 +162,21 @@ impl SimCore {
             if target.tick == self.tick() {
                 self.answered_active = true;
             }
+        }
+    }
+
+    /// A payload received on `status/<node>` from a lockstep participant
+    /// (`sim.lockstep.participants`): a status for the current tick counts as its answer.
+    /// Anything else (another node, another tick, bytes that do not decode) is ignored:
+    /// a status is a report, not an input of the world.
+    pub fn handle_status(&mut self, node: &str, payload: &[u8]) {
+        if !self.config.lockstep.participants.iter().any(|p| p == node) {
+            return;
+        }
+        if let Ok(status) = decode::<NodeStatus>(payload)
+            && status.tick == self.tick()
+        {
+            self.answered_participants.insert(node.to_owned());
         }
     }
 
@@ -261,6 +278,7 @@ impl SimCore {
                         self.contacts.clear();
                         self.answered_active = false;
                         self.answered_obstacles.clear();
+                        self.answered_participants.clear();
                         self.events.push(SimEventKind::Reset);
                         self.refresh_outputs();
                         done(0)
@@ -358,6 +376,10 @@ impl SimCore {
                 .obstacles
                 .iter()
                 .all(|id| self.answered_obstacles.contains(id))
+            && lockstep
+                .participants
+                .iter()
+                .all(|node| self.answered_participants.contains(node))
     }
 
     /// Lockstep: the participants that have not answered the current tick, for a miss.
@@ -373,6 +395,13 @@ impl SimCore {
                 .iter()
                 .filter(|id| !self.answered_obstacles.contains(*id))
                 .map(|id| format!("obstacles/{id}")),
+        );
+        missing.extend(
+            lockstep
+                .participants
+                .iter()
+                .filter(|node| !self.answered_participants.contains(*node))
+                .map(|node| format!("status/{node}")),
         );
         self.lockstep_misses += 1;
         self.events.push(SimEventKind::LockstepMiss {
@@ -404,6 +433,7 @@ impl SimCore {
         }
         self.answered_active = false;
         self.answered_obstacles.clear();
+        self.answered_participants.clear();
         self.refresh_outputs();
         self.update_contacts();
     }

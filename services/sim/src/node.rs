@@ -17,7 +17,9 @@
 //! instead of bursting to catch up. In lockstep mode the next tick starts once every
 //! participant has answered the current one, or after the timeout (a miss); while it
 //! waits, the loop republishes the current tick every 100 ms so a participant that joined
-//! late can still answer it.
+//! late can still answer it. The participants: the active command source (its
+//! JointTarget for the tick), the scenario driver's obstacles (updates tagged for the
+//! next tick) and `sim.lockstep.participants` (their NodeStatus for the tick).
 
 use std::sync::mpsc::{Receiver, RecvTimeoutError, channel};
 use std::time::{Duration, Instant};
@@ -47,6 +49,11 @@ enum Inbound {
         payload: Option<Vec<u8>>,
     },
     Control(Query),
+    /// A lockstep participant's status.
+    Status {
+        node: String,
+        payload: Vec<u8>,
+    },
 }
 
 /// How long lockstep waits before republishing the current tick.
@@ -59,6 +66,7 @@ pub struct SimNode {
     robot: String,
     rate_hz: f64,
     lockstep_timeout: Duration,
+    participants: Vec<String>,
 }
 
 impl SimNode {
@@ -76,6 +84,7 @@ impl SimNode {
             robot: config.robot.name.clone(),
             rate_hz: config.sim.rate_hz,
             lockstep_timeout: Duration::from_secs_f64(config.sim.lockstep.timeout_s),
+            participants: config.sim.lockstep.participants.clone(),
         })
     }
 
@@ -145,6 +154,28 @@ impl SimNode {
             })
             .wait()
             .map_err(NodeError::zenoh("declare the obstacle subscriber"))?;
+        // Lockstep participants' statuses: their answer to each tick.
+        let mut _participant_subs = Vec::new();
+        if self.core.mode() == TimeMode::Lockstep {
+            for node in &self.participants {
+                let status_tx = tx.clone();
+                let name = node.clone();
+                _participant_subs.push(
+                    session
+                        .declare_subscriber(keys::status(&robot, node)?)
+                        .callback(move |sample| {
+                            let _ = status_tx.send(Inbound::Status {
+                                node: name.clone(),
+                                payload: sample.payload().to_bytes().into_owned(),
+                            });
+                        })
+                        .wait()
+                        .map_err(NodeError::zenoh(
+                            "declare a participant's status subscriber",
+                        ))?,
+                );
+            }
+        }
         let control_tx = tx;
         let _control = session
             .declare_queryable(keys::control(&robot)?)
@@ -285,6 +316,7 @@ impl SimNode {
         match message {
             Inbound::Command { source, payload } => self.core.handle_command(&source, &payload),
             Inbound::Obstacle { id, payload } => self.core.handle_obstacle(&id, payload.as_deref()),
+            Inbound::Status { node, payload } => self.core.handle_status(&node, &payload),
             Inbound::Control(query) => {
                 let payload = query
                     .payload()

@@ -3,8 +3,8 @@
 
 use zenarm_config::SimConfig;
 use zenarm_messages::{
-    ControlReply, ControlRequest, JointTarget, ObstacleAction, ObstacleUpdate, Pose, Primitive,
-    Shape, SimEventKind, encode,
+    ControlReply, ControlRequest, JointTarget, NodeStatus, ObstacleAction, ObstacleUpdate, Pose,
+    Primitive, Shape, SimEventKind, encode,
 };
 use zenarm_model::{PANDA_READY, Robot};
 use zenarm_sim::{ControlOutcome, SimCore};
@@ -68,6 +68,39 @@ fn lockstep_is_answered_by_the_active_source_and_the_obstacle_drivers() {
     assert!(events.iter().any(|e| matches!(
         &e.kind,
         SimEventKind::LockstepMiss { participant, total: 1 } if participant == "cmd/reactive,obstacles/ball"
+    )));
+}
+
+/// A listed participant answers a tick with its NodeStatus for that tick; statuses of
+/// other ticks, of unlisted nodes and undecodable bytes do not count.
+#[test]
+fn lockstep_waits_for_the_participants_statuses() {
+    let mut config = SimConfig::default();
+    config.lockstep.participants = vec!["hybrid-planner".into()];
+    let mut c = core(&config);
+    c.handle_command(
+        "reactive",
+        &encode(&JointTarget {
+            tick: 0,
+            q: PANDA_READY.to_vec(),
+            qd: None,
+        }),
+    );
+    assert!(!c.lockstep_answered(), "the planner has not answered");
+    c.handle_status("hybrid-planner", &encode(&NodeStatus::nominal(3)));
+    c.handle_status("other", &encode(&NodeStatus::nominal(0)));
+    c.handle_status("hybrid-planner", b"garbage");
+    assert!(!c.lockstep_answered());
+    c.handle_status("hybrid-planner", &encode(&NodeStatus::nominal(0)));
+    assert!(c.lockstep_answered());
+    c.step();
+    assert!(!c.lockstep_answered(), "each tick needs new answers");
+    c.record_lockstep_miss();
+    let events = c.take_events();
+    assert!(events.iter().any(|e| matches!(
+        &e.kind,
+        SimEventKind::LockstepMiss { participant, total: 1 }
+            if participant == "cmd/reactive,status/hybrid-planner"
     )));
 }
 
