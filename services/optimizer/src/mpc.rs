@@ -1,18 +1,21 @@
 //! Receding-horizon MPC: every few ticks, the SQP over a short horizon from the arm's
 //! current state (position, velocity and acceleration: the last plan's at its latest
 //! waypoint time while the arm follows it, else the measured ones now), with the
-//! obstacles where they are now,
-//! warm-started from the previous solution shifted to the current time, for one or a few
-//! SQP iterations, the subproblems solved by the banded interior-point method
-//! ([`crate::ipm`], Clarabel taking any it refuses); the result is played back as a
-//! spline that starts at the arm's velocity and does not brake at the horizon. While the
-//! arm follows its plan, re-plans keep that plan's time grid: a re-plan between two of
-//! its waypoints starts from the earlier one, so it can run every tick.
+//! obstacles where they are now or, through [`Mpc::solve_predicted`], where they are
+//! predicted to be at each waypoint of the horizon, warm-started from the previous
+//! solution shifted to the current time, for one or a few SQP iterations, the
+//! subproblems solved by the banded interior-point method ([`crate::ipm`], Clarabel
+//! taking any it refuses); the result is played back as a spline that starts at the
+//! arm's velocity and does not brake at the horizon. While the arm follows its plan,
+//! re-plans keep that plan's time grid: a re-plan between two of its waypoints starts
+//! from the earlier one, so it can run every tick.
 //!
-//! Pure: the caller supplies the time, the state and the obstacles, and times the call.
+//! Pure: the caller supplies the time, the state and the obstacles (and their
+//! prediction), and times the call.
 
 use nalgebra::Vector3;
 use zenarm_config::scenario::Task;
+use zenarm_geometry::Pose;
 use zenarm_messages::{PlanObjective, PlanWeights, SolverStats};
 use zenarm_model::Robot;
 
@@ -92,6 +95,8 @@ struct Plan {
     t0: f64,
     /// The state it starts from at `t0`: position, velocity, acceleration.
     start: (Vec<f64>, Vec<f64>, Vec<f64>),
+    /// The obstacles' poses at its waypoints its problem was given, if any.
+    obstacle_path: Option<Vec<Vec<Pose>>>,
 }
 
 impl Plan {
@@ -136,6 +141,14 @@ impl Mpc {
         self.last = None;
     }
 
+    /// The time of the current plan's first waypoint and the obstacles' poses at its
+    /// waypoints as its problem had them (`obstacle_path[k][o]` at `t0 + k dt`), if it
+    /// was planned with moving obstacles ([`Mpc::solve_predicted`]).
+    pub fn obstacle_path(&self) -> Option<(f64, &[Vec<Pose>])> {
+        let plan = self.last.as_ref()?;
+        Some((plan.t0, plan.obstacle_path.as_deref()?))
+    }
+
     /// The current plan's target at time `t` (position and velocity), if there is one.
     pub fn sample(&self, t: f64) -> Option<(Vec<f64>, Vec<f64>)> {
         self.last.as_ref().map(|p| p.playback.sample(t - p.t0))
@@ -150,6 +163,25 @@ impl Mpc {
         qd: &[f64],
         task: &Task,
         obstacles: Vec<Obstacle>,
+    ) -> SolverStats {
+        self.solve_predicted(t, q, qd, task, obstacles, |_, _, _| None)
+    }
+
+    /// [`Mpc::solve`] with the obstacles moving over the horizon: `path(t_start, dt,
+    /// steps)` gives their poses at `t_start + k dt`, `k = 0..=steps`, in `obstacles`
+    /// order, as [`Problem::obstacle_path`] takes them (e.g.
+    /// [`crate::sensed::SensedObstacles::path`]); `None` holds them at their poses. The
+    /// plan's start `t_start` is not `t` while the arm follows the last plan (it is that
+    /// plan's latest waypoint time at or before `t`), so the path is asked for once it is
+    /// known.
+    pub fn solve_predicted(
+        &mut self,
+        t: f64,
+        q: &[f64],
+        qd: &[f64],
+        task: &Task,
+        obstacles: Vec<Obstacle>,
+        path: impl FnOnce(f64, f64, usize) -> Option<Vec<Vec<Pose>>>,
     ) -> SolverStats {
         let s = &self.settings;
         let h = s.horizon.max(1);
@@ -234,7 +266,7 @@ impl Mpc {
             objective: PlanObjective::Constrained,
             max_iterations: s.iterations,
             limits: limits.clone(),
-            obstacle_path: None,
+            obstacle_path: path(t, s.dt_s, h),
             start_velocity: Some(velocity.clone()),
             start_acceleration: start_acceleration.clone(),
         };
@@ -287,6 +319,7 @@ impl Mpc {
             playback,
             t0: t,
             start: (start, velocity, acceleration),
+            obstacle_path: problem.obstacle_path,
         });
         solution.stats
     }

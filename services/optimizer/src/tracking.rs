@@ -3,12 +3,19 @@
 //!
 //! Time is the sim's: the tick and sim time of each `JointState`. Every
 //! `optimizer.mpc_replan_ticks` ticks (or whenever the current plan does not cover now)
-//! the core re-plans from the state (position and velocity) with the sim's obstacles,
-//! and it answers every tick with the current plan at the next tick's time. The
-//! obstacles are refreshed every [`OBSTACLE_REFRESH_S`] of sim time: the core then
-//! answers [`TrackingAnswer::NeedSnapshot`], the node performs the `Snapshot` query and
-//! hands the world (or `None`, the sim did not answer: the last obstacles it gave are
+//! the core re-plans from the state (position and velocity) with the obstacles as the
+//! sim reports them, and it answers every tick with the current plan at the next tick's
+//! time. The obstacles are refreshed every [`OBSTACLE_REFRESH_S`] of sim time: the core
+//! then answers [`TrackingAnswer::NeedSnapshot`], the node performs the `Snapshot` query
+//! and hands the world (or `None`, the sim did not answer: the last obstacles it gave are
 //! kept) to [`TrackingCore::snapshot`], which finishes that tick's answer.
+//!
+//! The core knows the obstacles only from those snapshots ([`SensedObstacles`]): each
+//! one's velocity is estimated from its last two snapshots and every re-plan sees the
+//! obstacles moving at that constant velocity over its horizon
+//! ([`Mpc::solve_predicted`], the path keyed to the plan's own start time and step). No
+//! scenario file, no oracle: a sweeping obstacle is predicted, not held where it was.
+//! Every status carries the re-plans made since the core was built (`replans`).
 //!
 //! - A repeated tick (a waiting lockstep sim re-sends it) gets the same answer again, no
 //!   re-plan; a tick that goes backwards (a sim reset) drops the plan.
@@ -26,7 +33,7 @@ use zenarm_messages::{
 };
 
 use crate::mpc::Mpc;
-use crate::problem::Obstacle;
+use crate::sensed::{Change, SensedObstacles};
 
 /// The MPC's obstacles are refreshed from the sim this often (sim time, s): 20 Hz, while
 /// it re-plans every `optimizer.mpc_replan_ticks` with the last ones. A `Snapshot` every
@@ -68,8 +75,14 @@ pub struct TrackingCore {
     /// The last tick answered and its target (re-sent for a repeated tick).
     answered: Option<(u64, JointTarget)>,
     last_status: Option<NodeStatus>,
-    /// The sim's obstacles from the last snapshot that answered.
-    obstacles: Option<Vec<Obstacle>>,
+    /// The sim's obstacles from the snapshots that answered, and their prediction.
+    sensed: SensedObstacles,
+    /// Whether a snapshot has answered since the core was built or reset.
+    sensed_any: bool,
+    /// What the last snapshot changed.
+    last_change: Option<Change>,
+    /// Re-plans made since the core was built (every status carries it).
+    replans: u64,
     /// Why the last re-plan did not give a new plan, while that holds.
     problem: Option<String>,
     /// The state whose answer waits for a snapshot.
@@ -89,10 +102,28 @@ impl TrackingCore {
             last_snapshot_s: None,
             answered: None,
             last_status: None,
-            obstacles: None,
+            sensed: SensedObstacles::new(),
+            sensed_any: false,
+            last_change: None,
+            replans: 0,
             problem: None,
             waiting: None,
         }
+    }
+
+    /// The obstacles as sensed from the sim's snapshots, with their velocities.
+    pub fn sensed(&self) -> &SensedObstacles {
+        &self.sensed
+    }
+
+    /// What the last snapshot changed (`None` before the first, or after a reset).
+    pub fn last_change(&self) -> Option<&Change> {
+        self.last_change.as_ref()
+    }
+
+    /// Re-plans made since the core was built.
+    pub fn replans(&self) -> u64 {
+        self.replans
     }
 
     /// The controller (its current plan: [`Mpc::sample`]).
@@ -115,7 +146,7 @@ impl TrackingCore {
     /// replaces it.
     pub fn state(&mut self, state: &JointState) -> TrackingAnswer {
         self.waiting = None;
-        let mut status = NodeStatus::nominal(state.tick);
+        let mut status = self.nominal(state.tick);
         let n = self.mpc.robot().dof();
         if self.mpc.robot().check_q(&state.q).is_err() || state.qd.len() != n {
             status.condition = NodeCondition::Fallback {
@@ -157,7 +188,7 @@ impl TrackingCore {
             // The sim's obstacles, asked for every OBSTACLE_REFRESH_S of sim time (a
             // Snapshot round trip costs about as much as a re-plan); if the sim does not
             // answer, the last ones it gave.
-            let refresh = self.obstacles.is_none()
+            let refresh = !self.sensed_any
                 || self
                     .last_snapshot_s
                     .is_none_or(|t| state.sim_time_s >= t + OBSTACLE_REFRESH_S - 1e-9);
@@ -176,9 +207,12 @@ impl TrackingCore {
     pub fn snapshot(&mut self, world: Option<&WorldSnapshot>) -> Option<TickAnswer> {
         let state = self.waiting.take()?;
         if let Some(world) = world {
-            self.obstacles = Some(world.obstacles.iter().map(Obstacle::from_state).collect());
+            // The poses are the sim's at its own time (in realtime a little after the
+            // state's).
+            self.last_change = Some(self.sensed.observe(world.sim_time_s, &world.obstacles));
+            self.sensed_any = true;
         }
-        let status = NodeStatus::nominal(state.tick);
+        let status = self.nominal(state.tick);
         Some(self.finish(&state, status, true))
     }
 
@@ -186,38 +220,38 @@ impl TrackingCore {
     fn finish(&mut self, state: &JointState, mut status: NodeStatus, due: bool) -> TickAnswer {
         let n = self.mpc.robot().dof();
         if due {
-            match &self.obstacles {
-                Some(obstacles) => {
-                    let stats = self.mpc.solve(
-                        state.sim_time_s,
-                        &state.q,
-                        &state.qd,
-                        &self.task,
-                        obstacles.clone(),
-                    );
-                    status.solver_iterations = stats.iterations;
-                    self.problem = match stats.status {
-                        SolveStatus::Failed => Some(if stats.detail.is_empty() {
-                            "following the previous plan: the last re-plan failed".to_owned()
-                        } else {
-                            format!(
-                                "following the previous plan: the last re-plan failed ({})",
-                                stats.detail
-                            )
-                        }),
-                        // The MPC follows it (the next re-plan refines it): say so.
-                        SolveStatus::Infeasible => Some(format!(
-                            "following a plan that is not feasible ({})",
+            if self.sensed_any {
+                let sensed = &self.sensed;
+                let stats = self.mpc.solve_predicted(
+                    state.sim_time_s,
+                    &state.q,
+                    &state.qd,
+                    &self.task,
+                    sensed.obstacles(),
+                    |t0, dt, steps| Some(sensed.path(t0, dt, steps)),
+                );
+                self.replans = self.replans.saturating_add(1);
+                status.replans = self.replans;
+                status.solver_iterations = stats.iterations;
+                self.problem = match stats.status {
+                    SolveStatus::Failed => Some(if stats.detail.is_empty() {
+                        "following the previous plan: the last re-plan failed".to_owned()
+                    } else {
+                        format!(
+                            "following the previous plan: the last re-plan failed ({})",
                             stats.detail
-                        )),
-                        _ => None,
-                    };
-                    status.min_distance_m = Some(stats.min_clearance_m);
-                }
-                None => {
-                    self.problem =
-                        Some("no obstacle snapshot from the sim yet: not planning".into());
-                }
+                        )
+                    }),
+                    // The MPC follows it (the next re-plan refines it): say so.
+                    SolveStatus::Infeasible => Some(format!(
+                        "following a plan that is not feasible ({})",
+                        stats.detail
+                    )),
+                    _ => None,
+                };
+                status.min_distance_m = Some(stats.min_clearance_m);
+            } else {
+                self.problem = Some("no obstacle snapshot from the sim yet: not planning".into());
             }
         }
         let (q, qd) = match self.mpc.sample(state.sim_time_s + self.dt) {
@@ -258,12 +292,22 @@ impl TrackingCore {
         self.last_snapshot_s = None;
     }
 
-    /// Forgets the plan and the obstacles (the sim went away).
+    /// A nominal status for `tick`, with the re-plans made so far.
+    fn nominal(&self, tick: u64) -> NodeStatus {
+        let mut status = NodeStatus::nominal(tick);
+        status.replans = self.replans;
+        status
+    }
+
+    /// Forgets the plan and the obstacles (the sim went away); the count of re-plans is
+    /// kept (it is the node's, since it started).
     pub fn reset(&mut self) {
         self.forget_plan();
         self.answered = None;
         self.last_status = None;
-        self.obstacles = None;
+        self.sensed.reset();
+        self.sensed_any = false;
+        self.last_change = None;
         self.problem = None;
         self.waiting = None;
     }
