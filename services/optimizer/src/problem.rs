@@ -5,12 +5,18 @@
 //! target at `t = k dt`. With a fixed start `q_0` is the request's start (and the arm is
 //! at rest there); with a free start (the report's setting) `q_0` is a variable too and
 //! the start only seeds the initial guess.
+//!
+//! A request's obstacle tracks (`PlanRequest::obstacle_tracks`) become the problem's
+//! [`Problem::obstacle_path`]: each track sampled at the waypoint times `k dt` by its own
+//! rule (linear between samples, held outside them), an obstacle without a track held at
+//! its pose.
 
 use nalgebra::Vector3;
 use zenarm_config::scenario::{Task, TimedPoint};
-use zenarm_geometry::{Pose, PosedObstacle};
+use zenarm_geometry::{Pose, PosedObstacle, pose_from_wire};
 use zenarm_messages::{
-    ObstacleState, PlanObjective, PlanRequest, PlanTask, PlanWeights, Primitive, Shape,
+    ObstacleState, ObstacleTrack, PlanObjective, PlanRequest, PlanTask, PlanWeights, Primitive,
+    Shape,
 };
 use zenarm_model::{JointLimits, Robot};
 
@@ -32,6 +38,14 @@ pub enum ProblemError {
     /// The task is of a kind this build does not know.
     #[error("unsupported task kind")]
     UnsupportedTask,
+    /// An obstacle track names no obstacle of the problem (with obstacles from the sim:
+    /// the sim has no obstacle of that id; a request's own obstacles are checked when it
+    /// is decoded).
+    #[error("the obstacle track {id:?} names no obstacle of the problem")]
+    UnknownTrack {
+        /// The track's obstacle id.
+        id: String,
+    },
 }
 
 /// One obstacle of a problem: its geometry posed in the world, and what the report's
@@ -87,8 +101,10 @@ pub struct Problem {
     /// The robot's joint limits, in joint order.
     pub limits: Vec<JointLimits>,
     /// Moving obstacles: the pose of obstacle `o` at waypoint `k` is
-    /// `obstacle_path[k][o]` (`None`: every obstacle stays at its pose). Only the pure
-    /// solver takes this; a `PlanRequest` carries static obstacles.
+    /// `obstacle_path[k][o]` (`None`: every obstacle stays at its pose). From a
+    /// `PlanRequest`, its obstacle tracks; in the MPC, the obstacles' prediction. The
+    /// constrained objective (the SQP) uses it; the report's objective, whose penalty has
+    /// no time in it, holds every obstacle at its pose.
     pub obstacle_path: Option<Vec<Vec<Pose>>>,
     /// Joint velocity at a fixed start, rad/s (`None`: at rest). The acceleration row of
     /// the first step is `|q_1 - q_0 - v_0 dt| <= a dt^2`; when given, the acceleration
@@ -123,6 +139,8 @@ impl Problem {
         };
         let task = task_of(&request.task).ok_or(ProblemError::UnsupportedTask)?;
         let steps = request.steps as usize;
+        let obstacle_path =
+            tracked_path(&obstacles, &request.obstacle_tracks, request.dt_s, steps)?;
         let targets = (0..=steps)
             .map(|k| Vector3::from(task.target(k as f64 * request.dt_s)))
             .collect();
@@ -137,7 +155,7 @@ impl Problem {
             objective: request.objective,
             max_iterations: request.max_iterations,
             limits: robot.limits(),
-            obstacle_path: None,
+            obstacle_path,
             start_velocity: None,
             start_acceleration: None,
         })
@@ -162,6 +180,46 @@ impl Problem {
     pub fn first_free(&self) -> usize {
         usize::from(!self.free_start)
     }
+}
+
+/// The obstacles' poses at waypoints `0..=steps`, `dt` apart, from their tracks (`None`
+/// without tracks: every obstacle at its pose).
+fn tracked_path(
+    obstacles: &[ObstacleState],
+    tracks: &[ObstacleTrack],
+    dt: f64,
+    steps: usize,
+) -> Result<Option<Vec<Vec<Pose>>>, ProblemError> {
+    if tracks.is_empty() {
+        return Ok(None);
+    }
+    if let Some(track) = tracks
+        .iter()
+        .find(|t| !obstacles.iter().any(|o| o.id == t.obstacle_id))
+    {
+        return Err(ProblemError::UnknownTrack {
+            id: track.obstacle_id.clone(),
+        });
+    }
+    // Each obstacle's track (the first naming it; validation allows one per obstacle).
+    let of: Vec<Option<&ObstacleTrack>> = obstacles
+        .iter()
+        .map(|o| tracks.iter().find(|t| t.obstacle_id == o.id))
+        .collect();
+    Ok(Some(
+        (0..=steps)
+            .map(|k| {
+                let t = k as f64 * dt;
+                obstacles
+                    .iter()
+                    .zip(&of)
+                    .map(|(o, track)| {
+                        pose_from_wire(&track.map_or(o.pose, |track| track.pose_at(t)))
+                    })
+                    .collect()
+            })
+            .collect(),
+    ))
 }
 
 /// The wire task as the scenario format's task (same meaning, one implementation).
@@ -192,4 +250,132 @@ pub fn task_of(task: &PlanTask) -> Option<Task> {
         },
         _ => return None,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use zenarm_messages::{PlanObstacles, Pose as WirePose, TimedPose, TimedWaypoint};
+
+    fn ball(id: &str, p: [f64; 3]) -> ObstacleState {
+        ObstacleState {
+            id: id.into(),
+            pose: WirePose::at(p),
+            shape: Shape::Primitive(Primitive::Sphere { radius_m: 0.05 }),
+        }
+    }
+
+    fn request(obstacles: PlanObstacles, tracks: Vec<ObstacleTrack>) -> PlanRequest {
+        PlanRequest {
+            start: vec![0.0; 7],
+            free_start: false,
+            task: PlanTask::Waypoints(vec![TimedWaypoint {
+                time_s: 0.0,
+                position: [0.4, 0.0, 0.5],
+            }]),
+            steps: 4,
+            dt_s: 0.05,
+            weights: PlanWeights {
+                tracking: 1.0,
+                velocity: 0.0,
+                acceleration: 0.0,
+                jerk: 0.0,
+            },
+            safety_distance_m: 0.05,
+            obstacles,
+            objective: PlanObjective::Constrained,
+            max_iterations: 1,
+            obstacle_tracks: tracks,
+        }
+    }
+
+    fn track(id: &str, samples: &[(f64, [f64; 3])]) -> ObstacleTrack {
+        ObstacleTrack {
+            obstacle_id: id.into(),
+            samples: samples
+                .iter()
+                .map(|&(time_s, p)| TimedPose {
+                    time_s,
+                    pose: WirePose::at(p),
+                })
+                .collect(),
+        }
+    }
+
+    fn at(problem: &Problem, o: usize, k: usize) -> [f64; 3] {
+        let t = problem.obstacle_pose(o, k).translation;
+        [t.x, t.y, t.z]
+    }
+
+    fn close(a: [f64; 3], b: [f64; 3]) -> bool {
+        a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-12)
+    }
+
+    /// A track sampled at the waypoint times 0, 0.05, ..., 0.2: held before its first
+    /// sample (0.05), linear between samples (0.05 -> 0.15: 0.1 is half way), held after
+    /// its last; the obstacle without a track stays at its pose at every waypoint.
+    #[test]
+    fn tracks_are_sampled_at_the_waypoint_times() {
+        let robot = Robot::panda();
+        let obstacles = vec![ball("still", [1.0, 1.0, 1.0]), ball("moving", [0.0; 3])];
+        let r = request(
+            PlanObstacles::Given(obstacles),
+            vec![track(
+                "moving",
+                &[(0.05, [0.5, 0.0, 0.0]), (0.15, [0.5, 0.2, 0.0])],
+            )],
+        );
+        let problem = Problem::from_request(&robot, &r, None).expect("a problem");
+        let path = problem.obstacle_path.as_ref().expect("a path");
+        assert_eq!(path.len(), 5);
+        assert!(path.iter().all(|poses| poses.len() == 2));
+        let expected = [
+            [0.5, 0.0, 0.0],
+            [0.5, 0.0, 0.0],
+            [0.5, 0.1, 0.0],
+            [0.5, 0.2, 0.0],
+            [0.5, 0.2, 0.0],
+        ];
+        for (k, e) in expected.iter().enumerate() {
+            assert!(
+                close(at(&problem, 1, k), *e),
+                "k {k}: {:?}",
+                at(&problem, 1, k)
+            );
+            assert!(close(at(&problem, 0, k), [1.0, 1.0, 1.0]), "k {k}");
+        }
+        // The obstacle itself keeps the request's pose.
+        let base = problem.obstacles[1].geometry.pose.translation;
+        assert!(close([base.x, base.y, base.z], [0.0; 3]));
+    }
+
+    /// Without tracks there is no path (every obstacle at its pose, as before tracks).
+    #[test]
+    fn no_tracks_no_path() {
+        let r = request(PlanObstacles::Given(vec![ball("b", [0.0; 3])]), Vec::new());
+        let problem = Problem::from_request(&Robot::panda(), &r, None).expect("a problem");
+        assert!(problem.obstacle_path.is_none());
+    }
+
+    /// With obstacles from the sim, a track is matched to the sim's obstacle of its id;
+    /// one naming an obstacle the sim does not have is an error that names it.
+    #[test]
+    fn a_track_of_an_obstacle_the_sim_lacks_is_an_error() {
+        let robot = Robot::panda();
+        let sim = [ball("b", [0.0; 3])];
+        let r = request(
+            PlanObstacles::FromSim,
+            vec![track("b", &[(0.0, [0.0; 3]), (0.2, [0.4, 0.0, 0.0])])],
+        );
+        let problem = Problem::from_request(&robot, &r, Some(&sim)).expect("a problem");
+        assert!(close(at(&problem, 0, 2), [0.2, 0.0, 0.0]));
+        let r = request(
+            PlanObstacles::FromSim,
+            vec![track("gone", &[(0.0, [0.0; 3])])],
+        );
+        assert_eq!(
+            Problem::from_request(&robot, &r, Some(&sim)).err(),
+            Some(ProblemError::UnknownTrack { id: "gone".into() })
+        );
+    }
 }

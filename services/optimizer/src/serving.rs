@@ -15,6 +15,10 @@
 //!   after it go to the tracking.
 //! - When the sim goes away the plan being executed is dropped (it belonged to that
 //!   sim's world and clock).
+//! - A request's obstacle tracks become the problem's obstacle path
+//!   ([`Problem::from_request`]): the SQP plans against the obstacles' motion it was told.
+//! - The statuses of a plan being played carry `replans`: the plans this core has solved
+//!   since it was built (a request that could not be decoded or resolved solved none).
 
 use zenarm_messages::{
     JointState, JointTarget, NodeStatus, ObstacleState, PlanObstacles, PlanRequest, SolveStatus,
@@ -75,6 +79,8 @@ pub struct ServingCore<Q> {
     execution: Option<Execution>,
     /// The request waiting for the sim's world, and its reply handle.
     waiting: Option<(PlanRequest, Q)>,
+    /// Plans solved since the core was built.
+    plans: u64,
 }
 
 impl<Q> ServingCore<Q> {
@@ -85,7 +91,14 @@ impl<Q> ServingCore<Q> {
             dt,
             execution: None,
             waiting: None,
+            plans: 0,
         }
+    }
+
+    /// Plans solved since the core was built (every status of a plan being played
+    /// carries it as `replans`).
+    pub fn plans(&self) -> u64 {
+        self.plans
     }
 
     /// Whether a plan is being played.
@@ -142,7 +155,10 @@ impl<Q> ServingCore<Q> {
         sim_obstacles: Option<&[ObstacleState]>,
         reply_to: Q,
     ) -> Served<Q> {
-        let t = plan(&self.robot, request, sim_obstacles);
+        let (t, solved) = solve_request(&self.robot, request, sim_obstacles);
+        if solved {
+            self.plans = self.plans.saturating_add(1);
+        }
         if !request.free_start && !t.waypoints.is_empty() {
             self.execution = Some(Execution {
                 playback: Playback::new(t.waypoints.clone(), t.dt_s, self.robot.limits()),
@@ -178,9 +194,11 @@ impl<Q> ServingCore<Q> {
                 q,
                 qd: Some(qd),
             }),
-            status: NodeStatus {
-                solver_iterations: run.iterations,
-                ..NodeStatus::nominal(state.tick)
+            status: {
+                let mut status = NodeStatus::nominal(state.tick);
+                status.solver_iterations = run.iterations;
+                status.replans = self.plans;
+                status
             },
         })
     }
@@ -200,20 +218,33 @@ pub fn plan(
     request: &PlanRequest,
     sim_obstacles: Option<&[ObstacleState]>,
 ) -> Trajectory {
+    solve_request(robot, request, sim_obstacles).0
+}
+
+/// [`plan`], and whether a problem was solved (not: the request did not resolve to one).
+fn solve_request(
+    robot: &Robot,
+    request: &PlanRequest,
+    sim_obstacles: Option<&[ObstacleState]>,
+) -> (Trajectory, bool) {
     match Problem::from_request(robot, request, sim_obstacles) {
         Ok(problem) => {
             let solution = solve(robot, &problem, None, &SqpSettings::default());
-            Trajectory {
+            let t = Trajectory {
                 dt_s: problem.dt,
                 waypoints: solution.waypoints,
                 stats: solution.stats,
-            }
+            };
+            (t, true)
         }
-        Err(e) => Trajectory {
-            dt_s: request.dt_s,
-            waypoints: Vec::new(),
-            stats: failed(e.to_string()),
-        },
+        Err(e) => {
+            let t = Trajectory {
+                dt_s: request.dt_s,
+                waypoints: Vec::new(),
+                stats: failed(e.to_string()),
+            };
+            (t, false)
+        }
     }
 }
 

@@ -1,13 +1,15 @@
 //! The optimizer node's logic without Zenoh ([`OptimizerCore`], [`TrackingCore`]),
 //! driven by scripted messages and a stepped sim clock (tick `k` at `k / 240` s): the
 //! re-plan cadence, the snapshot cadence, repeated and backwards ticks, the sim's loss,
-//! and a plan request served and played.
+//! the obstacles as sensed from the snapshots and predicted over the horizon, the count
+//! of re-plans, and a plan request (with obstacle tracks) served and played.
 
 use zenarm_config::Config;
 use zenarm_config::scenario::Task;
 use zenarm_messages::{
-    JointState, NodeCondition, ObstacleState, PlanObjective, PlanObstacles, PlanRequest, PlanTask,
-    PlanWeights, Pose, Primitive, Shape, SolveStatus, TimedWaypoint, WorldSnapshot, encode,
+    JointState, NodeCondition, ObstacleState, ObstacleTrack, PlanObjective, PlanObstacles,
+    PlanRequest, PlanTask, PlanWeights, Pose, Primitive, Shape, SolveStatus, TimedPose,
+    TimedWaypoint, Trajectory, WorldSnapshot, encode,
 };
 use zenarm_model::{PANDA_READY, Robot};
 use zenarm_optimizer::tracking::{TickAnswer, TrackingAnswer, TrackingCore};
@@ -36,9 +38,30 @@ fn ready_flange() -> [f64; 3] {
 
 /// A world with one sphere well away from the arm, as the sim's `Snapshot` gives it.
 fn world() -> WorldSnapshot {
+    world_at(
+        0,
+        vec![ObstacleState {
+            id: "ball".into(),
+            pose: Pose::at([0.0, 0.8, 0.3]),
+            shape: Shape::Primitive(Primitive::Sphere { radius_m: 0.05 }),
+        }],
+    )
+}
+
+/// A 5 cm sphere `id` at `p`.
+fn ball(id: &str, p: [f64; 3]) -> ObstacleState {
+    ObstacleState {
+        id: id.into(),
+        pose: Pose::at(p),
+        shape: Shape::Primitive(Primitive::Sphere { radius_m: 0.05 }),
+    }
+}
+
+/// The sim's world at `tick` with these obstacles.
+fn world_at(tick: u64, obstacles: Vec<ObstacleState>) -> WorldSnapshot {
     WorldSnapshot {
-        tick: 0,
-        sim_time_s: 0.0,
+        tick,
+        sim_time_s: tick as f64 / RATE_HZ,
         dt_s: 1.0 / RATE_HZ,
         paused: false,
         lockstep: true,
@@ -46,11 +69,7 @@ fn world() -> WorldSnapshot {
         link_names: Vec::new(),
         q: PANDA_READY.to_vec(),
         capsules: Vec::new(),
-        obstacles: vec![ObstacleState {
-            id: "ball".into(),
-            pose: Pose::at([0.0, 0.8, 0.3]),
-            shape: Shape::Primitive(Primitive::Sphere { radius_m: 0.05 }),
-        }],
+        obstacles,
     }
 }
 
@@ -386,6 +405,7 @@ fn a_bad_plan_request_is_replied_to_as_failed() {
     assert_eq!(trajectory.stats.status, SolveStatus::Failed);
     assert!(trajectory.stats.detail.starts_with("bad plan request"));
     assert!(!core.serving().is_playing());
+    assert_eq!(core.serving().plans(), 0, "nothing solved, no plan counted");
 }
 
 /// A plan request waiting for the sim's world is dropped, as the core's doc says, when
@@ -403,4 +423,248 @@ fn a_message_before_the_snapshot_drops_the_request_that_asked_for_it() {
     let _ = core.handle(Inbound::State(state(0)));
     assert!(!core.serving().awaits_snapshot());
     assert!(matches!(core.snapshot(Some(&world())), Output::Nothing));
+}
+
+/// Where the moving ball of the prediction tests is at sim time `t`: 0.2 m/s along y,
+/// well away from the arm.
+fn moving(t: f64) -> [f64; 3] {
+    [0.3, 0.6 + 0.2 * t, 0.3]
+}
+
+/// Feeds ticks `ticks` to `core`, each snapshot asked for answered with the world of
+/// `obstacles_at(tick)`; the answers.
+fn run(
+    core: &mut TrackingCore,
+    ticks: std::ops::Range<u64>,
+    obstacles_at: impl Fn(u64) -> Vec<ObstacleState>,
+) -> Vec<TickAnswer> {
+    ticks
+        .map(|tick| match core.state(&state(tick)) {
+            TrackingAnswer::Publish(a) => a,
+            TrackingAnswer::NeedSnapshot => core
+                .snapshot(Some(&world_at(tick, obstacles_at(tick))))
+                .expect("waiting"),
+        })
+        .collect()
+}
+
+fn close(a: [f64; 3], b: [f64; 3], tol: f64) -> bool {
+    a.iter().zip(&b).all(|(x, y)| (x - y).abs() <= tol)
+}
+
+fn translation(p: &zenarm_geometry::Pose) -> [f64; 3] {
+    let t = p.translation;
+    [t.x, t.y, t.z]
+}
+
+/// A sphere moving at 0.2 m/s, seen in the sim's snapshots (ticks 0, 12, 24: every
+/// 0.05 s): after one snapshot it is held where it was seen; from the second on its
+/// velocity is the finite difference (0.2 m/s along y) and the plan's problem sees it
+/// moving along its motion over the whole horizon, the path keyed to the plan's own
+/// start time (a waypoint time of the plan being followed, at or before now).
+#[test]
+fn a_moving_sphere_is_predicted_along_its_motion_over_the_horizon() {
+    let mut core = tracking(1);
+    let ball_at = |tick: u64| vec![ball("ball", moving(tick as f64 / RATE_HZ))];
+    let answers = run(&mut core, 0..6, ball_at);
+    assert!(
+        answers
+            .iter()
+            .all(|a| a.status.condition == NodeCondition::Nominal)
+    );
+    assert_eq!(core.sensed().velocity("ball"), Some([0.0; 3]));
+    let (_, path) = core.mpc().obstacle_path().expect("planned with a path");
+    assert_eq!(path.len(), MpcSettings::default().horizon + 1);
+    for poses in path {
+        assert_eq!(poses.len(), 1);
+        assert!(close(translation(&poses[0]), moving(0.0), 1e-12));
+    }
+    let answers = run(&mut core, 6..31, ball_at);
+    assert!(
+        answers
+            .iter()
+            .all(|a| a.status.condition == NodeCondition::Nominal)
+    );
+    let v = core.sensed().velocity("ball").expect("sensed");
+    assert!(close(v, [0.0, 0.2, 0.0], 1e-9), "{v:?}");
+    let change = core.last_change().expect("a snapshot");
+    assert!(change.appeared.is_empty() && change.gone.is_empty());
+    // Ball's last sighting (tick 24) was where the estimate from tick 12 predicted it.
+    assert!(change.max_deviation_m < 1e-9, "{change:?}");
+    let now = 30.0 / RATE_HZ;
+    let dt = MpcSettings::default().dt_s;
+    let (t0, path) = core.mpc().obstacle_path().expect("planned with a path");
+    assert!(
+        t0 <= now + 1e-12 && t0 > now - dt - 1e-9,
+        "t0 {t0}, now {now}"
+    );
+    for (k, poses) in path.iter().enumerate() {
+        let expected = moving(t0 + k as f64 * dt);
+        assert!(
+            close(translation(&poses[0]), expected, 1e-9),
+            "k {k}: {:?} vs {expected:?}",
+            translation(&poses[0])
+        );
+    }
+    // The horizon's end is 0.2 m/s x 1 s further along than now.
+    let end = translation(&path[path.len() - 1][0]);
+    assert!(end[1] > moving(now)[1] + 0.19, "{end:?}");
+}
+
+/// An obstacle that appears in a snapshot is in the next re-plans (and said to have
+/// appeared), one that goes leaves them; the arm keeps being answered, nominal, every
+/// tick. The new one is nearer the arm: the reported clearance drops.
+#[test]
+fn an_obstacle_appearing_or_going_is_handled() {
+    let far = ball("a-far", [0.0, 0.8, 0.3]);
+    let f = ready_flange();
+    let near = ball("b-near", [f[0], f[1], f[2] + 0.35]);
+    let world = |tick: u64| match tick {
+        0..12 => vec![far.clone()],
+        12..24 => vec![far.clone(), near.clone()],
+        _ => vec![near.clone()],
+    };
+    let mut core = tracking(1);
+    let answers = run(&mut core, 0..12, world);
+    let rows = |core: &TrackingCore| {
+        let (_, path) = core.mpc().obstacle_path().expect("planned");
+        path.iter().map(Vec::len).collect::<Vec<_>>()
+    };
+    assert!(rows(&core).iter().all(|&n| n == 1));
+    let clear_far = answers[11].status.min_distance_m.expect("re-planned");
+    let answers = run(&mut core, 12..24, world);
+    let change = core.last_change().expect("a snapshot");
+    assert_eq!(change.appeared, vec!["b-near".to_owned()]);
+    assert!(change.gone.is_empty());
+    assert!(rows(&core).iter().all(|&n| n == 2));
+    let clear_both = answers[0].status.min_distance_m.expect("re-planned");
+    assert!(
+        clear_both < clear_far - 0.1,
+        "{clear_both} vs {clear_far} before"
+    );
+    let answers = run(&mut core, 24..30, world);
+    let change = core.last_change().expect("a snapshot");
+    assert!(change.appeared.is_empty());
+    assert_eq!(change.gone, vec!["a-far".to_owned()]);
+    assert!(rows(&core).iter().all(|&n| n == 1));
+    let ids: Vec<String> = core
+        .sensed()
+        .obstacles()
+        .into_iter()
+        .map(|o| o.id)
+        .collect();
+    assert_eq!(ids, vec!["b-near".to_owned()]);
+    let clear_near = answers[0].status.min_distance_m.expect("re-planned");
+    assert!(
+        (clear_near - clear_both).abs() < 0.01,
+        "{clear_near} vs {clear_both}"
+    );
+    assert!(clear_near > 0.05 - 1e-3, "{clear_near}");
+    for a in &answers {
+        assert_eq!(a.status.condition, NodeCondition::Nominal);
+        assert!(a.target.is_some());
+    }
+}
+
+/// `replans` on every status: the re-plans made so far (1 at tick 0; re-planning every
+/// 3 ticks: 4 by tick 9); a repeated tick repeats its status, a state that does not fit
+/// the robot still carries the count, and a sim reset does not restart it.
+#[test]
+fn every_status_counts_the_replans_made() {
+    let mut core = tracking(3);
+    let answers = run(&mut core, 0..10, |_| world().obstacles);
+    let counts: Vec<u64> = answers.iter().map(|a| a.status.replans).collect();
+    assert_eq!(counts, vec![1, 1, 1, 2, 2, 2, 3, 3, 3, 4]);
+    assert_eq!(core.replans(), 4);
+    let TrackingAnswer::Publish(again) = core.state(&state(9)) else {
+        panic!("a repeat is answered at once")
+    };
+    assert_eq!(again.status.replans, 4);
+    let mut bad = state(10);
+    bad.q.pop();
+    let TrackingAnswer::Publish(bad) = core.state(&bad) else {
+        panic!("a bad state is answered at once")
+    };
+    assert_eq!((bad.target, bad.status.replans), (None, 4));
+    core.reset();
+    let answers = run(&mut core, 0..1, |_| world().obstacles);
+    assert_eq!(answers[0].status.replans, 5);
+}
+
+/// The ready flange's position after moving the arm to `q`.
+fn flange_at(q: &[f64]) -> [f64; 3] {
+    let robot = Robot::panda();
+    let p = robot.forward_kinematics(q).expect("fk")[robot.end_effector()].translation;
+    [p.x, p.y, p.z]
+}
+
+/// The plan replied to `request` by a core that also plays it, and the status of the
+/// first state after the reply.
+fn served(core: &mut OptimizerCore<u32>, request: &PlanRequest) -> (Trajectory, TickAnswer) {
+    let Output::Reply { trajectory, .. } = core.handle(Inbound::Plan {
+        payload: encode(request),
+        reply_to: 3,
+    }) else {
+        panic!("a reply")
+    };
+    let Output::Tick(a) = handle(core, Inbound::State(state(0)), None) else {
+        panic!("played")
+    };
+    (trajectory, a)
+}
+
+/// A plan request's obstacle tracks reach the SQP through the serving core: a ball that
+/// the track brings to 7 cm above the goal by 0.2 s keeps the flange from rising the
+/// 5 cm asked of it, where the same ball held at its pose (no track) lets it; the plan
+/// keeps its clearance from the tracked ball. Each served plan counts in `replans` of
+/// the statuses while it plays, from the first state after the reply on.
+#[test]
+fn a_plan_request_with_obstacle_tracks_plans_against_the_motion() {
+    let start = ready_flange();
+    let away = [start[0], start[1] + 0.5, start[2] + 0.12];
+    let above_goal = [start[0], start[1], start[2] + 0.12];
+    let given = PlanObstacles::Given(vec![ball("ball", away)]);
+    let mut core: OptimizerCore<u32> = OptimizerCore::new(Robot::panda(), &config(false));
+
+    let (held, first) = served(&mut core, &request(given.clone()));
+    assert_eq!(first.status.replans, 1);
+    assert_eq!(core.serving().plans(), 1);
+    let rise = flange_at(held.waypoints.last().expect("waypoints"))[2] - start[2];
+    assert!(rise > 0.045, "held far away, the flange rises {rise}");
+
+    let mut tracked = request(given);
+    tracked.obstacle_tracks = vec![ObstacleTrack {
+        obstacle_id: "ball".into(),
+        samples: vec![
+            TimedPose {
+                time_s: 0.0,
+                pose: Pose::at(away),
+            },
+            TimedPose {
+                time_s: 0.2,
+                pose: Pose::at(above_goal),
+            },
+        ],
+    }];
+    let (moved, first) = served(&mut core, &tracked);
+    assert_eq!(first.status.replans, 2);
+    assert!(
+        matches!(
+            moved.stats.status,
+            SolveStatus::Converged | SolveStatus::IterationLimit
+        ),
+        "{:?}: {}",
+        moved.stats.status,
+        moved.stats.detail
+    );
+    assert!(
+        moved.stats.min_clearance_m > 0.05 - 1e-3,
+        "{}",
+        moved.stats.min_clearance_m
+    );
+    let rise = flange_at(moved.waypoints.last().expect("waypoints"))[2] - start[2];
+    assert!(
+        rise < 0.035,
+        "under the tracked ball, the flange rises {rise}"
+    );
 }
