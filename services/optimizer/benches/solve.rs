@@ -3,9 +3,17 @@
 //! <= 5 ms; SLSQP takes 18.5 s here) and in zenarm's constrained objective with the
 //! obstacle on the path.
 //!
+//! Then the MPC's re-solves along the front circle, and the hybrid planner's re-plans
+//! over a 3 s horizon along the front-circle scenarios with a sphere as sensed
+//! (`hybrid`, below).
+//!
 //! ```text
 //! cargo bench -p zenarm-optimizer --bench solve
+//! cargo bench -p zenarm-optimizer --bench solve -- hybrid   # the hybrid planner only
 //! ```
+//!
+//! A filter on the command line (criterion's) also skips the hand-timed runs of the
+//! groups it does not name.
 
 use std::hint::black_box;
 
@@ -16,6 +24,9 @@ use zenarm_optimizer::problem::Problem;
 use zenarm_optimizer::{SqpSettings, report, solve, solve_sqp};
 
 fn bench(c: &mut Criterion) {
+    if !wanted("report_problem") {
+        return;
+    }
     let robot = Robot::panda();
     let settings = SqpSettings::default();
     for (name, on_path, objective) in [
@@ -62,11 +73,24 @@ fn bench(c: &mut Criterion) {
 
 criterion_group!(benches, bench);
 
+/// Whether a group's hand-timed runs are wanted: no filter given, or one that the
+/// group's name contains (criterion filters only its own benchmarks).
+fn wanted(group: &str) -> bool {
+    let filters: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with('-'))
+        .collect();
+    filters.is_empty() || filters.iter().any(|f| group.contains(f.as_str()))
+}
+
 /// One receding-horizon solve (horizon 20, dt 0.05 s, one SQP iteration, warm-started)
 /// along the front circle with a sphere on the path; then 2,400 consecutive re-solves, one
 /// every 240 Hz tick (10 s, past the sphere), states taken from the plan itself, timed
 /// one by one for the tail.
 fn mpc(c: &mut Criterion) {
+    if !wanted("mpc_horizon_20_resolve") {
+        return;
+    }
     use zenarm_config::scenario::Task;
     use zenarm_messages::{ObstacleState, Pose, Primitive, Shape};
     use zenarm_optimizer::{Mpc, MpcSettings, Obstacle, QpSolver};
@@ -136,4 +160,240 @@ fn mpc(c: &mut Criterion) {
 }
 
 criterion_group!(mpc_benches, mpc);
-criterion_main!(benches, mpc_benches);
+
+/// The hybrid planner along a scenario: the scenario's obstacles as the sim would report
+/// them (a snapshot every 0.05 s, their velocity estimated and predicted by the core),
+/// the arm following the plans exactly (each state sampled from the newest plan already
+/// started), every re-plan run as the realtime node runs it (the core's job) and timed.
+mod hybrid {
+    use std::path::Path;
+    use std::time::Instant;
+
+    use zenarm_config::optimizer::HybridConfig;
+    use zenarm_config::scenario::{PrimitiveSpec, Scenario, ShapeSpec};
+    use zenarm_messages::{
+        JointState, ObstacleState, PlannedTrajectory, Pose, Primitive, Shape, ShapePart,
+        WorldSnapshot,
+    };
+    use zenarm_model::Robot;
+    use zenarm_optimizer::{HybridAnswer, HybridCore, HybridSettings, PlanJob};
+
+    fn primitive(p: &PrimitiveSpec) -> Primitive {
+        match *p {
+            PrimitiveSpec::Sphere { radius_m } => Primitive::Sphere { radius_m },
+            PrimitiveSpec::Box { size_m } => Primitive::Box { size_m },
+            PrimitiveSpec::Capsule { radius_m, length_m } => {
+                Primitive::Capsule { radius_m, length_m }
+            }
+            PrimitiveSpec::Cylinder { radius_m, length_m } => {
+                Primitive::Cylinder { radius_m, length_m }
+            }
+        }
+    }
+
+    fn shape(shape: &ShapeSpec) -> Shape {
+        match shape {
+            ShapeSpec::Primitive(p) => Shape::Primitive(primitive(p)),
+            ShapeSpec::Compound(c) => Shape::Compound(
+                c.parts
+                    .iter()
+                    .map(|part| ShapePart {
+                        offset: Pose::at(part.offset),
+                        shape: primitive(&part.shape),
+                    })
+                    .collect(),
+            ),
+        }
+    }
+
+    /// The scenario file `config/scenarios/<name>.toml`.
+    pub fn scenario(name: &str) -> Scenario {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../config/scenarios")
+            .join(format!("{name}.toml"));
+        Scenario::load(&path).expect("a shipped scenario")
+    }
+
+    fn world(scenario: &Scenario, tick: u64, t: f64) -> WorldSnapshot {
+        WorldSnapshot {
+            tick,
+            sim_time_s: t,
+            dt_s: 1.0 / 240.0,
+            paused: false,
+            lockstep: true,
+            active_source: "hybrid".into(),
+            link_names: Vec::new(),
+            q: Vec::new(),
+            capsules: Vec::new(),
+            obstacles: scenario
+                .obstacles
+                .iter()
+                .map(|o| ObstacleState {
+                    id: o.id.clone(),
+                    pose: Pose::at(o.motion.position(t)),
+                    shape: shape(&o.shape),
+                })
+                .collect(),
+        }
+    }
+
+    /// What a run gave: the warm re-plans' times (ms), the cold plan's, the plans'
+    /// worst flange error over their first second against the task (m), their smallest
+    /// clearance (m), the largest hand-over jumps (rad, rad/s) and the last job (for
+    /// criterion).
+    pub struct Run {
+        pub warm_ms: Vec<f64>,
+        pub cold_ms: f64,
+        pub worst_error_m: f64,
+        pub min_clearance_m: f64,
+        pub jump: (f64, f64),
+        pub job: Option<PlanJob>,
+    }
+
+    /// Up to `replans` warm re-plans along `scenario`, knots `knot_dt_s` apart,
+    /// re-planning every `period_s`.
+    pub fn run(scenario: &Scenario, knot_dt_s: f64, period_s: f64, replans: usize) -> Run {
+        let robot = Robot::panda();
+        let config = HybridConfig {
+            knot_dt_s,
+            replan_period_s: period_s,
+            safety_distance_m: scenario.safety_distance_m + 0.01,
+            ..HybridConfig::default()
+        };
+        let mut core = HybridCore::new(
+            robot.clone(),
+            scenario.task.clone(),
+            HybridSettings::from_config(&config),
+            false,
+        );
+        let flange = |q: &[f64]| {
+            let p = robot.forward_kinematics(q).expect("fk")[robot.end_effector()].translation;
+            nalgebra::Vector3::new(p.x, p.y, p.z)
+        };
+        let mut plans: Vec<PlannedTrajectory> = Vec::new();
+        let mut out = Run {
+            warm_ms: Vec::new(),
+            cold_ms: 0.0,
+            worst_error_m: 0.0,
+            min_clearance_m: f64::INFINITY,
+            jump: (0.0, 0.0),
+            job: None,
+        };
+        let ticks = (scenario.duration_s * 240.0) as u64;
+        for tick in 0..ticks {
+            let t = tick as f64 / 240.0;
+            // The arm on the newest plan already started.
+            let (q, qd) = plans
+                .iter()
+                .rev()
+                .find_map(|p| (p.start_time_s <= t).then(|| p.sample(t)).flatten())
+                .unwrap_or((scenario.start.clone(), vec![0.0; 7]));
+            let state = JointState {
+                tick,
+                sim_time_s: t,
+                q,
+                qd,
+                torque: vec![0.0; 7],
+                flange: Pose::default(),
+            };
+            let output = match core.state(&state) {
+                HybridAnswer::Publish(o) => o,
+                HybridAnswer::NeedSnapshot => core
+                    .snapshot(Some(&world(scenario, tick, t)))
+                    .expect("the state waits"),
+            };
+            let Some(job) = output.job else { continue };
+            let cold = core.plan().is_none();
+            let kept = (*job).clone();
+            let started = Instant::now();
+            let result = std::hint::black_box(job.run(&robot));
+            let ms = started.elapsed().as_secs_f64() * 1e3;
+            if cold {
+                out.cold_ms = ms;
+            } else {
+                out.warm_ms.push(ms);
+                out.job = Some(kept);
+            }
+            if let Some(plan) = core.planned(result) {
+                // The hand-over: the new plan against the one it replaces at its start.
+                if let Some(old) = plans.last()
+                    && let Some((q0, v0)) = old.sample(plan.start_time_s)
+                {
+                    let dq = q0
+                        .iter()
+                        .zip(&plan.positions[0])
+                        .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+                    let dv = v0
+                        .iter()
+                        .zip(&plan.velocities[0])
+                        .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+                    out.jump = (out.jump.0.max(dq), out.jump.1.max(dv));
+                }
+                // The flange against the task over the plan's first second, at 240 Hz.
+                if t >= scenario.metrics_from_s {
+                    for i in 0..240 {
+                        let ts = plan.start_time_s + i as f64 / 240.0;
+                        if let Some((q, _)) = plan.sample(ts) {
+                            let target = nalgebra::Vector3::from(scenario.task.target(ts));
+                            out.worst_error_m = out.worst_error_m.max((flange(&q) - target).norm());
+                        }
+                    }
+                }
+                out.min_clearance_m = out.min_clearance_m.min(plan.min_clearance_m);
+                plans.push(plan);
+            }
+            if out.warm_ms.len() >= replans {
+                break;
+            }
+        }
+        out
+    }
+
+    /// The `p`-quantile of sorted `v`.
+    pub fn quantile(v: &[f64], p: f64) -> f64 {
+        v[((p * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1]
+    }
+}
+
+/// The hybrid planner's re-plans over a 3 s horizon with a sphere as sensed, on the
+/// static and sweeping front-circle scenarios: 200 consecutive warm re-plans (one every
+/// 0.05 s of sim time, every snapshot, so that 200 fit in the run), for knots 0.1 s and
+/// 0.05 s apart, each timed; then one warm re-plan timed by criterion.
+fn hybrid(c: &mut Criterion) {
+    if !wanted("hybrid_replan_3s") {
+        return;
+    }
+    let mut last_job = None;
+    for name in ["front-circle-static-sphere", "front-circle-sweeping-sphere"] {
+        let scenario = hybrid::scenario(name);
+        for knot in [0.1, 0.05] {
+            let mut run = hybrid::run(&scenario, knot, 0.05, 200);
+            run.warm_ms.sort_by(f64::total_cmp);
+            let w = &run.warm_ms;
+            eprintln!(
+                "hybrid re-plan, {name}, knots {knot} s: {} warm re-plans p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms; cold first plan {:.1} ms; plans' worst flange error over their first second {:.2} mm, min clearance {:.4} m; largest hand-over jump {:.1e} rad, {:.1e} rad/s",
+                w.len(),
+                hybrid::quantile(w, 0.5),
+                hybrid::quantile(w, 0.99),
+                hybrid::quantile(w, 1.0),
+                run.cold_ms,
+                run.worst_error_m * 1e3,
+                run.min_clearance_m,
+                run.jump.0,
+                run.jump.1,
+            );
+            if knot == 0.1 && name.contains("sweeping") {
+                last_job = run.job.take();
+            }
+        }
+    }
+    let robot = Robot::panda();
+    if let Some(job) = last_job {
+        c.bench_function("hybrid_replan_3s_sweeping_sphere", |b| {
+            b.iter(|| black_box(job.clone().run(&robot)))
+        });
+    }
+}
+
+criterion_group!(hybrid_benches, hybrid);
+criterion_main!(benches, mpc_benches, hybrid_benches);

@@ -3,21 +3,29 @@
 //! to publish. The node (`node.rs`) feeds it from Zenoh, performs the `Snapshot` query
 //! it asks for and publishes its outputs; tests drive it directly with scripted inputs.
 //!
-//! [`OptimizerCore`] joins the two cores: [`ServingCore`] (plan requests, a plan being
+//! [`OptimizerCore`] joins the cores: [`ServingCore`] (plan requests, a plan being
 //! played) and, with `optimizer.mpc_task` set, [`TrackingCore`] (MPC), which answers
-//! the states whenever no plan is being played (and again once a plan has ended). The
-//! clock is the sim's: every state carries its tick and sim time; the node measures how
-//! long each call took and fills `compute_us` and `solve_time_s` ([`Output`]).
+//! the states whenever no plan is being played (and again once a plan has ended); or,
+//! with `optimizer.hybrid_task` set, [`HybridCore`] (the hybrid's planner), which takes
+//! every state (plan requests are still answered, but not played: the hybrid's planner
+//! never commands the arm). The clock is the sim's: every state carries its tick and
+//! sim time; the node measures how long each call took and fills `compute_us` and
+//! `solve_time_s` ([`Output`]). In lockstep (`sim.mode`) the hybrid re-plans inside the
+//! call; in realtime it hands out a job ([`Output::Hybrid`]) that the node runs on a
+//! worker thread and hands back as [`Inbound::Planned`].
 //!
 //! [`Mailbox`] holds the rule for a node that fell behind: a state with newer states
-//! queued behind it is passed over and the newest one is answered.
+//! queued behind it is passed over and the newest one is answered; it also tells the
+//! node whether a newer state arrived while it computed an answer (a late tick).
 
 use std::collections::VecDeque;
 
-use zenarm_config::Config;
+use zenarm_config::{Config, TimeMode};
 use zenarm_messages::{JointState, NodeStatus, Trajectory, WorldSnapshot};
 use zenarm_model::Robot;
 
+use crate::hybrid::{HybridAnswer, HybridCore, HybridOutput};
+use crate::hybrid_plan::{HybridSettings, PlanResult};
 use crate::mpc::{Mpc, MpcSettings};
 use crate::serving::{Playing, Served, ServingCore};
 use crate::tracking::{TickAnswer, TrackingAnswer, TrackingCore};
@@ -36,6 +44,8 @@ pub enum Inbound<Q> {
     },
     /// The sim's liveliness token went away.
     SimLost,
+    /// A hybrid re-plan run by the node's worker ([`Output::Hybrid`]'s job) finished.
+    Planned(Box<PlanResult>),
 }
 
 /// What to publish for one message.
@@ -48,6 +58,10 @@ pub enum Output<Q> {
     Tick(TickAnswer),
     /// Publish this status as it is.
     Status(NodeStatus),
+    /// The hybrid's planner: publish the plan (if any) on `optimizer/trajectory`, then
+    /// the status (if any) on `status/<source>` with `compute_us` set; start the job (if
+    /// any) on the worker and hand its result back as [`Inbound::Planned`].
+    Hybrid(HybridOutput),
     /// Reply to a plan request (with `timed`, `solve_time_s` set to how long the call
     /// that returned it took).
     Reply {
@@ -68,6 +82,7 @@ pub enum Output<Q> {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Awaiting {
     Tracking,
+    Hybrid,
     Plan,
 }
 
@@ -76,12 +91,13 @@ enum Awaiting {
 pub struct OptimizerCore<Q> {
     serving: ServingCore<Q>,
     tracking: Option<TrackingCore>,
+    hybrid: Option<HybridCore>,
     awaiting: Option<Awaiting>,
 }
 
 impl<Q> OptimizerCore<Q> {
-    /// The cores for `robot` under `config` (the sim's rate, the optimizer's MPC task,
-    /// re-plan period and safety distance).
+    /// The cores for `robot` under `config` (the sim's rate and mode, the optimizer's
+    /// MPC task, re-plan period and safety distance, or its hybrid task and settings).
     pub fn new(robot: Robot, config: &Config) -> Self {
         let o = &config.optimizer;
         let dt = 1.0 / config.sim.rate_hz;
@@ -95,9 +111,18 @@ impl<Q> OptimizerCore<Q> {
             );
             TrackingCore::new(mpc, task, o.mpc_replan_ticks, dt)
         });
+        let hybrid = o.hybrid_task.clone().map(|task| {
+            HybridCore::new(
+                robot.clone(),
+                task,
+                HybridSettings::from_config(&o.hybrid),
+                config.sim.mode == TimeMode::Lockstep,
+            )
+        });
         Self {
             serving: ServingCore::new(robot, dt),
             tracking,
+            hybrid,
             awaiting: None,
         }
     }
@@ -112,6 +137,11 @@ impl<Q> OptimizerCore<Q> {
         self.tracking.as_ref()
     }
 
+    /// The hybrid's planner, with a hybrid task.
+    pub fn hybrid(&self) -> Option<&HybridCore> {
+        self.hybrid.as_ref()
+    }
+
     /// One message. A message handed in while a snapshot is awaited drops the message
     /// that asked for it (a plan request then gets no reply).
     pub fn handle(&mut self, inbound: Inbound<Q>) -> Output<Q> {
@@ -120,6 +150,11 @@ impl<Q> OptimizerCore<Q> {
             Some(Awaiting::Tracking) => {
                 if let Some(tracking) = self.tracking.as_mut() {
                     tracking.abandon_snapshot();
+                }
+            }
+            Some(Awaiting::Hybrid) => {
+                if let Some(hybrid) = self.hybrid.as_mut() {
+                    hybrid.abandon_snapshot();
                 }
             }
             None => {}
@@ -133,6 +168,9 @@ impl<Q> OptimizerCore<Q> {
                 if let Some(tracking) = self.tracking.as_mut() {
                     tracking.reset();
                 }
+                if let Some(hybrid) = self.hybrid.as_mut() {
+                    hybrid.reset();
+                }
                 Output::Status(NodeStatus::idle(
                     0,
                     "the sim is gone (its liveliness token was dropped)",
@@ -141,6 +179,26 @@ impl<Q> OptimizerCore<Q> {
             Inbound::Plan { payload, reply_to } => {
                 let served = self.serving.request(&payload, reply_to);
                 self.served(served)
+            }
+            Inbound::Planned(result) => match self.hybrid.as_mut() {
+                Some(hybrid) => match hybrid.planned(*result) {
+                    Some(trajectory) => Output::Hybrid(HybridOutput {
+                        trajectory: Some(trajectory),
+                        ..HybridOutput::default()
+                    }),
+                    None => Output::Nothing,
+                },
+                None => Output::Nothing,
+            },
+            Inbound::State(state) if self.hybrid.is_some() => {
+                match self.hybrid.as_mut().map(|hybrid| hybrid.state(&state)) {
+                    Some(HybridAnswer::Publish(out)) => Output::Hybrid(out),
+                    Some(HybridAnswer::NeedSnapshot) => {
+                        self.awaiting = Some(Awaiting::Hybrid);
+                        Output::NeedSnapshot
+                    }
+                    None => Output::Nothing,
+                }
             }
             Inbound::State(state) => match self.serving.state(&state, self.tracking.is_some()) {
                 Playing::Answer(answer) => Output::Tick(answer),
@@ -169,6 +227,11 @@ impl<Q> OptimizerCore<Q> {
                 .as_mut()
                 .and_then(|tracking| tracking.snapshot(world))
                 .map_or(Output::Nothing, Output::Tick),
+            Some(Awaiting::Hybrid) => self
+                .hybrid
+                .as_mut()
+                .and_then(|hybrid| hybrid.snapshot(world))
+                .map_or(Output::Nothing, Output::Hybrid),
             Some(Awaiting::Plan) => self
                 .serving
                 .snapshot(world)
@@ -223,12 +286,14 @@ impl<Q> Mailbox<Q> {
     }
 
     /// The message to handle for `message`, just taken, and how many states were passed
-    /// over. For a state with nothing kept back: the newest of it and the states queued
-    /// right behind it (`more` yields what is queued, without waiting). A state with
-    /// newer ones waiting is stale (the sim moved on while the node was busy, a re-plan
-    /// longer than a tick), and answering it would put the node further behind. The
-    /// first other message met stops the search and is kept back, so that messages keep
-    /// their order. Any other message comes back as it is.
+    /// over. For a state: the newest of it and the states right behind it, first among
+    /// the messages kept back, then among those queued (`more` yields what is queued,
+    /// without waiting). A state with newer ones waiting is stale (the sim moved on
+    /// while the node was busy, a re-plan longer than a tick), and answering it would
+    /// put the node further behind. The first other message met stops the search and is
+    /// kept back, so that messages keep their order. Any other message comes back as it
+    /// is. A state passed over that carries the tick of the one answered (a lockstep
+    /// sim re-sending it) is not counted.
     pub fn newest(
         &mut self,
         message: Inbound<Q>,
@@ -237,23 +302,43 @@ impl<Q> Mailbox<Q> {
         let Inbound::State(mut state) = message else {
             return (message, 0);
         };
-        if !self.pending.is_empty() {
-            return (Inbound::State(state), 0);
-        }
-        let mut skipped = 0;
-        while let Some(next) = more() {
+        let mut passed = Vec::new();
+        loop {
+            let next = match self.pending.pop_front() {
+                Some(m) => Some(m),
+                None => more(),
+            };
             match next {
-                Inbound::State(newer) => {
+                Some(Inbound::State(newer)) => {
+                    passed.push(state.tick);
                     state = newer;
-                    skipped += 1;
                 }
-                other => {
-                    self.pending.push_back(other);
+                Some(other) => {
+                    self.pending.push_front(other);
                     break;
                 }
+                None => break,
             }
         }
+        let skipped = passed.iter().filter(|&&t| t != state.tick).count();
         (Inbound::State(state), skipped)
+    }
+
+    /// Whether a state with another tick than `tick` (the one just answered) has arrived:
+    /// takes everything queued (`more`, without waiting) into the mailbox, in order, and
+    /// looks among what it holds. An answer computed while the next state arrived is
+    /// late.
+    pub fn newer_state_than(
+        &mut self,
+        tick: u64,
+        mut more: impl FnMut() -> Option<Inbound<Q>>,
+    ) -> bool {
+        while let Some(m) = more() {
+            self.pending.push_back(m);
+        }
+        self.pending
+            .iter()
+            .any(|m| matches!(m, Inbound::State(s) if s.tick != tick))
     }
 }
 
@@ -300,6 +385,38 @@ mod tests {
         // Nothing queued: the state itself.
         let (same, skipped) = mailbox.newest(newest, || rx.try_recv().ok());
         assert_eq!((tick_of(&same), skipped), (Some(3), 0));
+    }
+
+    /// After an answer: a newer state queued is seen (and kept, in order, with what came
+    /// before it); a re-sent state of the tick answered is not a newer one; the mailbox
+    /// then hands out what it took, the stale states passed over as before.
+    #[test]
+    fn a_state_that_arrived_during_an_answer_is_seen_and_kept_in_order() {
+        let (tx, rx) = channel();
+        let mut mailbox = Mailbox::new();
+        tx.send(state(5)).expect("send");
+        assert!(!mailbox.newer_state_than(5, || rx.try_recv().ok()));
+        for m in [Inbound::SimLost, state(6), state(7)] {
+            tx.send(m).expect("send");
+        }
+        assert!(mailbox.newer_state_than(5, || rx.try_recv().ok()));
+        assert!(rx.try_recv().is_err(), "everything queued was taken");
+        // In order: the re-sent 5, the SimLost (which stops the search), then 6 and 7.
+        let first = mailbox.pop().expect("kept");
+        let (m, skipped) = mailbox.newest(first, || rx.try_recv().ok());
+        assert_eq!((tick_of(&m), skipped), (Some(5), 0));
+        assert!(matches!(mailbox.pop(), Some(Inbound::SimLost)));
+        let next = mailbox.pop().expect("kept");
+        let (m, skipped) = mailbox.newest(next, || rx.try_recv().ok());
+        assert_eq!((tick_of(&m), skipped), (Some(7), 1));
+        assert!(mailbox.pop().is_none());
+        // A re-send of the tick taken is passed over without counting.
+        for m in [state(8), state(8)] {
+            tx.send(m).expect("send");
+        }
+        let first = rx.recv().expect("a message");
+        let (m, skipped) = mailbox.newest(first, || rx.try_recv().ok());
+        assert_eq!((tick_of(&m), skipped), (Some(8), 0));
     }
 
     /// A message other than a state is never replaced, and nothing is taken behind it.

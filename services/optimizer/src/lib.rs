@@ -4,7 +4,10 @@
 //! Newton ([`newton`]); and the request
 //! resolution shared by the node and the CLI ([`problem`]); and smooth playback of a
 //! plan at the sim's rate ([`playback`]); receding-horizon MPC on the same SQP
-//! ([`mpc`]), its subproblems solved by a banded interior-point method ([`ipm`]).
+//! ([`mpc`]), its subproblems solved by a banded interior-point method ([`ipm`]); the
+//! hybrid's planner: plans over seconds with the obstacles as sensed and predicted
+//! ([`sensed`]), re-planned when the world departs from them ([`hybrid`],
+//! [`hybrid_plan`]).
 //! Beside the SQP loop: exact evaluation (`evaluate`), the cost (`cost`), the
 //! subproblem's assembly (`qp_build`) and its solve and solver choice (`qp_solve`),
 //! reached through [`sqp`].
@@ -18,6 +21,8 @@ mod banded;
 pub mod core;
 mod cost;
 mod evaluate;
+pub mod hybrid;
+pub mod hybrid_plan;
 pub mod ipm;
 pub mod mpc;
 pub mod newton;
@@ -34,6 +39,8 @@ pub mod sqp;
 pub mod tracking;
 
 pub use core::{Inbound, Mailbox, OptimizerCore, Output};
+pub use hybrid::{HybridAnswer, HybridCore, HybridOutput, Trigger};
+pub use hybrid_plan::{HybridSettings, Plan, PlanJob, PlanResult};
 pub use mpc::{Mpc, MpcSettings};
 pub use node::{NodeError, OptimizerNode};
 pub use playback::Playback;

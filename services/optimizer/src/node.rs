@@ -2,29 +2,36 @@
 //!
 //! Lifecycle: [`OptimizerNode::new`] loads the robot and builds the cores (no I/O);
 //! [`OptimizerNode::run`] declares the `optimizer/plan` queryable, subscribes to
-//! `sim/state` and to the sim's liveliness, publishes on `cmd/<source>` and
-//! `status/<source>` and holds the liveliness token `alive/<source>`, until the shutdown
-//! signal.
+//! `sim/state` and to the sim's liveliness, publishes on `cmd/<source>` (on
+//! `optimizer/trajectory` instead with a hybrid task) and `status/<source>` and holds
+//! the liveliness token `alive/<source>`, until the shutdown signal.
 //!
 //! What the node does with each message is the core's ([`crate::core`]: plan requests
-//! and playback in [`crate::serving`], the MPC task in [`crate::tracking`]). The node
-//! forwards states (decoded), plan requests (with the query to reply to) and the sim's
-//! loss into one channel; its loop hands them to the core, passing over stale states
-//! ([`crate::core::Mailbox`]), performs the `Snapshot` query the core asks for, times
-//! each message (`compute_us` of the statuses, `solve_time_s` of a plan) and publishes
-//! what comes out.
+//! and playback in [`crate::serving`], the MPC task in [`crate::tracking`], the hybrid's
+//! planning in [`crate::hybrid`]). The node forwards states (decoded), plan requests
+//! (with the query to reply to) and the sim's loss into one channel; its loop hands them
+//! to the core, passing over stale states ([`crate::core::Mailbox`]), performs the
+//! `Snapshot` query the core asks for, times each message (`compute_us` of the
+//! statuses, `solve_time_s` of a plan) and publishes what comes out. A hybrid re-plan
+//! job (realtime) runs on the node's worker thread, one at a time, and its result comes
+//! back through the same channel.
+//!
+//! `late_ticks` (every status): the states the mailbox passed over, plus the answers
+//! finished after a newer state had arrived (looked for after computing, before
+//! publishing), counted since the node started.
 
-use std::sync::mpsc::{RecvTimeoutError, channel};
+use std::sync::mpsc::{RecvTimeoutError, Sender, channel};
 use std::time::{Duration, Instant};
 
 use zenarm_config::Config;
-use zenarm_messages::{encode, keys};
+use zenarm_messages::{NodeStatus, encode, keys};
 use zenarm_model::Robot;
 use zenarm_runtime::Shutdown;
 use zenoh::Wait;
 use zenoh::query::Query;
 
 use crate::core::{Inbound, Mailbox, OptimizerCore, Output};
+use crate::hybrid_plan::PlanJob;
 
 /// How long a `Snapshot` query for the sim's obstacles may take.
 const SNAPSHOT_WAIT: Duration = Duration::from_secs(2);
@@ -35,6 +42,7 @@ pub use zenarm_runtime::NodeError;
 #[derive(Debug)]
 pub struct OptimizerNode {
     core: OptimizerCore<Query>,
+    robot: Robot,
     name: String,
     source: String,
 }
@@ -45,7 +53,8 @@ impl OptimizerNode {
     pub fn new(config: &Config) -> Result<Self, NodeError> {
         let robot = Robot::from_config(config)?;
         Ok(Self {
-            core: OptimizerCore::new(robot, config),
+            core: OptimizerCore::new(robot.clone(), config),
+            robot,
             name: config.robot.name.clone(),
             source: config.optimizer.source.clone(),
         })
@@ -61,11 +70,37 @@ impl OptimizerNode {
     pub fn run(mut self, session: &zenoh::Session, shutdown: &Shutdown) -> Result<(), NodeError> {
         let robot = self.name.clone();
         let (tx, rx) = channel::<Inbound<Query>>();
-        let cmd = session
-            .declare_publisher(keys::cmd(&robot, &self.source)?)
-            .express(true)
-            .wait()
-            .map_err(NodeError::zenoh("declare the cmd publisher"))?;
+        // The hybrid's planner publishes plans, never targets.
+        let hybrid = self.core.hybrid().is_some();
+        let cmd = if hybrid {
+            None
+        } else {
+            Some(
+                session
+                    .declare_publisher(keys::cmd(&robot, &self.source)?)
+                    .express(true)
+                    .wait()
+                    .map_err(NodeError::zenoh("declare the cmd publisher"))?,
+            )
+        };
+        let trajectory_publisher = if hybrid {
+            Some(
+                session
+                    .declare_publisher(keys::trajectory(&robot)?)
+                    .express(true)
+                    .wait()
+                    .map_err(NodeError::zenoh("declare the trajectory publisher"))?,
+            )
+        } else {
+            None
+        };
+        // The realtime hybrid's re-plans run here, one at a time, the results back into
+        // the node's channel.
+        let worker = if self.core.hybrid().is_some_and(|h| !h.is_synchronous()) {
+            Some(Worker::spawn(self.robot.clone(), tx.clone())?)
+        } else {
+            None
+        };
         let status = session
             .declare_publisher(keys::status(&robot, &self.source)?)
             .express(true)
@@ -108,6 +143,11 @@ impl OptimizerNode {
             .map_err(NodeError::zenoh("declare the liveliness token"))?;
         tracing::info!(robot = %robot, source = %self.source, "optimizer node running");
         let mut mailbox = Mailbox::new();
+        let mut late_ticks: u64 = 0;
+        let publish_status = |mut node_status: NodeStatus, late_ticks: u64| {
+            node_status.late_ticks = late_ticks;
+            let _ = status.put(encode(&node_status)).wait();
+        };
         while !shutdown.is_triggered() {
             let message = match mailbox.pop() {
                 Some(m) => m,
@@ -118,10 +158,15 @@ impl OptimizerNode {
                 },
             };
             let (message, skipped) = mailbox.newest(message, || rx.try_recv().ok());
+            let answering = match &message {
+                Inbound::State(state) => Some(state.tick),
+                _ => None,
+            };
             if skipped > 0
-                && let Inbound::State(state) = &message
+                && let Some(tick) = answering
             {
-                tracing::debug!(skipped, tick = state.tick, "answering the newest state");
+                tracing::debug!(skipped, tick, "answering the newest state");
+                late_ticks += skipped as u64;
             }
             // `started` times the whole message (the query included) for `compute_us`;
             // `call` the core call that returned the output, for a plan's solve time.
@@ -133,20 +178,44 @@ impl OptimizerNode {
                 call = Instant::now();
                 output = self.core.snapshot(world.as_ref());
             }
+            let compute_us = started.elapsed().as_secs_f64() * 1e6;
+            // A state that arrived while this one was being answered makes it late.
+            if let Some(tick) = answering
+                && mailbox.newer_state_than(tick, || rx.try_recv().ok())
+            {
+                late_ticks += 1;
+            }
             match output {
                 Output::Nothing | Output::NeedSnapshot => {}
                 Output::Tick(answer) => {
                     let mut node_status = answer.status;
-                    node_status.compute_us = started.elapsed().as_secs_f64() * 1e6;
+                    node_status.compute_us = compute_us;
                     if let Some(target) = answer.target
+                        && let Some(cmd) = &cmd
                         && let Err(e) = cmd.put(encode(&target)).wait()
                     {
                         tracing::warn!("cannot publish a target: {e}");
                     }
-                    let _ = status.put(encode(&node_status)).wait();
+                    publish_status(node_status, late_ticks);
                 }
-                Output::Status(node_status) => {
-                    let _ = status.put(encode(&node_status)).wait();
+                Output::Status(node_status) => publish_status(node_status, late_ticks),
+                Output::Hybrid(out) => {
+                    if let Some(trajectory) = out.trajectory
+                        && let Some(publisher) = &trajectory_publisher
+                        && let Err(e) = publisher.put(encode(&trajectory)).wait()
+                    {
+                        tracing::warn!("cannot publish a plan: {e}");
+                    }
+                    if let Some(mut node_status) = out.status {
+                        node_status.compute_us = compute_us;
+                        publish_status(node_status, late_ticks);
+                    }
+                    if let Some(job) = out.job {
+                        match &worker {
+                            Some(worker) => worker.start(*job),
+                            None => tracing::warn!("a re-plan job without a worker: dropped"),
+                        }
+                    }
                 }
                 Output::Reply {
                     to,
@@ -163,6 +232,9 @@ impl OptimizerNode {
             }
         }
         tracing::info!("optimizer node stopping");
+        if let Some(worker) = worker {
+            worker.stop();
+        }
         Ok(())
     }
 
@@ -176,5 +248,47 @@ impl OptimizerNode {
         zenarm_runtime::spawn_node(&name, session, shutdown, move |session, shutdown| {
             self.run(session, shutdown)
         })
+    }
+}
+
+/// The thread that runs the realtime hybrid's re-plans, one at a time, each result sent
+/// back into the node's channel as [`Inbound::Planned`].
+struct Worker {
+    jobs: Sender<PlanJob>,
+    thread: std::thread::JoinHandle<()>,
+}
+
+impl Worker {
+    fn spawn(robot: Robot, results: Sender<Inbound<Query>>) -> Result<Self, NodeError> {
+        let (jobs, queue) = channel::<PlanJob>();
+        let thread = std::thread::Builder::new()
+            .name("hybrid-planner".into())
+            .spawn(move || {
+                while let Ok(job) = queue.recv() {
+                    let result = job.run(&robot);
+                    if results.send(Inbound::Planned(Box::new(result))).is_err() {
+                        break;
+                    }
+                }
+            })
+            .map_err(|e| NodeError::Build {
+                node: "optimizer (the hybrid planner's worker thread)",
+                source: Box::new(e),
+            })?;
+        Ok(Self { jobs, thread })
+    }
+
+    fn start(&self, job: PlanJob) {
+        if self.jobs.send(job).is_err() {
+            tracing::warn!("the hybrid planner's worker is gone: re-plan dropped");
+        }
+    }
+
+    /// Lets the job running finish, then joins the thread.
+    fn stop(self) {
+        drop(self.jobs);
+        if self.thread.join().is_err() {
+            tracing::warn!("the hybrid planner's worker panicked");
+        }
     }
 }

@@ -1,0 +1,501 @@
+//! One re-plan of the hybrid planner as a job: everything it needs, owned, so that the
+//! node can run it on a worker thread (realtime) or the core at once (lockstep), and
+//! the plan it gives.
+//!
+//! A plan covers the task over `horizon_steps` knots `dt_s` apart (`q_0..q_T`), solved by
+//! the SQP ([`crate::sqp::solve`]) with a fixed start, the start's velocity and
+//! acceleration given (so the smoothness terms reach back to it), the obstacles as
+//! sensed and predicted at every knot ([`SensedObstacles::path`]), warm-started from the
+//! previous plan at the new knots' times. Its first knot is where the arm will be when
+//! the plan starts ([`Start`]): while the arm follows the previous plan, the first knot
+//! of that plan's time grid at least `lead_s` after now, with that plan's position,
+//! velocity and acceleration there; else the measured state extrapolated over the lead
+//! at its velocity. A new plan thus joins the one before without a jump in position or
+//! velocity.
+//!
+//! The plan is played as the C2 spline of [`Playback::with_slopes`] through its knots,
+//! starting at the start's velocity and ending at the last step's velocity (it does not
+//! brake at its horizon), and published as a [`PlannedTrajectory`] whose knot velocities
+//! are that spline's: the receiver's cubic Hermite between two knots is then the
+//! spline's cubic itself.
+//!
+//! Pure: no Zenoh, no clock.
+
+use nalgebra::Vector3;
+use zenarm_config::optimizer::HybridConfig;
+use zenarm_config::scenario::Task;
+use zenarm_messages::{PlanObjective, PlanWeights, PlannedTrajectory, SolveStatus, SolverStats};
+use zenarm_model::Robot;
+
+use crate::playback::{Playback, no_further_out};
+use crate::problem::Problem;
+use crate::sensed::SensedObstacles;
+use crate::sqp::{QpSolver, SqpSettings, solve};
+
+/// The hybrid planner's parameters: `[optimizer.hybrid]` and the formulation's
+/// constants (units in the names).
+#[derive(Debug, Clone, PartialEq)]
+pub struct HybridSettings {
+    /// Knots after the first (the plan covers `horizon_steps * dt_s`).
+    pub horizon_steps: usize,
+    /// Time between knots, s.
+    pub dt_s: f64,
+    /// SQP iterations of a re-plan warm-started from the previous plan.
+    pub iterations: u32,
+    /// SQP iterations of a plan without a previous one.
+    pub cold_iterations: u32,
+    /// A plan starts at least this long after the state it is planned from, s.
+    pub lead_s: f64,
+    /// Re-plan at least this often, s.
+    pub replan_period_s: f64,
+    /// Re-plan when the plan covers less than this beyond now, s.
+    pub min_remaining_s: f64,
+    /// Re-plan when a sensed obstacle is further than this from its predicted position, m.
+    pub deviation_threshold_m: f64,
+    /// Minimum capsule-obstacle distance, m.
+    pub safety_distance_m: f64,
+    /// A re-plan starts from the previous plan while the arm is within this of it on
+    /// every joint, rad.
+    pub follow_plan_within_rad: f64,
+    /// Cost weights (the MPC's: the velocity term holds the self-motion, the
+    /// acceleration and jerk terms, reaching back to the start's velocity and
+    /// acceleration, keep successive plans from changing the acceleration in steps).
+    pub weights: PlanWeights,
+    /// Fraction of the joint velocity and acceleration limits the plan uses (the rest is
+    /// the reactive layer's, to move away from obstacles as they are now).
+    pub limit_scale: f64,
+    /// The plan stays this far inside the joint position limits, rad.
+    pub joint_margin_rad: f64,
+    /// Trust radius of a warm re-plan, rad (the warm start is close).
+    pub trust_radius_rad: f64,
+    /// Trust radius of a cold plan, rad.
+    pub cold_trust_radius_rad: f64,
+    /// The subproblems' solver.
+    pub qp_solver: QpSolver,
+}
+
+impl HybridSettings {
+    /// The settings of `[optimizer.hybrid]`, the formulation's constants beside them.
+    pub fn from_config(config: &HybridConfig) -> Self {
+        Self {
+            horizon_steps: ((config.horizon_s / config.knot_dt_s).round() as usize).max(2),
+            dt_s: config.knot_dt_s,
+            iterations: config.iterations.max(1),
+            cold_iterations: config.cold_iterations.max(1),
+            lead_s: config.lead_s,
+            replan_period_s: config.replan_period_s,
+            min_remaining_s: config.min_remaining_s,
+            deviation_threshold_m: config.deviation_threshold_m,
+            safety_distance_m: config.safety_distance_m,
+            follow_plan_within_rad: config.follow_plan_within_rad,
+            weights: PlanWeights {
+                tracking: 1000.0,
+                velocity: 0.1,
+                acceleration: 0.05,
+                jerk: 1e-3,
+            },
+            limit_scale: 0.6,
+            joint_margin_rad: 0.02,
+            trust_radius_rad: 0.2,
+            cold_trust_radius_rad: 0.5,
+            qp_solver: QpSolver::Banded,
+        }
+    }
+
+    /// Length of a plan, s.
+    pub fn horizon_s(&self) -> f64 {
+        self.horizon_steps as f64 * self.dt_s
+    }
+}
+
+impl Default for HybridSettings {
+    fn default() -> Self {
+        Self::from_config(&HybridConfig::default())
+    }
+}
+
+/// Where a plan starts: the time of its first knot and the arm's state there.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Start {
+    /// Sim time of the first knot, s.
+    pub time_s: f64,
+    /// Joint positions, rad.
+    pub q: Vec<f64>,
+    /// Joint velocities, rad/s.
+    pub qd: Vec<f64>,
+    /// Joint accelerations, rad/s^2 (`None`: zero, for a measured start).
+    pub qdd: Option<Vec<f64>>,
+    /// Whether this continues the previous plan (its knot, its state there) rather
+    /// than the measured state extrapolated.
+    pub from_plan: bool,
+}
+
+/// A plan the core holds: what was published and what the next re-plan needs of it.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    trajectory: PlannedTrajectory,
+    playback: Playback,
+    stats: SolverStats,
+    /// Obstacle ids and their positions at the knots as the plan predicted them.
+    predicted: Vec<(String, Vec<[f64; 3]>)>,
+}
+
+impl Plan {
+    /// The plan as published (its `sequence` is the core's to set).
+    pub fn trajectory(&self) -> &PlannedTrajectory {
+        &self.trajectory
+    }
+
+    /// Numbers the plan (the core counts the plans it publishes).
+    pub(crate) fn set_sequence(&mut self, sequence: u64) {
+        self.trajectory.sequence = sequence;
+    }
+
+    /// How its solve went.
+    pub fn stats(&self) -> &SolverStats {
+        &self.stats
+    }
+
+    /// Sim time of its first knot, s.
+    pub fn start_s(&self) -> f64 {
+        self.trajectory.start_time_s
+    }
+
+    /// Sim time of its last knot, s.
+    pub fn end_s(&self) -> f64 {
+        self.trajectory.end_time_s()
+    }
+
+    /// Number of knots.
+    pub fn knots(&self) -> usize {
+        self.trajectory.positions.len()
+    }
+
+    /// Position and velocity at sim time `t` (the spline; held at rest outside it).
+    pub fn sample(&self, t: f64) -> (Vec<f64>, Vec<f64>) {
+        self.playback.sample(t - self.start_s())
+    }
+
+    /// Acceleration at sim time `t` (the spline's; zero outside it).
+    pub fn acceleration(&self, t: f64) -> Vec<f64> {
+        self.playback.acceleration(t - self.start_s())
+    }
+
+    /// The obstacles it was planned around, by id (sorted).
+    pub fn obstacle_ids(&self) -> impl Iterator<Item = &str> {
+        self.predicted.iter().map(|(id, _)| id.as_str())
+    }
+
+    /// Where the plan predicted obstacle `id` at sim time `t`: linear between its knots,
+    /// extended along the first step before its start and held after its end (`None`:
+    /// the plan does not know the obstacle).
+    pub fn predicted_position(&self, id: &str, t: f64) -> Option<[f64; 3]> {
+        let (_, knots) = self.predicted.iter().find(|(i, _)| i == id)?;
+        let first = *knots.first()?;
+        let Some(second) = knots.get(1) else {
+            return Some(first);
+        };
+        let dt = self.trajectory.dt_s;
+        let s = (t - self.start_s()) / dt;
+        let last = knots.len() - 1;
+        if !s.is_finite() {
+            return Some(first);
+        }
+        let (k, u) = if s < 0.0 {
+            (0, s)
+        } else if s >= last as f64 {
+            (last - 1, 1.0)
+        } else {
+            let k = (s.floor() as usize).min(last - 1);
+            (k, s - k as f64)
+        };
+        let (a, b) = if k == 0 {
+            (&first, second)
+        } else {
+            (&knots[k], &knots[k + 1])
+        };
+        Some(std::array::from_fn(|i| a[i] + (b[i] - a[i]) * u))
+    }
+}
+
+/// A re-plan ready to run: the problem, its warm start and settings, and what the core
+/// needs to take its result back.
+#[derive(Debug, Clone)]
+pub struct PlanJob {
+    /// The core's epoch when it was made (a result from an older epoch, made before a
+    /// sim reset or loss, is dropped).
+    pub epoch: u64,
+    /// The tick of the state it was planned from.
+    pub planned_at_tick: u64,
+    /// The sim time of that state, s.
+    pub planned_at_s: f64,
+    /// Where the plan starts.
+    pub start: Start,
+    problem: Problem,
+    initial: Vec<Vec<f64>>,
+    sqp: SqpSettings,
+    ids: Vec<String>,
+}
+
+/// A re-plan's outcome.
+#[derive(Debug, Clone)]
+pub struct PlanResult {
+    /// The job's epoch.
+    pub epoch: u64,
+    /// The tick of the state it was planned from.
+    pub planned_at_tick: u64,
+    /// Where the plan starts.
+    pub start: Start,
+    /// How the solve went (`solve_time_s` 0: the caller times it).
+    pub stats: SolverStats,
+    /// The plan (`None` when the solve failed: nothing to follow).
+    pub plan: Option<Plan>,
+}
+
+/// The arm at sim time `now`, as measured.
+#[derive(Debug, Clone, Copy)]
+pub struct Measured<'a> {
+    /// Sim time, s.
+    pub now_s: f64,
+    /// Joint positions, rad.
+    pub q: &'a [f64],
+    /// Joint velocities, rad/s.
+    pub qd: &'a [f64],
+}
+
+/// Where a plan made at `arm.now_s` starts: on `previous`'s grid while the arm follows
+/// it (or before it has started: the arm is then on the plan before it, which joins it),
+/// else the measured state extrapolated over the lead.
+pub fn start(
+    robot: &Robot,
+    settings: &HybridSettings,
+    arm: Measured<'_>,
+    previous: Option<&Plan>,
+) -> Start {
+    let earliest = arm.now_s + settings.lead_s;
+    if let Some(p) = previous {
+        let following = arm.now_s < p.start_s()
+            || (arm.now_s <= p.end_s() && {
+                let (plan_q, _) = p.sample(arm.now_s);
+                plan_q
+                    .iter()
+                    .zip(arm.q)
+                    .all(|(a, b)| (a - b).abs() <= settings.follow_plan_within_rad)
+            });
+        let dt = p.trajectory.dt_s;
+        // The first knot at or after `earliest` (a nudge keeps a time on a knot there).
+        let k = ((earliest - p.start_s()) / dt - 1e-9).ceil().max(0.0) as usize;
+        // Not the last knot: the spline is held there, its acceleration not its own.
+        if following && k + 1 < p.knots() {
+            let t = &p.trajectory;
+            return Start {
+                time_s: p.start_s() + k as f64 * dt,
+                q: t.positions[k].clone(),
+                qd: t.velocities[k].clone(),
+                qdd: Some(p.playback.acceleration(k as f64 * dt)),
+                from_plan: true,
+            };
+        }
+    }
+    let mut q: Vec<f64> = arm
+        .q
+        .iter()
+        .zip(arm.qd)
+        .map(|(q, v)| q + v * settings.lead_s)
+        .collect();
+    let raw = q.clone();
+    robot.clamp_to_limits(&mut q);
+    let qd = arm
+        .qd
+        .iter()
+        .zip(robot.limits())
+        .zip(raw.iter().zip(&q))
+        .map(|((v, l), (raw, clamped))| {
+            no_further_out(v.clamp(-l.velocity, l.velocity), *raw, *clamped)
+        })
+        .collect();
+    Start {
+        time_s: earliest,
+        q,
+        qd,
+        qdd: None,
+        from_plan: false,
+    }
+}
+
+impl PlanJob {
+    /// The re-plan of `task` for the arm measured at `arm` with the obstacles as
+    /// `sensed` (their predicted path over the plan's knots), warm-started from
+    /// `previous` (cold, the start held, without one).
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        robot: &Robot,
+        settings: &HybridSettings,
+        task: &Task,
+        sensed: &SensedObstacles,
+        arm: Measured<'_>,
+        previous: Option<&Plan>,
+        epoch: u64,
+        planned_at_tick: u64,
+    ) -> Self {
+        let s = settings;
+        let h = s.horizon_steps.max(2);
+        let start = start(robot, s, arm, previous);
+        let t0 = start.time_s;
+        let mut limits = robot.limits();
+        for ((l, q0), v0) in limits.iter_mut().zip(&start.q).zip(&start.qd) {
+            // The start's velocity is the previous plan's (or the measured one): within
+            // the rows of the first step even where it is above the scaled limit.
+            l.velocity = (l.velocity * s.limit_scale).max(v0.abs());
+            l.acceleration *= s.limit_scale;
+            l.lower = (l.lower + s.joint_margin_rad).min(*q0);
+            l.upper = (l.upper - s.joint_margin_rad).max(*q0);
+        }
+        let obstacles = sensed.obstacles();
+        let ids: Vec<String> = obstacles.iter().map(|o| o.id.clone()).collect();
+        let obstacle_path = (!obstacles.is_empty()).then(|| sensed.path(t0, s.dt_s, h));
+        let cold = previous.is_none();
+        let problem = Problem {
+            start: start.q.clone(),
+            free_start: false,
+            targets: (0..=h)
+                .map(|k| Vector3::from(task.target(t0 + k as f64 * s.dt_s)))
+                .collect(),
+            dt: s.dt_s,
+            weights: s.weights,
+            safety_distance_m: s.safety_distance_m,
+            obstacles,
+            objective: PlanObjective::Constrained,
+            max_iterations: if cold {
+                s.cold_iterations
+            } else {
+                s.iterations
+            },
+            limits: limits.clone(),
+            obstacle_path,
+            start_velocity: Some(start.qd.clone()),
+            start_acceleration: start.qdd.clone(),
+        };
+        // Warm start: the previous plan at the new knots' times (held past its end);
+        // cold: the start held.
+        let initial: Vec<Vec<f64>> = (0..=h)
+            .map(|k| match (k, previous) {
+                (0, _) | (_, None) => start.q.clone(),
+                (_, Some(p)) => {
+                    let (mut q, _) = p.sample(t0 + k as f64 * s.dt_s);
+                    for (v, l) in q.iter_mut().zip(&limits) {
+                        *v = l.clamp(*v);
+                    }
+                    q
+                }
+            })
+            .collect();
+        let sqp = SqpSettings {
+            trust_radius_rad: if cold {
+                s.cold_trust_radius_rad
+            } else {
+                s.trust_radius_rad
+            },
+            penalty: 1e4,
+            qp_tolerance: 1e-6,
+            qp_refinement_passes: 1,
+            qp_equilibration: false,
+            qp_solver: s.qp_solver,
+            ..SqpSettings::default()
+        };
+        Self {
+            epoch,
+            planned_at_tick,
+            planned_at_s: arm.now_s,
+            start,
+            problem,
+            initial,
+            sqp,
+            ids,
+        }
+    }
+
+    /// The problem it solves.
+    pub fn problem(&self) -> &Problem {
+        &self.problem
+    }
+
+    /// Solves it for `robot` (the robot it was made for).
+    pub fn run(self, robot: &Robot) -> PlanResult {
+        let solution = solve(robot, &self.problem, Some(&self.initial), &self.sqp);
+        let stats = solution.stats.clone();
+        let plan = (stats.status != SolveStatus::Failed).then(|| self.plan(robot, solution));
+        PlanResult {
+            epoch: self.epoch,
+            planned_at_tick: self.planned_at_tick,
+            start: self.start,
+            stats,
+            plan,
+        }
+    }
+
+    /// The solution as a plan: the spline from the start's velocity to the last step's,
+    /// its velocities at the knots, the obstacles' predicted positions.
+    fn plan(&self, robot: &Robot, solution: crate::sqp::Solution) -> Plan {
+        let dt = self.problem.dt;
+        let w = solution.waypoints;
+        let h = w.len() - 1;
+        let end: Vec<f64> = (0..w[h].len())
+            .map(|j| (w[h][j] - w[h - 1][j]) / dt)
+            .collect();
+        let limits = robot.limits();
+        let playback = Playback::with_slopes(
+            w.clone(),
+            dt,
+            limits.clone(),
+            Some(&self.start.qd),
+            Some(&end),
+        );
+        // The spline's velocity at every knot; at the last, its end slope (the playback
+        // holds the plan at rest from there, which is not the spline).
+        let velocities: Vec<Vec<f64>> = (0..=h)
+            .map(|k| {
+                if k < h {
+                    playback.sample(k as f64 * dt).1
+                } else {
+                    end.iter()
+                        .zip(&limits)
+                        .map(|(v, l)| v.clamp(-l.velocity, l.velocity))
+                        .collect()
+                }
+            })
+            .collect();
+        // The start's velocity exactly (the spline reproduces it up to rounding).
+        let mut velocities = velocities;
+        velocities[0] = self.start.qd.clone();
+        let predicted = self
+            .ids
+            .iter()
+            .enumerate()
+            .map(|(o, id)| {
+                let knots = (0..=h)
+                    .map(|k| {
+                        let p = self.problem.obstacle_pose(o, k).translation;
+                        [p.x, p.y, p.z]
+                    })
+                    .collect();
+                (id.clone(), knots)
+            })
+            .collect();
+        Plan {
+            trajectory: PlannedTrajectory {
+                sequence: 0,
+                planned_at_tick: self.planned_at_tick,
+                start_time_s: self.start.time_s,
+                dt_s: dt,
+                positions: w,
+                velocities,
+                status: solution.stats.status,
+                min_clearance_m: solution.stats.min_clearance_m,
+            },
+            playback,
+            stats: solution.stats,
+            predicted,
+        }
+    }
+}

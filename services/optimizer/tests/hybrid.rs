@@ -1,0 +1,610 @@
+//! The hybrid planner's core ([`HybridCore`], and through [`OptimizerCore`] with a
+//! hybrid task) without Zenoh, driven by scripted states and snapshots on a stepped sim
+//! clock (tick `k` at `k / 240` s): each re-plan trigger, the hand-over from one plan to
+//! the next (no jump in position or velocity), the plan as published against the
+//! spline it was sampled from, lockstep (synchronous) against realtime (a job), a status
+//! for every state, and the plan dropped on the sim's loss or a reset.
+
+use zenarm_config::optimizer::HybridConfig;
+use zenarm_config::scenario::Task;
+use zenarm_config::{Config, TimeMode};
+use zenarm_messages::{
+    JointState, NodeCondition, NodeStatus, ObstacleState, PlannedTrajectory, Pose, Primitive,
+    Shape, WorldSnapshot,
+};
+use zenarm_model::{PANDA_READY, Robot};
+use zenarm_optimizer::{
+    HybridAnswer, HybridCore, HybridOutput, HybridSettings, Inbound, OptimizerCore, Output, Trigger,
+};
+
+const RATE_HZ: f64 = 240.0;
+
+fn time(tick: u64) -> f64 {
+    tick as f64 / RATE_HZ
+}
+
+fn state_at(tick: u64, q: Vec<f64>, qd: Vec<f64>) -> JointState {
+    JointState {
+        tick,
+        sim_time_s: time(tick),
+        q,
+        qd,
+        torque: vec![0.0; 7],
+        flange: Pose::default(),
+    }
+}
+
+/// The arm at rest at the ready pose.
+fn rest(tick: u64) -> JointState {
+    state_at(tick, PANDA_READY.to_vec(), vec![0.0; 7])
+}
+
+fn ready_flange() -> [f64; 3] {
+    let robot = Robot::panda();
+    let p = robot.forward_kinematics(&PANDA_READY).expect("fk")[robot.end_effector()].translation;
+    [p.x, p.y, p.z]
+}
+
+fn ball(id: &str, p: [f64; 3]) -> ObstacleState {
+    ObstacleState {
+        id: id.into(),
+        pose: Pose::at(p),
+        shape: Shape::Primitive(Primitive::Sphere { radius_m: 0.05 }),
+    }
+}
+
+/// The sim's world at `tick` with `obstacles`.
+fn world(tick: u64, obstacles: Vec<ObstacleState>) -> WorldSnapshot {
+    WorldSnapshot {
+        tick,
+        sim_time_s: time(tick),
+        dt_s: 1.0 / RATE_HZ,
+        paused: false,
+        lockstep: true,
+        active_source: "hybrid".into(),
+        link_names: Vec::new(),
+        q: PANDA_READY.to_vec(),
+        capsules: Vec::new(),
+        obstacles,
+    }
+}
+
+/// A short, cheap plan: 1.2 s in knots 0.1 s apart, one warm iteration, five cold ones;
+/// the period as given.
+fn settings(replan_period_s: f64) -> HybridSettings {
+    HybridSettings::from_config(&HybridConfig {
+        horizon_s: 1.2,
+        knot_dt_s: 0.1,
+        iterations: 1,
+        cold_iterations: 5,
+        lead_s: 0.1,
+        replan_period_s,
+        min_remaining_s: 0.5,
+        deviation_threshold_m: 0.02,
+        safety_distance_m: 0.05,
+        follow_plan_within_rad: 0.02,
+    })
+}
+
+fn hold() -> Task {
+    Task::Hold { p: ready_flange() }
+}
+
+/// The front circle (the shipped scenarios' task).
+fn circle() -> Task {
+    Task::Circle {
+        center: [0.45, 0.0, 0.5],
+        radius_m: 0.15,
+        omega_rad_s: 1.0,
+        normal: [0.0, 0.0, 1.0],
+        phase_rad: std::f64::consts::PI,
+    }
+}
+
+/// Feeds `s`, answering a snapshot request with `obstacles`; in realtime runs the job
+/// at once and hands its result back. Returns the output and the plan the job gave.
+fn step(core: &mut HybridCore, s: &JointState, obstacles: &[ObstacleState]) -> HybridOutput {
+    let mut out = match core.state(s) {
+        HybridAnswer::Publish(out) => out,
+        HybridAnswer::NeedSnapshot => core
+            .snapshot(Some(&world(s.tick, obstacles.to_vec())))
+            .expect("the state waits for its snapshot"),
+    };
+    if let Some(job) = out.job.take() {
+        let robot = core.robot().clone();
+        out.trajectory = core.planned(job.run(&robot));
+    }
+    out
+}
+
+/// Runs ticks `from..to` with the arm at rest, obstacles by tick; the ticks that
+/// re-planned and why.
+fn run_at_rest(
+    core: &mut HybridCore,
+    ticks: std::ops::Range<u64>,
+    obstacles: impl Fn(u64) -> Vec<ObstacleState>,
+) -> Vec<(u64, Trigger)> {
+    let mut replans = Vec::new();
+    for tick in ticks {
+        let before = core.replans();
+        let out = step(core, &rest(tick), &obstacles(tick));
+        let status = out.status.expect("a status for every state");
+        assert_eq!(status.tick, tick);
+        if core.replans() > before {
+            replans.push((tick, core.last_trigger().expect("a trigger")));
+        }
+    }
+    replans
+}
+
+fn far_ball(_: u64) -> Vec<ObstacleState> {
+    vec![ball("ball", [0.0, 0.8, 0.3])]
+}
+
+/// No plan: the first state plans at once (the snapshot answered); with the period
+/// passed, the next re-plans come every 0.25 s of sim time (every 60 ticks), nothing
+/// else due (the ball is static and far, the remaining horizon long enough).
+#[test]
+fn the_first_state_plans_and_then_the_period_replans() {
+    let mut core = HybridCore::new(Robot::panda(), hold(), settings(0.25), true);
+    let replans = run_at_rest(&mut core, 0..200, far_ball);
+    assert_eq!(
+        replans,
+        vec![
+            (0, Trigger::NoPlan),
+            (60, Trigger::Period),
+            (120, Trigger::Period),
+            (180, Trigger::Period),
+        ]
+    );
+}
+
+/// Until a snapshot has answered nothing is planned, and the status says why; the
+/// snapshot is asked again 0.05 s later, and the first one that answers plans.
+#[test]
+fn nothing_is_planned_before_the_sim_shows_its_world() {
+    let mut core = HybridCore::new(Robot::panda(), hold(), settings(0.25), true);
+    for tick in 0..12 {
+        let out = match core.state(&rest(tick)) {
+            HybridAnswer::NeedSnapshot => core.snapshot(None).expect("waiting"),
+            HybridAnswer::Publish(out) => out,
+        };
+        assert!(out.trajectory.is_none() && out.job.is_none());
+        let status = out.status.expect("status");
+        assert!(
+            matches!(&status.condition, NodeCondition::Fallback { detail } if detail.contains("no obstacle snapshot")),
+            "{:?}",
+            status.condition
+        );
+    }
+    assert_eq!(core.replans(), 0);
+    let out = step(&mut core, &rest(12), &far_ball(12));
+    assert!(out.trajectory.is_some());
+    assert_eq!(
+        out.status.expect("status").condition,
+        NodeCondition::Nominal
+    );
+}
+
+/// The remaining horizon: with the period out of the way (100 s), a 1.2 s plan starting
+/// 0.1 s ahead is re-planned once it covers less than 0.5 s beyond now: just after
+/// 0.8 s (tick 193), the next just after 1.7 s (the second plan starts at the first's
+/// knot at 1.0 s, the first at least 0.1 s after tick 193).
+#[test]
+fn a_short_remaining_horizon_replans() {
+    let mut core = HybridCore::new(Robot::panda(), hold(), settings(100.0), true);
+    let replans = run_at_rest(&mut core, 0..480, far_ball);
+    assert_eq!(replans[0], (0, Trigger::NoPlan));
+    assert_eq!(replans.len(), 3, "{replans:?}");
+    for (tick, trigger) in &replans[1..] {
+        assert_eq!(*trigger, Trigger::HorizonShort, "tick {tick}");
+    }
+    // The first plan: knots 0.1..1.3 s; short from now > 0.8 s, the first tick past it.
+    assert_eq!(replans[1].0, 193, "{replans:?}");
+    assert_eq!(replans[2].0, 409, "{replans:?}");
+    let end = core.plan().expect("a plan").end_s();
+    assert!(end - time(replans.last().expect("one").0) >= 0.5);
+}
+
+/// An obstacle that departs from the plan's prediction: static at first (predicted so),
+/// then moving at 0.2 m/s from 0.5 s; the plan predicted it still, so once it is more
+/// than 2 cm off (0.1 s of motion, seen at the next snapshot) the core re-plans; the
+/// new plan predicts it at its sensed velocity, so it does not re-plan again for it.
+#[test]
+fn an_obstacle_off_its_prediction_replans_once() {
+    let mut core = HybridCore::new(Robot::panda(), hold(), settings(100.0), true);
+    let moving = |tick: u64| {
+        let t = time(tick);
+        let y = 0.8 - 0.2 * (t - 0.5).max(0.0);
+        vec![ball("ball", [0.0, y, 0.3])]
+    };
+    let replans = run_at_rest(&mut core, 0..180, moving);
+    let deviated: Vec<u64> = replans
+        .iter()
+        .filter(|(_, t)| *t == Trigger::ObstacleDeviated)
+        .map(|(tick, _)| *tick)
+        .collect();
+    assert_eq!(deviated.len(), 1, "{replans:?}");
+    let t = time(deviated[0]);
+    assert!((0.6..=0.66).contains(&t), "re-planned at {t} s");
+    // The new plan's prediction: the ball at 0.2 m/s (within a snapshot's estimate).
+    let plan = core.plan().expect("a plan");
+    let later = plan.predicted_position("ball", 1.0).expect("known");
+    assert!((later[1] - (0.8 - 0.2 * 0.5)).abs() < 1e-6, "{later:?}");
+}
+
+/// An obstacle appearing re-plans at the snapshot that shows it; one going, too.
+#[test]
+fn an_obstacle_appearing_or_going_replans() {
+    let mut core = HybridCore::new(Robot::panda(), hold(), settings(100.0), true);
+    let obstacles = |tick: u64| {
+        let mut list = vec![ball("ball", [0.0, 0.8, 0.3])];
+        if (30..90).contains(&tick) {
+            list.push(ball("other", [0.0, -0.8, 0.3]));
+        }
+        list
+    };
+    let replans = run_at_rest(&mut core, 0..120, obstacles);
+    // Snapshots every 12 ticks: the first showing "other" is tick 36, the first without
+    // it again tick 96.
+    assert_eq!(
+        replans,
+        vec![
+            (0, Trigger::NoPlan),
+            (36, Trigger::ObstaclesChanged),
+            (96, Trigger::ObstaclesChanged),
+        ]
+    );
+}
+
+/// Follows the circle: the arm on the newest plan already started, every state sampled
+/// from it. Returns the plans published, in order.
+fn follow(
+    core: &mut HybridCore,
+    ticks: u64,
+    obstacles: &[ObstacleState],
+) -> Vec<PlannedTrajectory> {
+    let mut plans: Vec<PlannedTrajectory> = Vec::new();
+    for tick in 0..ticks {
+        let t = time(tick);
+        let (q, qd) = plans
+            .iter()
+            .rev()
+            .find_map(|p| (p.start_time_s <= t).then(|| p.sample(t)).flatten())
+            .unwrap_or((PANDA_READY.to_vec(), vec![0.0; 7]));
+        let out = step(core, &state_at(tick, q, qd), obstacles);
+        if let Some(plan) = out.trajectory {
+            plans.push(plan);
+        }
+    }
+    plans
+}
+
+fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).fold(0.0, |m, (x, y)| m.max((x - y).abs()))
+}
+
+/// The hand-over: while the arm follows the plans, every new plan starts on the old
+/// plan's grid, at a knot at least the lead ahead of the state it was made from, with
+/// the old plan's position (1e-9 rad) and velocity (1e-6 rad/s) there, as the receiver
+/// samples both (cubic Hermite between knots). Sequences count up from 1.
+#[test]
+fn a_new_plan_joins_the_old_one_without_a_jump() {
+    let mut core = HybridCore::new(Robot::panda(), circle(), settings(0.25), true);
+    let plans = follow(&mut core, 480, &[ball("ball", [0.6, 0.0, 0.5])]);
+    assert!(plans.len() >= 7, "{} plans", plans.len());
+    for (i, pair) in plans.windows(2).enumerate() {
+        let (old, new) = (&pair[0], &pair[1]);
+        assert_eq!(new.sequence, old.sequence + 1);
+        assert_eq!(plans[0].sequence, 1);
+        let made_at = time(new.planned_at_tick);
+        assert!(
+            new.start_time_s >= made_at + 0.1 - 1e-9,
+            "plan {i}: starts too soon"
+        );
+        let knots = (new.start_time_s - old.start_time_s) / old.dt_s;
+        assert!(
+            (knots - knots.round()).abs() < 1e-6,
+            "plan {i}: off the old grid"
+        );
+        let (q, qd) = old.sample(new.start_time_s).expect("inside the old plan");
+        let dq = max_abs_diff(&q, &new.positions[0]);
+        let dv = max_abs_diff(&qd, &new.velocities[0]);
+        assert!(dq <= 1e-9, "plan {i}: position jump {dq}");
+        assert!(dv <= 1e-6, "plan {i}: velocity jump {dv}");
+        // And as the receiver samples the new one there.
+        let (q1, qd1) = new.sample(new.start_time_s).expect("its start");
+        assert!(max_abs_diff(&q, &q1) <= 1e-9 && max_abs_diff(&qd, &qd1) <= 1e-6);
+    }
+}
+
+/// The published knots' velocities are the spline's: the receiver's Hermite between
+/// the knots is the playback spline itself (1e-9 rad, 1e-7 rad/s) at every tick.
+#[test]
+fn the_published_plan_is_the_spline() {
+    let mut core = HybridCore::new(Robot::panda(), circle(), settings(0.25), true);
+    follow(&mut core, 120, &[ball("ball", [0.6, 0.0, 0.5])]);
+    let plan = core.plan().expect("a plan");
+    let published = plan.trajectory();
+    let mut t = published.start_time_s;
+    while t <= published.end_time_s() - 1e-6 {
+        let (q, qd) = published.sample(t).expect("inside");
+        let (sq, sqd) = plan.sample(t);
+        assert!(max_abs_diff(&q, &sq) <= 1e-9, "position at {t}");
+        assert!(max_abs_diff(&qd, &sqd) <= 1e-7, "velocity at {t}");
+        t += 1.0 / RATE_HZ;
+    }
+}
+
+/// An arm off the plan (held 0.1 rad away on joint 1, moving at 0.2 rad/s) is planned
+/// from where it is: the new plan starts a lead after now, at the measured position
+/// moved on at the measured velocity, with that velocity.
+#[test]
+fn an_arm_off_the_plan_is_planned_from_where_it_will_be() {
+    let mut core = HybridCore::new(Robot::panda(), hold(), settings(0.25), true);
+    run_at_rest(&mut core, 0..59, far_ball);
+    let mut q = PANDA_READY.to_vec();
+    q[0] += 0.1;
+    let mut qd = vec![0.0; 7];
+    qd[0] = 0.2;
+    let out = step(
+        &mut core,
+        &state_at(60, q.clone(), qd.clone()),
+        &far_ball(60),
+    );
+    assert_eq!(core.last_trigger(), Some(Trigger::Period));
+    let plan = out.trajectory.expect("re-planned");
+    assert!((plan.start_time_s - (time(60) + 0.1)).abs() < 1e-12);
+    let mut expected = q;
+    expected[0] += 0.2 * 0.1;
+    assert!(max_abs_diff(&plan.positions[0], &expected) < 1e-12);
+    assert!(max_abs_diff(&plan.velocities[0], &qd) < 1e-12);
+}
+
+/// Lockstep against realtime: the same inputs give the same plans. Synchronous, the
+/// plan comes with the status of the state that made it; as a job, the status goes out
+/// at once ("planning" while there is no plan) and the plan when the job is handed back;
+/// one job at a time.
+#[test]
+fn lockstep_plans_inside_the_call_and_realtime_hands_out_a_job() {
+    let mut sync = HybridCore::new(Robot::panda(), circle(), settings(0.25), true);
+    let mut jobs = HybridCore::new(Robot::panda(), circle(), settings(0.25), false);
+    let obstacles = vec![ball("ball", [0.6, 0.0, 0.5])];
+    let robot = Robot::panda();
+    for tick in 0..130 {
+        let s = rest(tick);
+        let a = match sync.state(&s) {
+            HybridAnswer::Publish(o) => o,
+            HybridAnswer::NeedSnapshot => sync
+                .snapshot(Some(&world(tick, obstacles.clone())))
+                .expect("waits"),
+        };
+        let b = match jobs.state(&s) {
+            HybridAnswer::Publish(o) => o,
+            HybridAnswer::NeedSnapshot => jobs
+                .snapshot(Some(&world(tick, obstacles.clone())))
+                .expect("waits"),
+        };
+        assert!(a.job.is_none(), "synchronous: no job");
+        assert!(
+            b.trajectory.is_none(),
+            "realtime: the plan comes with the job's result"
+        );
+        assert_eq!(a.trajectory.is_some(), b.job.is_some(), "tick {tick}");
+        if tick == 0 {
+            assert_eq!(a.status.expect("status").condition, NodeCondition::Nominal);
+            let status = b.status.expect("status");
+            assert!(
+                matches!(&status.condition, NodeCondition::Fallback { detail } if detail.contains("planning")),
+                "{:?}",
+                status.condition
+            );
+        }
+        if let Some(job) = b.job {
+            // One at a time: the next state, with the job out, starts none.
+            assert!(jobs.is_planning());
+            let result = job.run(&robot);
+            let plan = jobs.planned(result).expect("taken");
+            assert_eq!(Some(plan), a.trajectory);
+        }
+    }
+    assert!(sync.replans() >= 3);
+    assert_eq!(sync.replans(), jobs.replans());
+}
+
+/// In realtime a second job is not handed out while one runs, and a result that comes
+/// back after its plan was to start is dropped (the previous plan stands) and re-planned
+/// at the next state.
+#[test]
+fn realtime_runs_one_job_at_a_time_and_drops_a_late_result() {
+    let mut core = HybridCore::new(Robot::panda(), hold(), settings(0.05), false);
+    let obstacles = far_ball(0);
+    let robot = Robot::panda();
+    let first = match core.state(&rest(0)) {
+        HybridAnswer::NeedSnapshot => core.snapshot(Some(&world(0, obstacles.clone()))),
+        HybridAnswer::Publish(o) => Some(o),
+    }
+    .expect("output");
+    let job = first.job.expect("the first plan");
+    // While it runs: states, snapshots and a period passed, but no second job.
+    for tick in 1..40 {
+        let out = match core.state(&rest(tick)) {
+            HybridAnswer::NeedSnapshot => core.snapshot(Some(&world(tick, obstacles.clone()))),
+            HybridAnswer::Publish(o) => Some(o),
+        }
+        .expect("output");
+        assert!(out.job.is_none(), "tick {tick}");
+        assert!(out.status.is_some());
+    }
+    // Its plan started at 0.1 s (tick 24): it is late now (tick 39), dropped.
+    assert!(core.planned(job.run(&robot)).is_none());
+    assert!(core.plan().is_none());
+    assert_eq!(core.replans(), 1);
+    // The next state re-plans.
+    let out = match core.state(&rest(40)) {
+        HybridAnswer::NeedSnapshot => core.snapshot(Some(&world(40, obstacles.clone()))),
+        HybridAnswer::Publish(o) => Some(o),
+    }
+    .expect("output");
+    assert_eq!(core.last_trigger(), Some(Trigger::Retry));
+    let status = out.status.expect("status");
+    assert!(
+        matches!(&status.condition, NodeCondition::Fallback { detail } if detail.contains("after its plan was to start")),
+        "{:?}",
+        status.condition
+    );
+    let plan = core
+        .planned(out.job.expect("a job").run(&robot))
+        .expect("in time");
+    assert_eq!(plan.sequence, 1);
+}
+
+fn hybrid_config(mode: TimeMode) -> Config {
+    let mut config = Config::default();
+    config.sim.mode = mode;
+    config.optimizer.hybrid_task = Some(hold());
+    config.optimizer.hybrid = HybridConfig {
+        horizon_s: 1.2,
+        cold_iterations: 5,
+        iterations: 1,
+        min_remaining_s: 0.5,
+        ..HybridConfig::default()
+    };
+    config
+}
+
+/// Feeds `inbound` to the optimizer core, answering a snapshot request with a far ball.
+fn handle(core: &mut OptimizerCore<u32>, inbound: Inbound<u32>) -> Output<u32> {
+    let tick = match &inbound {
+        Inbound::State(s) => s.tick,
+        _ => 0,
+    };
+    match core.handle(inbound) {
+        Output::NeedSnapshot => core.snapshot(Some(&world(tick, far_ball(tick)))),
+        other => other,
+    }
+}
+
+fn status_of(output: &Output<u32>) -> Option<&NodeStatus> {
+    match output {
+        Output::Hybrid(out) => out.status.as_ref(),
+        Output::Status(s) => Some(s),
+        _ => None,
+    }
+}
+
+/// Through the optimizer core in lockstep: every state gets exactly one status, its
+/// tick (a repeated tick the same status again), `replans` cumulative; never a target
+/// (no `Output::Tick`): the hybrid's planner does not command the arm.
+#[test]
+fn every_state_gets_one_status_and_never_a_target() {
+    let mut core = OptimizerCore::<u32>::new(Robot::panda(), &hybrid_config(TimeMode::Lockstep));
+    let mut last_replans = 0;
+    let mut plans = 0;
+    for tick in 0..150 {
+        let out = handle(&mut core, Inbound::State(rest(tick)));
+        assert!(!matches!(out, Output::Tick(_)), "tick {tick}: a target");
+        if let Output::Hybrid(h) = &out {
+            plans += usize::from(h.trajectory.is_some());
+            assert!(h.job.is_none(), "lockstep: no job");
+        }
+        let status = status_of(&out).expect("a status").clone();
+        assert_eq!(status.tick, tick);
+        assert!(status.replans >= last_replans);
+        last_replans = status.replans;
+        if tick == 100 {
+            // A repeat: the same status, nothing else.
+            let again = handle(&mut core, Inbound::State(rest(tick)));
+            match again {
+                Output::Hybrid(h) => {
+                    assert!(h.trajectory.is_none() && h.job.is_none());
+                    assert_eq!(h.status, Some(status));
+                }
+                other => panic!("{other:?}"),
+            }
+        }
+    }
+    assert!(plans >= 3);
+    assert_eq!(last_replans as usize, plans);
+}
+
+/// The sim's loss drops the plan and any job running: an `Idle` status, no plan; the
+/// result of a job made before it is dropped; the next sim's first state plans from
+/// scratch (a fresh snapshot), the sequence going on. A tick going backwards (a reset)
+/// drops the plan too.
+#[test]
+fn the_plan_is_dropped_on_sim_loss_and_reset() {
+    let mut core = OptimizerCore::<u32>::new(Robot::panda(), &hybrid_config(TimeMode::Realtime));
+    let robot = Robot::panda();
+    let out = handle(&mut core, Inbound::State(rest(0)));
+    let Output::Hybrid(HybridOutput { job: Some(job), .. }) = out else {
+        panic!("a job: {out:?}")
+    };
+    let result = job.clone().run(&robot);
+    match handle(&mut core, Inbound::Planned(Box::new(result))) {
+        Output::Hybrid(h) => assert_eq!(h.trajectory.expect("a plan").sequence, 1),
+        other => panic!("{other:?}"),
+    }
+    assert!(core.hybrid().expect("hybrid").plan().is_some());
+    // Loss.
+    let lost = handle(&mut core, Inbound::SimLost);
+    assert!(matches!(
+        status_of(&lost).map(|s| &s.condition),
+        Some(NodeCondition::Idle { .. })
+    ));
+    assert!(core.hybrid().expect("hybrid").plan().is_none());
+    // A job from before the loss comes back: dropped.
+    let stale = job.run(&robot);
+    assert!(matches!(
+        handle(&mut core, Inbound::Planned(Box::new(stale))),
+        Output::Nothing
+    ));
+    // A new sim: asks for the world, plans from scratch, sequence 2.
+    assert!(matches!(
+        core.handle(Inbound::State(rest(0))),
+        Output::NeedSnapshot
+    ));
+    let out = core.snapshot(Some(&world(0, far_ball(0))));
+    let Output::Hybrid(HybridOutput { job: Some(job), .. }) = out else {
+        panic!("a job: {out:?}")
+    };
+    match handle(&mut core, Inbound::Planned(Box::new(job.run(&robot)))) {
+        Output::Hybrid(h) => assert_eq!(h.trajectory.expect("a plan").sequence, 2),
+        other => panic!("{other:?}"),
+    }
+    // Ticks on, then back: the plan is dropped, the state re-planned from scratch.
+    for tick in 1..30 {
+        if let Output::Hybrid(HybridOutput { job: Some(job), .. }) =
+            handle(&mut core, Inbound::State(rest(tick)))
+        {
+            handle(&mut core, Inbound::Planned(Box::new(job.run(&robot))));
+        }
+    }
+    assert!(core.hybrid().expect("hybrid").plan().is_some());
+    let back = handle(&mut core, Inbound::State(rest(5)));
+    assert!(core.hybrid().expect("hybrid").plan().is_none());
+    match back {
+        Output::Hybrid(h) => {
+            assert!(h.job.is_some(), "re-planned from scratch");
+            assert_eq!(h.status.expect("status").tick, 5);
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+/// A state that does not fit the robot gets a `Fallback` status naming the lengths and
+/// no plan.
+#[test]
+fn a_state_that_does_not_fit_the_robot_gets_a_fallback_status() {
+    let mut core = HybridCore::new(Robot::panda(), hold(), settings(0.25), true);
+    let mut bad = rest(0);
+    bad.qd.pop();
+    let HybridAnswer::Publish(out) = core.state(&bad) else {
+        panic!("no snapshot for a bad state")
+    };
+    assert!(out.trajectory.is_none() && out.job.is_none());
+    assert!(matches!(
+        &out.status.expect("status").condition,
+        NodeCondition::Fallback { detail } if detail.contains("7 positions and 6 velocities")
+    ));
+}
