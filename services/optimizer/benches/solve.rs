@@ -237,14 +237,17 @@ mod hybrid {
         }
     }
 
-    /// What a run gave: the warm re-plans' times (ms), the cold plan's, the plans'
-    /// worst flange error over their first second against the task (m), their smallest
-    /// clearance (m), the largest hand-over jumps (rad, rad/s) and the last job (for
-    /// criterion).
+    /// What a run gave: the warm re-plans' times (ms), the cold plan's, the flange's
+    /// error against the task along the plans as followed, from the scenario's
+    /// `metrics_from_s` (m: every tick's, and the free ticks', whose target is farther
+    /// than the safety distance plus the largest capsule radius from every sphere), the
+    /// plans' smallest clearance (m), the largest hand-over jumps (rad, rad/s) and the
+    /// last job (for criterion).
     pub struct Run {
         pub warm_ms: Vec<f64>,
         pub cold_ms: f64,
-        pub worst_error_m: f64,
+        pub errors_m: Vec<f64>,
+        pub free_errors_m: Vec<f64>,
         pub min_clearance_m: f64,
         pub jump: (f64, f64),
         pub job: Option<PlanJob>,
@@ -274,12 +277,19 @@ mod hybrid {
         let mut out = Run {
             warm_ms: Vec::new(),
             cold_ms: 0.0,
-            worst_error_m: 0.0,
+            errors_m: Vec::new(),
+            free_errors_m: Vec::new(),
             min_clearance_m: f64::INFINITY,
             jump: (0.0, 0.0),
             job: None,
         };
         let ticks = (scenario.duration_s * 240.0) as u64;
+        let largest_radius = robot
+            .capsules()
+            .iter()
+            .map(|c| c.radius)
+            .fold(0.0, f64::max);
+        let margin = scenario.safety_distance_m + largest_radius;
         for tick in 0..ticks {
             let t = tick as f64 / 240.0;
             // The arm on the newest plan already started.
@@ -288,6 +298,22 @@ mod hybrid {
                 .rev()
                 .find_map(|p| (p.start_time_s <= t).then(|| p.sample(t)).flatten())
                 .unwrap_or((scenario.start.clone(), vec![0.0; 7]));
+            if t >= scenario.metrics_from_s {
+                let target = nalgebra::Vector3::from(scenario.task.target(t));
+                let e = (flange(&q) - target).norm();
+                out.errors_m.push(e);
+                let snapshot = world(scenario, tick, t);
+                let free = snapshot.obstacles.iter().all(|o| match o.shape {
+                    Shape::Primitive(Primitive::Sphere { radius_m }) => {
+                        (nalgebra::Vector3::from(o.pose.position) - target).norm() - radius_m
+                            > margin
+                    }
+                    _ => false,
+                });
+                if free {
+                    out.free_errors_m.push(e);
+                }
+            }
             let state = JointState {
                 tick,
                 sim_time_s: t,
@@ -329,16 +355,6 @@ mod hybrid {
                         .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
                     out.jump = (out.jump.0.max(dq), out.jump.1.max(dv));
                 }
-                // The flange against the task over the plan's first second, at 240 Hz.
-                if t >= scenario.metrics_from_s {
-                    for i in 0..240 {
-                        let ts = plan.start_time_s + i as f64 / 240.0;
-                        if let Some((q, _)) = plan.sample(ts) {
-                            let target = nalgebra::Vector3::from(scenario.task.target(ts));
-                            out.worst_error_m = out.worst_error_m.max((flange(&q) - target).norm());
-                        }
-                    }
-                }
                 out.min_clearance_m = out.min_clearance_m.min(plan.min_clearance_m);
                 plans.push(plan);
             }
@@ -347,6 +363,11 @@ mod hybrid {
             }
         }
         out
+    }
+
+    /// Root mean square, m (NaN for none).
+    pub fn rms(v: &[f64]) -> f64 {
+        (v.iter().map(|e| e * e).sum::<f64>() / v.len() as f64).sqrt()
     }
 
     /// The `p`-quantile of sorted `v`.
@@ -358,7 +379,9 @@ mod hybrid {
 /// The hybrid planner's re-plans over a 3 s horizon with a sphere as sensed, on the
 /// static and sweeping front-circle scenarios: 200 consecutive warm re-plans (one every
 /// 0.05 s of sim time, every snapshot, so that 200 fit in the run), for knots 0.1 s and
-/// 0.05 s apart, each timed; then one warm re-plan timed by criterion.
+/// 0.05 s apart, each timed. Then, with the default re-plan period (0.25 s), the
+/// flange's error along the plans as followed on the three front-circle scenarios (what
+/// the reactive layer is asked to track). Then one warm re-plan timed by criterion.
 fn hybrid(c: &mut Criterion) {
     if !wanted("hybrid_replan_3s") {
         return;
@@ -371,13 +394,12 @@ fn hybrid(c: &mut Criterion) {
             run.warm_ms.sort_by(f64::total_cmp);
             let w = &run.warm_ms;
             eprintln!(
-                "hybrid re-plan, {name}, knots {knot} s: {} warm re-plans p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms; cold first plan {:.1} ms; plans' worst flange error over their first second {:.2} mm, min clearance {:.4} m; largest hand-over jump {:.1e} rad, {:.1e} rad/s",
+                "hybrid re-plan, {name}, knots {knot} s: {} warm re-plans p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms; cold first plan {:.1} ms; plans' min clearance {:.4} m; largest hand-over jump {:.1e} rad, {:.1e} rad/s",
                 w.len(),
                 hybrid::quantile(w, 0.5),
                 hybrid::quantile(w, 0.99),
                 hybrid::quantile(w, 1.0),
                 run.cold_ms,
-                run.worst_error_m * 1e3,
                 run.min_clearance_m,
                 run.jump.0,
                 run.jump.1,
@@ -385,6 +407,27 @@ fn hybrid(c: &mut Criterion) {
             if knot == 0.1 && name.contains("sweeping") {
                 last_job = run.job.take();
             }
+        }
+    }
+    for name in [
+        "front-circle-free",
+        "front-circle-static-sphere",
+        "front-circle-sweeping-sphere",
+    ] {
+        let scenario = hybrid::scenario(name);
+        for knot in [0.1, 0.05] {
+            let run = hybrid::run(&scenario, knot, 0.25, usize::MAX);
+            let mut e = run.errors_m.clone();
+            e.sort_by(f64::total_cmp);
+            eprintln!(
+                "hybrid plans as followed, {name}, knots {knot} s, re-plan every 0.25 s: {} re-plans; flange error rms {:.2} mm, max {:.2} mm, free rms {:.2} mm ({} free ticks); plans' min clearance {:.4} m",
+                run.warm_ms.len() + 1,
+                hybrid::rms(&run.errors_m) * 1e3,
+                hybrid::quantile(&e, 1.0) * 1e3,
+                hybrid::rms(&run.free_errors_m) * 1e3,
+                run.free_errors_m.len(),
+                run.min_clearance_m,
+            );
         }
     }
     let robot = Robot::panda();
