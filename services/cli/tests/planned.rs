@@ -1,29 +1,43 @@
-//! The `sqp` strategy (an offline SQP plan of the whole scenario, then 240 Hz playback)
-//! and the `mpc` strategy (receding-horizon re-plans every tick) through `zenarm scenario
-//! run`'s runner, lockstep, on the shipped scenarios with obstacles.
+//! The planning strategies through their node, over Zenoh, lockstep: `mpc` (the optimizer
+//! node tracking the task by MPC, the obstacles as the sim reports them) and `sqp` (the
+//! plan of the whole scenario requested on `optimizer/plan` before the run, the obstacles'
+//! motion in its request, played by the node). Each on a short run with a sphere sweeping
+//! through the arm's workspace: the safety figures, and the planner node's own figures in
+//! the metrics.
 
 use std::path::Path;
 
 use zenarm_cli::scenario::{self, Metrics, Strategy};
 use zenarm_config::Config;
-use zenarm_config::scenario::Scenario;
+use zenarm_config::scenario::{Motion, Scenario};
 
-fn run(name: &str) -> anyhow::Result<(Scenario, Metrics)> {
+/// The shipped sweeping sphere, shortened to 5 s: the sphere crosses at 0.2 m/s from
+/// t = 0.5 s (y from -0.5 m to 0.5 m by t = 5.5 s), over the circle's centre at 3 s.
+fn short_sweep() -> anyhow::Result<Scenario> {
     let file = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../config/scenarios")
-        .join(format!("{name}.toml"));
-    let s = Scenario::load(&file)?;
-    let (metrics, _) = scenario::run(&Config::default(), &s, Strategy::Sqp, false)?;
-    Ok((s, metrics))
+        .join("../../config/scenarios/front-circle-sweeping-sphere.toml");
+    let mut s = Scenario::load(&file)?;
+    s.duration_s = 5.0;
+    let Motion::Linear { t0_s, t1_s, .. } = &mut s.obstacles[0].motion else {
+        anyhow::bail!("the shipped sweep is linear");
+    };
+    (*t0_s, *t1_s) = (0.5, 5.5);
+    Ok(s)
 }
 
 fn number(value: Option<f64>, what: &str, m: &Metrics) -> f64 {
     value.unwrap_or_else(|| panic!("{what} is null in {m:?}"))
 }
 
-/// The counts that stay 0 within every limit, by name.
-fn limit_counts(m: &Metrics) -> [(&'static str, u64); 5] {
-    [
+/// No penetration, the safety distance kept within 2 mm, every limit held, every tick
+/// answered in time.
+fn safe_within_limits(s: &Scenario, m: &Metrics) {
+    assert_eq!(m.penetration_ticks, 0, "{m:?}");
+    assert!(
+        number(m.min_clearance_m, "min_clearance_m", m) >= s.safety_distance_m - 0.002,
+        "{m:?}"
+    );
+    for (key, n) in [
         ("joint_limit_violation_ticks", m.joint_limit_violation_ticks),
         (
             "velocity_limit_violation_ticks",
@@ -34,68 +48,64 @@ fn limit_counts(m: &Metrics) -> [(&'static str, u64); 5] {
             m.acceleration_limit_violation_ticks,
         ),
         ("clamped_commands", m.clamped_commands),
+        ("rejected_commands", m.rejected_commands),
         ("missed_ticks", m.missed_ticks),
-    ]
+        ("watchdog_holds", m.watchdog_holds),
+    ] {
+        assert_eq!(n, 0, "{key}: {m:?}");
+    }
 }
 
-fn check(name: &str) -> anyhow::Result<()> {
-    let (s, m) = run(name)?;
-    assert_eq!(m.penetration_ticks, 0, "{m:?}");
-    assert!(
-        number(m.min_clearance_m, "min_clearance_m", &m) >= s.safety_distance_m - 0.002,
-        "{m:?}"
-    );
+#[test]
+fn mpc_runs_in_the_optimizer_node_and_reports_its_figures() -> anyhow::Result<()> {
+    let s = short_sweep()?;
+    let (m, _) = scenario::run(&Config::default(), &s, Strategy::Mpc, false)?;
+    safe_within_limits(&s, &m);
     assert!(
         number(m.jitter_peak_above_2hz_rad, "jitter", &m) <= 0.001,
         "{m:?}"
     );
-    for (key, n) in limit_counts(&m) {
-        assert_eq!(n, 0, "{key}: {m:?}");
-    }
-    // The plan's own figures are in the metrics, its clearance checked exactly.
+    // The planner is the controller: one status stream, the same compute times.
+    let p50 = number(m.planner_compute_us_p50, "planner_compute_us_p50", &m);
+    let p99 = number(m.planner_compute_us_p99, "planner_compute_us_p99", &m);
+    assert!(p50 > 0.0 && p99 >= p50, "{m:?}");
+    assert_eq!(m.planner_compute_us_p50, m.controller_tick_us_p50);
+    // Re-planned every tick (optimizer.mpc_replan_ticks 1), never late in lockstep.
+    let replans = m.planner_replans.expect("planner_replans");
+    assert!(replans >= m.ticks / 2 && replans <= m.ticks + 1, "{m:?}");
+    assert_eq!(m.planner_late_ticks, Some(0), "{m:?}");
+    assert!(number(m.solver_iterations_p50, "solver_iterations_p50", &m) >= 1.0);
+    assert!(m.plan_status.is_none(), "no offline plan: {m:?}");
+    Ok(())
+}
+
+#[test]
+fn sqp_plays_the_nodes_plan_that_knew_the_spheres_motion() -> anyhow::Result<()> {
+    let s = short_sweep()?;
+    let (m, _) = scenario::run(&Config::default(), &s, Strategy::Sqp, false)?;
+    safe_within_limits(&s, &m);
+    // The plan's own figures are the node's reply's, its clearance checked exactly
+    // against the sphere's motion as the request gave it.
     assert!(m.plan_iterations.is_some_and(|n| n >= 1), "{m:?}");
     assert!(number(m.plan_solve_s, "plan_solve_s", &m) > 0.0);
     assert!(
         number(m.plan_min_clearance_m, "plan_min_clearance_m", &m) >= s.safety_distance_m,
         "{m:?}"
     );
-    assert!(m.plan_status.is_some(), "{m:?}");
-    assert_ne!(m.plan_status.as_deref(), Some("infeasible"), "{m:?}");
+    assert!(
+        matches!(
+            m.plan_status.as_deref(),
+            Some("converged" | "iterationlimit")
+        ),
+        "{m:?}"
+    );
+    // The node played the plan: its statuses, one answer per tick; the one plan it made.
+    assert!(number(m.planner_compute_us_p50, "planner_compute_us_p50", &m) > 0.0);
+    assert_eq!(m.planner_replans, Some(1), "{m:?}");
+    assert_eq!(m.planner_late_ticks, Some(0), "{m:?}");
+    assert_eq!(m.fallback_ticks, Some(0), "{m:?}");
+    // The sphere leaves the margin of the circle's path at y = 0.31 m (t = 4.55 s).
+    let clear = number(m.path_clear_from_s, "path_clear_from_s", &m);
+    assert!((4.5..4.6).contains(&clear), "{m:?}");
     Ok(())
-}
-
-#[test]
-fn mpc_keeps_clear_of_both_spheres_within_every_limit() -> anyhow::Result<()> {
-    // The figures, re-planned every tick: clearance, limits and smoothness.
-    for name in ["front-circle-static-sphere", "front-circle-sweeping-sphere"] {
-        let file = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../config/scenarios")
-            .join(format!("{name}.toml"));
-        let s = Scenario::load(&file)?;
-        let (m, _) = scenario::run(&Config::default(), &s, Strategy::Mpc, false)?;
-        assert_eq!(m.penetration_ticks, 0, "{m:?}");
-        assert!(
-            number(m.min_clearance_m, "min_clearance_m", &m) >= s.safety_distance_m - 0.002,
-            "{m:?}"
-        );
-        for (key, n) in limit_counts(&m) {
-            assert_eq!(n, 0, "{key}: {m:?}");
-        }
-        assert!(number(m.solver_iterations_p50, "solver_iterations_p50", &m) >= 1.0);
-        assert!(
-            number(m.jitter_peak_above_2hz_rad, "jitter", &m) <= 0.001,
-            "jitter: {m:?}"
-        );
-    }
-    Ok(())
-}
-
-#[test]
-fn sqp_plans_around_a_static_sphere_on_the_path() -> anyhow::Result<()> {
-    check("front-circle-static-sphere")
-}
-
-#[test]
-fn sqp_plans_around_a_sphere_sweeping_across_the_arm() -> anyhow::Result<()> {
-    check("front-circle-sweeping-sphere")
 }

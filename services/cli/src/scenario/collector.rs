@@ -1,10 +1,12 @@
 //! The collector: files what the run's subscriptions deliver (states, distances, events,
-//! the sim's and the controller's statuses) into the [`RunRecord`], and says which tick
-//! is ready to be answered.
+//! the sim's, the controller's and the planner's statuses) into the [`RunRecord`], and
+//! says which tick is ready to be answered.
 //!
 //! A tick is ready when its state and its distances are both in and every earlier tick
 //! has been answered; a repeated message of a tick keeps the first, and one of a tick
-//! already answered is dropped. Statuses keep one figure per tick.
+//! already answered is dropped. Statuses keep one figure per tick. The planner is the
+//! optimizer node of a planning strategy; for `mpc` and `sqp` it is also the controller
+//! (one `status/<strategy>` stream, [`Planner::IsController`]).
 
 use std::collections::BTreeMap;
 
@@ -24,6 +26,19 @@ pub enum Seen {
     SimStatus(NodeStatus),
     /// The controller node's status of an answer.
     ControllerStatus(NodeStatus),
+    /// The planner node's status, when it is not the controller (the hybrid's planner).
+    PlannerStatus(NodeStatus),
+}
+
+/// Where the planner's statuses come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Planner {
+    /// The strategy has no planner node.
+    None,
+    /// The controller node is the planner (`mpc`, `sqp`): its statuses count for both.
+    IsController,
+    /// A node of its own ([`Seen::PlannerStatus`]).
+    Separate,
 }
 
 /// Everything received so far, sorted into the run's record.
@@ -33,18 +48,21 @@ pub struct Collector {
     states: BTreeMap<u64, JointState>,
     distances: BTreeMap<u64, Distances>,
     statuses: Statuses,
+    planner: Planner,
     record: RunRecord,
 }
 
 impl Collector {
-    /// A collector for ticks 0..=`last_tick` at tick period `dt` (s).
-    pub fn new(dt: f64, last_tick: u64) -> Self {
+    /// A collector for ticks 0..=`last_tick` at tick period `dt` (s), the planner's
+    /// statuses from `planner`.
+    pub fn new(dt: f64, last_tick: u64, planner: Planner) -> Self {
         Self {
             last_tick,
             expected: 0,
             states: BTreeMap::new(),
             distances: BTreeMap::new(),
             statuses: Statuses::default(),
+            planner,
             record: RunRecord {
                 dt_s: dt,
                 ..RunRecord::default()
@@ -66,7 +84,17 @@ impl Collector {
     pub fn take(&mut self, seen: Seen) {
         match seen {
             Seen::SimStatus(s) => self.statuses.sim(s),
-            Seen::ControllerStatus(s) => self.statuses.controller(s),
+            Seen::ControllerStatus(s) => {
+                if self.planner == Planner::IsController {
+                    self.statuses.planner(&s);
+                }
+                self.statuses.controller(s);
+            }
+            Seen::PlannerStatus(s) => {
+                if self.planner == Planner::Separate {
+                    self.statuses.planner(&s);
+                }
+            }
             Seen::State(s) if s.tick >= self.expected => {
                 self.states.entry(s.tick).or_insert(s);
             }
@@ -111,10 +139,17 @@ impl Collector {
     }
 
     /// Whether the statuses of the run's ticks are in: the sim's of every step, the
-    /// controller's of `controller_ticks` answers.
+    /// controller's of `controller_ticks` answers and the planner's of as many ticks
+    /// (when it has a node).
     pub fn statuses_complete(&self, controller_ticks: u64) -> bool {
+        let planner_ticks = if self.planner == Planner::None {
+            0
+        } else {
+            controller_ticks
+        };
         self.statuses.sim_us.len() as u64 >= self.last_tick
             && self.statuses.controller_us.len() as u64 >= controller_ticks
+            && self.statuses.planner_us.len() as u64 >= planner_ticks
     }
 
     /// The record, with the run's wall time (s) and the statuses' figures.
@@ -125,15 +160,18 @@ impl Collector {
     }
 }
 
-/// Per-tick statuses of the sim and the controller, one per tick: the first of the sim's;
-/// of the controller's (idle ones aside) the first one's iterations and fallback, the
-/// last one's compute time.
+/// Per-tick statuses of the sim, the controller and the planner, one per tick: the first
+/// of the sim's; of the controller's (idle ones aside) the first one's iterations and
+/// fallback, the last one's compute time; of the planner's (idle ones too) the last
+/// one's compute time, and with each its cumulative re-plans and late ticks.
 #[derive(Default)]
 struct Statuses {
     sim_us: BTreeMap<u64, f64>,
     controller_us: BTreeMap<u64, f64>,
     iterations: BTreeMap<u64, u32>,
     fallback_ticks: usize,
+    /// The planner's compute time, re-plans and late ticks by tick.
+    planner_us: BTreeMap<u64, (f64, u64, u64)>,
 }
 
 impl Statuses {
@@ -153,9 +191,22 @@ impl Statuses {
         }
     }
 
+    fn planner(&mut self, s: &NodeStatus) {
+        self.planner_us
+            .insert(s.tick, (s.compute_us, s.replans, s.late_ticks));
+    }
+
     /// Moves the figures of the run's ticks into `record`: the sim's steps that produced
-    /// ticks 1..=T, the controller's answers to ticks 0..T.
+    /// ticks 1..=T, the controller's and the planner's statuses of ticks 0..T (the
+    /// planner's counters: the largest of those statuses', which are cumulative).
     fn into_record(self, record: &mut RunRecord, last_tick: u64) {
+        let planner: Vec<&(f64, u64, u64)> =
+            self.planner_us.range(..last_tick).map(|(_, v)| v).collect();
+        if !planner.is_empty() {
+            record.planner_us = planner.iter().map(|v| v.0).collect();
+            record.planner_replans = planner.iter().map(|v| v.1).max();
+            record.planner_late_ticks = planner.iter().map(|v| v.2).max();
+        }
         record.sim_tick_us = self.sim_us.range(1..=last_tick).map(|(_, v)| *v).collect();
         if !self.controller_us.is_empty() {
             record.controller_tick_us = self
@@ -209,7 +260,7 @@ mod tests {
 
     #[test]
     fn a_tick_is_ready_once_its_state_and_distances_are_in_and_the_first_copy_wins() {
-        let mut c = Collector::new(0.5, 2);
+        let mut c = Collector::new(0.5, 2, Planner::None);
         c.take(Seen::State(state(0, 1.0)));
         assert!(c.ready().is_none(), "no distances yet");
         c.take(Seen::State(state(0, 2.0)));
@@ -242,7 +293,7 @@ mod tests {
 
     #[test]
     fn statuses_keep_one_figure_per_tick_of_the_run_and_count_fallbacks() {
-        let mut c = Collector::new(0.5, 2);
+        let mut c = Collector::new(0.5, 2, Planner::None);
         c.command_computed(7.0);
         for tick in 0..=3 {
             c.take(Seen::SimStatus(status(
@@ -301,10 +352,64 @@ mod tests {
 
     #[test]
     fn without_a_controller_the_runners_own_timings_stay() {
-        let mut c = Collector::new(0.5, 1);
+        let mut c = Collector::new(0.5, 1, Planner::None);
         c.command_computed(7.0);
         let record = c.finish(1.0);
         assert_eq!(record.controller_tick_us, [7.0]);
         assert_eq!(record.fallback_ticks, None);
+    }
+
+    fn planner_status(tick: u64, compute_us: f64, replans: u64, late_ticks: u64) -> NodeStatus {
+        let mut s = status(tick, compute_us, NodeCondition::Nominal);
+        s.replans = replans;
+        s.late_ticks = late_ticks;
+        s
+    }
+
+    #[test]
+    fn the_planners_figures_come_from_its_own_statuses_or_the_controllers() {
+        // A planner of its own (the hybrid's): its statuses of ticks 0..T, the counters'
+        // largest value (they are cumulative, and may arrive out of order).
+        let mut c = Collector::new(0.5, 2, Planner::Separate);
+        c.take(Seen::ControllerStatus(planner_status(0, 1.0, 9, 9)));
+        c.take(Seen::PlannerStatus(planner_status(1, 30.0, 2, 1)));
+        c.take(Seen::PlannerStatus(planner_status(0, 20.0, 1, 0)));
+        assert!(
+            !c.statuses_complete(2),
+            "the sim's and the controller's missing"
+        );
+        c.take(Seen::PlannerStatus(planner_status(2, 99.0, 7, 7)));
+        let record = c.finish(1.0);
+        assert_eq!(record.planner_us, [20.0, 30.0], "ticks 0..2, in tick order");
+        assert_eq!(record.planner_replans, Some(2));
+        assert_eq!(record.planner_late_ticks, Some(1));
+        assert_eq!(record.controller_tick_us, [1.0]);
+
+        // The controller is the planner (mpc, sqp): one stream for both.
+        let mut c = Collector::new(0.5, 2, Planner::IsController);
+        c.take(Seen::ControllerStatus(planner_status(0, 5.0, 1, 0)));
+        c.take(Seen::ControllerStatus(planner_status(1, 6.0, 2, 0)));
+        c.take(Seen::PlannerStatus(planner_status(1, 60.0, 8, 8)));
+        for tick in 1..=2 {
+            c.take(Seen::SimStatus(status(tick, 1.0, NodeCondition::Nominal)));
+        }
+        assert!(c.statuses_complete(2));
+        let record = c.finish(1.0);
+        assert_eq!(record.planner_us, [5.0, 6.0]);
+        assert_eq!(record.controller_tick_us, [5.0, 6.0]);
+        assert_eq!(
+            (record.planner_replans, record.planner_late_ticks),
+            (Some(2), Some(0))
+        );
+
+        // No planner node: none of its figures.
+        let mut c = Collector::new(0.5, 2, Planner::None);
+        c.take(Seen::PlannerStatus(planner_status(0, 5.0, 1, 0)));
+        let record = c.finish(1.0);
+        assert!(record.planner_us.is_empty());
+        assert_eq!(
+            (record.planner_replans, record.planner_late_ticks),
+            (None, None)
+        );
     }
 }

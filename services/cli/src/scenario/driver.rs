@@ -4,32 +4,21 @@
 //! Fed the JointState of tick N (once the sim's state and distances of N are both in),
 //! it returns the obstacle updates for tick N+1 (each obstacle posed by its motion at
 //! `(N + 1) dt`, tagged with N+1 in lockstep; at tick 0 every obstacle is first added
-//! with its shape at its start pose) and, for the strategies the runner answers itself,
-//! the JointTarget answering tick N: the script's waypoints, the `sqp` plan's playback, or
-//! the `mpc` controller's latest plan (re-solved from the state first). The last tick is
-//! not answered: the run ends there.
+//! with its shape at its start pose) and, for the `script` strategy, the JointTarget
+//! answering tick N from the script's waypoints. Every other strategy is answered by its
+//! node; the driver plans nothing. The last tick is not answered: the run ends there.
 
 use zenarm_config::scenario::{Scenario, Script};
-use zenarm_messages::{
-    JointState, JointTarget, ObstacleAction, ObstacleUpdate, Pose, SolveStatus, SolverStats,
-};
-use zenarm_optimizer::Mpc;
+use zenarm_messages::{JointState, JointTarget, ObstacleAction, ObstacleUpdate, Pose};
 
-use super::metrics::RunRecord;
-use super::planned::{self, Planned};
 use super::shapes::wire_shape;
 
 /// Where the commands of a run come from.
 pub enum Commands<'a> {
-    /// A node answers the ticks (the reactive strategies): the driver sends none.
+    /// A node answers the ticks (every strategy but `script`): the driver sends none.
     Node,
     /// The scenario's joint waypoints (the `script` strategy).
     Script(&'a Script),
-    /// The playback of an offline plan of the whole scenario (the `sqp` strategy).
-    Plan(Planned),
-    /// A receding-horizon controller re-planned every [`planned::MPC_REPLAN_TICKS`] from
-    /// the tick's state, the obstacles held where they are (the `mpc` strategy).
-    Mpc(Box<Mpc>),
 }
 
 /// What to publish in answer to one tick, in this order.
@@ -48,7 +37,6 @@ pub struct Driver<'a> {
     last_tick: u64,
     lockstep: bool,
     commands: Commands<'a>,
-    mpc_stats: Vec<SolverStats>,
 }
 
 impl<'a> Driver<'a> {
@@ -61,7 +49,6 @@ impl<'a> Driver<'a> {
             last_tick: (scenario.duration_s / dt).round() as u64,
             lockstep,
             commands,
-            mpc_stats: Vec::new(),
         }
     }
 
@@ -115,28 +102,13 @@ impl<'a> Driver<'a> {
                 };
                 (i, update)
             }));
-        let target = match &mut self.commands {
+        let target = match &self.commands {
             Commands::Node => None,
             Commands::Script(script) => {
                 let q = script.q(t_next);
                 let q_now = script.q(tick as f64 * dt);
                 let qd = q.iter().zip(&q_now).map(|(a, b)| (a - b) / dt).collect();
                 Some((q, qd))
-            }
-            Commands::Plan(p) => Some(p.playback.sample(t_next)),
-            Commands::Mpc(mpc) => {
-                if tick.is_multiple_of(planned::MPC_REPLAN_TICKS) {
-                    let t_now = tick as f64 * dt;
-                    let obstacles = planned::obstacles_at(self.scenario, t_now);
-                    self.mpc_stats.push(mpc.solve(
-                        t_now,
-                        &state.q,
-                        &state.qd,
-                        &self.scenario.task,
-                        obstacles,
-                    ));
-                }
-                mpc.sample(t_next)
             }
         };
         out.command = target.map(|(q, qd)| JointTarget {
@@ -146,32 +118,10 @@ impl<'a> Driver<'a> {
         });
         out
     }
-
-    /// Adds the driver's solver figures to `record`: the offline plan's statistics, and
-    /// the MPC's iterations per re-plan and its failed re-plans (replacing a controller
-    /// node's, as there is none then).
-    pub fn finish(self, record: &mut RunRecord) {
-        if let Commands::Plan(p) = &self.commands {
-            record.plan = Some(p.stats.clone());
-        }
-        let stats = &self.mpc_stats;
-        if !stats.is_empty() {
-            record.solver_iterations = stats.iter().map(|s| f64::from(s.iterations)).collect();
-            record.fallback_ticks = Some(
-                stats
-                    .iter()
-                    .filter(|s| s.status == SolveStatus::Failed)
-                    .count(),
-            );
-        }
-    }
 }
 
 #[cfg(test)]
 mod tests {
-    use zenarm_model::Robot;
-    use zenarm_optimizer::Playback;
-
     use super::*;
 
     const DT: f64 = 1.0 / 240.0;
@@ -251,10 +201,6 @@ mod tests {
 
         // The last tick ends the run: nothing to answer.
         assert_eq!(driver.tick(&state(&s, last)), TickOutput::default());
-        let mut record = RunRecord::default();
-        driver.finish(&mut record);
-        assert!(record.plan.is_none() && record.fallback_ticks.is_none());
-        assert!(record.solver_iterations.is_empty());
     }
 
     #[test]
@@ -270,57 +216,5 @@ mod tests {
         let pose = s.obstacles[0].motion.position(2.0 * DT);
         assert_eq!(out.obstacles, [(0, set(pose, false, &s, None))]);
         assert_eq!(out.command, None);
-    }
-
-    #[test]
-    fn a_plan_is_played_back_at_the_next_tick_and_its_figures_recorded() {
-        let s = scenario();
-        let robot = Robot::panda();
-        let waypoints = vec![s.start.clone(), s.start.iter().map(|q| q + 0.01).collect()];
-        // Any solver's figures will do: one MPC solve's.
-        let stats = planned::mpc(&robot, &s).solve(
-            0.0,
-            &s.start,
-            &vec![0.0; s.start.len()],
-            &s.task,
-            Vec::new(),
-        );
-        let plan = || Planned {
-            playback: Playback::new(waypoints.clone(), 0.05, robot.limits()),
-            stats: stats.clone(),
-        };
-        let mut driver = Driver::new(&s, DT, true, Commands::Plan(plan()));
-        let out = driver.tick(&state(&s, 3));
-        let (q, qd) = plan().playback.sample(4.0 * DT);
-        assert_eq!(
-            out.command,
-            Some(JointTarget {
-                tick: 3,
-                q,
-                qd: Some(qd),
-            })
-        );
-        let mut record = RunRecord::default();
-        driver.finish(&mut record);
-        assert_eq!(record.plan, Some(stats));
-    }
-
-    #[test]
-    fn the_mpc_re_plans_from_each_state_and_reports_its_iterations() {
-        let s = scenario();
-        let robot = Robot::panda();
-        let mpc = planned::mpc(&robot, &s);
-        let mut driver = Driver::new(&s, DT, true, Commands::Mpc(Box::new(mpc)));
-        for tick in 0..3 {
-            let out = driver.tick(&state(&s, tick));
-            let target = out.command.expect("a plan after the first solve");
-            assert_eq!(target.tick, tick);
-            assert_eq!(target.q.len(), s.start.len());
-        }
-        let mut record = RunRecord::default();
-        driver.finish(&mut record);
-        assert_eq!(record.solver_iterations.len(), 3, "one re-plan per tick");
-        assert!(record.solver_iterations.iter().all(|i| *i >= 1.0));
-        assert!(record.fallback_ticks.is_some());
     }
 }

@@ -6,21 +6,29 @@
 //! The network is a loopback router (port chosen by the OS); every node and the runner
 //! have a session of their own on it. The runner publishes with blocking congestion
 //! control in lockstep, so that nothing it sends is lost, to the sim or to a recorder.
+//!
+//! The nodes start before the sim, each waited for through its liveliness token: the
+//! reactive node (`seed`, `qp`), the optimizer node (`mpc`, `sqp`). For `sqp` the runner
+//! then asks the optimizer for the plan on `optimizer/plan` ([`PlanRequest`] from
+//! [`plan_request`](super::plan_request)) and starts the sim once the reply is in: the
+//! node plays a fixed-start plan from the first state after its reply, so the sim's tick
+//! 0 is the plan's start.
 
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, channel};
 use std::time::{Duration, Instant};
 
 use zenarm_config::Config;
-use zenarm_messages::{decode, encode, keys};
+use zenarm_messages::{PlanRequest, SolverStats, Trajectory, decode, encode, keys};
 use zenarm_model::Robot;
+use zenarm_optimizer::OptimizerNode;
 use zenarm_reactive::ReactiveNode;
 use zenarm_runtime::{LoopbackNet, Shutdown};
 use zenarm_sim::SimNode;
 use zenoh::Wait;
 use zenoh::pubsub::Publisher;
 
-use super::collector::{Collector, Seen};
+use super::collector::{Collector, Planner, Seen};
 use super::driver::Driver;
 use super::metrics::RunRecord;
 use super::strategy::Strategy;
@@ -28,18 +36,24 @@ use super::strategy::Strategy;
 /// How long the runner waits for the sim before giving up.
 const STALL: Duration = Duration::from_secs(20);
 
+/// How long the runner waits for the `sqp` plan (a debug build's SQP over a whole
+/// scenario can take minutes).
+const PLAN_WAIT: Duration = Duration::from_secs(900);
+
 /// How long the recorder may lag behind the run's last tick before the recording is
 /// called incomplete.
 const RECORDER_LAG: Duration = Duration::from_secs(10);
 
 /// Runs the nodes of `strategy` under `config` (already set up for the run), answers
 /// every tick with `driver`, and returns what was received; records the run to `record`
-/// when given.
+/// when given. `plan` is the `sqp` strategy's request, sent to the optimizer node before
+/// the sim starts.
 pub fn run(
     config: &Config,
     strategy: Strategy,
     robot: &Robot,
     mut driver: Driver<'_>,
+    plan: Option<&PlanRequest>,
     realtime: bool,
     record: Option<&Path>,
 ) -> anyhow::Result<RunRecord> {
@@ -71,9 +85,23 @@ pub fn run(
     let _controller_status = forward(
         &session,
         keys::status(&robot_name, strategy.name())?,
-        tx,
+        tx.clone(),
         |b| decode(b).ok().map(Seen::ControllerStatus),
     )?;
+    // The planner's statuses: the controller's own when the planner answers the ticks.
+    let planner = match strategy.planner() {
+        None => Planner::None,
+        Some(p) if p == strategy.name() => Planner::IsController,
+        Some(_) => Planner::Separate,
+    };
+    let _planner_status = match strategy.planner() {
+        Some(p) if planner == Planner::Separate => {
+            Some(forward(&session, keys::status(&robot_name, p)?, tx, |b| {
+                decode(b).ok().map(Seen::PlannerStatus)
+            })?)
+        }
+        _ => None,
+    };
     let congestion = if realtime {
         zenoh::qos::CongestionControl::Drop
     } else {
@@ -104,20 +132,28 @@ pub fn run(
     let recorder_session = net.session()?;
     let tap = recording.tap(&recorder_session, &robot_name, robot, &cmd)?;
     let shutdown = Shutdown::new();
-    let controller = match strategy.reactive() {
-        Some(_) => {
-            let node = ReactiveNode::new(config)?;
-            let handle = node.spawn(net.session()?, shutdown.clone())?;
-            let alive = keys::alive(&robot_name, strategy.name())?;
-            if let Err(e) = zenarm_runtime::wait_alive(&session, &alive, STALL) {
-                shutdown.trigger();
-                let _ = handle.join();
-                return Err(e);
-            }
-            Some(handle)
-        }
-        None => None,
+    let mut nodes = Nodes {
+        shutdown: shutdown.clone(),
+        handles: Vec::new(),
     };
+    if strategy.reactive().is_some() {
+        let handle = ReactiveNode::new(config)?.spawn(net.session()?, shutdown.clone())?;
+        nodes.handles.push(("controller", handle));
+        zenarm_runtime::wait_alive(
+            &session,
+            &keys::alive(&robot_name, &config.reactive.source)?,
+            STALL,
+        )?;
+    }
+    let mut plan_stats = None;
+    if let Some(planner) = strategy.planner() {
+        let handle = OptimizerNode::new(config)?.spawn(net.session()?, shutdown.clone())?;
+        nodes.handles.push(("planner", handle));
+        zenarm_runtime::wait_alive(&session, &keys::alive(&robot_name, planner)?, STALL)?;
+        if let Some(request) = plan {
+            plan_stats = Some(request_plan(&session, &robot_name, request)?);
+        }
+    }
     let node = SimNode::new(config)?;
     let sim = node.spawn(net.session()?, shutdown.clone())?;
     let result = (|| -> anyhow::Result<RunRecord> {
@@ -128,7 +164,7 @@ pub fn run(
             zenarm_runtime::wait_matched(p, STALL)?;
         }
         let start = Instant::now();
-        let mut collector = Collector::new(dt, last_tick);
+        let mut collector = Collector::new(dt, last_tick, planner);
         while !collector.done() {
             match rx.recv_timeout(STALL) {
                 Ok(seen) => collector.take(seen),
@@ -160,38 +196,100 @@ pub fn run(
         let wall_time_s = start.elapsed().as_secs_f64();
         // Events and statuses of the last ticks may still be in flight: wait a little
         // for the statuses the run must have, and take what has arrived.
-        let controller_ticks = if strategy.reactive().is_some() {
+        let controller_ticks = if strategy.has_controller_node() {
             last_tick
         } else {
             0
         };
         drain(&rx, &mut collector, controller_ticks);
         let mut record = collector.finish(wall_time_s);
-        driver.finish(&mut record);
+        record.plan = plan_stats;
         Ok(record)
     })();
     shutdown.trigger();
     let sim_result = sim
         .join()
         .map_err(|_| anyhow::anyhow!("the sim thread panicked"))?;
-    let controller_result = match controller {
-        Some(handle) => Some(
-            handle
-                .join()
-                .map_err(|_| anyhow::anyhow!("the controller thread panicked"))?,
-        ),
-        None => None,
-    };
+    let node_results = nodes.join();
     let recorded = recording.finish(tap, &robot_name, last_tick, result.is_ok());
     let _ = recorder_session.close().wait();
     let _ = session.close().wait();
     let record = result?;
     recorded?;
     sim_result?;
-    if let Some(r) = controller_result {
-        r?;
-    }
+    node_results?;
     Ok(record)
+}
+
+/// The controller and planner nodes of a run: stopped and joined on [`Nodes::join`], or
+/// when dropped (a run that failed before the sim started).
+struct Nodes {
+    shutdown: Shutdown,
+    handles: Vec<(
+        &'static str,
+        std::thread::JoinHandle<Result<(), zenarm_runtime::NodeError>>,
+    )>,
+}
+
+impl Nodes {
+    /// Stops the nodes and returns the first one's error.
+    fn join(mut self) -> anyhow::Result<()> {
+        self.shutdown.trigger();
+        let mut first = Ok(());
+        for (what, handle) in self.handles.drain(..) {
+            let r = match handle.join() {
+                Ok(r) => r.map_err(anyhow::Error::from),
+                Err(_) => Err(anyhow::anyhow!("the {what} thread panicked")),
+            };
+            if first.is_ok() {
+                first = r;
+            }
+        }
+        first
+    }
+}
+
+impl Drop for Nodes {
+    fn drop(&mut self) {
+        if !self.handles.is_empty() {
+            self.shutdown.trigger();
+            for (_, handle) in self.handles.drain(..) {
+                let _ = handle.join();
+            }
+        }
+    }
+}
+
+/// Asks the optimizer node for the `sqp` plan and returns its statistics; an error when
+/// no plan comes back (the node would have nothing to play).
+fn request_plan(
+    session: &zenoh::Session,
+    robot: &str,
+    request: &PlanRequest,
+) -> anyhow::Result<SolverStats> {
+    let key = keys::plan(robot)?;
+    let replies = session
+        .get(key.clone())
+        .payload(encode(request))
+        .timeout(PLAN_WAIT)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("cannot query {key}: {e}"))?;
+    let reply = replies
+        .recv_timeout(PLAN_WAIT)
+        .map_err(|e| anyhow::anyhow!("no plan from {key}: {e}"))?
+        .ok_or_else(|| anyhow::anyhow!("no plan from {key} within {PLAN_WAIT:?}"))?;
+    let sample = reply
+        .result()
+        .map_err(|e| anyhow::anyhow!("{key} answered with an error: {e:?}"))?;
+    let trajectory: Trajectory = decode(&sample.payload().to_bytes())
+        .map_err(|e| anyhow::anyhow!("{key} answered with a bad trajectory: {e}"))?;
+    anyhow::ensure!(
+        !trajectory.waypoints.is_empty(),
+        "the optimizer returned no plan ({:?}: {})",
+        trajectory.stats.status,
+        trajectory.stats.detail
+    );
+    Ok(trajectory.stats)
 }
 
 fn put(publisher: &Publisher<'_>, bytes: Vec<u8>) -> anyhow::Result<()> {
@@ -222,7 +320,10 @@ fn drain(rx: &Receiver<Seen>, collector: &mut Collector, controller_ticks: u64) 
         // Only events and statuses: the run's ticks are all in.
         if matches!(
             seen,
-            Seen::Event(_) | Seen::SimStatus(_) | Seen::ControllerStatus(_)
+            Seen::Event(_)
+                | Seen::SimStatus(_)
+                | Seen::ControllerStatus(_)
+                | Seen::PlannerStatus(_)
         ) {
             collector.take(seen);
         }

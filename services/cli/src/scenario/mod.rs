@@ -7,13 +7,16 @@
 //! strategy, the scripted joint target answering the tick on `cmd/script`. The `seed`
 //! and `qp` strategies run the reactive node (on `cmd/seed` or `cmd/qp`, tracking the
 //! scenario's task, keeping the scenario's safety distance plus
-//! `reactive.qp.safety_margin_m`); `sqp` and `mpc` are planned in the runner
-//! ([`planned`]). It records what the sim and the controller publish and computes the
-//! metrics from it ([`metrics`]).
+//! `reactive.qp.safety_margin_m`); `mpc` and `sqp` run the optimizer node (on `cmd/mpc`
+//! tracking the task with the obstacles as the sim reports them; on `cmd/sqp` playing the
+//! plan of the whole scenario the runner requested before the run, [`plan_request`]).
+//! The runner plans nothing itself. It records what the sim and the nodes publish and
+//! computes the metrics from it ([`metrics`]).
 //!
 //! In parts: [`Strategy`] (what each implies for the config), the harness (network,
-//! nodes, recorder, teardown), the [`driver`] (what to publish each tick, without Zenoh),
-//! the [`collector`] (what was received, into the [`RunRecord`]) and [`metrics`].
+//! nodes, the plan request, recorder, teardown), the [`driver`] (what to publish each
+//! tick, without Zenoh), the [`collector`] (what was received, into the [`RunRecord`])
+//! and [`metrics`].
 //!
 //! ```text
 //! zenarm scenario run config/scenarios/front-circle-static-sphere.toml --json out.json
@@ -23,12 +26,11 @@ pub mod collector;
 pub mod driver;
 mod harness;
 pub mod metrics;
-pub mod planned;
+pub mod plan_request;
 mod shapes;
 pub mod strategy;
 
 use std::path::PathBuf;
-use std::time::Instant;
 
 use anyhow::Context;
 use zenarm_config::Config;
@@ -87,20 +89,13 @@ pub fn run_with(
     if let Err(e) = robot.check_q(&scenario.start) {
         return Err(UsageError(format!("scenario start: {e}")).into());
     }
-    let commands = match (strategy, script) {
-        (Strategy::Script, Some(script)) => Commands::Script(script),
-        // The sqp strategy plans the whole scenario before the run starts.
-        (Strategy::Sqp, _) => {
-            let started = Instant::now();
-            let mut p = planned::plan(&robot, scenario);
-            p.stats.solve_time_s = started.elapsed().as_secs_f64();
-            Commands::Plan(p)
-        }
-        // The mpc strategy re-plans from the recorded state every few ticks.
-        (Strategy::Mpc, _) => Commands::Mpc(Box::new(planned::mpc(&robot, scenario))),
-        // The reactive node answers (the script strategy has its script by now).
-        (Strategy::Seed | Strategy::Qp | Strategy::Script, _) => Commands::Node,
+    let commands = match script {
+        Some(script) => Commands::Script(script),
+        // A node answers.
+        None => Commands::Node,
     };
+    // The sqp strategy's plan of the whole scenario, asked of the optimizer node.
+    let plan = (strategy == Strategy::Sqp).then(|| plan_request::request(&robot, scenario));
     let mut config = config.clone();
     strategy.apply(&mut config, scenario, realtime);
     config.validate()?;
@@ -111,6 +106,7 @@ pub fn run_with(
         strategy,
         &robot,
         driver,
+        plan.as_ref(),
         realtime,
         options.record.as_deref(),
     )?;

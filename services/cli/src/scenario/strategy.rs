@@ -1,9 +1,11 @@
 //! The strategies a scenario runs under, and what each changes in the run's config.
 //!
 //! `script` is the runner's own: the scenario's joint waypoints answered on `cmd/script`.
-//! `seed` and `qp` run the reactive node (on `cmd/seed` or `cmd/qp`). `sqp` and `mpc` are
-//! planned inside the runner for now (issue 15 moves them into the optimizer node) and
-//! answered on `cmd/sqp` and `cmd/mpc`.
+//! `seed` and `qp` run the reactive node (on `cmd/seed` or `cmd/qp`). `sqp` and `mpc` run
+//! the optimizer node (on `cmd/sqp` or `cmd/mpc`): `mpc` tracks the scenario's task by
+//! receding-horizon MPC with the obstacles as the sim reports them, `sqp` plays the plan
+//! the runner requested on `optimizer/plan` before the run (the one planner told the
+//! obstacles' motion). Every planning strategy runs in its node; the runner plans nothing.
 
 use std::fmt;
 use std::str::FromStr;
@@ -12,6 +14,11 @@ use zenarm_config::scenario::Scenario;
 use zenarm_config::{Config, ReactiveStrategy, TimeMode};
 
 use crate::UsageError;
+
+/// Added to the scenario's safety distance for the `mpc` strategy's planner, m: the MPC
+/// predicts each obstacle at constant velocity over its horizon, and the arm lags the
+/// plan a little between re-plans.
+pub const MPC_SAFETY_MARGIN_M: f64 = 0.01;
 
 /// What drives the arm in a scenario run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -23,9 +30,11 @@ pub enum Strategy {
     Seed,
     /// The reactive node's velocity QP.
     Qp,
-    /// One offline SQP plan of the whole scenario, played back by the runner.
+    /// One offline SQP plan of the whole scenario (the obstacles' motion known), requested
+    /// from the optimizer node before the run and played by it.
     Sqp,
-    /// Receding-horizon re-plans every tick, in the runner.
+    /// The optimizer node tracking the task by receding-horizon MPC, re-planned every
+    /// tick with the obstacles as the sim reports them.
     Mpc,
 }
 
@@ -60,11 +69,29 @@ impl Strategy {
         }
     }
 
+    /// The source name of the optimizer node the strategy runs (its `status/<planner>`
+    /// gives the run's planner figures), for the strategies that plan.
+    pub fn planner(self) -> Option<&'static str> {
+        match self {
+            Strategy::Sqp => Some("sqp"),
+            Strategy::Mpc => Some("mpc"),
+            Strategy::Script | Strategy::Seed | Strategy::Qp => None,
+        }
+    }
+
+    /// Whether a node answers the ticks (every strategy but `script`, which the runner
+    /// answers itself).
+    pub fn has_controller_node(self) -> bool {
+        self != Strategy::Script
+    }
+
     /// Applies the run's overrides to `config`: the time mode (lockstep unless
     /// `realtime`), the scenario's start, this strategy as the sim's active source (waited
     /// for in lockstep, as is every obstacle of the scenario, at least 5 s), and for the
     /// reactive strategies the controller, its source, the scenario's task and its safety
-    /// distance (the scenario's plus `reactive.qp.safety_margin_m`).
+    /// distance (the scenario's plus `reactive.qp.safety_margin_m`); for the planning
+    /// ones the optimizer's source and, for `mpc`, the task and the scenario's safety
+    /// distance plus [`MPC_SAFETY_MARGIN_M`] (`sqp`'s problem comes with its request).
     pub fn apply(self, config: &mut Config, scenario: &Scenario, realtime: bool) {
         config.sim.mode = if realtime {
             TimeMode::Realtime
@@ -82,6 +109,14 @@ impl Strategy {
             r.source = self.name().to_owned();
             r.task = Some(scenario.task.clone());
             r.qp.safety_distance_m = scenario.safety_distance_m + r.qp.safety_margin_m;
+        }
+        if let Some(planner) = self.planner() {
+            let o = &mut config.optimizer;
+            o.source = planner.to_owned();
+            if self == Strategy::Mpc {
+                o.mpc_task = Some(scenario.task.clone());
+                o.mpc_safety_distance_m = scenario.safety_distance_m + MPC_SAFETY_MARGIN_M;
+            }
         }
     }
 }
@@ -140,7 +175,7 @@ mod tests {
     }
 
     #[test]
-    fn every_strategy_is_the_active_source_and_only_reactive_ones_set_the_controller() {
+    fn every_strategy_is_the_active_source_and_sets_only_its_own_nodes() {
         let s = scenario();
         for strategy in Strategy::ALL {
             let mut config = Config::default();
@@ -164,6 +199,21 @@ mod tests {
                     );
                 }
                 None => assert_eq!(config.reactive, defaults),
+            }
+            let defaults = Config::default().optimizer;
+            match strategy.planner() {
+                Some(planner) => {
+                    assert_eq!(config.optimizer.source, planner);
+                    let mpc = strategy == Strategy::Mpc;
+                    assert_eq!(config.optimizer.mpc_task.is_some(), mpc);
+                    if mpc {
+                        assert_eq!(
+                            config.optimizer.mpc_safety_distance_m,
+                            s.safety_distance_m + MPC_SAFETY_MARGIN_M
+                        );
+                    }
+                }
+                None => assert_eq!(config.optimizer, defaults),
             }
             assert!(config.validate().is_ok(), "{strategy}");
         }
