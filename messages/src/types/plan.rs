@@ -252,7 +252,7 @@ impl PlannedTrajectory {
     /// of fewer than 2 knots.
     pub fn sample(&self, t: f64) -> Option<(Vec<f64>, Vec<f64>)> {
         let knots = self.positions.len();
-        if knots < 2 || self.velocities.len() != knots || !(self.dt_s > 0.0) {
+        if knots < 2 || self.velocities.len() != knots || self.dt_s.is_nan() || self.dt_s <= 0.0 {
             return None;
         }
         let h = self.dt_s;

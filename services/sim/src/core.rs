@@ -43,6 +43,8 @@ pub struct SimCore {
     answered_active: bool,
     answered_obstacles: BTreeSet<String>,
     answered_participants: BTreeSet<String>,
+    /// Participants whose liveliness token went away: not waited for until it is back.
+    gone_participants: BTreeSet<String>,
     contacts: BTreeSet<(String, u16)>,
     events: Vec<SimEventKind>,
     lockstep_misses: u64,
@@ -74,6 +76,7 @@ impl SimCore {
             answered_active: false,
             answered_obstacles: BTreeSet::new(),
             answered_participants: BTreeSet::new(),
+            gone_participants: BTreeSet::new(),
             contacts: BTreeSet::new(),
             events: Vec::new(),
             lockstep_misses: 0,
@@ -177,6 +180,22 @@ impl SimCore {
             && status.tick == self.tick()
         {
             self.answered_participants.insert(node.to_owned());
+        }
+    }
+
+    /// A lockstep participant's liveliness token went away (`alive` false) or came
+    /// (back): a participant that is gone is not waited for (it answers no tick, and the
+    /// arm does not depend on it: the active source is waited for by its commands), so a
+    /// run goes on at full speed without it; once its token is back it is waited for
+    /// again from the next tick it answers. Unlisted nodes are ignored.
+    pub fn participant_alive(&mut self, node: &str, alive: bool) {
+        if !self.config.lockstep.participants.iter().any(|p| p == node) {
+            return;
+        }
+        if alive {
+            self.gone_participants.remove(node);
+        } else {
+            self.gone_participants.insert(node.to_owned());
         }
     }
 
@@ -376,10 +395,9 @@ impl SimCore {
                 .obstacles
                 .iter()
                 .all(|id| self.answered_obstacles.contains(id))
-            && lockstep
-                .participants
-                .iter()
-                .all(|node| self.answered_participants.contains(node))
+            && lockstep.participants.iter().all(|node| {
+                self.answered_participants.contains(node) || self.gone_participants.contains(node)
+            })
     }
 
     /// Lockstep: the participants that have not answered the current tick, for a miss.
@@ -400,7 +418,10 @@ impl SimCore {
             lockstep
                 .participants
                 .iter()
-                .filter(|node| !self.answered_participants.contains(*node))
+                .filter(|node| {
+                    !self.answered_participants.contains(*node)
+                        && !self.gone_participants.contains(*node)
+                })
                 .map(|node| format!("status/{node}")),
         );
         self.lockstep_misses += 1;

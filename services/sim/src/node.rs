@@ -54,6 +54,11 @@ enum Inbound {
         node: String,
         payload: Vec<u8>,
     },
+    /// A lockstep participant's liveliness token came (true) or went (false).
+    Participant {
+        node: String,
+        alive: bool,
+    },
 }
 
 /// How long lockstep waits before republishing the current tick.
@@ -156,6 +161,7 @@ impl SimNode {
             .map_err(NodeError::zenoh("declare the obstacle subscriber"))?;
         // Lockstep participants' statuses: their answer to each tick.
         let mut _participant_subs = Vec::new();
+        let mut _participant_alive = Vec::new();
         if self.core.mode() == TimeMode::Lockstep {
             for node in &self.participants {
                 let status_tx = tx.clone();
@@ -172,6 +178,24 @@ impl SimNode {
                         .wait()
                         .map_err(NodeError::zenoh(
                             "declare a participant's status subscriber",
+                        ))?,
+                );
+                let alive_tx = tx.clone();
+                let name = node.clone();
+                _participant_alive.push(
+                    session
+                        .liveliness()
+                        .declare_subscriber(keys::alive(&robot, node)?)
+                        .history(true)
+                        .callback(move |sample| {
+                            let _ = alive_tx.send(Inbound::Participant {
+                                node: name.clone(),
+                                alive: sample.kind() == SampleKind::Put,
+                            });
+                        })
+                        .wait()
+                        .map_err(NodeError::zenoh(
+                            "declare a participant's liveliness subscriber",
                         ))?,
                 );
             }
@@ -317,6 +341,14 @@ impl SimNode {
             Inbound::Command { source, payload } => self.core.handle_command(&source, &payload),
             Inbound::Obstacle { id, payload } => self.core.handle_obstacle(&id, payload.as_deref()),
             Inbound::Status { node, payload } => self.core.handle_status(&node, &payload),
+            Inbound::Participant { node, alive } => {
+                if alive {
+                    tracing::info!(%node, "lockstep participant present");
+                } else {
+                    tracing::warn!(%node, "lockstep participant gone: not waiting for it");
+                }
+                self.core.participant_alive(&node, alive);
+            }
             Inbound::Control(query) => {
                 let payload = query
                     .payload()

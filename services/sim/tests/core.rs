@@ -102,6 +102,25 @@ fn lockstep_waits_for_the_participants_statuses() {
         SimEventKind::LockstepMiss { participant, total: 1 }
             if participant == "cmd/reactive,status/hybrid-planner"
     )));
+    // A participant whose liveliness token went is not waited for, until it is back.
+    c.handle_command(
+        "reactive",
+        &encode(&JointTarget {
+            tick: 1,
+            q: PANDA_READY.to_vec(),
+            qd: None,
+        }),
+    );
+    assert!(!c.lockstep_answered());
+    c.participant_alive("other", false);
+    assert!(!c.lockstep_answered(), "an unlisted node changes nothing");
+    c.participant_alive("hybrid-planner", false);
+    assert!(
+        c.lockstep_answered(),
+        "a gone participant is not waited for"
+    );
+    c.participant_alive("hybrid-planner", true);
+    assert!(!c.lockstep_answered(), "back: waited for again");
 }
 
 #[test]
