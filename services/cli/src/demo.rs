@@ -18,7 +18,25 @@ fn cell(value: Option<f64>, scale: f64, digits: usize) -> String {
     }
 }
 
-/// The summary table of some runs.
+fn count(value: Option<u64>) -> String {
+    value.map_or_else(|| "-".into(), |n| n.to_string())
+}
+
+/// A strategy's name in the table: `sqp` is the one planner told the obstacles' motion.
+pub fn label(strategy: &str) -> String {
+    if strategy == Strategy::Sqp.name() {
+        format!("{strategy} (knew the future)")
+    } else {
+        strategy.to_owned()
+    }
+}
+
+/// The number of columns of [`table`]'s rows after the strategy's label.
+pub const FIGURE_COLUMNS: usize = 10;
+
+/// The summary table of some runs: per strategy, its safety, tracking and smoothness
+/// figures, and the planner node's (`-` without one: its p99 compute time, its re-plans,
+/// its late ticks).
 pub fn table(runs: &[Metrics]) -> String {
     let header = [
         "strategy",
@@ -28,19 +46,25 @@ pub fn table(runs: &[Metrics]) -> String {
         "tracking max mm",
         "jitter >2 Hz mrad",
         "limit violations",
+        "planner p99 us",
+        "replans",
+        "late ticks",
         "x real time",
     ];
     let mut rows = vec![header.iter().map(|s| s.to_string()).collect::<Vec<_>>()];
     for m in runs {
         let violations = m.joint_limit_violation_ticks + m.velocity_limit_violation_ticks;
         rows.push(vec![
-            m.strategy.clone(),
+            label(&m.strategy),
             cell(m.min_clearance_m, 1e3, 1),
             cell(Some(m.penetration_ticks as f64), 1.0, 0),
             cell(m.tracking_rms_m, 1e3, 1),
             cell(m.tracking_max_m, 1e3, 1),
             cell(m.jitter_peak_above_2hz_rad, 1e3, 3),
             violations.to_string(),
+            cell(m.planner_compute_us_p99, 1.0, 0),
+            count(m.planner_replans),
+            count(m.planner_late_ticks),
             cell(m.realtime_factor, 1.0, 1),
         ]);
     }
@@ -90,8 +114,12 @@ pub fn run(config: &Config) -> anyhow::Result<String> {
     out.push_str(
         "\nscript: replays joint waypoints solved offline by IK on the circle; it knows nothing of obstacles.\n\
          seed: the report's lift-IK controller; qp: the velocity QP with whole-arm clearance.\n\
-         sqp: one offline plan of the whole run, the sphere's motion known (x real time excludes the plan);\n\
-         mpc: re-plans every tick from the current state, the sphere held where it is.\n",
+         sqp: one offline plan of the whole run by the optimizer node, told the sphere's motion in advance\n\
+         (the one planner that knew the future; x real time excludes the plan), played by the node;\n\
+         mpc: the optimizer node re-planning every tick from the current state, the sphere as the sim\n\
+         reports it, predicted at constant velocity.\n\
+         planner p99 us, replans, late ticks: the planner node's own figures from its statuses\n\
+         (compute time per tick, re-plans made, ticks answered after the next state).\n",
     );
     Ok(out)
 }

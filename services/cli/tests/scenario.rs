@@ -254,34 +254,50 @@ fn the_demo_prints_a_summary_row_per_strategy() -> anyhow::Result<()> {
         String::from_utf8_lossy(&out.stderr)
     );
     let text = String::from_utf8(out.stdout)?;
-    let row = |strategy: &str| -> Vec<String> {
+    // A row's figures: the cells after the strategy's label (which may hold spaces).
+    let row = |strategy: Strategy| -> Vec<String> {
+        let label = zenarm_cli::demo::label(strategy.name());
         let rows: Vec<&str> = text
             .lines()
-            .filter(|l| l.trim_start().starts_with(&format!("{strategy} ")))
+            .filter(|l| l.trim_start().starts_with(&format!("{label} ")))
             .collect();
         assert_eq!(rows.len(), 1, "{strategy}: {text}");
-        rows[0].split_whitespace().map(str::to_owned).collect()
+        let cells: Vec<String> = rows[0][rows[0].find(&label).unwrap_or(0) + label.len()..]
+            .split_whitespace()
+            .map(str::to_owned)
+            .collect();
+        assert_eq!(cells.len(), zenarm_cli::demo::FIGURE_COLUMNS, "{text}");
+        cells
     };
-    let cells = row("script");
-    // strategy, clearance mm, penetration ticks, rms mm, max mm, jitter, violations, x real time
-    assert_eq!(cells.len(), 8, "{text}");
-    let clearance: f64 = cells[1].parse()?;
+    // clearance mm, penetration ticks, rms mm, max mm, jitter, violations,
+    // planner p99 us, replans, late ticks, x real time
+    let cells = row(Strategy::Script);
+    let clearance: f64 = cells[0].parse()?;
     assert!(
-        clearance > 0.0 && cells[2] == "0",
+        clearance > 0.0 && cells[1] == "0",
         "the sweeping sphere misses the script's arm: {text}"
     );
     assert!(
-        cells[3].parse::<f64>()? < 5.0,
+        cells[2].parse::<f64>()? < 5.0,
         "the IK script tracks the circle to millimetres: {text}"
     );
+    // No planner node: no planner figures.
+    assert_eq!(cells[6..9], ["-", "-", "-"], "{text}");
     // The QP keeps the whole arm clear of the sweeping sphere: 50 mm safety, 5 mm slack.
-    let qp = row("qp");
-    assert!(qp[1].parse::<f64>()? >= 45.0 && qp[2] == "0", "{text}");
-    row("seed");
-    let sqp = row("sqp");
-    assert!(sqp[1].parse::<f64>()? >= 45.0 && sqp[2] == "0", "{text}");
-    let mpc = row("mpc");
-    assert!(mpc[1].parse::<f64>()? >= 45.0 && mpc[2] == "0", "{text}");
+    let qp = row(Strategy::Qp);
+    assert!(qp[0].parse::<f64>()? >= 45.0 && qp[1] == "0", "{text}");
+    row(Strategy::Seed);
+    // The planners, in their node: clear of the sphere, and their node's figures.
+    for strategy in [Strategy::Sqp, Strategy::Mpc] {
+        let cells = row(strategy);
+        assert!(
+            cells[0].parse::<f64>()? >= 45.0 && cells[1] == "0",
+            "{strategy}: {text}"
+        );
+        assert!(cells[6].parse::<f64>()? > 0.0, "{strategy}: {text}");
+        assert!(cells[7].parse::<u64>()? >= 1, "{strategy}: {text}");
+        assert_eq!(cells[8], "0", "{strategy}: never late in lockstep: {text}");
+    }
     // Header, rule and one row per strategy, nothing else in the table.
     let table: Vec<&str> = text
         .lines()
