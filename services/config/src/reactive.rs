@@ -130,6 +130,12 @@ pub struct QpConfig {
     /// Velocity damper gain xi: the largest approach speed allowed at the influence
     /// distance, m/s (it falls linearly to 0 at the safety distance).
     pub damper_gain_m_s: f64,
+    /// Deeper than `safety_distance_m - safety_margin_m` (in a scenario run: inside the
+    /// scenario's own safety distance), a damper also demands the escape speed
+    /// `sqrt(2 a (d_s - margin - d))` with this `a`, m/s^2: the fastest speed from which
+    /// the point can still slow down to the dampers' own demand at that boundary, so the
+    /// arm leaves in finite time instead of creeping out exponentially.
+    pub escape_acceleration_m_s2: f64,
     /// Obstacle speeds estimated from the sim's witness points are clamped to this, m/s.
     pub max_obstacle_speed_m_s: f64,
     /// Most capsule-obstacle constraints per tick (the closest pairs are kept).
@@ -163,6 +169,7 @@ impl Default for QpConfig {
             safety_margin_m: 0.003,
             influence_band_m: 0.15,
             damper_gain_m_s: 0.5,
+            escape_acceleration_m_s2: 1.0,
             max_obstacle_speed_m_s: 2.0,
             max_constraints: 24,
             joint_margin_rad: 0.05,
@@ -200,6 +207,7 @@ impl ReactiveConfig {
             ("qp.tracking_weight", q.tracking_weight),
             ("qp.influence_band_m", q.influence_band_m),
             ("qp.damper_gain_m_s", q.damper_gain_m_s),
+            ("qp.escape_acceleration_m_s2", q.escape_acceleration_m_s2),
             ("qp.max_lead_rad", q.max_lead_rad),
             ("qp.tolerance", q.tolerance),
         ];

@@ -240,6 +240,10 @@ impl ReactiveCore {
                 self.answered = Some((state.tick, bytes.clone()));
                 let condition = match report.condition {
                     Condition::Nominal => NodeCondition::Nominal,
+                    Condition::Relaxed { slack_m_s, detail } => {
+                        tracing::debug!(tick = state.tick, slack_m_s, "dampers relaxed ({detail})");
+                        NodeCondition::Nominal
+                    }
                     Condition::Fallback(detail) => NodeCondition::Fallback { detail },
                 };
                 let mut status = NodeStatus::nominal(state.tick);

@@ -7,8 +7,9 @@
 //!   they are what the comparison measures.
 //! - [`qp::QpController`] (the default): a velocity QP solved with Clarabel every tick;
 //!   flange velocity tracking with a posture term, velocity dampers between every close
-//!   capsule-obstacle pair, joint position, velocity and acceleration limits, and a
-//!   braking fallback when the problem is infeasible.
+//!   capsule-obstacle pair (relaxed by the least violation when they cannot all hold),
+//!   joint position, velocity and acceleration limits, and a braking fallback when the
+//!   solver fails.
 //!
 //! Both are pure cores: [`Controller::step`] takes the tick's [`JointState`], its
 //! [`Distances`] and the [`FlangeTarget`] to reach, and returns the [`JointTarget`]
@@ -50,8 +51,19 @@ pub struct FlangeTarget {
 pub enum Condition {
     /// The controller's problem was solved (or, for `seed`, its IK ran).
     Nominal,
-    /// The QP was infeasible or the solver failed: braking within the acceleration
-    /// limits. The string says why.
+    /// The QP's dampers could not all hold with the joint bounds (an obstacle inside the
+    /// safety distance, or closing faster than the limits allow): the exact-penalty
+    /// relaxation was solved instead, leaving or avoiding the obstacle as fast as the
+    /// limits permit. Reported as `Nominal` on the wire: it is the controller working
+    /// as designed, not a failure.
+    Relaxed {
+        /// The largest damper slack used, m/s.
+        slack_m_s: f64,
+        /// Why the hard problem had no solution (Clarabel's status).
+        detail: String,
+    },
+    /// The solver failed on the hard problem and on its relaxation (numerical trouble,
+    /// the iteration cap): braking within the acceleration limits. The string says why.
     Fallback(String),
 }
 

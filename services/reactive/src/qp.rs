@@ -10,8 +10,9 @@
 //! minimise   w_t |J_f(q_r) x - v*|^2 + w_p |x - k_p (q_home - q_r)|^2 + w_v |x|^2
 //!            + w_s |x - x_prev|^2
 //! subject to lo <= x <= hi                                  (joint bounds, below)
-//!            n_i^T J_i(q) x <= xi (d_i - d_s) / b + n_i^T v_obs,i
-//!                          (every pair i with d_i < d_s + b, the influence distance)
+//!            n_i^T J_i(q) x <= xi (d_i - d_s) / b + n_i^T v_obs,i [- escape_i]
+//!                          (every pair i with d_i < d_s + b, the influence distance;
+//!                           relaxed by the least violation when they cannot all hold)
 //! ```
 //!
 //! - Tracking (resolved-rate control, Whitney 1969): `v* = v_target + sat(K_p e)` with
@@ -41,9 +42,38 @@
 //!   `sqrt(2 a (q_max - q_r))` so that the joint can always stop in time. When the
 //!   acceleration band and the position band do not overlap (a start outside the
 //!   limits), the acceleration band wins at its end nearest the position band.
-//! - Fallback: when Clarabel does not return a solution (infeasible dampers, iteration
-//!   limit, numerical trouble), the command brakes along its previous direction as fast as
-//!   the acceleration limits allow, the report says why, and the next feasible tick
+//! - Escape: deeper than `d_s - safety_margin_m` (in a scenario run: inside the
+//!   scenario's own safety distance, the margin being the lag allowance the controller
+//!   adds) a damper's right-hand side also subtracts `sqrt(2 a depth)`
+//!   (a = `escape_acceleration_m_s2`), the fastest escape speed from which the point can
+//!   still slow down to the damper's own demand at that boundary. The damper alone would
+//!   only push the arm out exponentially (rate `xi / b`, 0.3 s per e-fold with the
+//!   defaults); with it the arm leaves in finite time. Above that depth the rows are
+//!   exactly the dampers above.
+//! - Relaxation, when the hard problem has no solution (the dampers and the joint bounds
+//!   cannot all hold: an obstacle inside the safety distance, or closing faster than the
+//!   dampers and the acceleration band allow): each damper row gets a slack,
+//!   `n_i^T J_i x - s_i <= rhs_i`, `s_i >= 0`, and the problem is solved lexicographically,
+//!   (1) the least total violation `min sum s_i` within the joint bounds, then (2) the
+//!   tick's cost with `sum s_i` at most that (plus the solver's tolerance). This is the L1
+//!   exact penalty `cost + rho sum s_i` in its limit `rho -> infinity`: for any finite
+//!   rho, the penalty is exact (a feasible problem keeps `s = 0` and its solution) only
+//!   when rho exceeds every damper's Lagrange multiplier (Nocedal & Wright, Numerical
+//!   Optimization, 2nd ed., Thm 17.3), and those have no a priori bound (a row's
+//!   multiplier grows as its `|n^T J|` shrinks and with the task's speed); a large rho in
+//!   one Clarabel problem, in turn, loosens its solution, since Clarabel's residuals are
+//!   relative to `|q|`, which then holds rho (measured: rho = 1e4 moved `x` by up to
+//!   4e-3 rad/s on feasible ticks, at tolerance 1e-7). Two stages need no weight and keep
+//!   the cost's scale. On such a tick the arm reduces the dampers' violation as fast as
+//!   the joint bounds permit: it moves out of the margin, or away from the fast obstacle,
+//!   at the acceleration limit, instead of braking into it. The hard problem is always
+//!   tried first, so a tick it solves is exactly what it was without the relaxation. The
+//!   controller reports such a tick as [`Condition::Relaxed`] with the largest slack
+//!   (Nominal on the wire: the controller is working as designed).
+//! - Fallback, for the solver failing only: when Clarabel returns no solution for the
+//!   relaxation either (iteration limit, numerical trouble) or a point that misses a
+//!   constraint by more than 1e-6, the command brakes along its previous direction as
+//!   fast as the acceleration limits allow, the report says why, and the next tick
 //!   resumes.
 
 use clarabel::algebra::CscMatrix;
@@ -66,29 +96,239 @@ pub struct DamperRow {
     pub distance_m: f64,
 }
 
-/// The problem of the last tick, for inspection (tests, diagnostics).
+/// The problem of the last tick, for inspection (tests, diagnostics), and its solution's
+/// damper figures.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Problem {
+    /// The cost's Hessian `H` (the objective is `x^T H x / 2 + f^T x`).
+    pub hessian: DMatrix<f64>,
+    /// The cost's linear term `f`.
+    pub linear: DVector<f64>,
     /// Lower joint velocity bounds, rad/s.
     pub lower: Vec<f64>,
     /// Upper joint velocity bounds, rad/s.
     pub upper: Vec<f64>,
     /// Damper rows.
     pub dampers: Vec<DamperRow>,
+    /// Per damper row, by how much the tick's solution exceeds its right-hand side, m/s:
+    /// all 0 when the hard problem was solved, the slack when it was relaxed.
+    pub slack: Vec<f64>,
+    /// Per damper row, its Lagrange multiplier in the solution (cost per m/s of
+    /// right-hand side); empty when no solution was found.
+    pub multipliers: Vec<f64>,
+}
+
+/// A solution of [`Problem::solve`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Solution {
+    /// The joint velocities, rad/s.
+    pub x: Vec<f64>,
+    /// Per damper row, `max(0, n^T J x - rhs)`, m/s (0 for the hard problem).
+    pub slack: Vec<f64>,
+    /// Per damper row, its Lagrange multiplier (Clarabel's dual), cost per m/s.
+    pub multipliers: Vec<f64>,
+    /// Solver iterations.
+    pub iterations: u32,
+}
+
+/// Why [`Problem::solve`] returned no solution.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SolveFailure {
+    /// Clarabel's status, or the constraint the returned point misses.
+    pub why: String,
+    /// Solver iterations spent.
+    pub iterations: u32,
 }
 
 impl Problem {
-    /// The largest amount by which `x` violates a bound or a damper row (0 if none).
+    /// The largest amount by which `x` violates a bound or a damper row relaxed by its
+    /// [`slack`](Self::slack) (0 if none).
     pub fn violation(&self, x: &[f64]) -> f64 {
+        let mut worst: f64 = self.box_violation(x);
+        for (r, row) in self.dampers.iter().enumerate() {
+            let slack = self.slack.get(r).copied().unwrap_or(0.0);
+            worst = worst.max(row.excess(x) - slack);
+        }
+        worst
+    }
+
+    /// The largest amount by which `x` leaves the joint velocity bounds (0 if none).
+    pub fn box_violation(&self, x: &[f64]) -> f64 {
         let mut worst: f64 = 0.0;
         for ((v, lo), hi) in x.iter().zip(&self.lower).zip(&self.upper) {
             worst = worst.max(lo - v).max(v - hi);
         }
-        for row in &self.dampers {
-            let lhs: f64 = row.normal_jacobian.iter().zip(x).map(|(a, b)| a * b).sum();
-            worst = worst.max(lhs - row.rhs);
-        }
         worst
+    }
+
+    /// Solves the hard QP with Clarabel: every damper row a constraint. A point that
+    /// misses a joint bound or a damper row by more than 1e-6 is not a solution.
+    pub fn solve(&self, c: &QpConfig) -> Result<Solution, SolveFailure> {
+        self.solve_stage(c, Stage::Hard)
+    }
+
+    /// Solves the relaxation, always feasible (the joint bounds are never empty): the
+    /// least total damper violation first, then the best cost within it (see the module
+    /// docs: the exact L1 penalty in its limit of an infinite weight, in two stages).
+    /// On a feasible problem the first stage finds no violation and the second is the
+    /// hard problem within the solver's tolerance.
+    pub fn solve_relaxed(&self, c: &QpConfig) -> Result<Solution, SolveFailure> {
+        let least = self.solve_stage(c, Stage::LeastViolation)?;
+        let total: f64 = least.slack.iter().sum();
+        // The first stage's total is exact to the solver's tolerance; the second may use
+        // that much more so that it is never infeasible by a rounding.
+        let budget = total + c.tolerance * (1.0 + total);
+        let mut best = self.solve_stage(c, Stage::WithinViolation(budget))?;
+        best.iterations += least.iterations;
+        Ok(best)
+    }
+
+    /// One Clarabel solve. Variables `x` (the joints) and, when relaxed, one slack `s_r`
+    /// per damper row; rows: `x <= hi`, `-x <= -lo`, `n^T J x [- s_r] <= rhs`, then
+    /// (relaxed) `-s_r <= 0` and (within a violation) `sum s_r <= budget`.
+    fn solve_stage(&self, c: &QpConfig, stage: Stage) -> Result<Solution, SolveFailure> {
+        let n = self.lower.len();
+        let rows = self.dampers.len();
+        let (slacks, budget) = match stage {
+            Stage::Hard => (0, None),
+            Stage::LeastViolation => (rows, None),
+            Stage::WithinViolation(b) => (rows, Some(b)),
+        };
+        // The first stage minimises the violation alone; the others, the tick's cost.
+        let cost = !matches!(stage, Stage::LeastViolation);
+        let vars = n + slacks;
+        let m = 2 * n + rows + slacks + usize::from(budget.is_some());
+        let fail = |why: String, iterations| Err(SolveFailure { why, iterations });
+        if self.hessian.nrows() != n || self.hessian.ncols() != n || self.linear.len() != n {
+            return fail(format!("the cost does not have {n} variables"), 0);
+        }
+        // P: upper triangle, column by column; the slacks have no quadratic cost.
+        let mut colptr = Vec::with_capacity(vars + 1);
+        let mut rowval = Vec::with_capacity(n * (n + 1) / 2);
+        let mut nzval = Vec::with_capacity(n * (n + 1) / 2);
+        colptr.push(0);
+        for j in 0..n {
+            if cost {
+                for i in 0..=j {
+                    rowval.push(i);
+                    nzval.push(self.hessian[(i, j)]);
+                }
+            }
+            colptr.push(rowval.len());
+        }
+        colptr.extend(std::iter::repeat_n(rowval.len(), slacks));
+        let p = CscMatrix::new(vars, vars, colptr, rowval, nzval);
+        let mut q: Vec<f64> = if cost {
+            self.linear.iter().copied().collect()
+        } else {
+            vec![0.0; n]
+        };
+        q.extend(std::iter::repeat_n(if cost { 0.0 } else { 1.0 }, slacks));
+        let mut colptr = Vec::with_capacity(vars + 1);
+        let mut rowval = Vec::with_capacity(n * (2 + rows) + 3 * slacks);
+        let mut nzval = Vec::with_capacity(n * (2 + rows) + 3 * slacks);
+        colptr.push(0);
+        for j in 0..n {
+            rowval.push(j);
+            nzval.push(1.0);
+            rowval.push(n + j);
+            nzval.push(-1.0);
+            for (r, row) in self.dampers.iter().enumerate() {
+                rowval.push(2 * n + r);
+                nzval.push(row.normal_jacobian[j]);
+            }
+            colptr.push(rowval.len());
+        }
+        for r in 0..slacks {
+            rowval.push(2 * n + r);
+            nzval.push(-1.0);
+            rowval.push(2 * n + rows + r);
+            nzval.push(-1.0);
+            if budget.is_some() {
+                rowval.push(2 * n + 2 * rows);
+                nzval.push(1.0);
+            }
+            colptr.push(rowval.len());
+        }
+        let a = CscMatrix::new(m, vars, colptr, rowval, nzval);
+        let mut b = Vec::with_capacity(m);
+        b.extend_from_slice(&self.upper);
+        b.extend(self.lower.iter().map(|v| -v));
+        b.extend(self.dampers.iter().map(|r| r.rhs));
+        b.extend(std::iter::repeat_n(0.0, slacks));
+        b.extend(budget);
+        let cones = [NonnegativeConeT(m)];
+        let settings = DefaultSettings {
+            verbose: false,
+            max_iter: c.max_iterations,
+            tol_gap_abs: c.tolerance,
+            tol_gap_rel: c.tolerance,
+            tol_feas: c.tolerance,
+            presolve_enable: false,
+            ..DefaultSettings::default()
+        };
+        let mut solver = match DefaultSolver::new(&p, &q, &a, &b, &cones, settings) {
+            Ok(solver) => solver,
+            Err(e) => return fail(format!("solver setup failed: {e}"), 0),
+        };
+        solver.solve();
+        let solution = &solver.solution;
+        let iterations = solution.iterations;
+        match solution.status {
+            SolverStatus::Solved | SolverStatus::AlmostSolved => {
+                let x = solution.x[..n].to_vec();
+                let s = &solution.x[n..];
+                let mut violation = self.box_violation(&x);
+                for (r, row) in self.dampers.iter().enumerate() {
+                    let slack = s.get(r).copied().unwrap_or(0.0);
+                    violation = violation.max(row.excess(&x) - slack).max(-slack);
+                }
+                if let Some(budget) = budget {
+                    violation = violation.max(s.iter().sum::<f64>() - budget);
+                }
+                // An interior-point solution may sit a hair outside; more than that is
+                // not a solution.
+                if x.iter().all(|v| v.is_finite()) && violation <= 1e-6 {
+                    let slack = if slacks > 0 {
+                        self.dampers.iter().map(|r| r.excess(&x).max(0.0)).collect()
+                    } else {
+                        vec![0.0; rows]
+                    };
+                    let multipliers = solution.z[2 * n..2 * n + rows].to_vec();
+                    Ok(Solution {
+                        x,
+                        slack,
+                        multipliers,
+                        iterations,
+                    })
+                } else {
+                    fail(
+                        format!("solution violates the constraints by {violation:.3e}"),
+                        iterations,
+                    )
+                }
+            }
+            status => fail(format!("{status:?}"), iterations),
+        }
+    }
+}
+
+/// Which problem [`Problem::solve_stage`] solves.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Stage {
+    /// Every damper row a constraint, the tick's cost.
+    Hard,
+    /// Each damper row relaxed by a slack `s_r >= 0`; minimise `sum s_r` alone.
+    LeastViolation,
+    /// Each damper row relaxed, `sum s_r <= budget`; the tick's cost.
+    WithinViolation(f64),
+}
+
+impl DamperRow {
+    /// `n^T J x - rhs`: by how much `x` exceeds the row (negative inside), m/s.
+    pub fn excess(&self, x: &[f64]) -> f64 {
+        let lhs: f64 = self.normal_jacobian.iter().zip(x).map(|(a, b)| a * b).sum();
+        lhs - self.rhs
     }
 }
 
@@ -252,11 +492,9 @@ impl QpController {
         // Velocity dampers.
         self.build_dampers(state, distances, &c)?;
 
-        let solved = self.solve(&hessian, &linear, &c);
-        let (qd, condition, iterations) = match solved {
-            Ok((x, iterations)) => (x, Condition::Nominal, iterations),
-            Err((why, iterations)) => (self.brake(&qd_prev), Condition::Fallback(why), iterations),
-        };
+        self.problem.hessian = hessian;
+        self.problem.linear = linear;
+        let (qd, condition, iterations) = self.solve(&qd_prev, &c);
         for (r, v) in q_ref.iter_mut().zip(&qd) {
             *r += v * dt;
         }
@@ -295,6 +533,7 @@ impl QpController {
         let safety = c.safety_distance_m;
         let band = c.influence_band_m;
         let influence = safety + band;
+        let inner = safety - c.safety_margin_m;
         for (o, obstacle) in distances.obstacles.iter().enumerate() {
             let previous = self
                 .witnesses
@@ -335,8 +574,13 @@ impl QpController {
                             .clamp(-c.max_obstacle_speed_m_s, c.max_obstacle_speed_m_s)
                     })
                     .unwrap_or(0.0);
-                let rhs =
+                let mut rhs =
                     c.damper_gain_m_s * (pair.distance_m - safety) / band + obstacle_normal_speed;
+                let depth = inner - pair.distance_m;
+                if depth > 0.0 {
+                    // Inside the safety distance proper: leave in finite time.
+                    rhs -= (2.0 * c.escape_acceleration_m_s2 * depth).sqrt();
+                }
                 self.problem.dampers.push(DamperRow {
                     normal_jacobian,
                     rhs,
@@ -360,84 +604,48 @@ impl QpController {
         Ok(())
     }
 
-    /// Solves the QP; `Ok((x, iterations))` when Clarabel returns a solution that meets
-    /// the constraints, `Err((why, iterations))` otherwise.
-    fn solve(
-        &self,
-        hessian: &DMatrix<f64>,
-        linear: &DVector<f64>,
-        c: &QpConfig,
-    ) -> Result<(Vec<f64>, u32), (String, u32)> {
-        let n = self.robot.dof();
-        let rows = self.problem.dampers.len();
-        let m = 2 * n + rows;
-        // P: upper triangle, column by column.
-        let mut colptr = Vec::with_capacity(n + 1);
-        let mut rowval = Vec::with_capacity(n * (n + 1) / 2);
-        let mut nzval = Vec::with_capacity(n * (n + 1) / 2);
-        colptr.push(0);
-        for j in 0..n {
-            for i in 0..=j {
-                rowval.push(i);
-                nzval.push(hessian[(i, j)]);
+    /// Solves the tick's problem: the hard QP first; when it has no solution (the
+    /// dampers and the joint bounds cannot all hold), its exact-penalty relaxation; when
+    /// that fails too (the solver itself), the braking fallback. Records the slack and
+    /// the multipliers in the problem.
+    fn solve(&mut self, qd_prev: &[f64], c: &QpConfig) -> (Vec<f64>, Condition, u32) {
+        let hard = match self.problem.solve(c) {
+            Ok(solution) => {
+                self.problem.slack = solution.slack;
+                self.problem.multipliers = solution.multipliers;
+                return (solution.x, Condition::Nominal, solution.iterations);
             }
-            colptr.push(rowval.len());
-        }
-        let p = CscMatrix::new(n, n, colptr, rowval, nzval);
-        // A: rows 0..n are x <= hi, n..2n are -x <= -lo, then the dampers.
-        let mut colptr = Vec::with_capacity(n + 1);
-        let mut rowval = Vec::with_capacity(n * (2 + rows));
-        let mut nzval = Vec::with_capacity(n * (2 + rows));
-        colptr.push(0);
-        for j in 0..n {
-            rowval.push(j);
-            nzval.push(1.0);
-            rowval.push(n + j);
-            nzval.push(-1.0);
-            for (r, row) in self.problem.dampers.iter().enumerate() {
-                rowval.push(2 * n + r);
-                nzval.push(row.normal_jacobian[j]);
-            }
-            colptr.push(rowval.len());
-        }
-        let a = CscMatrix::new(m, n, colptr, rowval, nzval);
-        let mut b = Vec::with_capacity(m);
-        b.extend_from_slice(&self.problem.upper);
-        b.extend(self.problem.lower.iter().map(|v| -v));
-        b.extend(self.problem.dampers.iter().map(|r| r.rhs));
-        let cones = [NonnegativeConeT(m)];
-        let settings = DefaultSettings {
-            verbose: false,
-            max_iter: c.max_iterations,
-            tol_gap_abs: c.tolerance,
-            tol_gap_rel: c.tolerance,
-            tol_feas: c.tolerance,
-            presolve_enable: false,
-            ..DefaultSettings::default()
+            Err(failure) => failure,
         };
-        let mut solver = match DefaultSolver::new(&p, linear.as_slice(), &a, &b, &cones, settings) {
-            Ok(solver) => solver,
-            Err(e) => return Err((format!("solver setup failed: {e}"), 0)),
+        let relaxed = if self.problem.dampers.is_empty() {
+            // Nothing to relax: the relaxation is the same problem.
+            Err(SolveFailure {
+                why: "no damper to relax".into(),
+                iterations: 0,
+            })
+        } else {
+            self.problem.solve_relaxed(c)
         };
-        solver.solve();
-        let solution = &solver.solution;
-        let iterations = solution.iterations;
-        match solution.status {
-            SolverStatus::Solved | SolverStatus::AlmostSolved => {
-                let x = solution.x.clone();
-                let violation = self.problem.violation(&x);
-                // An interior-point solution may sit a hair outside; more than that is
-                // not a solution.
-                if x.iter().all(|v| v.is_finite()) && violation <= 1e-6 {
-                    Ok((x, iterations))
-                } else {
-                    Err((
-                        format!("solution violates the constraints by {violation:.3e}"),
-                        iterations,
-                    ))
-                }
+        match relaxed {
+            Ok(solution) => {
+                let iterations = hard.iterations + solution.iterations;
+                let slack_m_s = solution.slack.iter().copied().fold(0.0, f64::max);
+                self.problem.slack = solution.slack;
+                self.problem.multipliers = solution.multipliers;
+                let condition = Condition::Relaxed {
+                    slack_m_s,
+                    detail: hard.why,
+                };
+                (solution.x, condition, iterations)
             }
-            status => Err((format!("{status:?}"), iterations)),
+            Err(failure) => {
+                let rows = self.problem.dampers.len();
+                self.problem.slack = vec![0.0; rows];
+                self.problem.multipliers.clear();
+                let why = format!("{}; relaxed: {}", hard.why, failure.why);
+                let iterations = hard.iterations + failure.iterations;
+                (self.brake(qd_prev), Condition::Fallback(why), iterations)
+            }
         }
     }
 

@@ -2,99 +2,17 @@
 //! (the next state is exactly the last target) and sphere distances are computed here
 //! from the model's capsules, independently of the sim.
 
+mod common;
+
+use common::{DT, front_circle, ready, sphere_distances, state, target};
 use nalgebra::Vector3;
 use zenarm_config::scenario::Task;
 use zenarm_config::{QpConfig, ReactiveConfig, ReactiveStrategy, SeedConfig};
-use zenarm_geometry::oracle;
-use zenarm_messages::{CapsuleDistance, Distances, JointState, ObstacleDistances, Pose};
-use zenarm_model::{PANDA_READY, Robot};
+use zenarm_messages::JointState;
+use zenarm_model::Robot;
 use zenarm_reactive::qp::QpController;
 use zenarm_reactive::seed::SeedController;
 use zenarm_reactive::{Condition, Controller, FlangeTarget};
-
-const DT: f64 = 1.0 / 240.0;
-
-fn state(robot: &Robot, tick: u64, q: &[f64], qd: &[f64]) -> JointState {
-    let frames = robot.forward_kinematics(q).expect("fk");
-    JointState {
-        tick,
-        sim_time_s: tick as f64 * DT,
-        q: q.to_vec(),
-        qd: qd.to_vec(),
-        torque: vec![0.0; q.len()],
-        flange: Pose::at(frames[robot.end_effector()].translation.into()),
-    }
-}
-
-/// Distances between every capsule at `q` and spheres `(id, centre, radius)`, from the
-/// shared analytic oracle (what the sim would publish, without parry).
-fn sphere_distances(
-    robot: &Robot,
-    tick: u64,
-    q: &[f64],
-    spheres: &[(&str, Vector3<f64>, f64)],
-) -> Distances {
-    let frames = robot.forward_kinematics(q).expect("fk");
-    let mut posed = Vec::new();
-    robot.posed_capsules_into(&frames, &mut posed);
-    let obstacles = spheres
-        .iter()
-        .map(|(id, centre, radius)| {
-            let capsules: Vec<CapsuleDistance> = posed
-                .iter()
-                .enumerate()
-                .map(|(k, c)| {
-                    let exact = oracle::capsule_sphere(c, centre, *radius);
-                    CapsuleDistance {
-                        link_index: c.link_index as u16,
-                        capsule_index: k as u16,
-                        distance_m: exact.distance_m,
-                        point_on_robot: exact.point_on_capsule.into(),
-                        point_on_obstacle: exact.point_on_sphere.into(),
-                        normal: exact.normal.into(),
-                    }
-                })
-                .collect();
-            let closest = capsules
-                .iter()
-                .enumerate()
-                .min_by(|a, b| a.1.distance_m.total_cmp(&b.1.distance_m))
-                .map_or(0, |(i, _)| i as u16);
-            ObstacleDistances {
-                obstacle_id: (*id).into(),
-                closest,
-                capsules,
-            }
-        })
-        .collect();
-    Distances {
-        tick,
-        sim_time_s: tick as f64 * DT,
-        obstacles,
-    }
-}
-
-fn front_circle() -> Task {
-    Task::Circle {
-        center: [0.45, 0.0, 0.5],
-        radius_m: 0.15,
-        omega_rad_s: 1.0,
-        normal: [0.0, 0.0, 1.0],
-        phase_rad: std::f64::consts::PI,
-    }
-}
-
-fn target(task: &Task, tick: u64) -> FlangeTarget {
-    let t = (tick + 1) as f64 * DT;
-    FlangeTarget {
-        position: Vector3::from(task.target(t)),
-        velocity: Vector3::from(task.velocity(t)),
-    }
-}
-
-fn ready() -> Vec<f64> {
-    PANDA_READY.to_vec()
-}
 
 /// Runs the QP kinematically along the front circle with `spheres` moving by
 /// `sphere_at(t)`; checks every tick and returns (worst tracking after 1 s, smallest
@@ -137,6 +55,7 @@ fn run_qp(
                     "tick {tick}: constraint violated by {violation}"
                 );
             }
+            Condition::Relaxed { .. } => panic!("tick {tick}: relaxed"),
             Condition::Fallback(_) => fallbacks += 1,
         }
         for (i, l) in limits.iter().enumerate() {
@@ -203,76 +122,55 @@ fn qp_keeps_clear_of_a_sphere_sweeping_across_the_arm() {
     assert!(min_d < safety + 0.03, "the sphere came close: {min_d} m");
 }
 
+/// A sphere swallowing the forearm: from rest, no velocity inside the acceleration band
+/// meets the dampers' escape demand. The QP is relaxed instead of braking (braking, at
+/// rest, would stand still inside the sphere): it reduces the dampers' total violation
+/// as much as the band allows; without the obstacle the next tick is solved as usual.
 #[test]
-fn qp_falls_back_on_an_infeasible_problem_and_recovers() {
+fn qp_relaxes_an_infeasible_problem_and_recovers() {
     let robot = Robot::panda();
+    let limits = robot.limits();
     let mut qp = QpController::new(robot.clone(), QpConfig::default(), &ready(), DT);
     let task = front_circle();
     let q = ready();
     let qd = vec![0.0; 7];
-    // A sphere swallowing the forearm: the dampers demand an escape speed that the
-    // acceleration limits cannot give from rest.
     let frames = robot.forward_kinematics(&q).expect("fk");
     let elbow = frames[4].translation;
     let d = sphere_distances(&robot, 0, &q, &[("blob", elbow, 0.3)]);
     let (out, report) = qp
         .step(&state(&robot, 0, &q, &qd), &d, &target(&task, 0))
         .expect("step");
+    let Condition::Relaxed { slack_m_s, .. } = report.condition else {
+        panic!("{:?}", report.condition);
+    };
+    assert!(slack_m_s > 0.0);
+    let x = out.qd.clone().expect("qd");
+    let problem = qp.last_problem();
     assert!(
-        matches!(report.condition, Condition::Fallback(_)),
-        "{:?}",
-        report.condition
+        problem.violation(&x) <= 1e-6,
+        "within the bounds and the slack"
     );
-    // At rest, braking means standing still.
-    assert_eq!(out.qd.as_deref(), Some(&[0.0; 7][..]));
+    for (i, l) in limits.iter().enumerate() {
+        assert!(x[i].abs() <= l.acceleration * DT + 1e-12, "joint {i}");
+    }
+    // The least total violation the band allows: clearly less (by 1 mm/s) than standing
+    // still, which is what braking at rest does.
+    let total = |v: &[f64]| -> f64 { problem.dampers.iter().map(|r| r.excess(v).max(0.0)).sum() };
+    let still = total(&[0.0; 7]);
+    assert!(
+        total(&x) < still - 1e-3,
+        "violation {} against {still} standing still",
+        total(&x)
+    );
     // The obstacle goes away: the next tick is solved again.
     let (_, report) = qp
         .step(
-            &state(&robot, 1, &out.q, out.qd.as_deref().expect("qd")),
+            &state(&robot, 1, &out.q, &x),
             &sphere_distances(&robot, 1, &out.q, &[]),
             &target(&task, 1),
         )
         .expect("step");
     assert_eq!(report.condition, Condition::Nominal);
-}
-
-#[test]
-fn qp_brakes_within_the_acceleration_limits_when_infeasible() {
-    let robot = Robot::panda();
-    let limits = robot.limits();
-    let mut qp = QpController::new(robot.clone(), QpConfig::default(), &ready(), DT);
-    let task = front_circle();
-    let mut q = ready();
-    let mut qd = vec![0.0; 7];
-    // Get moving along the circle first.
-    for tick in 0..240 {
-        let (out, _) = qp
-            .step(
-                &state(&robot, tick, &q, &qd),
-                &sphere_distances(&robot, tick, &q, &[]),
-                &target(&task, tick),
-            )
-            .expect("step");
-        q = out.q;
-        qd = out.qd.expect("qd");
-    }
-    let frames = robot.forward_kinematics(&q).expect("fk");
-    let blob = [("blob", frames[4].translation, 0.3)];
-    let (out, report) = qp
-        .step(
-            &state(&robot, 240, &q, &qd),
-            &sphere_distances(&robot, 240, &q, &blob),
-            &target(&task, 240),
-        )
-        .expect("step");
-    assert!(matches!(report.condition, Condition::Fallback(_)));
-    let braked = out.qd.expect("qd");
-    let before: f64 = qd.iter().map(|v| v * v).sum::<f64>().sqrt();
-    let after: f64 = braked.iter().map(|v| v * v).sum::<f64>().sqrt();
-    assert!(after < before, "braking slows down: {before} -> {after}");
-    for i in 0..7 {
-        assert!((braked[i] - qd[i]).abs() <= limits[i].acceleration * DT + 1e-12);
-    }
 }
 
 #[test]

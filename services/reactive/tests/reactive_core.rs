@@ -118,7 +118,8 @@ fn expected(
         .step(state, &distances(state.tick), target)
         .expect("the oracle's step");
     let condition = match report.condition {
-        Condition::Nominal => NodeCondition::Nominal,
+        // A relaxed QP is working as designed: Nominal on the wire.
+        Condition::Nominal | Condition::Relaxed { .. } => NodeCondition::Nominal,
         Condition::Fallback(detail) => NodeCondition::Fallback { detail },
     };
     let mut status = NodeStatus::nominal(state.tick);

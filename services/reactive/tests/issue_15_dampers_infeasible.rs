@@ -1,0 +1,365 @@
+//! Issue 15 item 3: when an obstacle started inside the safety distance, or closed on the
+//! arm faster than the velocity dampers and the acceleration limits allow together, every
+//! damper was a hard constraint, the QP was primal infeasible on nearly every tick and the
+//! braking fallback held the arm inside the margin (the report's scenario: 70 fallback
+//! ticks from tick 1339). Expected: the QP stays solvable (its dampers relaxed by the
+//! least violation the limits allow), the arm moves out as fast as the limits permit, and
+//! the braking fallback is left for the solver failing.
+//!
+//! The arm is moved kinematically (the next state is exactly the last target) and every
+//! limit is checked on every tick (`common::run_kinematic`); the distances come from the
+//! shared analytic oracle.
+
+mod common;
+
+use common::{DT, Sphere, Tick, fallbacks, front_circle, ready, relaxed, run_kinematic, target};
+use nalgebra::{DMatrix, DVector, Vector3};
+use zenarm_config::QpConfig;
+use zenarm_config::scenario::Task;
+use zenarm_model::Robot;
+use zenarm_reactive::Condition;
+use zenarm_reactive::qp::{DamperRow, Problem, QpController};
+
+/// The scenario's own safety distance; the controller keeps 3 mm more, as a scenario run
+/// sets it (`safety_distance_m` + `safety_margin_m`).
+const SAFETY: f64 = 0.05;
+
+fn scenario_config() -> QpConfig {
+    let mut c = QpConfig::default();
+    c.safety_distance_m = SAFETY + c.safety_margin_m;
+    c
+}
+
+/// A sphere of `radius` whose smallest distance to the arm at `q` is `distance`: from
+/// `anchor`, pushed along `direction` until it is.
+fn sphere_at_distance(
+    robot: &Robot,
+    q: &[f64],
+    anchor: Vector3<f64>,
+    direction: Vector3<f64>,
+    radius: f64,
+    distance: f64,
+) -> Vector3<f64> {
+    let d_at = |h: f64| {
+        let centre = anchor + direction.normalize() * h;
+        common::min_distance(&common::sphere_distances(
+            robot,
+            0,
+            q,
+            &[("probe", centre, radius)],
+        ))
+    };
+    let (mut lo, mut hi) = (0.0, 1.0);
+    assert!(d_at(hi) > distance, "the direction leads away from the arm");
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if d_at(mid) < distance {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    anchor + direction.normalize() * hi
+}
+
+/// The QP tracking `task` from the ready pose, `ticks` ticks, with `spheres_at`.
+fn run_qp(
+    config: QpConfig,
+    task: &Task,
+    ticks: u64,
+    spheres_at: impl Fn(f64) -> Vec<Sphere>,
+) -> Vec<Tick> {
+    let robot = Robot::panda();
+    let mut qp = QpController::new(robot.clone(), config, &ready(), DT);
+    run_kinematic(
+        &robot,
+        &ready(),
+        ticks,
+        spheres_at,
+        |tick| target(task, tick),
+        |s, d, g| qp.step(s, d, g),
+    )
+}
+
+/// The arm starts 3 cm inside the scenario's 5 cm safety distance of a sphere over its
+/// hand, and the flange is to hold its place there: the hard QP is infeasible (from rest, no velocity inside the acceleration band
+/// meets the dampers' escape demand), yet every tick is solved, the clearance grows on
+/// every tick until it is outside, within 0.3 s, and it never goes back in by more than
+/// the 2 mm the issue allows.
+#[test]
+fn an_obstacle_starting_inside_the_safety_distance_is_left_without_braking() {
+    let robot = Robot::panda();
+    let q0 = ready();
+    let frames = robot.forward_kinematics(&q0).expect("fk");
+    let hand = frames[robot.end_effector()].translation;
+    let centre = sphere_at_distance(&robot, &q0, hand, Vector3::new(0.0, 0.3, 1.0), 0.05, 0.02);
+    // The flange is told to hold where it starts: the task pulls it back in.
+    let hold = Task::Hold { p: hand.into() };
+    let run = run_qp(scenario_config(), &hold, 240 * 3, |_| {
+        vec![("ball", centre, 0.05)]
+    });
+
+    assert!((run[0].min_distance_m - 0.02).abs() < 1e-9);
+    assert_eq!(fallbacks(&run), 0, "no tick brakes");
+    assert!(
+        relaxed(&run) > 0,
+        "the hard problem was infeasible at the start"
+    );
+    let out = run
+        .iter()
+        .position(|t| t.min_distance_m >= SAFETY)
+        .expect("the arm leaves the safety distance");
+    // The issue allows 0.5 s in the sim, whose drive lags a command by about 2 / w =
+    // 0.13 s (w = 15 rad/s); the kinematic arm here has no lag: 0.3 s. The dampers'
+    // exponential push-out alone (no escape term) takes 0.475 s here.
+    let out_s = out as f64 * DT;
+    assert!(out_s <= 0.3, "outside after {out_s} s");
+    for w in run[..=out].windows(2) {
+        assert!(
+            w[1].min_distance_m > w[0].min_distance_m,
+            "tick {}: the clearance fell from {} to {} m before the arm was out",
+            w[1].tick,
+            w[0].min_distance_m,
+            w[1].min_distance_m
+        );
+    }
+    let after = run[out..]
+        .iter()
+        .map(|t| t.min_distance_m)
+        .fold(f64::INFINITY, f64::min);
+    assert!(after >= SAFETY - 2e-3, "back in to {after} m");
+}
+
+/// A sphere drops onto the elbow at 2 m/s (the dampers let an obstacle approach at 0.5
+/// m/s at most, at the influence distance, and the arm starts at rest) and stops 1 cm
+/// inside the safety distance of where the elbow was, while the flange holds its place:
+/// the sphere gets inside the safety distance (nothing can flee that fast), yet no tick
+/// brakes, nothing penetrates, and the clearance is back outside the safety distance
+/// (less the issue's 2 mm) 0.5 s after the sphere stopped, and stays there.
+#[test]
+fn an_obstacle_closing_faster_than_the_dampers_allow_is_dodged_and_the_clearance_recovers() {
+    let robot = Robot::panda();
+    let q0 = ready();
+    let frames = robot.forward_kinematics(&q0).expect("fk");
+    let elbow = frames[4].translation;
+    let hold = Task::Hold {
+        p: frames[robot.end_effector()].translation.into(),
+    };
+    let radius = 0.05;
+    let rest = sphere_at_distance(&robot, &q0, elbow, Vector3::z(), radius, SAFETY - 0.01);
+    let (start_s, speed, drop) = (0.2, 2.0, 0.3);
+    let stop_s = start_s + drop / speed;
+    let run = run_qp(scenario_config(), &hold, 240 * 3, |t| {
+        let fallen = (speed * (t - start_s)).clamp(0.0, drop);
+        vec![("drop", rest + Vector3::z() * (drop - fallen), radius)]
+    });
+
+    assert_eq!(fallbacks(&run), 0, "no tick brakes");
+    assert!(relaxed(&run) > 0, "the dampers could not all hold");
+    let worst = run
+        .iter()
+        .map(|t| t.min_distance_m)
+        .fold(f64::INFINITY, f64::min);
+    assert!(worst < SAFETY, "the sphere got inside: {worst} m");
+    assert!(worst > 0.0, "penetration: {worst} m");
+    let recovered = ((stop_s + 0.5) / DT).ceil() as usize;
+    let later = run[recovered..]
+        .iter()
+        .map(|t| t.min_distance_m)
+        .fold(f64::INFINITY, f64::min);
+    assert!(later >= SAFETY - 2e-3, "{later} m after the stop");
+}
+
+/// The damper rows: outside the scenario's own safety distance (the controller's less
+/// its margin) the demand is the velocity damper's, `xi (d - d_s) / b`, as before;
+/// deeper, the escape speed `sqrt(2 a depth)` is added, so the arm leaves in finite time.
+#[test]
+fn inside_the_safety_distance_a_damper_adds_the_escape_speed() {
+    let robot = Robot::panda();
+    let q0 = ready();
+    let frames = robot.forward_kinematics(&q0).expect("fk");
+    let hand = frames[robot.end_effector()].translation;
+    let c = scenario_config();
+    let up = Vector3::new(0.0, 0.3, 1.0);
+    for distance in [0.02, SAFETY + 1e-3, 0.1] {
+        let centre = sphere_at_distance(&robot, &q0, hand, up, 0.05, distance);
+        let mut qp = QpController::new(robot.clone(), c.clone(), &q0, DT);
+        let s = common::state(&robot, 0, &q0, &[0.0; 7]);
+        let d = common::sphere_distances(&robot, 0, &q0, &[("ball", centre, 0.05)]);
+        qp.step(&s, &d, &target(&Task::Hold { p: hand.into() }, 0))
+            .expect("step");
+        let row = qp
+            .last_problem()
+            .dampers
+            .iter()
+            .min_by(|a, b| a.distance_m.total_cmp(&b.distance_m))
+            .expect("a damper row")
+            .clone();
+        assert!((row.distance_m - distance).abs() < 1e-9);
+        let damper = c.damper_gain_m_s * (distance - c.safety_distance_m) / c.influence_band_m;
+        let depth = (SAFETY - distance).max(0.0);
+        let escape = (2.0 * c.escape_acceleration_m_s2 * depth).sqrt();
+        assert!(
+            (row.rhs - (damper - escape)).abs() < 1e-12,
+            "at {distance} m: {} against {}",
+            row.rhs,
+            damper - escape
+        );
+    }
+}
+
+/// The relaxation on a feasible problem is the hard problem: no violation found, the
+/// same joint velocities to 1e-9 (both at a 1e-10 solver tolerance). The problem has an
+/// active damper (its multiplier well above 0), an inactive one and active joint bounds,
+/// so a relaxation that gave anything away would show.
+#[test]
+fn a_feasible_problem_gives_the_same_solution_with_and_without_the_relaxation() {
+    let n = 7;
+    let mut hessian = DMatrix::<f64>::identity(n, n) * 0.6;
+    for i in 0..n {
+        for j in 0..n {
+            hessian[(i, j)] += 0.1 * ((i + 1) * (j + 1)) as f64 / 49.0;
+        }
+    }
+    let linear = DVector::from_fn(n, |i, _| -0.3 + 0.1 * i as f64);
+    let problem = Problem {
+        hessian,
+        linear,
+        lower: vec![-0.2; n],
+        upper: vec![0.2; n],
+        dampers: vec![
+            DamperRow {
+                normal_jacobian: vec![0.5, 0.4, -0.3, 0.2, 0.1, 0.05, 0.0],
+                rhs: -0.01,
+                distance_m: 0.06,
+            },
+            DamperRow {
+                normal_jacobian: vec![0.0, 0.3, 0.3, -0.2, 0.1, 0.0, 0.1],
+                rhs: 0.5,
+                distance_m: 0.15,
+            },
+        ],
+        ..Problem::default()
+    };
+    let config = QpConfig {
+        tolerance: 1e-10,
+        max_iterations: 100,
+        ..QpConfig::default()
+    };
+    let hard = problem
+        .solve(&config)
+        .expect("the hard problem is feasible");
+    let relaxed = problem.solve_relaxed(&config).expect("the relaxation");
+    assert!(hard.multipliers[0] > 1e-2, "{:?}", hard.multipliers);
+    assert!(hard.multipliers[1] < 1e-6, "{:?}", hard.multipliers);
+    assert!(
+        (hard.x[2] - 0.2).abs() < 1e-8 && (hard.x[6] + 0.2).abs() < 1e-8,
+        "joint bounds are active: {:?}",
+        hard.x
+    );
+    let diff = hard
+        .x
+        .iter()
+        .zip(&relaxed.x)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    assert!(diff <= 1e-9, "the relaxation moved the solution by {diff}");
+    assert!(
+        relaxed.slack.iter().all(|s| *s <= 1e-9),
+        "{:?}",
+        relaxed.slack
+    );
+}
+
+/// On a tick the hard problem cannot meet, the relaxation violates the dampers by the
+/// least total the joint bounds allow: here one damper asks an escape speed the box
+/// cannot give, so the solution sits on the box's best corner for it, and the slack is
+/// exactly what is left.
+#[test]
+fn an_infeasible_damper_is_relaxed_by_the_least_violation_the_bounds_allow() {
+    let n = 3;
+    let problem = Problem {
+        hessian: DMatrix::<f64>::identity(n, n),
+        // The cost pulls every joint towards +0.1: against the damper.
+        linear: DVector::from_element(n, -0.05),
+        lower: vec![-0.1; n],
+        upper: vec![0.1; n],
+        dampers: vec![DamperRow {
+            normal_jacobian: vec![1.0, 0.5, 0.0],
+            rhs: -1.0,
+            distance_m: 0.0,
+        }],
+        ..Problem::default()
+    };
+    let config = QpConfig::default();
+    assert!(
+        problem.solve(&config).is_err(),
+        "the hard problem is infeasible"
+    );
+    let relaxed = problem.solve_relaxed(&config).expect("the relaxation");
+    // The damper's joints at their lower bound (the least n^T J x: -0.15); the free
+    // joint where the cost wants it.
+    let expected = [-0.1, -0.1, 0.05];
+    for (x, e) in relaxed.x.iter().zip(expected) {
+        assert!((x - e).abs() < 1e-6, "{:?}", relaxed.x);
+    }
+    assert!(
+        (relaxed.slack[0] - 0.85).abs() < 1e-6,
+        "{:?}",
+        relaxed.slack
+    );
+}
+
+/// The braking fallback is left for the solver failing: with an iteration cap of 1
+/// neither the hard problem nor its relaxation is solved, and the command brakes within
+/// the acceleration limits along its previous direction.
+#[test]
+fn the_braking_fallback_is_kept_for_a_solver_that_fails() {
+    let robot = Robot::panda();
+    let limits = robot.limits();
+    let config = scenario_config();
+    let mut qp = QpController::new(robot.clone(), config.clone(), &ready(), DT);
+    let task = front_circle();
+    let mut q = ready();
+    let mut qd = vec![0.0; 7];
+    for tick in 0..240 {
+        let s = common::state(&robot, tick, &q, &qd);
+        let d = common::sphere_distances(&robot, tick, &q, &[]);
+        let (out, report) = qp.step(&s, &d, &target(&task, tick)).expect("step");
+        assert_eq!(report.condition, Condition::Nominal);
+        q = out.q;
+        qd = out.qd.expect("qd");
+    }
+    // The same controller state, the solver capped at one iteration, an obstacle close.
+    let mut capped = QpController::new(
+        robot.clone(),
+        QpConfig {
+            max_iterations: 1,
+            ..config
+        },
+        &ready(),
+        DT,
+    );
+    let frames = robot.forward_kinematics(&q).expect("fk");
+    let ball: [Sphere; 1] = [("ball", frames[4].translation + Vector3::z() * 0.2, 0.05)];
+    let mut prev = qd.clone();
+    for tick in 240..243 {
+        let s = common::state(&robot, tick, &q, &prev);
+        let d = common::sphere_distances(&robot, tick, &q, &ball);
+        let (out, report) = capped.step(&s, &d, &target(&task, tick)).expect("step");
+        let braked = out.qd.expect("qd");
+        assert!(
+            matches!(report.condition, Condition::Fallback(ref why) if why.contains("MaxIterations")),
+            "{:?}",
+            report.condition
+        );
+        let before: f64 = prev.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let after: f64 = braked.iter().map(|v| v * v).sum::<f64>().sqrt();
+        assert!(after < before, "braking slows down: {before} -> {after}");
+        for i in 0..7 {
+            assert!((braked[i] - prev[i]).abs() <= limits[i].acceleration * DT + 1e-12);
+        }
+        q = out.q;
+        prev = braked;
+    }
+}
