@@ -24,8 +24,11 @@
 //!   the call, before the tick's status (deterministic). Otherwise the call hands out a
 //!   [`PlanJob`] (one at a time) for the node to run on a worker thread, and the status
 //!   goes out at once; the result comes back through [`HybridCore::planned`], which
-//!   drops a result made before a sim reset or one that finished after its plan was to
-//!   start.
+//!   drops a result made before a sim reset. A result that finished after its plan was
+//!   to start cannot be joined: it is dropped and re-planned at once while a previous
+//!   plan stands (taken when there is none: a late plan beats none), and the lead of
+//!   the next re-plans doubles (up to what the horizon allows), easing back by a tenth
+//!   per result in time (never below `lead_s`). In lockstep no result is late.
 //! - **Statuses.** `Nominal` while a plan stands; `Fallback` with the reason while
 //!   there is none (no snapshot yet, planning, the last re-plan failed), while the last
 //!   re-plan failed and the previous plan stands, and while the plan is not feasible
@@ -132,6 +135,8 @@ pub struct HybridCore {
     last_trigger: Option<Trigger>,
     /// Sim time of the newest state, s.
     now_s: f64,
+    /// The lead of the next re-plan, s (`settings.lead_s`, more after late results).
+    lead_s: f64,
     /// The state waiting for its snapshot.
     waiting: Option<JointState>,
     /// The last tick answered and its status (re-sent for a repeated tick).
@@ -145,7 +150,6 @@ impl HybridCore {
         Self {
             robot,
             task,
-            settings,
             synchronous,
             sensed: SensedObstacles::new(),
             sighting: None,
@@ -161,8 +165,10 @@ impl HybridCore {
             ended: None,
             last_trigger: None,
             now_s: f64::NEG_INFINITY,
+            lead_s: settings.lead_s,
             waiting: None,
             answered: None,
+            settings,
         }
     }
 
@@ -199,6 +205,11 @@ impl HybridCore {
     /// Why the last re-plan was started.
     pub fn last_trigger(&self) -> Option<Trigger> {
         self.last_trigger
+    }
+
+    /// The lead the next re-plan takes, s.
+    pub fn lead_s(&self) -> f64 {
+        self.lead_s
     }
 
     /// Whether a job handed out has not come back.
@@ -314,6 +325,7 @@ impl HybridCore {
         self.failure = None;
         self.ended = None;
         self.now_s = f64::NEG_INFINITY;
+        self.lead_s = self.settings.lead_s;
     }
 
     /// Re-plans when one is due (inside the call, or as a job), then the state's status.
@@ -329,9 +341,13 @@ impl HybridCore {
         if let Some(trigger) = self.due(now) {
             self.last_trigger = Some(trigger);
             self.last_replan_s = Some(now);
+            let settings = HybridSettings {
+                lead_s: self.lead_s,
+                ..self.settings.clone()
+            };
             let job = PlanJob::new(
                 &self.robot,
-                &self.settings,
+                &settings,
                 &self.task,
                 &self.sensed,
                 Measured {
@@ -424,15 +440,25 @@ impl HybridCore {
             self.failure = Some((detail, self.now_s + OBSTACLE_REFRESH_S));
             return None;
         };
+        let s = &self.settings;
         if plan.start_s() < self.now_s - 1e-9 {
+            // Give the next re-plans more time, as far as the horizon allows (a plan must
+            // still reach past the re-plan threshold when it starts).
+            let most = (s.horizon_s() - s.min_remaining_s - 2.0 * s.dt_s).max(s.lead_s);
+            self.lead_s = (self.lead_s * 2.0).min(most);
             let detail = format!(
-                "the last re-plan finished after its plan was to start ({:.3} s, now {:.3} s)",
+                "the last re-plan finished after its plan was to start ({:.3} s, now {:.3} s; lead now {:.3} s)",
                 plan.start_s(),
-                self.now_s
+                self.now_s,
+                self.lead_s
             );
             tracing::warn!(%detail, "hybrid re-plan too late");
-            self.failure = Some((detail, self.now_s));
-            return None;
+            if self.plan.is_some() {
+                self.failure = Some((detail, self.now_s));
+                return None;
+            }
+        } else {
+            self.lead_s = (self.lead_s * 0.9).max(s.lead_s);
         }
         self.failure = None;
         self.ended = None;

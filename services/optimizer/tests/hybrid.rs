@@ -412,40 +412,64 @@ fn lockstep_plans_inside_the_call_and_realtime_hands_out_a_job() {
     assert_eq!(sync.replans(), jobs.replans());
 }
 
-/// In realtime a second job is not handed out while one runs, and a result that comes
-/// back after its plan was to start is dropped (the previous plan stands) and re-planned
-/// at the next state.
+/// Feeds `s` to a realtime core, answering a snapshot request with `obstacles`; the
+/// output (its job not run).
+fn feed(core: &mut HybridCore, s: &JointState, obstacles: &[ObstacleState]) -> HybridOutput {
+    match core.state(s) {
+        HybridAnswer::NeedSnapshot => core.snapshot(Some(&world(s.tick, obstacles.to_vec()))),
+        HybridAnswer::Publish(o) => Some(o),
+    }
+    .expect("an output")
+}
+
+/// In realtime a second job is not handed out while one runs. A result that comes back
+/// after its plan was to start is dropped while a plan stands (re-planned at the next
+/// state, with twice the lead), and taken when there is none (a late plan beats none);
+/// results in time ease the lead back towards `lead_s`.
 #[test]
-fn realtime_runs_one_job_at_a_time_and_drops_a_late_result() {
+fn realtime_runs_one_job_at_a_time_and_handles_late_results() {
     let mut core = HybridCore::new(Robot::panda(), hold(), settings(0.05), false);
     let obstacles = far_ball(0);
     let robot = Robot::panda();
-    let first = match core.state(&rest(0)) {
-        HybridAnswer::NeedSnapshot => core.snapshot(Some(&world(0, obstacles.clone()))),
-        HybridAnswer::Publish(o) => Some(o),
-    }
-    .expect("output");
-    let job = first.job.expect("the first plan");
-    // While it runs: states, snapshots and a period passed, but no second job.
+    let job = feed(&mut core, &rest(0), &obstacles)
+        .job
+        .expect("the first plan");
+    // While it runs: states, snapshots and periods pass, but no second job.
     for tick in 1..40 {
-        let out = match core.state(&rest(tick)) {
-            HybridAnswer::NeedSnapshot => core.snapshot(Some(&world(tick, obstacles.clone()))),
-            HybridAnswer::Publish(o) => Some(o),
-        }
-        .expect("output");
+        let out = feed(&mut core, &rest(tick), &obstacles);
         assert!(out.job.is_none(), "tick {tick}");
         assert!(out.status.is_some());
     }
-    // Its plan started at 0.1 s (tick 24): it is late now (tick 39), dropped.
-    assert!(core.planned(job.run(&robot)).is_none());
-    assert!(core.plan().is_none());
-    assert_eq!(core.replans(), 1);
-    // The next state re-plans.
-    let out = match core.state(&rest(40)) {
-        HybridAnswer::NeedSnapshot => core.snapshot(Some(&world(40, obstacles.clone()))),
-        HybridAnswer::Publish(o) => Some(o),
+    // Its plan started at 0.1 s (tick 24): late now (tick 39), but there is no other.
+    let first = core
+        .planned(job.run(&robot))
+        .expect("taken: no plan before it");
+    assert_eq!(first.sequence, 1);
+    assert!(
+        (core.lead_s() - 0.2).abs() < 1e-12,
+        "lead {}",
+        core.lead_s()
+    );
+    // The next re-plan (the period passed) starts at least 0.2 s ahead; held back past
+    // its start, it is dropped and the first plan stands.
+    let job = feed(&mut core, &rest(40), &obstacles)
+        .job
+        .expect("a re-plan");
+    assert!(job.start.time_s >= rest(40).sim_time_s + 0.2 - 1e-9);
+    for tick in 41..100 {
+        feed(&mut core, &rest(tick), &obstacles);
     }
-    .expect("output");
+    assert!(core.planned(job.run(&robot)).is_none());
+    assert_eq!(
+        core.plan()
+            .expect("the first plan stands")
+            .trajectory()
+            .sequence,
+        1
+    );
+    assert_eq!(core.replans(), 2);
+    // The next state re-plans at once, with twice the lead again.
+    let out = feed(&mut core, &rest(100), &obstacles);
     assert_eq!(core.last_trigger(), Some(Trigger::Retry));
     let status = out.status.expect("status");
     assert!(
@@ -453,10 +477,16 @@ fn realtime_runs_one_job_at_a_time_and_drops_a_late_result() {
         "{:?}",
         status.condition
     );
-    let plan = core
-        .planned(out.job.expect("a job").run(&robot))
-        .expect("in time");
-    assert_eq!(plan.sequence, 1);
+    let job = out.job.expect("a job");
+    assert!(job.start.time_s >= rest(100).sim_time_s + 0.4 - 1e-9);
+    // In time: taken, the lead eased back by a tenth.
+    let plan = core.planned(job.run(&robot)).expect("in time");
+    assert_eq!(plan.sequence, 2);
+    assert!(
+        (core.lead_s() - 0.36).abs() < 1e-12,
+        "lead {}",
+        core.lead_s()
+    );
 }
 
 fn hybrid_config(mode: TimeMode) -> Config {
