@@ -1,4 +1,4 @@
-//! The `[reactive]` section: the reactive controller node and its two strategies.
+//! The `[reactive]` section: the reactive controller node and its strategies.
 //!
 //! Every field has its unit in its name or its doc; `config/zenarm.toml` holds the same
 //! defaults with comments. The formulation behind the `qp` parameters is documented in
@@ -16,6 +16,10 @@ pub enum ReactiveStrategy {
     Seed,
     /// The constraint-based velocity QP (Clarabel): whole-arm clearance and joint limits.
     Qp,
+    /// The hybrid's reactive layer: the same QP tracking the planner's current plan in
+    /// joint space (`[reactive.hybrid]`), the flange task as a secondary term; without a
+    /// valid plan, the task alone as `qp`.
+    Hybrid,
 }
 
 impl ReactiveStrategy {
@@ -24,6 +28,7 @@ impl ReactiveStrategy {
         match self {
             ReactiveStrategy::Seed => "seed",
             ReactiveStrategy::Qp => "qp",
+            ReactiveStrategy::Hybrid => "hybrid",
         }
     }
 }
@@ -32,7 +37,7 @@ impl ReactiveStrategy {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ReactiveConfig {
-    /// `qp` (default) or `seed`.
+    /// `qp` (default), `seed` or `hybrid`.
     pub strategy: ReactiveStrategy,
     /// Command source name: targets go to `cmd/<source>`, status to `status/<source>`.
     pub source: String,
@@ -44,8 +49,10 @@ pub struct ReactiveConfig {
     pub state_timeout_s: f64,
     /// The report's controller.
     pub seed: SeedConfig,
-    /// The QP controller.
+    /// The QP controller (also the hybrid's).
     pub qp: QpConfig,
+    /// The hybrid's plan tracking (strategy `hybrid`).
+    pub hybrid: HybridConfig,
 }
 
 impl Default for ReactiveConfig {
@@ -57,6 +64,45 @@ impl Default for ReactiveConfig {
             state_timeout_s: 0.5,
             seed: SeedConfig::default(),
             qp: QpConfig::default(),
+            hybrid: HybridConfig::default(),
+        }
+    }
+}
+
+/// `[reactive.hybrid]`: how the hybrid's reactive layer follows the planner's plans
+/// (`PlannedTrajectory` on `optimizer/trajectory`); see `services/reactive/README.md`,
+/// "hybrid". The QP's other terms, its dampers and its joint bounds are `[reactive.qp]`'s.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HybridConfig {
+    /// The planner's node name: its liveliness `alive/<planner>` is followed (no plan is
+    /// used while it is not alive). Default `"hybrid-planner"`.
+    pub planner: String,
+    /// A plan is stale, and not followed, once the end of the tick being answered is
+    /// more than this after the state it was planned from (`planned_at_tick`), s of sim
+    /// time. Default 1.0 (the planner re-plans every 0.25 s by default).
+    pub max_plan_age_s: f64,
+    /// Gain K of the joint tracking term's position feedback, 1/s: the joint velocity
+    /// target is the plan's velocity plus `K` times where the plan is at the end of the
+    /// tick less where that velocity alone takes the reference. Default 10.
+    pub position_gain_per_s: f64,
+    /// Weight `w_j` of the joint tracking term `|x - x_plan|^2`, (s/rad)^2: the primary
+    /// term while a plan is followed. Default 1.
+    pub joint_weight: f64,
+    /// Weight of the flange task term while a plan is followed (the same term as the
+    /// `qp`'s, there weighted by `qp.tracking_weight`), (s/m)^2: secondary, two orders
+    /// below the joint term. Default 0.01.
+    pub task_weight: f64,
+}
+
+impl Default for HybridConfig {
+    fn default() -> Self {
+        Self {
+            planner: "hybrid-planner".into(),
+            max_plan_age_s: 1.0,
+            position_gain_per_s: 10.0,
+            joint_weight: 1.0,
+            task_weight: 0.01,
         }
     }
 }
@@ -195,6 +241,13 @@ impl ReactiveConfig {
         if let Some(task) = &self.task {
             task.check("reactive.task")?;
         }
+        if !crate::is_key_segment(&self.hybrid.planner) {
+            return Err((
+                field("hybrid.planner"),
+                format!("{:?} is not a key segment", self.hybrid.planner),
+            ));
+        }
+        let h = &self.hybrid;
         let s = &self.seed;
         let q = &self.qp;
         let positive = [
@@ -210,6 +263,8 @@ impl ReactiveConfig {
             ("qp.escape_acceleration_m_s2", q.escape_acceleration_m_s2),
             ("qp.max_lead_rad", q.max_lead_rad),
             ("qp.tolerance", q.tolerance),
+            ("hybrid.max_plan_age_s", h.max_plan_age_s),
+            ("hybrid.joint_weight", h.joint_weight),
         ];
         for (name, v) in positive {
             crate::positive(v).map_err(|m| (field(name), m))?;
@@ -225,6 +280,8 @@ impl ReactiveConfig {
             ("qp.safety_margin_m", q.safety_margin_m),
             ("qp.max_obstacle_speed_m_s", q.max_obstacle_speed_m_s),
             ("qp.joint_margin_rad", q.joint_margin_rad),
+            ("hybrid.position_gain_per_s", h.position_gain_per_s),
+            ("hybrid.task_weight", h.task_weight),
         ];
         for (name, v) in non_negative {
             crate::non_negative(v).map_err(|m| (field(name), m))?;

@@ -31,9 +31,12 @@ use std::time::Duration;
 use nalgebra::Vector3;
 use zenarm_config::scenario::Task;
 use zenarm_config::{ReactiveConfig, ReactiveStrategy};
-use zenarm_messages::{Distances, FlangeGoal, JointState, NodeCondition, NodeStatus, encode};
+use zenarm_messages::{
+    Distances, FlangeGoal, JointState, NodeCondition, NodeStatus, PlannedTrajectory, encode,
+};
 use zenarm_model::Robot;
 
+use crate::plans::Plans;
 use crate::{Condition, Controller, FlangeTarget};
 
 /// A decoded message, or a change of the sim's liveliness, for [`ReactiveCore::handle`].
@@ -49,6 +52,12 @@ pub enum Inbound {
     SimAlive,
     /// The sim's liveliness token went away.
     SimGone,
+    /// A plan from `optimizer/trajectory` (hybrid; other strategies ignore it).
+    Plan(PlannedTrajectory),
+    /// The hybrid planner's liveliness token (`alive/<reactive.hybrid.planner>`) appeared.
+    PlannerAlive,
+    /// The hybrid planner's liveliness token went away.
+    PlannerGone,
 }
 
 /// What to publish on `cmd/<source>` (and `status/<source>`) for a tick.
@@ -97,6 +106,10 @@ pub struct ReactiveCore {
     last_state: Duration,
     /// Whether an `Idle` status has been published since the last answered tick.
     idle_reported: bool,
+    /// The hybrid's plans (`None` for the other strategies).
+    plans: Option<Plans>,
+    /// The plan followed on the last tick answered (hybrid), for the log's transitions.
+    following: Option<u64>,
 }
 
 impl ReactiveCore {
@@ -105,7 +118,11 @@ impl ReactiveCore {
     /// from `config` too. The clock starts at zero: pass times measured from when the
     /// node starts listening.
     pub fn new(robot: Robot, config: &ReactiveConfig, home: &[f64], dt: f64) -> Self {
+        let plans = (config.strategy == ReactiveStrategy::Hybrid)
+            .then(|| Plans::new(&config.hybrid, dt, robot.dof()));
         Self {
+            plans,
+            following: None,
             controller: Controller::new(robot, config, home, dt),
             task: config.task.clone(),
             dt,
@@ -142,6 +159,23 @@ impl ReactiveCore {
             Inbound::Distances(distances) => self.pending_distances = Some(distances),
             Inbound::Goal(goal) => self.goal = Some(goal),
             Inbound::SimAlive => tracing::info!("a sim is alive"),
+            Inbound::Plan(plan) => {
+                if let Some(plans) = &mut self.plans {
+                    plans.offer(plan);
+                }
+            }
+            Inbound::PlannerAlive => {
+                if let Some(plans) = &mut self.plans {
+                    tracing::info!("the hybrid planner is alive");
+                    plans.set_alive(true);
+                }
+            }
+            Inbound::PlannerGone => {
+                if let Some(plans) = &mut self.plans {
+                    tracing::warn!("the hybrid planner's liveliness token went away");
+                    plans.set_alive(false);
+                }
+            }
             Inbound::SimGone => {
                 // The sim is gone: stop, forget the reference, say so; a new sim is
                 // picked up with its first state (its tick starts over).
@@ -152,6 +186,9 @@ impl ReactiveCore {
                 self.pending_state = None;
                 self.pending_distances = None;
                 self.idle_reported = true;
+                if let Some(plans) = &mut self.plans {
+                    plans.clear();
+                }
                 out.idle = Some(NodeStatus::idle(
                     0,
                     "the sim is gone (its liveliness token was dropped)",
@@ -214,6 +251,9 @@ impl ReactiveCore {
                 );
                 self.controller.reset();
                 self.hold = None;
+                if let Some(plans) = &mut self.plans {
+                    plans.clear();
+                }
             }
             _ => {}
         }
@@ -234,17 +274,47 @@ impl ReactiveCore {
                 velocity: Vector3::zeros(),
             },
         };
-        match self.controller.step(&state, &distances, &target) {
+        // The hybrid's plan at the end of the tick, in the sim's time.
+        let plan = self
+            .plans
+            .as_mut()
+            .map(|plans| plans.sample(state.sim_time_s + self.dt));
+        if let Some(plan) = &plan {
+            let now = plan.as_ref().ok().map(|(sequence, _)| *sequence);
+            if now != self.following {
+                match plan {
+                    Ok((sequence, _)) => {
+                        tracing::info!(tick = state.tick, sequence, "following a plan")
+                    }
+                    Err(why) => tracing::warn!(tick = state.tick, "no valid plan: {why}"),
+                }
+                self.following = now;
+            }
+        }
+        let sample = plan.as_ref().and_then(|p| p.as_ref().ok()).map(|(_, s)| s);
+        match self
+            .controller
+            .step_with_plan(&state, &distances, &target, sample)
+        {
             Ok((joint_target, report)) => {
                 let bytes = encode(&joint_target);
                 self.answered = Some((state.tick, bytes.clone()));
-                let condition = match report.condition {
-                    Condition::Nominal => NodeCondition::Nominal,
-                    Condition::Relaxed { slack_m_s, detail } => {
+                let no_plan = match &plan {
+                    Some(Err(why)) => Some(why),
+                    _ => None,
+                };
+                let condition = match (report.condition, no_plan) {
+                    (Condition::Fallback(detail), _) => NodeCondition::Fallback { detail },
+                    // Hybrid without a valid plan: the task alone, said as a fallback (a
+                    // run's fallback count then shows how long it had no plan).
+                    (_, Some(why)) => NodeCondition::Fallback {
+                        detail: format!("no valid plan: tracking the task alone ({why})"),
+                    },
+                    (Condition::Relaxed { slack_m_s, detail }, None) => {
                         tracing::debug!(tick = state.tick, slack_m_s, "dampers relaxed ({detail})");
                         NodeCondition::Nominal
                     }
-                    Condition::Fallback(detail) => NodeCondition::Fallback { detail },
+                    (Condition::Nominal, None) => NodeCondition::Nominal,
                 };
                 let mut status = NodeStatus::nominal(state.tick);
                 status.condition = condition;

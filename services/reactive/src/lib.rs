@@ -11,13 +11,19 @@
 //!   joint position, velocity and acceleration limits, and a braking fallback when the
 //!   solver fails.
 //!
-//! Both are pure cores: [`Controller::step`] takes the tick's [`JointState`], its
-//! [`Distances`] and the [`FlangeTarget`] to reach, and returns the [`JointTarget`]
-//! answering that tick plus a [`StepReport`].
+//! - `hybrid`: the same QP controller tracking a planner's plan in joint space (a
+//!   [`PlanSample`] per tick: position and velocity feed-forward), the flange task as a
+//!   secondary term, its dampers and joint bounds as `qp`'s; without a plan, exactly
+//!   `qp`.
+//!
+//! All are pure cores: [`Controller::step`] takes the tick's [`JointState`], its
+//! [`Distances`] and the [`FlangeTarget`] to reach (and, for `hybrid`, the plan's
+//! sample if there is a valid plan: [`Controller::step_with_plan`]), and returns the
+//! [`JointTarget`] answering that tick plus a [`StepReport`].
 //!
 //! [`ReactiveCore`] is the node's logic around the controller: which state and distances
 //! make a tick, repeated and backward ticks, which goal to track, the state timeout and
-//! the sim's loss; decoded messages and a clock value in, what to publish out. No Zenoh,
+//! the sim's loss, and (hybrid) which plan is current and whether it is valid; decoded messages and a clock value in, what to publish out. No Zenoh,
 //! no clock read in either: the node ([`node::ReactiveNode`]) forwards what it receives,
 //! times the core's answer and publishes.
 //!
@@ -25,6 +31,7 @@
 
 mod core;
 pub mod node;
+mod plans;
 pub mod qp;
 pub mod seed;
 
@@ -44,6 +51,16 @@ pub struct FlangeTarget {
     pub position: Vector3<f64>,
     /// Velocity of the target, world frame, m/s.
     pub velocity: Vector3<f64>,
+}
+
+/// Where a plan has the joints at the end of the tick being answered, and how fast they
+/// move there (the hybrid's joint tracking target).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlanSample {
+    /// Joint positions, rad.
+    pub q: Vec<f64>,
+    /// Joint velocities, rad/s.
+    pub qd: Vec<f64>,
 }
 
 /// How a tick went, for the node's status.
@@ -109,6 +126,8 @@ pub enum Controller {
     Seed(Box<seed::SeedController>),
     /// The QP controller.
     Qp(Box<qp::QpController>),
+    /// The QP controller tracking a plan (the hybrid's reactive layer).
+    Hybrid(Box<qp::QpController>),
 }
 
 impl Controller {
@@ -126,6 +145,13 @@ impl Controller {
                 home,
                 dt,
             ))),
+            ReactiveStrategy::Hybrid => Controller::Hybrid(Box::new(qp::QpController::hybrid(
+                robot,
+                config.qp.clone(),
+                config.hybrid.clone(),
+                home,
+                dt,
+            ))),
         }
     }
 
@@ -134,19 +160,34 @@ impl Controller {
         match self {
             Controller::Seed(_) => ReactiveStrategy::Seed,
             Controller::Qp(_) => ReactiveStrategy::Qp,
+            Controller::Hybrid(_) => ReactiveStrategy::Hybrid,
         }
     }
 
-    /// Answers `state` (tick N): the target for the step from tick N to N+1.
+    /// Answers `state` (tick N): the target for the step from tick N to N+1 (for
+    /// `hybrid`: without a plan, as `qp`).
     pub fn step(
         &mut self,
         state: &JointState,
         distances: &Distances,
         target: &FlangeTarget,
     ) -> Result<(JointTarget, StepReport), StepError> {
+        self.step_with_plan(state, distances, target, None)
+    }
+
+    /// As [`step`](Self::step), `hybrid` tracking `plan` (the current plan's sample at the
+    /// end of the tick) when there is one; `seed` and `qp` ignore it.
+    pub fn step_with_plan(
+        &mut self,
+        state: &JointState,
+        distances: &Distances,
+        target: &FlangeTarget,
+        plan: Option<&PlanSample>,
+    ) -> Result<(JointTarget, StepReport), StepError> {
         match self {
             Controller::Seed(c) => c.step(state, distances, target),
             Controller::Qp(c) => c.step(state, distances, target),
+            Controller::Hybrid(c) => c.step_with_plan(state, distances, target, plan),
         }
     }
 
@@ -154,7 +195,7 @@ impl Controller {
     pub fn reset(&mut self) {
         match self {
             Controller::Seed(c) => c.reset(),
-            Controller::Qp(c) => c.reset(),
+            Controller::Qp(c) | Controller::Hybrid(c) => c.reset(),
         }
     }
 
@@ -162,7 +203,7 @@ impl Controller {
     pub fn robot(&self) -> &Robot {
         match self {
             Controller::Seed(c) => c.robot(),
-            Controller::Qp(c) => c.robot(),
+            Controller::Qp(c) | Controller::Hybrid(c) => c.robot(),
         }
     }
 }

@@ -1,7 +1,7 @@
 //! `zenarm-reactive`: the reactive controller node on its own.
 //!
 //! ```text
-//! zenarm-reactive [--config config/zenarm.toml] [--strategy qp|seed] [--connect tcp/127.0.0.1:7447]
+//! zenarm-reactive [--config config/zenarm.toml] [--strategy qp|seed|hybrid] [--connect tcp/127.0.0.1:7447]
 //! ```
 
 use std::path::PathBuf;
@@ -21,7 +21,7 @@ struct Args {
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
     /// Override `reactive.strategy`.
-    #[arg(long, value_parser = ["qp", "seed"])]
+    #[arg(long, value_parser = ["qp", "seed", "hybrid"])]
     strategy: Option<String>,
     /// Override `reactive.source` (the `cmd/<source>` key it publishes on).
     #[arg(long)]
@@ -38,6 +38,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     let mut config = Config::load_or_default(args.config.as_deref())?;
     match args.strategy.as_deref() {
         Some("seed") => config.reactive.strategy = ReactiveStrategy::Seed,
+        Some("hybrid") => config.reactive.strategy = ReactiveStrategy::Hybrid,
         Some(_) => config.reactive.strategy = ReactiveStrategy::Qp,
         None => {}
     }

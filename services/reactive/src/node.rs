@@ -2,7 +2,9 @@
 //!
 //! Lifecycle: [`ReactiveNode::new`] builds the core and its controller from config (no
 //! I/O); [`ReactiveNode::run`] declares the subscribers (`sim/state`, `sim/distances`,
-//! `reactive/goal`, the sim's liveliness `alive/sim`), the publishers (`cmd/<source>`,
+//! `reactive/goal`, the sim's liveliness `alive/sim`; in hybrid mode also
+//! `optimizer/trajectory` and the planner's liveliness `alive/<reactive.hybrid.planner>`,
+//! with the tokens already present), the publishers (`cmd/<source>`,
 //! `status/<source>`) and the liveliness token `alive/<source>` on the session it is
 //! handed, forwards every decoded input to the core with the time since it started,
 //! publishes what the core returns until the shutdown signal, then drops every
@@ -18,7 +20,7 @@
 use std::sync::mpsc::{RecvTimeoutError, channel};
 use std::time::{Duration, Instant};
 
-use zenarm_config::Config;
+use zenarm_config::{Config, ReactiveStrategy};
 use zenarm_messages::{NodeStatus, decode, encode, keys};
 use zenarm_model::Robot;
 use zenarm_runtime::Shutdown;
@@ -35,6 +37,8 @@ pub struct ReactiveNode {
     core: ReactiveCore,
     robot: String,
     source: String,
+    /// The hybrid planner's node name (followed in hybrid mode only).
+    planner: String,
 }
 
 impl ReactiveNode {
@@ -47,6 +51,7 @@ impl ReactiveNode {
             core,
             robot: config.robot.name.clone(),
             source: config.reactive.source.clone(),
+            planner: config.reactive.hybrid.planner.clone(),
         })
     }
 
@@ -99,6 +104,35 @@ impl ReactiveNode {
             })
             .wait()
             .map_err(NodeError::zenoh("declare the alive subscriber"))?;
+        // Hybrid: the planner's plans and its liveliness (with the tokens already
+        // declared, so that a planner started first is seen).
+        let (_plans, _planner_alive) = if self.core.strategy() == ReactiveStrategy::Hybrid {
+            let plan_tx = tx.clone();
+            let plans = session
+                .declare_subscriber(keys::trajectory(&robot)?)
+                .callback(move |sample| match decode(&sample.payload().to_bytes()) {
+                    Ok(plan) => drop(plan_tx.send(Inbound::Plan(plan))),
+                    Err(e) => tracing::warn!("ignoring a bad plan: {e}"),
+                })
+                .wait()
+                .map_err(NodeError::zenoh("declare the trajectory subscriber"))?;
+            let planner_tx = tx.clone();
+            let alive = session
+                .liveliness()
+                .declare_subscriber(keys::alive(&robot, &self.planner)?)
+                .history(true)
+                .callback(move |sample| {
+                    let _ = planner_tx.send(match sample.kind() {
+                        SampleKind::Put => Inbound::PlannerAlive,
+                        SampleKind::Delete => Inbound::PlannerGone,
+                    });
+                })
+                .wait()
+                .map_err(NodeError::zenoh("declare the planner's alive subscriber"))?;
+            (Some(plans), Some(alive))
+        } else {
+            (None, None)
+        };
         let goal_tx = tx;
         let _goals = session
             .declare_subscriber(keys::reactive_goal(&robot)?)

@@ -80,10 +80,11 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus};
 use nalgebra::{DMatrix, DVector, Matrix3xX, Matrix6xX, Vector3};
 use zenarm_config::QpConfig;
+use zenarm_config::reactive::HybridConfig;
 use zenarm_messages::{Distances, JointState, JointTarget};
 use zenarm_model::{Frame, JointLimits, Robot};
 
-use crate::{Condition, FlangeTarget, StepError, StepReport, check_state};
+use crate::{Condition, FlangeTarget, PlanSample, StepError, StepReport, check_state};
 
 /// One velocity damper row: `normal_jacobian . x <= rhs`.
 #[derive(Debug, Clone, PartialEq)]
@@ -343,6 +344,8 @@ struct ObstacleWitnesses {
 pub struct QpController {
     robot: Robot,
     config: QpConfig,
+    /// The plan tracking's gain and weights (a hybrid controller).
+    hybrid: Option<HybridConfig>,
     home: Vec<f64>,
     dt: f64,
     limits: Vec<JointLimits>,
@@ -359,6 +362,21 @@ pub struct QpController {
 }
 
 impl QpController {
+    /// The hybrid's controller: as [`new`](Self::new), tracking a plan with `hybrid`'s
+    /// gain and weights when [`step_with_plan`](Self::step_with_plan) is given one.
+    pub fn hybrid(
+        robot: Robot,
+        config: QpConfig,
+        hybrid: HybridConfig,
+        home: &[f64],
+        dt: f64,
+    ) -> Self {
+        Self {
+            hybrid: Some(hybrid),
+            ..Self::new(robot, config, home, dt)
+        }
+    }
+
     /// A controller for `robot`, ticking every `dt` s, pulling towards `home` (padded or
     /// cut to the robot's joints).
     pub fn new(robot: Robot, config: QpConfig, home: &[f64], dt: f64) -> Self {
@@ -371,6 +389,7 @@ impl QpController {
         Self {
             robot,
             config,
+            hybrid: None,
             home,
             dt,
             limits,
@@ -415,7 +434,30 @@ impl QpController {
         distances: &Distances,
         target: &FlangeTarget,
     ) -> Result<(JointTarget, StepReport), StepError> {
+        self.step_with_plan(state, distances, target, None)
+    }
+
+    /// One tick tracking `plan` (a hybrid controller with a plan; see the module docs);
+    /// without a plan, or for a controller built with [`new`](Self::new), exactly
+    /// [`step`](Self::step).
+    pub fn step_with_plan(
+        &mut self,
+        state: &JointState,
+        distances: &Distances,
+        target: &FlangeTarget,
+        plan: Option<&PlanSample>,
+    ) -> Result<(JointTarget, StepReport), StepError> {
         check_state(&self.robot, state)?;
+        if let Some(plan) = plan {
+            for len in [plan.q.len(), plan.qd.len()] {
+                if len != self.robot.dof() {
+                    return Err(StepError::WrongLength {
+                        expected: self.robot.dof(),
+                        got: len,
+                    });
+                }
+            }
+        }
         let n = self.robot.dof();
         let dt = self.dt;
         let c = self.config.clone();
@@ -466,19 +508,45 @@ impl QpController {
             correction *= c.max_correction_m_s / speed;
         }
         let v_star = target.velocity + correction;
-        let w_reg = c.posture_weight + c.velocity_weight + c.smoothing_weight;
-        let mut hessian: DMatrix<f64> = jf.transpose() * &jf * c.tracking_weight;
-        for i in 0..n {
-            hessian[(i, i)] += w_reg;
-        }
         let posture = DVector::from_iterator(
             n,
             (0..n).map(|i| c.posture_gain_per_s * (self.home[i] - q_ref[i])),
         );
         let previous = DVector::from_column_slice(&qd_prev);
-        let linear: DVector<f64> = -(jf.transpose() * v_star * c.tracking_weight
-            + posture * c.posture_weight
-            + previous * c.smoothing_weight);
+        let w_reg = c.posture_weight + c.velocity_weight + c.smoothing_weight;
+        let (hessian, linear) = match (&self.hybrid, plan) {
+            (Some(h), Some(plan)) => {
+                // Joint tracking (primary): the plan's velocity at the tick's end plus the
+                // gain times where the plan is then, less where that velocity alone
+                // takes the reference; the flange task secondary.
+                let joint = DVector::from_iterator(
+                    n,
+                    (0..n).map(|i| {
+                        plan.qd[i]
+                            + h.position_gain_per_s * (plan.q[i] - q_ref[i] - plan.qd[i] * dt)
+                    }),
+                );
+                let mut hessian: DMatrix<f64> = jf.transpose() * &jf * h.task_weight;
+                for i in 0..n {
+                    hessian[(i, i)] += w_reg + h.joint_weight;
+                }
+                let linear: DVector<f64> = -(jf.transpose() * v_star * h.task_weight
+                    + joint * h.joint_weight
+                    + posture * c.posture_weight
+                    + previous * c.smoothing_weight);
+                (hessian, linear)
+            }
+            _ => {
+                let mut hessian: DMatrix<f64> = jf.transpose() * &jf * c.tracking_weight;
+                for i in 0..n {
+                    hessian[(i, i)] += w_reg;
+                }
+                let linear: DVector<f64> = -(jf.transpose() * v_star * c.tracking_weight
+                    + posture * c.posture_weight
+                    + previous * c.smoothing_weight);
+                (hessian, linear)
+            }
+        };
 
         // Joint bounds.
         self.problem.lower.clear();

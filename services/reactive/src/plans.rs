@@ -1,0 +1,136 @@
+//! The hybrid's plans as the reactive core holds them: which plan is current, which wait
+//! for their start, and whether the current one may be followed at a given sim time.
+//! Pure: plans and the planner's liveliness go in, a [`PlanSample`] or the reason there
+//! is none comes out.
+//!
+//! The rules:
+//!
+//! - **Order.** Plans are kept by `sequence`. A plan whose sequence is not above every
+//!   plan held is dropped (a repeat, or one overtaken), except sequence 1: a planner
+//!   that started over, whose plans replace every one held. A plan whose solve `Failed`,
+//!   or whose joints do not fit the robot, is dropped too.
+//! - **Hand-over.** A newer plan replaces the older ones from its `start_time_s` on;
+//!   until then the current plan is followed.
+//! - **Validity** at the end of the tick being answered, `t`: the planner's liveliness
+//!   token is present (at first it is not: until it is seen, no plan is followed), a plan
+//!   has started by `t`, it still covers `t` (its last knot is not before `t`), and it is
+//!   no older than `max_plan_age_s` (`t` less the sim time of its `planned_at_tick`).
+//!   Otherwise there is no valid plan, and the reason says which rule failed.
+//! - The planner's loss (its token gone) and the sim's reset forget every plan.
+
+use zenarm_config::reactive::HybridConfig;
+use zenarm_messages::{PlannedTrajectory, SolveStatus};
+
+use crate::PlanSample;
+
+/// Tolerance on times compared with a plan's start, s (far below a tick).
+const TIME_EPS_S: f64 = 1e-9;
+
+/// The plans held, and the planner's liveliness; see the module docs.
+#[derive(Debug, Clone)]
+pub(crate) struct Plans {
+    planner: String,
+    max_age_s: f64,
+    dt: f64,
+    dof: usize,
+    alive: bool,
+    /// By ascending sequence; the first is the current plan once it has started.
+    plans: Vec<PlannedTrajectory>,
+}
+
+impl Plans {
+    /// No plan yet, the planner not seen alive; `dt` converts a plan's
+    /// `planned_at_tick` into sim time, `dof` is the robot's joint count.
+    pub(crate) fn new(config: &HybridConfig, dt: f64, dof: usize) -> Self {
+        Self {
+            planner: config.planner.clone(),
+            max_age_s: config.max_plan_age_s,
+            dt,
+            dof,
+            alive: false,
+            plans: Vec::new(),
+        }
+    }
+
+    /// Takes a plan from the planner (see the rules for the ones dropped).
+    pub(crate) fn offer(&mut self, plan: PlannedTrajectory) {
+        if plan.status == SolveStatus::Failed {
+            tracing::warn!(sequence = plan.sequence, "dropping a failed plan");
+            return;
+        }
+        if plan.positions.first().is_none_or(|q| q.len() != self.dof) {
+            tracing::warn!(
+                sequence = plan.sequence,
+                dof = self.dof,
+                "dropping a plan whose joints do not fit the robot"
+            );
+            return;
+        }
+        let newest = self.plans.last().map(|p| p.sequence);
+        if plan.sequence == 1 && newest.is_some() {
+            tracing::info!("the planner started over (plan 1): dropping its older plans");
+            self.plans.clear();
+        } else if newest.is_some_and(|s| plan.sequence <= s) {
+            tracing::debug!(
+                sequence = plan.sequence,
+                "dropping a plan already overtaken"
+            );
+            return;
+        }
+        self.plans.push(plan);
+    }
+
+    /// The planner's liveliness token appeared (`true`) or went away (`false`: every plan
+    /// is forgotten).
+    pub(crate) fn set_alive(&mut self, alive: bool) {
+        self.alive = alive;
+        if !alive {
+            self.plans.clear();
+        }
+    }
+
+    /// Forgets every plan (the sim was reset or lost: the plans' times are another run's).
+    pub(crate) fn clear(&mut self) {
+        self.plans.clear();
+    }
+
+    /// The current plan's sequence and sample at sim time `t` (the end of the tick being
+    /// answered), after handing over to the newest plan that has started; or why there is
+    /// no valid plan.
+    pub(crate) fn sample(&mut self, t: f64) -> Result<(u64, PlanSample), String> {
+        if !self.alive {
+            return Err(format!("the planner {:?} is not alive", self.planner));
+        }
+        if let Some(newest_started) = self
+            .plans
+            .iter()
+            .rposition(|p| p.start_time_s <= t + TIME_EPS_S)
+        {
+            self.plans.drain(..newest_started);
+        }
+        let Some(plan) = self.plans.first() else {
+            return Err("no plan yet".into());
+        };
+        if plan.start_time_s > t + TIME_EPS_S {
+            return Err(format!(
+                "plan {} starts at {:.3} s, after {t:.3} s",
+                plan.sequence, plan.start_time_s
+            ));
+        }
+        let age = t - plan.planned_at_tick as f64 * self.dt;
+        if age > self.max_age_s {
+            return Err(format!(
+                "plan {} is stale: planned {age:.3} s before {t:.3} s (at most {} s)",
+                plan.sequence, self.max_age_s
+            ));
+        }
+        match plan.sample(t) {
+            Some((q, qd)) => Ok((plan.sequence, PlanSample { q, qd })),
+            None => Err(format!(
+                "plan {} ended at {:.3} s, before {t:.3} s",
+                plan.sequence,
+                plan.end_time_s()
+            )),
+        }
+    }
+}
