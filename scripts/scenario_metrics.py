@@ -22,7 +22,7 @@ import subprocess
 import sys
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
-STRATEGIES = ["script", "seed", "qp", "sqp", "mpc"]
+STRATEGIES = ["script", "seed", "qp", "sqp", "mpc", "hybrid"]
 # Wall-clock figures: they differ between any two runs and are not compared.
 TIMINGS = {
     "controller_tick_us_p50",

@@ -288,7 +288,7 @@ fn the_demo_prints_a_summary_row_per_strategy() -> anyhow::Result<()> {
     assert!(qp[0].parse::<f64>()? >= 45.0 && qp[1] == "0", "{text}");
     row(Strategy::Seed);
     // The planners, in their node: clear of the sphere, and their node's figures.
-    for strategy in [Strategy::Sqp, Strategy::Mpc] {
+    for strategy in [Strategy::Sqp, Strategy::Mpc, Strategy::Hybrid] {
         let cells = row(strategy);
         assert!(
             cells[0].parse::<f64>()? >= 45.0 && cells[1] == "0",

@@ -5,7 +5,11 @@
 //! the optimizer node (on `cmd/sqp` or `cmd/mpc`): `mpc` tracks the scenario's task by
 //! receding-horizon MPC with the obstacles as the sim reports them, `sqp` plays the plan
 //! the runner requested on `optimizer/plan` before the run (the one planner told the
-//! obstacles' motion). Every planning strategy runs in its node; the runner plans nothing.
+//! obstacles' motion). `hybrid` runs both: the optimizer node as the planner
+//! (`hybrid-planner`, planning the task over seconds with the obstacles as sensed and
+//! predicted, publishing each plan on `optimizer/trajectory`, a lockstep participant) and
+//! the reactive node (strategy `hybrid`, on `cmd/hybrid`) tracking its plans with hard
+//! clearance. Every planning strategy runs in its node; the runner plans nothing.
 
 use std::fmt;
 use std::str::FromStr;
@@ -19,6 +23,15 @@ use crate::UsageError;
 /// predicts each obstacle at constant velocity over its horizon, and the arm lags the
 /// plan a little between re-plans.
 pub const MPC_SAFETY_MARGIN_M: f64 = 0.01;
+
+/// Added to the scenario's safety distance for the hybrid's planner, m: its plan keeps
+/// this much more than the reactive layer's hard clearance (the scenario's plus
+/// `reactive.qp.safety_margin_m`), so that tracking the plan seldom meets the dampers.
+pub const HYBRID_PLANNER_MARGIN_M: f64 = 0.01;
+
+/// The hybrid's planner node: its source name (`status/hybrid-planner`,
+/// `alive/hybrid-planner`), a lockstep participant of the hybrid's runs.
+pub const HYBRID_PLANNER: &str = "hybrid-planner";
 
 /// What drives the arm in a scenario run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -36,16 +49,21 @@ pub enum Strategy {
     /// The optimizer node tracking the task by receding-horizon MPC, re-planned every
     /// tick with the obstacles as the sim reports them.
     Mpc,
+    /// The study's recommendation: the optimizer node plans over seconds and re-plans when
+    /// the world departs from its prediction; the reactive node tracks the plan with hard
+    /// clearance and limits (and the task alone without a plan).
+    Hybrid,
 }
 
 impl Strategy {
     /// Every strategy, in the order the demo runs them.
-    pub const ALL: [Strategy; 5] = [
+    pub const ALL: [Strategy; 6] = [
         Strategy::Script,
         Strategy::Seed,
         Strategy::Qp,
         Strategy::Sqp,
         Strategy::Mpc,
+        Strategy::Hybrid,
     ];
 
     /// The strategy's name: its `--strategy` value, its command source (`cmd/<name>`) and
@@ -57,6 +75,7 @@ impl Strategy {
             Strategy::Qp => "qp",
             Strategy::Sqp => "sqp",
             Strategy::Mpc => "mpc",
+            Strategy::Hybrid => "hybrid",
         }
     }
 
@@ -65,6 +84,7 @@ impl Strategy {
         match self {
             Strategy::Seed => Some(ReactiveStrategy::Seed),
             Strategy::Qp => Some(ReactiveStrategy::Qp),
+            Strategy::Hybrid => Some(ReactiveStrategy::Hybrid),
             Strategy::Script | Strategy::Sqp | Strategy::Mpc => None,
         }
     }
@@ -75,6 +95,7 @@ impl Strategy {
         match self {
             Strategy::Sqp => Some("sqp"),
             Strategy::Mpc => Some("mpc"),
+            Strategy::Hybrid => Some(HYBRID_PLANNER),
             Strategy::Script | Strategy::Seed | Strategy::Qp => None,
         }
     }
@@ -91,7 +112,10 @@ impl Strategy {
     /// reactive strategies the controller, its source, the scenario's task and its safety
     /// distance (the scenario's plus `reactive.qp.safety_margin_m`); for the planning
     /// ones the optimizer's source and, for `mpc`, the task and the scenario's safety
-    /// distance plus [`MPC_SAFETY_MARGIN_M`] (`sqp`'s problem comes with its request).
+    /// distance plus [`MPC_SAFETY_MARGIN_M`] (`sqp`'s problem comes with its request); for
+    /// `hybrid` the planner's task and its safety distance (the scenario's plus
+    /// [`HYBRID_PLANNER_MARGIN_M`]), the reactive layer following that planner, and the
+    /// planner as a lockstep participant.
     pub fn apply(self, config: &mut Config, scenario: &Scenario, realtime: bool) {
         config.sim.mode = if realtime {
             TimeMode::Realtime
@@ -113,9 +137,19 @@ impl Strategy {
         if let Some(planner) = self.planner() {
             let o = &mut config.optimizer;
             o.source = planner.to_owned();
-            if self == Strategy::Mpc {
-                o.mpc_task = Some(scenario.task.clone());
-                o.mpc_safety_distance_m = scenario.safety_distance_m + MPC_SAFETY_MARGIN_M;
+            match self {
+                Strategy::Mpc => {
+                    o.mpc_task = Some(scenario.task.clone());
+                    o.mpc_safety_distance_m = scenario.safety_distance_m + MPC_SAFETY_MARGIN_M;
+                }
+                Strategy::Hybrid => {
+                    o.hybrid_task = Some(scenario.task.clone());
+                    o.hybrid.safety_distance_m =
+                        scenario.safety_distance_m + HYBRID_PLANNER_MARGIN_M;
+                    planner.clone_into(&mut config.reactive.hybrid.planner);
+                    config.sim.lockstep.participants = vec![planner.to_owned()];
+                }
+                _ => {}
             }
         }
     }
@@ -165,12 +199,12 @@ mod tests {
         }
         assert_eq!(
             Strategy::ALL.map(|s| s.to_string()),
-            ["script", "seed", "qp", "sqp", "mpc"]
+            ["script", "seed", "qp", "sqp", "mpc", "hybrid"]
         );
         let e = "QP".parse::<Strategy>().expect_err("names are lower case");
         assert_eq!(
             e.0,
-            "unknown strategy \"QP\"; known: script, seed, qp, sqp, mpc"
+            "unknown strategy \"QP\"; known: script, seed, qp, sqp, mpc, hybrid"
         );
     }
 
@@ -212,8 +246,24 @@ mod tests {
                             s.safety_distance_m + MPC_SAFETY_MARGIN_M
                         );
                     }
+                    let hybrid = strategy == Strategy::Hybrid;
+                    assert_eq!(
+                        config.optimizer.hybrid_task.as_ref(),
+                        hybrid.then_some(&s.task)
+                    );
+                    if hybrid {
+                        assert_eq!(
+                            config.optimizer.hybrid.safety_distance_m,
+                            s.safety_distance_m + HYBRID_PLANNER_MARGIN_M
+                        );
+                        assert_eq!(config.reactive.hybrid.planner, planner);
+                        assert_eq!(config.sim.lockstep.participants, [planner]);
+                    }
                 }
                 None => assert_eq!(config.optimizer, defaults),
+            }
+            if strategy != Strategy::Hybrid {
+                assert!(config.sim.lockstep.participants.is_empty(), "{strategy}");
             }
             assert!(config.validate().is_ok(), "{strategy}");
         }
