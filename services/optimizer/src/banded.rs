@@ -85,21 +85,36 @@ impl Banded {
         let mut l = self.band.clone();
         for i in 0..n {
             let lo = i.saturating_sub(b);
+            // Row i (being computed) and the rows before it (done): L(i, k) is
+            // `row[i - k]`, L(j, k) is `done[j * w + (j - k)]`. The sums run over
+            // k = lo..j in increasing k, as the textbook loop does (same rounding).
+            let (done, rest) = l.split_at_mut(i * w);
+            let row = &mut rest[..w];
             for j in lo..=i {
-                let mut sum = l[i * w + (i - j)];
-                let klo = lo.max(j.saturating_sub(b));
-                for k in klo..j {
-                    sum -= l[i * w + (i - k)] * l[j * w + (j - k)];
-                }
-                if i == j {
+                let len = j - lo;
+                let mut sum = row[i - j];
+                if j < i {
+                    let above = &done[j * w..j * w + w];
+                    // k = lo..j: row[i - k] runs from row[i - lo] down to row[i - j + 1],
+                    // above[j - k] from above[j - lo] down to above[1].
+                    for (a, c) in row[i - j + 1..=i - lo]
+                        .iter()
+                        .rev()
+                        .zip(above[1..=len].iter().rev())
+                    {
+                        sum -= a * c;
+                    }
+                    row[i - j] = sum / above[0];
+                } else {
+                    for a in row[1..=len].iter().rev() {
+                        sum -= a * a;
+                    }
                     // A pivot lost to rounding against its own diagonal entry counts as
                     // zero: not positive definite.
                     if sum <= 1e-14 * self.band[i * w].abs() || !sum.is_finite() {
                         return None;
                     }
-                    l[i * w] = sum.sqrt();
-                } else {
-                    l[i * w + (i - j)] = sum / l[j * w];
+                    row[0] = sum.sqrt();
                 }
             }
         }
@@ -148,11 +163,14 @@ impl BandedCholesky {
         let l = &self.l;
         let mut y = rhs.to_vec();
         for i in 0..n {
+            let lo = i.saturating_sub(b);
+            let row = &l[i * w..i * w + w];
             let mut sum = y[i];
-            for k in i.saturating_sub(b)..i {
-                sum -= l[i * w + (i - k)] * y[k];
+            // k = lo..i in increasing k: L(i, k) = row[i - k].
+            for (a, yk) in row[1..=i - lo].iter().rev().zip(&y[lo..i]) {
+                sum -= a * yk;
             }
-            y[i] = sum / l[i * w];
+            y[i] = sum / row[0];
         }
         for i in (0..n).rev() {
             let mut sum = y[i];

@@ -2,7 +2,7 @@
 //! Jacobians, every capsule-obstacle signed distance (the geometry crate's, as the sim
 //! measures them) with its gradient in `q`, the clearance of a whole trajectory.
 
-use nalgebra::{Matrix3xX, Matrix6xX, Vector3};
+use nalgebra::{Matrix6xX, Vector3};
 use zenarm_geometry::capsule_distance;
 use zenarm_messages::PlanObjective;
 use zenarm_model::{Frame, PosedCapsule, Robot};
@@ -38,17 +38,14 @@ impl<'a> Evaluator<'a> {
         }
     }
 
-    /// Flange position and its 3xN Jacobian at `q`.
-    pub(crate) fn flange(&mut self, q: &[f64]) -> (Vector3<f64>, Matrix3xX<f64>) {
+    /// Flange position and its whole 6xN Jacobian (linear rows, then angular) at `q`.
+    pub(crate) fn flange(&mut self, q: &[f64]) -> (Vector3<f64>, &Matrix6xX<f64>) {
         self.fk(q);
         let ee = self.robot.end_effector();
         let _ = self
             .robot
             .jacobian_into(&self.frames, ee, &Vector3::zeros(), &mut self.jacobian);
-        (
-            self.frames[ee].translation,
-            self.jacobian.fixed_rows::<3>(0).into_owned(),
-        )
+        (self.frames[ee].translation, &self.jacobian)
     }
 
     /// Flange position at `q` (no Jacobian).

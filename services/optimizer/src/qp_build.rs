@@ -1,8 +1,10 @@
 //! The SQP's convex subproblem around the current waypoints, assembled in Clarabel's
 //! form (see [`crate::sqp`] for what each term and row is): the Gauss-Newton tracking
-//! term, the exact smoothness terms, the trust-region box and joint limits, the velocity
-//! and acceleration rows and the linearised clearance rows with their slacks.
+//! term (with the residual-times-curvature term where the flange is far from its target),
+//! the exact smoothness terms, the trust-region box and joint limits, the velocity and
+//! acceleration rows and the linearised clearance rows with their slacks.
 
+use nalgebra::{DMatrix, Matrix6xX, SymmetricEigen, Vector3};
 use zenarm_messages::PlanObjective;
 use zenarm_model::Robot;
 
@@ -31,7 +33,6 @@ pub struct Qp {
 }
 
 /// Assembles the subproblem around `x` (see the module docs).
-#[allow(clippy::needless_range_loop)] // (waypoint, joint) index pairs address variables
 pub fn build_qp(
     robot: &Robot,
     problem: &Problem,
@@ -41,6 +42,57 @@ pub fn build_qp(
     mu: f64,
     settings: &SqpSettings,
 ) -> Qp {
+    build_qp_with_rows(robot, problem, x, radius, damping, mu, settings).0
+}
+
+/// One linearised clearance row of a subproblem: the pair it linearises, its row and
+/// its gradient (what a second-order correction re-targets, [`crate::sqp`]).
+#[derive(Debug, Clone)]
+pub(crate) struct ClearanceRow {
+    /// The waypoint.
+    pub(crate) waypoint: usize,
+    /// The pair's index in the waypoint's [`Evaluator::pairs`].
+    pub(crate) pair: usize,
+    /// Its row in `A` and `b`.
+    pub(crate) row: usize,
+    /// The distance at the linearisation point, m.
+    pub(crate) distance: f64,
+    /// `d(distance)/dq` of the waypoint's joints at the linearisation point.
+    pub(crate) gradient: Vec<f64>,
+}
+
+/// The waypoint's tracking Hessian `J^T J + sum_i r_i d^2 p_i / dq^2` (`r = p - p*`), its
+/// negative eigenvalues clipped to zero so that the subproblem stays convex. The second
+/// derivatives of the flange position are `w_min(i,j) x v_max(i,j)` from the linear (`v`)
+/// and angular (`w`) Jacobian columns, as in [`crate::newton`].
+fn tracking_hessian(jacobian: &Matrix6xX<f64>, r: &Vector3<f64>) -> DMatrix<f64> {
+    let n = jacobian.ncols();
+    let v = |i: usize| Vector3::new(jacobian[(0, i)], jacobian[(1, i)], jacobian[(2, i)]);
+    let w = |i: usize| Vector3::new(jacobian[(3, i)], jacobian[(4, i)], jacobian[(5, i)]);
+    let mut h = DMatrix::<f64>::zeros(n, n);
+    for i in 0..n {
+        for j in 0..=i {
+            let value = v(i).dot(&v(j)) + r.dot(&w(j).cross(&v(i)));
+            h[(i, j)] = value;
+            h[(j, i)] = value;
+        }
+    }
+    let mut eigen = SymmetricEigen::new(h);
+    eigen.eigenvalues.iter_mut().for_each(|e| *e = e.max(0.0));
+    eigen.recompose()
+}
+
+/// [`build_qp`], and the clearance rows of the subproblem.
+#[allow(clippy::needless_range_loop)] // (waypoint, joint) index pairs address variables
+pub(crate) fn build_qp_with_rows(
+    robot: &Robot,
+    problem: &Problem,
+    x: &[Vec<f64>],
+    radius: f64,
+    damping: f64,
+    mu: f64,
+    settings: &SqpSettings,
+) -> (Qp, Vec<ClearanceRow>) {
     let n = robot.dof();
     let t = problem.steps();
     let first = problem.first_free();
@@ -56,13 +108,21 @@ pub fn build_qp(
     } else {
         problem.weights.tracking
     };
-    let mut clearance_rows: Vec<(usize, Vec<f64>, f64)> = Vec::new();
+    let mut clearance_rows: Vec<(usize, usize, Vec<f64>, f64)> = Vec::new();
     for k in first..=t {
-        let (pos, jac) = eval.flange(&x[k]);
+        let (pos, jac6) = eval.flange(&x[k]);
+        let jac = jac6.fixed_rows::<3>(0).into_owned();
         let r = pos - problem.targets[k];
         // w |r + J d|^2 = const + 2 w r^T J d + d^T (w J^T J) d; P holds twice the
-        // quadratic form's matrix.
-        let jtj = jac.transpose() * &jac;
+        // quadratic form's matrix. Far from the target the residual-times-curvature
+        // term the Gauss-Newton model omits is as large as J^T J (a residual of the
+        // order of the links' lengths): there it is kept (BENCHMARKS.md, the `sqp`
+        // strategy: the report's helicopter circle, out of reach).
+        let jtj = if !report_mode && r.norm() > settings.exact_curvature_residual_m {
+            tracking_hessian(jac6, &r)
+        } else {
+            jac.transpose() * &jac
+        };
         let jtr = jac.transpose() * r;
         for a in 0..n {
             c[var(k, a)] += 2.0 * w_track * jtr[a];
@@ -82,12 +142,13 @@ pub fn build_qp(
             }
         } else {
             let pairs = eval.pairs(k, &x[k]);
-            for pair in pairs
+            for (i, pair) in pairs
                 .iter()
-                .filter(|p| p.distance < problem.safety_distance_m + settings.active_margin_m)
+                .enumerate()
+                .filter(|(_, p)| p.distance < problem.safety_distance_m + settings.active_margin_m)
             {
                 let g = eval.distance_gradient(pair);
-                clearance_rows.push((k, g, pair.distance));
+                clearance_rows.push((k, i, g, pair.distance));
             }
         }
     }
@@ -130,13 +191,13 @@ pub fn build_qp(
     c.extend(std::iter::repeat_n(mu, slacks));
     let mut a = Triplets::new();
     let mut b = Vec::new();
-    let mut row = 0;
-    let mut push_row = |a: &mut Triplets, b: &mut Vec<f64>, entries: &[(usize, f64)], rhs: f64| {
+    let mut rows = Vec::with_capacity(slacks);
+    let push_row = |a: &mut Triplets, b: &mut Vec<f64>, entries: &[(usize, f64)], rhs: f64| {
+        let row = b.len();
         for &(v, coef) in entries {
             a.push(row, v, coef);
         }
         b.push(rhs);
-        row += 1;
     };
     // Box: trust region and joint position limits.
     for k in first..=t {
@@ -193,24 +254,36 @@ pub fn build_qp(
                 push_row(&mut a, &mut b, &neg, a_max + now);
             }
         }
-        // Clearance: d + g^T d_k + s >= safety  <=>  -g^T d_k - s <= d - safety.
-        for (i, (k, g, d)) in clearance_rows.iter().enumerate() {
-            let mut e: Vec<(usize, f64)> = g
+        // Clearance: d + g^T d_k + s >= safety + buffer  <=>
+        // -g^T d_k - s <= d - safety - buffer (the buffer: see SqpSettings).
+        let target = problem.safety_distance_m + settings.clearance_buffer_m;
+        for (i, (k, pair, gradient, d)) in clearance_rows.into_iter().enumerate() {
+            let mut e: Vec<(usize, f64)> = gradient
                 .iter()
                 .enumerate()
-                .map(|(j, gj)| (var(*k, j), -gj))
+                .map(|(j, gj)| (var(k, j), -gj))
                 .collect();
             e.push((steps + i, -1.0));
-            push_row(&mut a, &mut b, &e, d - problem.safety_distance_m);
+            rows.push(ClearanceRow {
+                waypoint: k,
+                pair,
+                row: b.len(),
+                distance: d,
+                gradient,
+            });
+            push_row(&mut a, &mut b, &e, d - target);
             push_row(&mut a, &mut b, &[(steps + i, -1.0)], 0.0);
         }
     }
-    Qp {
-        variables,
-        steps,
-        p,
-        c,
-        a,
-        b,
-    }
+    (
+        Qp {
+            variables,
+            steps,
+            p,
+            c,
+            a,
+            b,
+        },
+        rows,
+    )
 }

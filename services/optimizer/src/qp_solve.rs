@@ -13,7 +13,8 @@ pub enum QpSolver {
     /// Clarabel, the general sparse interior-point solver.
     Clarabel,
     /// The banded interior-point method of [`crate::ipm`], with Clarabel taking any
-    /// subproblem it refuses or fails (the MPC's default: a re-solve must fit a tick).
+    /// subproblem it refuses or fails (the default: about three times faster than
+    /// Clarabel on a scenario plan's subproblems, and a MPC re-solve must fit a tick).
     Banded,
 }
 

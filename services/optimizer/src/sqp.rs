@@ -16,7 +16,12 @@
 //!
 //! The step is accepted when the merit `cost + mu * sum(max(0, safety - d))`, with exact
 //! distances, falls by at least a tenth of what the QP predicted; the trust radius grows
-//! after good steps and shrinks after rejected ones. When the iterate is stationary but a
+//! after good steps and shrinks after rejected ones. The clearance rows ask for a
+//! micrometre-scale buffer beyond the safety distance, and a step whose exact clearance
+//! falls short of its linearisation is retried once with the rows re-targeted at the
+//! exact distances (a second-order correction): with `mu` large, the rows' curvature
+//! error otherwise ate half of every predicted decrease (the Maratos effect) and the
+//! damping never fell. When the iterate is stationary but a
 //! clearance is still violated, `mu` grows tenfold (up to a cap). The final feasibility
 //! is checked with exact distances, never with the linearisation.
 //!
@@ -33,8 +38,9 @@
 use zenarm_messages::{IterationRecord, PlanObjective, SolveStatus, SolverStats};
 use zenarm_model::Robot;
 
-use crate::evaluate::{Evaluator, violation_sum};
+use crate::evaluate::{Evaluator, PairDistance, violation_sum};
 use crate::problem::Problem;
+use crate::qp_build::{ClearanceRow, build_qp_with_rows};
 
 pub use crate::cost::{CostTerms, cost_terms};
 pub use crate::evaluate::{clearance, distances_and_gradients};
@@ -78,6 +84,25 @@ pub struct SqpSettings {
     pub qp_solver: QpSolver,
     /// A waypoint whose final tracking error exceeds this is reported as missed, m.
     pub reach_tolerance_m: f64,
+    /// The linearised clearance rows ask for the safety distance plus this, m. A step
+    /// of a few centimetres of joint motion along the obstacle misses its linearised
+    /// clearance by about a micrometre (the rows' curvature), and the exact merit charges
+    /// `mu` (1e4 for the scenario plans) for every metre of it: without the buffer, half
+    /// of every predicted decrease was such a violation and the steps shrank
+    /// (BENCHMARKS.md, the `sqp` strategy). Final clearance is still checked against the
+    /// safety distance itself.
+    pub clearance_buffer_m: f64,
+    /// Whether a step whose exact clearance violation exceeds its linearised one, and
+    /// whose merit decrease falls short of the prediction, is retried once with the
+    /// clearance rows re-targeted at the candidate's exact distances (a second-order
+    /// correction, Nocedal & Wright, *Numerical Optimization*, 2nd ed., section 15.4):
+    /// one more subproblem solve with the same matrices. Not within a single-iteration
+    /// solve (the MPC's), where there is no time for it.
+    pub second_order_correction: bool,
+    /// The tracking term keeps its residual-times-curvature part (clipped to convex) at a
+    /// waypoint whose flange is farther than this from its target, m; nearer, the
+    /// Gauss-Newton term alone (which took fewer iterations on the reachable circles).
+    pub exact_curvature_residual_m: f64,
 }
 
 impl Default for SqpSettings {
@@ -95,8 +120,11 @@ impl Default for SqpSettings {
             qp_tolerance: 1e-8,
             qp_refinement_passes: 10,
             qp_equilibration: true,
-            qp_solver: QpSolver::Clarabel,
+            qp_solver: QpSolver::Banded,
             reach_tolerance_m: 0.005,
+            clearance_buffer_m: 1e-5,
+            second_order_correction: true,
+            exact_curvature_residual_m: 0.5,
         }
     }
 }
@@ -189,7 +217,7 @@ fn sqp_from(
     let merit = |terms: &CostTerms, violation: f64, mu: f64| terms.total() + mu * violation;
     while iterations < problem.max_iterations {
         iterations += 1;
-        let qp = build_qp(robot, problem, &x, radius, lambda, mu, settings);
+        let (mut qp, rows) = build_qp_with_rows(robot, problem, &x, radius, lambda, mu, settings);
         let Some((step, slack_cost, model)) = solve_qp(&qp, settings, &mut banded_fallbacks) else {
             if history.is_empty() && iterations >= problem.max_iterations {
                 // Not one subproblem solved: the iterate is the initial guess, not a plan.
@@ -208,15 +236,51 @@ fn sqp_from(
         };
         // The model's prediction without the damping term, which is not part of the cost.
         let damping_cost: f64 = lambda * step.iter().map(|v| v * v).sum::<f64>();
+        let target = problem.safety_distance_m + settings.clearance_buffer_m;
+        // What the subproblem predicts for the merit (the clearance violation of the
+        // linearised rows measured against the safety distance, as the merit measures
+        // it) and for its own objective (against the buffered target the rows ask for;
+        // never negative: no step is a feasible choice). With a buffer the two differ
+        // where the iterate lies within the buffer: pushing out costs a little.
+        let change = model - damping_cost;
+        let modelled_violation = linear_violation(&rows, &step, first, problem.safety_distance_m);
         let predicted =
-            merit(&terms, violation, mu) - (terms.total() + model - damping_cost + slack_cost);
-        let candidate = stepped(&x, &step, first, limits);
-        let step_norm = step.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        let new_terms = cost_terms(robot, problem, &candidate);
-        let new_violation = violation_sum(robot, problem, &candidate);
-        let actual = merit(&terms, violation, mu) - merit(&new_terms, new_violation, mu);
+            merit(&terms, violation, mu) - (terms.total() + change + mu * modelled_violation);
+        let subproblem_decrease =
+            mu * linear_violation(&rows, &[], first, target) - (change + slack_cost);
+        let mut candidate = stepped(&x, &step, first, limits);
+        let mut step_norm = step.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let mut new_terms = cost_terms(robot, problem, &candidate);
+        let mut new_violation = violation_sum(robot, problem, &candidate);
+        let mut actual = merit(&terms, violation, mu) - merit(&new_terms, new_violation, mu);
         let scale = 1.0 + merit(&terms, violation, mu).abs();
-        if predicted <= settings.tolerance * scale {
+        let stationary = subproblem_decrease <= settings.tolerance * scale;
+        if !stationary
+            && settings.second_order_correction
+            && problem.max_iterations > 1
+            && actual < 0.75 * predicted
+            && new_violation > modelled_violation + 1e-12
+            && !rows.is_empty()
+        {
+            // The linearised rows missed: re-target them at the candidate's exact
+            // distances, keep whichever step the merit likes better.
+            retarget(robot, problem, &mut qp, &rows, &candidate, &step, settings);
+            if let Some((corrected, _, _)) = solve_qp(&qp, settings, &mut banded_fallbacks) {
+                let retried = stepped(&x, &corrected, first, limits);
+                let retried_terms = cost_terms(robot, problem, &retried);
+                let retried_violation = violation_sum(robot, problem, &retried);
+                let retried_actual =
+                    merit(&terms, violation, mu) - merit(&retried_terms, retried_violation, mu);
+                if retried_actual > actual {
+                    candidate = retried;
+                    step_norm = corrected.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                    new_terms = retried_terms;
+                    new_violation = retried_violation;
+                    actual = retried_actual;
+                }
+            }
+        }
+        if stationary {
             // Stationary for this penalty: done, or push harder on a violation.
             if violation > settings.feasibility_tolerance_m && mu < settings.max_penalty {
                 mu *= 10.0;
@@ -225,7 +289,14 @@ fn sqp_from(
             status = SolveStatus::Converged;
             break;
         }
-        let ratio = actual / predicted;
+        let ratio = if predicted > 0.0 {
+            actual / predicted
+        } else if actual >= predicted {
+            // A push out into the buffer, which the merit does not reward: as modelled.
+            0.5
+        } else {
+            0.0
+        };
         if ratio > 0.1 {
             x = candidate;
             terms = new_terms;
@@ -273,6 +344,61 @@ fn sqp_from(
         },
         settings,
     )
+}
+
+/// The clearance violation `sum max(0, threshold - (d + g^T s))` of the linearised rows
+/// at `step` (an empty `step`: at the linearisation point).
+fn linear_violation(rows: &[ClearanceRow], step: &[f64], first: usize, threshold: f64) -> f64 {
+    rows.iter()
+        .map(|row| {
+            let n = row.gradient.len();
+            let base = (row.waypoint - first) * n;
+            let linear: f64 = step.get(base..base + n).map_or(0.0, |s| {
+                row.gradient.iter().zip(s).map(|(g, s)| g * s).sum()
+            });
+            (threshold - row.distance - linear).max(0.0)
+        })
+        .sum()
+}
+
+/// The clearance rows of `qp` (built around `x`) re-targeted for a second-order
+/// correction of `step`: row `d + g^T s >= target` becomes `d(x + step) - g^T step +
+/// g^T s >= target`, its linearisation error at the step moved to the right-hand side.
+fn retarget(
+    robot: &Robot,
+    problem: &Problem,
+    qp: &mut Qp,
+    rows: &[ClearanceRow],
+    candidate: &[Vec<f64>],
+    step: &[f64],
+    settings: &SqpSettings,
+) {
+    let n = robot.dof();
+    let first = problem.first_free();
+    let target = problem.safety_distance_m + settings.clearance_buffer_m;
+    let mut eval = Evaluator::new(robot, problem);
+    let mut pairs: Option<(usize, Vec<PairDistance>)> = None;
+    for row in rows {
+        let k = row.waypoint;
+        if pairs.as_ref().is_none_or(|(at, _)| *at != k) {
+            pairs = Some((k, eval.pairs(k, &candidate[k])));
+        }
+        let Some(distance) = pairs
+            .as_ref()
+            .and_then(|(_, list)| list.get(row.pair))
+            .map(|p| p.distance)
+        else {
+            continue;
+        };
+        let base = (k - first) * n;
+        let linear: f64 = row
+            .gradient
+            .iter()
+            .zip(&step[base..base + n])
+            .map(|(g, s)| g * s)
+            .sum();
+        qp.b[row.row] = distance - linear - target;
+    }
 }
 
 /// How a solve ended, before the final checks.

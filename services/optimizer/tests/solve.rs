@@ -155,6 +155,7 @@ fn the_banded_interior_point_method_solves_the_subproblems_as_clarabel_does() {
     problem.weights.jerk = 1e-3;
     let clarabel = SqpSettings {
         qp_tolerance: 1e-9,
+        qp_solver: zenarm_optimizer::QpSolver::Clarabel,
         ..SqpSettings::default()
     };
     let mut compared = 0;

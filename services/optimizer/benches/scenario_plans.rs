@@ -1,0 +1,195 @@
+//! The offline `sqp` plans of the shipped scenarios, built exactly as the scenario
+//! runner builds them (`services/cli/src/scenario/planned.rs`, `problem()` and `plan()`:
+//! waypoints every 0.05 s over the duration plus 1 s, a fixed start at rest, weights
+//! tracking 1000 / velocity 0 / acceleration 0.02 / jerk 1e-4, the safety distance plus
+//! 5 mm, the obstacles posed along their motion, the velocity and acceleration limits
+//! scaled by 0.6 and the position limits 0.02 rad inside, penalty 1e4, tolerance 1e-6,
+//! 100 iterations at most). The cli crate is not a dependency of the optimizer, so the
+//! construction is replicated here; keep it in step with `planned.rs`.
+//!
+//! First one solve per scenario, printed: status, iterations, time, final cost, tracking
+//! cost and the plan's exact minimum clearance against the safety distance asked. Then
+//! each plan timed by criterion (10 samples).
+//!
+//! ```text
+//! cargo bench -p zenarm-optimizer --bench scenario_plans
+//! cargo bench -p zenarm-optimizer --bench scenario_plans -- summary-only   # the table only
+//! ```
+
+use std::hint::black_box;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use nalgebra::Vector3;
+use zenarm_config::scenario::{PrimitiveSpec, Scenario, ShapeSpec};
+use zenarm_geometry::pose_from_wire;
+use zenarm_messages::{
+    ObstacleState, PlanObjective, PlanWeights, Pose, Primitive, Shape, ShapePart,
+};
+use zenarm_model::Robot;
+use zenarm_optimizer::problem::{Obstacle, Problem};
+use zenarm_optimizer::sqp::cost_terms;
+use zenarm_optimizer::{SqpSettings, solve};
+
+/// The shipped scenarios (`config/scenarios/`).
+const SCENARIOS: [&str; 4] = [
+    "front-circle-free",
+    "front-circle-static-sphere",
+    "front-circle-sweeping-sphere",
+    "report-helicopter-tree",
+];
+
+// planned.rs's constants.
+const PLAN_DT_S: f64 = 0.05;
+const SAFETY_MARGIN_M: f64 = 0.005;
+const LIMIT_SCALE: f64 = 0.6;
+const OVERRUN_S: f64 = 1.0;
+const JOINT_MARGIN_RAD: f64 = 0.02;
+
+fn scenario_path(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../config/scenarios")
+        .join(format!("{name}.toml"))
+}
+
+fn primitive(p: &PrimitiveSpec) -> Primitive {
+    match *p {
+        PrimitiveSpec::Sphere { radius_m } => Primitive::Sphere { radius_m },
+        PrimitiveSpec::Box { size_m } => Primitive::Box { size_m },
+        PrimitiveSpec::Capsule { radius_m, length_m } => Primitive::Capsule { radius_m, length_m },
+        PrimitiveSpec::Cylinder { radius_m, length_m } => {
+            Primitive::Cylinder { radius_m, length_m }
+        }
+    }
+}
+
+/// cli `scenario/shapes.rs`'s `wire_shape`.
+fn wire_shape(shape: &ShapeSpec) -> Shape {
+    match shape {
+        ShapeSpec::Primitive(p) => Shape::Primitive(primitive(p)),
+        ShapeSpec::Compound(c) => Shape::Compound(
+            c.parts
+                .iter()
+                .map(|part| ShapePart {
+                    offset: Pose::at(part.offset),
+                    shape: primitive(&part.shape),
+                })
+                .collect(),
+        ),
+    }
+}
+
+/// planned.rs's `problem()`.
+fn problem(robot: &Robot, scenario: &Scenario) -> Problem {
+    let steps = ((scenario.duration_s + OVERRUN_S) / PLAN_DT_S).ceil() as usize;
+    let mut start = scenario.start.clone();
+    robot.clamp_to_limits(&mut start);
+    let obstacles: Vec<ObstacleState> = scenario
+        .obstacles
+        .iter()
+        .map(|o| ObstacleState {
+            id: o.id.clone(),
+            pose: Pose::at(o.motion.position(0.0)),
+            shape: wire_shape(&o.shape),
+        })
+        .collect();
+    let path = (0..=steps)
+        .map(|k| {
+            let t = k as f64 * PLAN_DT_S;
+            scenario
+                .obstacles
+                .iter()
+                .map(|o| pose_from_wire(&Pose::at(o.motion.position(t))))
+                .collect()
+        })
+        .collect();
+    let mut limits = robot.limits();
+    for (l, s) in limits.iter_mut().zip(&start) {
+        l.velocity *= LIMIT_SCALE;
+        l.acceleration *= LIMIT_SCALE;
+        l.lower = (l.lower + JOINT_MARGIN_RAD).min(*s);
+        l.upper = (l.upper - JOINT_MARGIN_RAD).max(*s);
+    }
+    Problem {
+        start,
+        free_start: false,
+        targets: (0..=steps)
+            .map(|k| Vector3::from(scenario.task.target(k as f64 * PLAN_DT_S)))
+            .collect(),
+        dt: PLAN_DT_S,
+        weights: PlanWeights {
+            tracking: 1000.0,
+            velocity: 0.0,
+            acceleration: 0.02,
+            jerk: 1e-4,
+        },
+        safety_distance_m: scenario.safety_distance_m + SAFETY_MARGIN_M,
+        obstacles: obstacles.iter().map(Obstacle::from_state).collect(),
+        objective: PlanObjective::Constrained,
+        max_iterations: 100,
+        limits,
+        obstacle_path: Some(path),
+        start_velocity: None,
+        start_acceleration: None,
+    }
+}
+
+/// planned.rs's `plan()` settings.
+fn settings() -> SqpSettings {
+    SqpSettings {
+        penalty: 1e4,
+        tolerance: 1e-6,
+        ..SqpSettings::default()
+    }
+}
+
+fn bench(c: &mut Criterion) {
+    let robot = Robot::panda();
+    let settings = settings();
+    let problems: Vec<(&str, Problem)> = SCENARIOS
+        .iter()
+        .map(|name| {
+            let scenario = Scenario::load(&scenario_path(name)).expect("shipped scenario");
+            (*name, problem(&robot, &scenario))
+        })
+        .collect();
+    eprintln!(
+        "| scenario | status | iterations | solve, s | final cost | tracking cost | exact min clearance, mm (asked) | fallbacks |"
+    );
+    eprintln!("|---|---|---|---|---|---|---|---|");
+    for (name, problem) in &problems {
+        let started = Instant::now();
+        let s = solve(&robot, problem, None, &settings);
+        let elapsed = started.elapsed().as_secs_f64();
+        let terms = cost_terms(&robot, problem, &s.waypoints);
+        let clearance = if problem.obstacles.is_empty() {
+            "-".to_string()
+        } else {
+            format!("{:.2}", 1e3 * s.stats.min_clearance_m)
+        };
+        eprintln!(
+            "| {name} | {:?} | {} | {elapsed:.3} | {:.4} | {:.4} | {clearance} ({:.1}) | {} |",
+            s.stats.status,
+            s.stats.iterations,
+            s.stats.final_cost,
+            terms.tracking,
+            1e3 * problem.safety_distance_m,
+            s.stats.banded_fallbacks,
+        );
+    }
+    let mut group = c.benchmark_group("scenario_plan");
+    group
+        .sample_size(10)
+        .warm_up_time(Duration::from_millis(1))
+        .measurement_time(Duration::from_secs(5));
+    for (name, problem) in &problems {
+        group.bench_function(*name, |b| {
+            b.iter(|| black_box(solve(&robot, problem, None, &settings)))
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
