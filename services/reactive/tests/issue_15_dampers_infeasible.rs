@@ -15,10 +15,11 @@ mod common;
 use common::{DT, Sphere, Tick, fallbacks, front_circle, ready, relaxed, run_kinematic, target};
 use nalgebra::{DMatrix, DVector, Vector3};
 use zenarm_config::QpConfig;
+use zenarm_config::reactive::HybridConfig;
 use zenarm_config::scenario::Task;
 use zenarm_model::Robot;
-use zenarm_reactive::Condition;
 use zenarm_reactive::qp::{DamperRow, Problem, QpController};
+use zenarm_reactive::{Condition, PlanSample};
 
 /// The scenario's own safety distance; the controller keeps 3 mm more, as a scenario run
 /// sets it (`safety_distance_m` + `safety_margin_m`).
@@ -62,22 +63,39 @@ fn sphere_at_distance(
     anchor + direction.normalize() * hi
 }
 
-/// The QP tracking `task` from the ready pose, `ticks` ticks, with `spheres_at`.
+/// The reactive controllers the relaxation must hold in: `qp`, and the hybrid's
+/// following a plan that holds the arm where it starts (made without the obstacle, as
+/// an unannounced one would find it).
+const CONTROLLERS: [&str; 2] = ["qp", "hybrid"];
+
+/// The `controller` (see [`CONTROLLERS`]) tracking `task` from the ready pose, `ticks`
+/// ticks, with `spheres_at`.
 fn run_qp(
+    controller: &str,
     config: QpConfig,
     task: &Task,
     ticks: u64,
     spheres_at: impl Fn(f64) -> Vec<Sphere>,
 ) -> Vec<Tick> {
     let robot = Robot::panda();
-    let mut qp = QpController::new(robot.clone(), config, &ready(), DT);
+    let hold_still = PlanSample {
+        q: ready(),
+        qd: vec![0.0; 7],
+    };
+    let (mut qp, plan) = match controller {
+        "qp" => (QpController::new(robot.clone(), config, &ready(), DT), None),
+        _ => (
+            QpController::hybrid(robot.clone(), config, HybridConfig::default(), &ready(), DT),
+            Some(&hold_still),
+        ),
+    };
     run_kinematic(
         &robot,
         &ready(),
         ticks,
         spheres_at,
         |tick| target(task, tick),
-        |s, d, g| qp.step(s, d, g),
+        |s, d, g| qp.step_with_plan(s, d, g, plan),
     )
 }
 
@@ -85,7 +103,8 @@ fn run_qp(
 /// hand, and the flange is to hold its place there: the hard QP is infeasible (from rest, no velocity inside the acceleration band
 /// meets the dampers' escape demand), yet every tick is solved, the clearance grows on
 /// every tick until it is outside, within 0.3 s, and it never goes back in by more than
-/// the 2 mm the issue allows.
+/// the 2 mm the issue allows. Under `qp` and under the hybrid's layer (its plan holding
+/// the arm in place: the dampers still win).
 #[test]
 fn an_obstacle_starting_inside_the_safety_distance_is_left_without_braking() {
     let robot = Robot::panda();
@@ -95,39 +114,41 @@ fn an_obstacle_starting_inside_the_safety_distance_is_left_without_braking() {
     let centre = sphere_at_distance(&robot, &q0, hand, Vector3::new(0.0, 0.3, 1.0), 0.05, 0.02);
     // The flange is told to hold where it starts: the task pulls it back in.
     let hold = Task::Hold { p: hand.into() };
-    let run = run_qp(scenario_config(), &hold, 240 * 3, |_| {
-        vec![("ball", centre, 0.05)]
-    });
+    for controller in CONTROLLERS {
+        let run = run_qp(controller, scenario_config(), &hold, 240 * 3, |_| {
+            vec![("ball", centre, 0.05)]
+        });
 
-    assert!((run[0].min_distance_m - 0.02).abs() < 1e-9);
-    assert_eq!(fallbacks(&run), 0, "no tick brakes");
-    assert!(
-        relaxed(&run) > 0,
-        "the hard problem was infeasible at the start"
-    );
-    let out = run
-        .iter()
-        .position(|t| t.min_distance_m >= SAFETY)
-        .expect("the arm leaves the safety distance");
-    // The issue allows 0.5 s in the sim, whose drive lags a command by about 2 / w =
-    // 0.13 s (w = 15 rad/s); the kinematic arm here has no lag: 0.3 s. The dampers'
-    // exponential push-out alone (no escape term) takes 0.475 s here.
-    let out_s = out as f64 * DT;
-    assert!(out_s <= 0.3, "outside after {out_s} s");
-    for w in run[..=out].windows(2) {
+        assert!((run[0].min_distance_m - 0.02).abs() < 1e-9);
+        assert_eq!(fallbacks(&run), 0, "{controller}: no tick brakes");
         assert!(
-            w[1].min_distance_m > w[0].min_distance_m,
-            "tick {}: the clearance fell from {} to {} m before the arm was out",
-            w[1].tick,
-            w[0].min_distance_m,
-            w[1].min_distance_m
+            relaxed(&run) > 0,
+            "{controller}: the hard problem was infeasible at the start"
         );
+        let out = run
+            .iter()
+            .position(|t| t.min_distance_m >= SAFETY)
+            .expect("the arm leaves the safety distance");
+        // The issue allows 0.5 s in the sim, whose drive lags a command by about 2 / w =
+        // 0.13 s (w = 15 rad/s); the kinematic arm here has no lag: 0.3 s. The dampers'
+        // exponential push-out alone (no escape term) takes 0.475 s here.
+        let out_s = out as f64 * DT;
+        assert!(out_s <= 0.3, "{controller}: outside after {out_s} s");
+        for w in run[..=out].windows(2) {
+            assert!(
+                w[1].min_distance_m > w[0].min_distance_m,
+                "{controller} tick {}: the clearance fell from {} to {} m before the arm was out",
+                w[1].tick,
+                w[0].min_distance_m,
+                w[1].min_distance_m
+            );
+        }
+        let after = run[out..]
+            .iter()
+            .map(|t| t.min_distance_m)
+            .fold(f64::INFINITY, f64::min);
+        assert!(after >= SAFETY - 2e-3, "{controller}: back in to {after} m");
     }
-    let after = run[out..]
-        .iter()
-        .map(|t| t.min_distance_m)
-        .fold(f64::INFINITY, f64::min);
-    assert!(after >= SAFETY - 2e-3, "back in to {after} m");
 }
 
 /// A sphere drops onto the elbow at 2 m/s (the dampers let an obstacle approach at 0.5
@@ -135,7 +156,8 @@ fn an_obstacle_starting_inside_the_safety_distance_is_left_without_braking() {
 /// inside the safety distance of where the elbow was, while the flange holds its place:
 /// the sphere gets inside the safety distance (nothing can flee that fast), yet no tick
 /// brakes, nothing penetrates, and the clearance is back outside the safety distance
-/// (less the issue's 2 mm) 0.5 s after the sphere stopped, and stays there.
+/// (less the issue's 2 mm) 0.5 s after the sphere stopped, and stays there. Under `qp`
+/// and under the hybrid's layer following a plan made without the sphere.
 #[test]
 fn an_obstacle_closing_faster_than_the_dampers_allow_is_dodged_and_the_clearance_recovers() {
     let robot = Robot::panda();
@@ -149,25 +171,36 @@ fn an_obstacle_closing_faster_than_the_dampers_allow_is_dodged_and_the_clearance
     let rest = sphere_at_distance(&robot, &q0, elbow, Vector3::z(), radius, SAFETY - 0.01);
     let (start_s, speed, drop) = (0.2, 2.0, 0.3);
     let stop_s = start_s + drop / speed;
-    let run = run_qp(scenario_config(), &hold, 240 * 3, |t| {
-        let fallen = (speed * (t - start_s)).clamp(0.0, drop);
-        vec![("drop", rest + Vector3::z() * (drop - fallen), radius)]
-    });
+    for controller in CONTROLLERS {
+        let run = run_qp(controller, scenario_config(), &hold, 240 * 3, |t| {
+            let fallen = (speed * (t - start_s)).clamp(0.0, drop);
+            vec![("drop", rest + Vector3::z() * (drop - fallen), radius)]
+        });
 
-    assert_eq!(fallbacks(&run), 0, "no tick brakes");
-    assert!(relaxed(&run) > 0, "the dampers could not all hold");
-    let worst = run
-        .iter()
-        .map(|t| t.min_distance_m)
-        .fold(f64::INFINITY, f64::min);
-    assert!(worst < SAFETY, "the sphere got inside: {worst} m");
-    assert!(worst > 0.0, "penetration: {worst} m");
-    let recovered = ((stop_s + 0.5) / DT).ceil() as usize;
-    let later = run[recovered..]
-        .iter()
-        .map(|t| t.min_distance_m)
-        .fold(f64::INFINITY, f64::min);
-    assert!(later >= SAFETY - 2e-3, "{later} m after the stop");
+        assert_eq!(fallbacks(&run), 0, "{controller}: no tick brakes");
+        assert!(
+            relaxed(&run) > 0,
+            "{controller}: the dampers could not all hold"
+        );
+        let worst = run
+            .iter()
+            .map(|t| t.min_distance_m)
+            .fold(f64::INFINITY, f64::min);
+        assert!(
+            worst < SAFETY,
+            "{controller}: the sphere got inside: {worst} m"
+        );
+        assert!(worst > 0.0, "{controller}: penetration: {worst} m");
+        let recovered = ((stop_s + 0.5) / DT).ceil() as usize;
+        let later = run[recovered..]
+            .iter()
+            .map(|t| t.min_distance_m)
+            .fold(f64::INFINITY, f64::min);
+        assert!(
+            later >= SAFETY - 2e-3,
+            "{controller}: {later} m after the stop"
+        );
+    }
 }
 
 /// The damper rows: outside the scenario's own safety distance (the controller's less
