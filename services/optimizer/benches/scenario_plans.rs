@@ -14,7 +14,12 @@
 //! ```text
 //! cargo bench -p zenarm-optimizer --bench scenario_plans
 //! cargo bench -p zenarm-optimizer --bench scenario_plans -- summary-only   # the table only
+//! cargo bench -p zenarm-optimizer --bench scenario_plans -- summary-only --baseline
 //! ```
+//!
+//! `--baseline` adds the same table with the SQP's settings before issue 15 (Clarabel
+//! subproblems, no clearance buffer, no second-order correction, Gauss-Newton tracking
+//! everywhere), solved in the same run.
 
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
@@ -30,7 +35,7 @@ use zenarm_messages::{
 use zenarm_model::Robot;
 use zenarm_optimizer::problem::{Obstacle, Problem};
 use zenarm_optimizer::sqp::cost_terms;
-use zenarm_optimizer::{SqpSettings, solve};
+use zenarm_optimizer::{QpSolver, SqpSettings, solve};
 
 /// The shipped scenarios (`config/scenarios/`).
 const SCENARIOS: [&str; 4] = [
@@ -144,38 +149,29 @@ fn settings() -> SqpSettings {
     }
 }
 
-fn bench(c: &mut Criterion) {
-    let robot = Robot::panda();
-    let settings = settings();
-    let problems: Vec<(&str, Problem)> = SCENARIOS
-        .iter()
-        .map(|name| {
-            let scenario = Scenario::load(&scenario_path(name)).expect("shipped scenario");
-            (*name, problem(&robot, &scenario))
-        })
-        .collect();
-    eprintln!(
-        "| scenario | status | iterations | solve, s | final cost | tracking cost | exact min clearance, mm (asked) | fallbacks |"
-    );
-    eprintln!("|---|---|---|---|---|---|---|---|");
-    for (name, problem) in &problems {
-        let started = Instant::now();
-        let s = solve(&robot, problem, None, &settings);
-        let elapsed = started.elapsed().as_secs_f64();
-        let terms = cost_terms(&robot, problem, &s.waypoints);
-        let clearance = if problem.obstacles.is_empty() {
-            "-".to_string()
-        } else {
-            format!("{:.2}", 1e3 * s.stats.min_clearance_m)
-        };
-        eprintln!(
-            "| {name} | {:?} | {} | {elapsed:.3} | {:.4} | {:.4} | {clearance} ({:.1}) | {} |",
-            s.stats.status,
-            s.stats.iterations,
-            s.stats.final_cost,
-            terms.tracking,
-            1e3 * problem.safety_distance_m,
-            s.stats.banded_fallbacks,
+/// planned.rs's settings with the SQP as it was before the banded default, the clearance
+/// buffer, the second-order correction and the far-residual curvature (issue 15): the
+/// baseline printed in the same run.
+fn previous_settings() -> SqpSettings {
+    SqpSettings {
+        qp_solver: QpSolver::Clarabel,
+        clearance_buffer_m: 0.0,
+        second_order_correction: false,
+        exact_curvature_residual_m: f64::INFINITY,
+        ..settings()
+    }
+}
+
+/// Prints one table row per scenario: the plan's figures with `settings`.
+fn summary(robot: &Robot, problems: &[(&str, Problem)], settings: &SqpSettings, label: &str) {
+    eprintln!("{label}");
+    summary(&robot, &problems, &settings, "planned.rs's settings:");
+    if std::env::args().any(|a| a == "--baseline") {
+        summary(
+            &robot,
+            &problems,
+            &previous_settings(),
+            "the same plans with the SQP before issue 15:",
         );
     }
     let mut group = c.benchmark_group("scenario_plan");

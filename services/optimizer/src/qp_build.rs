@@ -66,6 +66,13 @@ pub(crate) struct ClearanceRow {
 /// derivatives of the flange position are `w_min(i,j) x v_max(i,j)` from the linear (`v`)
 /// and angular (`w`) Jacobian columns, as in [`crate::newton`].
 fn tracking_hessian(jacobian: &Matrix6xX<f64>, r: &Vector3<f64>) -> DMatrix<f64> {
+    let mut eigen = SymmetricEigen::new(exact_tracking_hessian(jacobian, r));
+    eigen.eigenvalues.iter_mut().for_each(|e| *e = e.max(0.0));
+    eigen.recompose()
+}
+
+/// `J^T J + sum_i r_i d^2 p_i / dq^2`, unclipped: half the Hessian of `|p(q) - p*|^2`.
+fn exact_tracking_hessian(jacobian: &Matrix6xX<f64>, r: &Vector3<f64>) -> DMatrix<f64> {
     let n = jacobian.ncols();
     let v = |i: usize| Vector3::new(jacobian[(0, i)], jacobian[(1, i)], jacobian[(2, i)]);
     let w = |i: usize| Vector3::new(jacobian[(3, i)], jacobian[(4, i)], jacobian[(5, i)]);
@@ -77,9 +84,7 @@ fn tracking_hessian(jacobian: &Matrix6xX<f64>, r: &Vector3<f64>) -> DMatrix<f64>
             h[(j, i)] = value;
         }
     }
-    let mut eigen = SymmetricEigen::new(h);
-    eigen.eigenvalues.iter_mut().for_each(|e| *e = e.max(0.0));
-    eigen.recompose()
+    h
 }
 
 /// [`build_qp`], and the clearance rows of the subproblem.
@@ -286,4 +291,59 @@ pub(crate) fn build_qp_with_rows(
         },
         rows,
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::evaluate::Evaluator;
+
+    /// The exact tracking Hessian against central differences of the gradient `J^T r`,
+    /// with the flange 0.6 m from its target (the far-residual case it is used for);
+    /// the clipped one is positive semi-definite.
+    #[test]
+    fn the_tracking_hessian_matches_finite_differences_of_the_gradient() {
+        let robot = Robot::panda();
+        let request = crate::report::request(false, PlanObjective::Constrained, 0.05);
+        let problem = Problem::from_request(&robot, &request, None).expect("problem");
+        let mut eval = Evaluator::new(&robot, &problem);
+        let q = vec![0.3, -0.4, 0.2, -2.0, 0.1, 1.7, 0.6];
+        let target = eval.flange(&q).0 + Vector3::new(0.3, -0.4, 0.35);
+        let mut gradient = |q: &[f64]| {
+            let (p, jac) = eval.flange(q);
+            let jac = jac.fixed_rows::<3>(0).into_owned();
+            jac.transpose() * (p - target)
+        };
+        let (p, jac) = {
+            let mut e = Evaluator::new(&robot, &problem);
+            let (p, jac) = e.flange(&q);
+            (p, jac.clone())
+        };
+        let r = p - target;
+        assert!(r.norm() > 0.5);
+        let h = exact_tracking_hessian(&jac, &r);
+        let eps = 1e-6;
+        for j in 0..q.len() {
+            let mut plus = q.clone();
+            let mut minus = q.clone();
+            plus[j] += eps;
+            minus[j] -= eps;
+            let column = (gradient(&plus) - gradient(&minus)) / (2.0 * eps);
+            for i in 0..q.len() {
+                assert!(
+                    (column[i] - h[(i, j)]).abs() < 1e-6,
+                    "({i}, {j}): {} vs {}",
+                    column[i],
+                    h[(i, j)]
+                );
+            }
+        }
+        let clipped = tracking_hessian(&jac, &r);
+        let lowest = SymmetricEigen::new(clipped).eigenvalues.min();
+        assert!(lowest > -1e-12, "{lowest}");
+        assert!(
+            SymmetricEigen::new(h).eigenvalues.min() < -1e-3,
+            "the test has negative curvature to clip"
+        );
+    }
 }
