@@ -237,7 +237,11 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let config = load_config(&cli.common)?;
             let scenario = zenarm_config::scenario::Scenario::load(&file)?;
             let strategy: scenario::Strategy = strategy.parse()?;
-            let options = scenario::RunOptions { realtime, record };
+            let options = scenario::RunOptions {
+                realtime,
+                record,
+                ..scenario::RunOptions::default()
+            };
             let (metrics, run) = scenario::run_with(&config, &scenario, strategy, &options)?;
             // The metrics first: a plot that cannot be drawn must not lose a long run.
             let text = serde_json::to_string_pretty(&metrics)?;

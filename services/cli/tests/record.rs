@@ -101,8 +101,8 @@ fn a_recorded_scenario_opens_with_foxglove_schemas_and_its_raw_channel_is_the_si
     let scratch_file = scratch("sweep.mcap");
     let path = scratch_file.0.clone();
     let options = RunOptions {
-        realtime: false,
         record: Some(path.clone()),
+        ..RunOptions::default()
     };
     let (_, run) = scenario::run_with(&config, &scenario, scenario::Strategy::Qp, &options)?;
     let messages = read(&path)?;

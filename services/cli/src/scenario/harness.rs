@@ -28,6 +28,7 @@ use zenarm_sim::SimNode;
 use zenoh::Wait;
 use zenoh::pubsub::Publisher;
 
+use super::RunOptions;
 use super::collector::{Collector, Planner, Seen};
 use super::driver::Driver;
 use super::metrics::RunRecord;
@@ -45,21 +46,26 @@ const PLAN_WAIT: Duration = Duration::from_secs(900);
 const RECORDER_LAG: Duration = Duration::from_secs(10);
 
 /// Runs the nodes of `strategy` under `config` (already set up for the run), answers
-/// every tick with `driver`, and returns what was received; records the run to `record`
-/// when given. `plan` is the `sqp` strategy's request, sent to the optimizer node before
-/// the sim starts.
+/// every tick with `driver`, and returns what was received; records the run when
+/// `options` say so, and stops the planner node mid-run when they say so. `plan` is the
+/// `sqp` strategy's request, sent to the optimizer node before the sim starts.
 pub fn run(
     config: &Config,
     strategy: Strategy,
     robot: &Robot,
     mut driver: Driver<'_>,
     plan: Option<&PlanRequest>,
-    realtime: bool,
-    record: Option<&Path>,
+    options: &RunOptions,
 ) -> anyhow::Result<RunRecord> {
     let robot_name = config.robot.name.clone();
     let dt = 1.0 / config.sim.rate_hz;
     let last_tick = driver.last_tick();
+    let realtime = options.realtime;
+    let record = options.record.as_deref();
+    // The tick whose state stops the planner node (the first at or after the time).
+    let stop_planner_tick = options
+        .stop_planner_at_s
+        .map(|t| (t / dt).ceil().max(0.0) as u64);
 
     // Create the recording first: a path that cannot be written fails before the run.
     let recording = Recording::create(record)?;
@@ -133,12 +139,12 @@ pub fn run(
     let tap = recording.tap(&recorder_session, &robot_name, robot, &cmd)?;
     let shutdown = Shutdown::new();
     let mut nodes = Nodes {
-        shutdown: shutdown.clone(),
         handles: Vec::new(),
     };
     if strategy.reactive().is_some() {
-        let handle = ReactiveNode::new(config)?.spawn(net.session()?, shutdown.clone())?;
-        nodes.handles.push(("controller", handle));
+        let stop = Shutdown::new();
+        let handle = ReactiveNode::new(config)?.spawn(net.session()?, stop.clone())?;
+        nodes.handles.push(("controller", stop, handle));
         zenarm_runtime::wait_alive(
             &session,
             &keys::alive(&robot_name, &config.reactive.source)?,
@@ -147,8 +153,9 @@ pub fn run(
     }
     let mut plan_stats = None;
     if let Some(planner) = strategy.planner() {
-        let handle = OptimizerNode::new(config)?.spawn(net.session()?, shutdown.clone())?;
-        nodes.handles.push(("planner", handle));
+        let stop = Shutdown::new();
+        let handle = OptimizerNode::new(config)?.spawn(net.session()?, stop.clone())?;
+        nodes.handles.push(("planner", stop, handle));
         zenarm_runtime::wait_alive(&session, &keys::alive(&robot_name, planner)?, STALL)?;
         if let Some(request) = plan {
             plan_stats = Some(request_plan(&session, &robot_name, request)?);
@@ -176,6 +183,10 @@ pub fn run(
             }
             // Answer every tick whose state and distances are both in.
             while let Some(state) = collector.ready() {
+                if Some(state.tick) == stop_planner_tick {
+                    // The planner goes away (its thread ends, its liveliness token goes).
+                    nodes.stop("planner");
+                }
                 let compute = Instant::now();
                 let out = driver.tick(state);
                 let updates: Vec<(usize, Vec<u8>)> =
@@ -207,6 +218,7 @@ pub fn run(
         Ok(record)
     })();
     shutdown.trigger();
+    nodes.stop_all();
     let sim_result = sim
         .join()
         .map_err(|_| anyhow::anyhow!("the sim thread panicked"))?;
@@ -221,22 +233,39 @@ pub fn run(
     Ok(record)
 }
 
-/// The controller and planner nodes of a run: stopped and joined on [`Nodes::join`], or
-/// when dropped (a run that failed before the sim started).
+/// The controller and planner nodes of a run, each with its own shutdown signal: stopped
+/// and joined on [`Nodes::join`], or when dropped (a run that failed before the sim
+/// started).
 struct Nodes {
-    shutdown: Shutdown,
     handles: Vec<(
         &'static str,
+        Shutdown,
         std::thread::JoinHandle<Result<(), zenarm_runtime::NodeError>>,
     )>,
 }
 
 impl Nodes {
+    /// Signals the node `what` to stop (it ends on its own; joined in [`Nodes::join`]).
+    fn stop(&self, what: &str) {
+        for (name, stop, _) in &self.handles {
+            if *name == what {
+                stop.trigger();
+            }
+        }
+    }
+
+    /// Signals every node to stop.
+    fn stop_all(&self) {
+        for (_, stop, _) in &self.handles {
+            stop.trigger();
+        }
+    }
+
     /// Stops the nodes and returns the first one's error.
     fn join(mut self) -> anyhow::Result<()> {
-        self.shutdown.trigger();
+        self.stop_all();
         let mut first = Ok(());
-        for (what, handle) in self.handles.drain(..) {
+        for (what, _, handle) in self.handles.drain(..) {
             let r = match handle.join() {
                 Ok(r) => r.map_err(anyhow::Error::from),
                 Err(_) => Err(anyhow::anyhow!("the {what} thread panicked")),
@@ -252,8 +281,8 @@ impl Nodes {
 impl Drop for Nodes {
     fn drop(&mut self) {
         if !self.handles.is_empty() {
-            self.shutdown.trigger();
-            for (_, handle) in self.handles.drain(..) {
+            self.stop_all();
+            for (_, _, handle) in self.handles.drain(..) {
                 let _ = handle.join();
             }
         }

@@ -52,6 +52,10 @@ pub struct RunOptions {
     /// Record every message of the run to this MCAP file (a Zenoh subscriber of its own
     /// on the run's router, logging on the sim's clock).
     pub record: Option<PathBuf>,
+    /// Stop the planner node (the optimizer node of `mpc`, `sqp` or `hybrid`) when the
+    /// state of the first tick at or after this sim time is in, s: the hybrid then goes on
+    /// without plans (a test of its degradation to `qp`).
+    pub stop_planner_at_s: Option<f64>,
 }
 
 /// Runs `scenario` under `strategy`; lockstep unless `realtime`.
@@ -101,15 +105,7 @@ pub fn run_with(
     config.validate()?;
     let dt = 1.0 / config.sim.rate_hz;
     let driver = Driver::new(scenario, dt, !realtime, commands);
-    let record = harness::run(
-        &config,
-        strategy,
-        &robot,
-        driver,
-        plan.as_ref(),
-        realtime,
-        options.record.as_deref(),
-    )?;
+    let record = harness::run(&config, strategy, &robot, driver, plan.as_ref(), options)?;
     let metrics = metrics::compute(scenario, strategy.name(), &robot, &record);
     Ok((metrics, record))
 }

@@ -1,0 +1,100 @@
+//! The `hybrid` strategy through `zenarm scenario run`'s runner, lockstep, over Zenoh: the
+//! optimizer node planning (`hybrid-planner`, a lockstep participant) and the reactive
+//! node tracking its plans, on a short run with a sphere sweeping through the arm's
+//! workspace. The safety figures and the planner's own figures; and with the planner
+//! stopped mid-run, the reactive node goes on tracking the task alone (as `qp` does) and
+//! keeps every safety figure.
+
+use std::path::Path;
+
+use zenarm_cli::scenario::{self, Metrics, RunOptions, Strategy};
+use zenarm_config::Config;
+use zenarm_config::scenario::{Motion, Scenario};
+
+/// The shipped sweeping sphere, shortened to 5 s: the sphere crosses at 0.2 m/s from
+/// t = 0.5 s (y from -0.5 m to 0.5 m by t = 5.5 s), over the circle's centre at 3 s.
+fn short_sweep() -> anyhow::Result<Scenario> {
+    let file = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../config/scenarios/front-circle-sweeping-sphere.toml");
+    let mut s = Scenario::load(&file)?;
+    s.duration_s = 5.0;
+    let Motion::Linear { t0_s, t1_s, .. } = &mut s.obstacles[0].motion else {
+        anyhow::bail!("the shipped sweep is linear");
+    };
+    (*t0_s, *t1_s) = (0.5, 5.5);
+    Ok(s)
+}
+
+fn number(value: Option<f64>, what: &str, m: &Metrics) -> f64 {
+    value.unwrap_or_else(|| panic!("{what} is null in {m:?}"))
+}
+
+/// No penetration, the safety distance kept within 2 mm, every limit held, every tick
+/// answered in time.
+fn safe_within_limits(s: &Scenario, m: &Metrics) {
+    assert_eq!(m.penetration_ticks, 0, "{m:?}");
+    assert!(
+        number(m.min_clearance_m, "min_clearance_m", m) >= s.safety_distance_m - 0.002,
+        "{m:?}"
+    );
+    for (key, n) in [
+        ("joint_limit_violation_ticks", m.joint_limit_violation_ticks),
+        (
+            "velocity_limit_violation_ticks",
+            m.velocity_limit_violation_ticks,
+        ),
+        (
+            "acceleration_limit_violation_ticks",
+            m.acceleration_limit_violation_ticks,
+        ),
+        ("clamped_commands", m.clamped_commands),
+        ("rejected_commands", m.rejected_commands),
+        ("missed_ticks", m.missed_ticks),
+        ("watchdog_holds", m.watchdog_holds),
+    ] {
+        assert_eq!(n, 0, "{key}: {m:?}");
+    }
+}
+
+#[test]
+fn hybrid_plans_in_the_optimizer_node_and_tracks_in_the_reactive_one() -> anyhow::Result<()> {
+    let s = short_sweep()?;
+    let (m, _) = scenario::run(&Config::default(), &s, Strategy::Hybrid, false)?;
+    safe_within_limits(&s, &m);
+    // The planner is a node of its own: its statuses, not the controller's.
+    let p50 = number(m.planner_compute_us_p50, "planner_compute_us_p50", &m);
+    let p99 = number(m.planner_compute_us_p99, "planner_compute_us_p99", &m);
+    assert!(p50 > 0.0 && p99 >= p50, "{m:?}");
+    assert_ne!(m.planner_compute_us_p99, m.controller_tick_us_p99);
+    // Re-planned in the background of the run (every 0.25 s at least), never late in
+    // lockstep, where each re-plan is waited for.
+    let replans = m.planner_replans.expect("planner_replans");
+    assert!((5..=m.ticks).contains(&replans), "{m:?}");
+    assert_eq!(m.planner_late_ticks, Some(0), "{m:?}");
+    // The controller's figures are the reactive node's.
+    assert!(number(m.controller_tick_us_p50, "controller_tick_us_p50", &m) > 0.0);
+    assert!(number(m.solver_iterations_p50, "solver_iterations_p50", &m) >= 1.0);
+    Ok(())
+}
+
+#[test]
+fn hybrid_with_its_planner_stopped_mid_run_tracks_the_task_alone_and_stays_safe()
+-> anyhow::Result<()> {
+    let s = short_sweep()?;
+    let options = RunOptions {
+        stop_planner_at_s: Some(2.0),
+        ..RunOptions::default()
+    };
+    let (m, _) = scenario::run_with(&Config::default(), &s, Strategy::Hybrid, &options)?;
+    // The sphere is over the circle's centre at 3 s, after the planner has gone.
+    safe_within_limits(&s, &m);
+    // Without a plan the reactive node says so in its statuses (Fallback: no valid
+    // plan) on every tick after the planner's liveliness went: at least the last half
+    // of the 3 s.
+    let after = m.ticks - 2 * 240;
+    let fallback = m.fallback_ticks.expect("fallback_ticks");
+    assert!(fallback >= after / 2, "{fallback} of {after}: {m:?}");
+    // The planner's statuses stop with it; what it made before is counted.
+    assert!(m.planner_replans.is_some_and(|n| n >= 1), "{m:?}");
+    Ok(())
+}
