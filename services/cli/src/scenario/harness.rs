@@ -237,12 +237,12 @@ pub fn run(
 /// and joined on [`Nodes::join`], or when dropped (a run that failed before the sim
 /// started).
 struct Nodes {
-    handles: Vec<(
-        &'static str,
-        Shutdown,
-        std::thread::JoinHandle<Result<(), zenarm_runtime::NodeError>>,
-    )>,
+    /// Each node's name in errors, its shutdown signal and its thread.
+    handles: Vec<(&'static str, Shutdown, NodeThread)>,
 }
+
+/// A node's thread.
+type NodeThread = std::thread::JoinHandle<Result<(), zenarm_runtime::NodeError>>;
 
 impl Nodes {
     /// Signals the node `what` to stop (it ends on its own; joined in [`Nodes::join`]).
