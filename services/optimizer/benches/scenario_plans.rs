@@ -14,10 +14,10 @@
 //! ```text
 //! cargo bench -p zenarm-optimizer --bench scenario_plans
 //! cargo bench -p zenarm-optimizer --bench scenario_plans -- summary-only   # the table only
-//! cargo bench -p zenarm-optimizer --bench scenario_plans -- summary-only --baseline
+//! SCENARIO_PLANS_BASELINE=1 cargo bench -p zenarm-optimizer --bench scenario_plans -- summary-only
 //! ```
 //!
-//! `--baseline` adds the same table with the SQP's settings before issue 15 (Clarabel
+//! `SCENARIO_PLANS_BASELINE` (any value) adds the same table with the SQP's settings before issue 15 (Clarabel
 //! subproblems, no clearance buffer, no second-order correction, Gauss-Newton tracking
 //! everywhere), solved in the same run.
 
@@ -165,8 +165,44 @@ fn previous_settings() -> SqpSettings {
 /// Prints one table row per scenario: the plan's figures with `settings`.
 fn summary(robot: &Robot, problems: &[(&str, Problem)], settings: &SqpSettings, label: &str) {
     eprintln!("{label}");
+    eprintln!(
+        "| scenario | status | iterations | solve, s | final cost | tracking cost | exact min clearance, mm (asked) | fallbacks |"
+    );
+    eprintln!("|---|---|---|---|---|---|---|---|");
+    for (name, problem) in problems {
+        let started = Instant::now();
+        let s = solve(robot, problem, None, settings);
+        let elapsed = started.elapsed().as_secs_f64();
+        let terms = cost_terms(robot, problem, &s.waypoints);
+        let clearance = if problem.obstacles.is_empty() {
+            "-".to_string()
+        } else {
+            format!("{:.3}", 1e3 * s.stats.min_clearance_m)
+        };
+        eprintln!(
+            "| {name} | {:?} | {} | {elapsed:.3} | {:.4} | {:.4} | {clearance} ({:.1}) | {} |",
+            s.stats.status,
+            s.stats.iterations,
+            s.stats.final_cost,
+            terms.tracking,
+            1e3 * problem.safety_distance_m,
+            s.stats.banded_fallbacks,
+        );
+    }
+}
+
+fn bench(c: &mut Criterion) {
+    let robot = Robot::panda();
+    let settings = settings();
+    let problems: Vec<(&str, Problem)> = SCENARIOS
+        .iter()
+        .map(|name| {
+            let scenario = Scenario::load(&scenario_path(name)).expect("shipped scenario");
+            (*name, problem(&robot, &scenario))
+        })
+        .collect();
     summary(&robot, &problems, &settings, "planned.rs's settings:");
-    if std::env::args().any(|a| a == "--baseline") {
+    if std::env::var_os("SCENARIO_PLANS_BASELINE").is_some() {
         summary(
             &robot,
             &problems,
