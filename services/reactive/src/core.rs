@@ -1,8 +1,9 @@
 //! The reactive node's logic without Zenoh: everything the node receives (the sim's
-//! JointState and Distances, a client's FlangeGoal, the sim's liveliness) goes in as a
-//! decoded [`Inbound`] with the time it arrived, and what to publish comes out as
-//! [`Outputs`]. The node (`node.rs`) feeds it from Zenoh and a monotonic clock; tests
-//! drive it directly with scripted inputs and a stepped clock.
+//! JointState and Distances, a client's FlangeGoal, the sim's liveliness; in hybrid mode
+//! the planner's plans and liveliness) goes in as a decoded [`Inbound`] with the time it
+//! arrived, and what to publish comes out as [`Outputs`]. The node (`node.rs`) feeds it
+//! from Zenoh and a monotonic clock; tests drive it directly with scripted inputs and a
+//! stepped clock.
 //!
 //! The rules, in the order they apply after each input:
 //!
@@ -21,7 +22,18 @@
 //!   controller's carried state and the last answer; the next answered tick ends it.
 //! - **Sim loss.** When the sim's liveliness token goes away, the core says so in an
 //!   `Idle` status and forgets everything about that sim (pending inputs, last answer,
-//!   hold, the controller's carried state); a new sim is picked up with its first state.
+//!   hold, the controller's carried state, the hybrid's plans); a new sim is picked up
+//!   with its first state.
+//! - **Plans** (strategy `hybrid` only; the others ignore plans and the planner's
+//!   liveliness). Plans and the planner's liveliness are held as `plans.rs` documents
+//!   (by sequence, a newer one from its start time on; valid while the planner is alive,
+//!   the plan has started and not ended, and is at most `max_plan_age_s` old). Tick N is
+//!   answered with the current plan's sample at the tick's end (its state's sim time
+//!   plus a tick) when there is a valid plan; else as `qp` would, with a
+//!   `Fallback { detail: "no valid plan: tracking the task alone (<why>)" }` status, so
+//!   that a run's fallback count says how long it ran without a plan. A tick going back
+//!   (a sim reset) forgets the plans too. A relaxed QP tick (`Condition::Relaxed`) is
+//!   `Nominal` on the wire.
 //!
 //! The core reads no clock: the times passed in are only compared with each other, and
 //! the compute time in a status is the node's to measure.

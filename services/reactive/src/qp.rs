@@ -32,6 +32,17 @@
 //!   `J` is the Jacobian of the witness point on the robot at the measured joints.
 //!   Pairs on links whose Jacobian is zero along `n` (the fixed base) are skipped: no
 //!   joint velocity can move them.
+//! - Hybrid, with a plan (a controller built by [`QpController::hybrid`], stepped with
+//!   [`QpController::step_with_plan`]): the primary term is joint tracking,
+//!   `w_j |x - x_plan|^2` with `x_plan = qd_p + K (q_p - q_r - qd_p dt)`, where
+//!   `(q_p, qd_p)` is the plan at the end of the tick: the plan's velocity, plus the gain
+//!   times the part of the plan's position at the tick's end that the velocity alone
+//!   would not reach from the reference (0 on a plan followed exactly, so no lag is
+//!   built in). The flange tracking term stays as a secondary one, weighted
+//!   `task_weight` instead of `w_t`; posture, smoothing, the dampers (with their
+//!   relaxation) and the joint bounds are unchanged: the plan never overrides
+//!   clearance or limits against the obstacles as the sim reports them now. Without a
+//!   plan the problem is exactly the one above.
 //! - Smoothing: `w_s |x - x_prev|^2` penalises the change of velocity between ticks, a
 //!   first-order low-pass on the command that spreads fast manoeuvres (going around an
 //!   obstacle on the path) over more ticks, keeping joint motion above 2 Hz small. It
