@@ -168,7 +168,7 @@ pub enum ScenarioCommand {
     Run {
         /// The scenario (TOML, see config/scenarios/README.md).
         file: PathBuf,
-        /// The strategy that drives the arm: script, seed, qp, sqp or mpc.
+        /// The strategy that drives the arm: script, seed, qp, sqp, mpc or hybrid.
         #[arg(long, default_value = "script")]
         strategy: String,
         /// Also write the metrics to this file.
