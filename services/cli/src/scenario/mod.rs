@@ -9,8 +9,9 @@
 //! scenario's task, keeping the scenario's safety distance plus
 //! `reactive.qp.safety_margin_m`); `mpc` and `sqp` run the optimizer node (on `cmd/mpc`
 //! tracking the task with the obstacles as the sim reports them; on `cmd/sqp` playing the
-//! plan of the whole scenario the runner requested before the run, [`plan_request`]).
-//! The runner plans nothing itself. It records what the sim and the nodes publish and
+//! plan of the whole scenario the runner requested before the run, [`plan_request`]);
+//! `hybrid` runs both, the optimizer node planning (`hybrid-planner`) and the reactive
+//! node tracking its plans on `cmd/hybrid`. The runner plans nothing itself. It records what the sim and the nodes publish and
 //! computes the metrics from it ([`metrics`]).
 //!
 //! In parts: [`Strategy`] (what each implies for the config), the harness (network,
