@@ -365,7 +365,9 @@ fn plan_request_every_task_obstacles_and_objective() {
         .variant(0) // PlanObstacles::FromSim
         .variant(0) // PlanObjective::Constrained
         .u32(30)
-        .len(0); // no obstacle tracks
+        .len(0) // no obstacle tracks
+        .f64(0.75)
+        .f64(0.02);
     golden(&plan_request(), waypoints);
 
     let circle = Bytes::header(8)
@@ -389,7 +391,9 @@ fn plan_request_every_task_obstacles_and_objective() {
         .f64(0.0)
         .pose([0.6, 0.1, 0.0], [0.0, 0.0, 0.0, 1.0])
         .f64(0.5)
-        .pose([0.6, -0.1, 0.0], [0.0, 0.0, 0.0, 1.0]);
+        .pose([0.6, -0.1, 0.0], [0.0, 0.0, 0.0, 1.0])
+        .f64(0.75)
+        .f64(0.02);
     golden(
         &PlanRequest {
             free_start: true,

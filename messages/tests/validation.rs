@@ -414,6 +414,28 @@ fn plan_request_rules() {
         PlanRequest { start: vec![], ..p() },
         ValidationError::Empty { field } if field == "start"
     );
+    for limit_scale in [0.0, -0.5, f64::NAN] {
+        assert!(
+            PlanRequest { limit_scale, ..p() }.validate().is_err(),
+            "{limit_scale}"
+        );
+    }
+    assert_invalid!(
+        PlanRequest { limit_scale: 1.5, ..p() },
+        ValidationError::OutOfRange { field, .. } if field == "limit_scale"
+    );
+    assert_eq!(
+        PlanRequest {
+            limit_scale: 1.0,
+            ..p()
+        }
+        .validate(),
+        Ok(())
+    );
+    assert_invalid!(
+        PlanRequest { joint_margin_rad: -0.01, ..p() },
+        ValidationError::Negative { field, .. } if field == "joint_margin_rad"
+    );
 
     // Waypoint times: finite, >= 0, strictly increasing; at least one waypoint.
     assert_invalid!(

@@ -96,6 +96,14 @@ pub struct PlanRequest {
     /// `sqp` strategy): at most one track per obstacle of the request, by id. An obstacle
     /// without a track stays at its pose. Empty: every obstacle stays where it is.
     pub obstacle_tracks: Vec<ObstacleTrack>,
+    /// Fraction of the robot's joint velocity and acceleration limits the plan may use,
+    /// in (0, 1]: headroom for whatever plays the plan (the optimizer's own playback
+    /// through the sim's PD drive lags a little and needs some; the scenario runner's
+    /// `sqp` asks for 0.6). 1 uses the full limits.
+    pub limit_scale: f64,
+    /// The plan stays this far inside the joint position limits, rad (>= 0); never so
+    /// far that a fixed start is outside.
+    pub joint_margin_rad: f64,
 }
 
 /// An obstacle pose at a time.

@@ -92,7 +92,18 @@ impl PlanRequest {
             obstacle_states(Path::root("obstacles"), obstacles)?;
         }
         positive_count(Path::root("max_iterations"), self.max_iterations)?;
-        obstacle_tracks(Path::root("obstacle_tracks"), self)
+        obstacle_tracks(Path::root("obstacle_tracks"), self)?;
+        let scale = Path::root("limit_scale");
+        positive(scale, self.limit_scale)?;
+        if self.limit_scale > 1.0 {
+            return Err(ValidationError::OutOfRange {
+                field: scale.render(),
+                value: self.limit_scale,
+                min: 0.0,
+                max: 1.0,
+            });
+        }
+        non_negative(Path::root("joint_margin_rad"), self.joint_margin_rad)
     }
 }
 

@@ -314,6 +314,8 @@ pub fn plan_request() -> PlanRequest {
         objective: PlanObjective::Constrained,
         max_iterations: 30,
         obstacle_tracks: Vec::new(),
+        limit_scale: 0.75,
+        joint_margin_rad: 0.02,
     }
 }
 

@@ -144,6 +144,15 @@ impl Problem {
         let targets = (0..=steps)
             .map(|k| Vector3::from(task.target(k as f64 * request.dt_s)))
             .collect();
+        // The share of the velocity and acceleration limits asked for, and the margin
+        // inside the position limits, never so much that the start itself is outside.
+        let mut limits = robot.limits();
+        for (l, s) in limits.iter_mut().zip(&request.start) {
+            l.velocity *= request.limit_scale;
+            l.acceleration *= request.limit_scale;
+            l.lower = (l.lower + request.joint_margin_rad).min(*s);
+            l.upper = (l.upper - request.joint_margin_rad).max(*s);
+        }
         Ok(Self {
             start: request.start.clone(),
             free_start: request.free_start,
@@ -154,7 +163,7 @@ impl Problem {
             obstacles: obstacles.iter().map(Obstacle::from_state).collect(),
             objective: request.objective,
             max_iterations: request.max_iterations,
-            limits: robot.limits(),
+            limits,
             obstacle_path,
             start_velocity: None,
             start_acceleration: None,
@@ -286,6 +295,8 @@ mod tests {
             objective: PlanObjective::Constrained,
             max_iterations: 1,
             obstacle_tracks: tracks,
+            limit_scale: 1.0,
+            joint_margin_rad: 0.0,
         }
     }
 
@@ -347,6 +358,32 @@ mod tests {
         // The obstacle itself keeps the request's pose.
         let base = problem.obstacles[1].geometry.pose.translation;
         assert!(close([base.x, base.y, base.z], [0.0; 3]));
+    }
+
+    /// The request's limit scale and joint margin: velocity and acceleration limits
+    /// scaled, positions the margin inside, but never past a fixed start on its limit.
+    #[test]
+    fn the_limits_are_the_requests() {
+        let robot = Robot::panda();
+        let mut r = request(PlanObstacles::Given(Vec::new()), Vec::new());
+        r.limit_scale = 0.6;
+        r.joint_margin_rad = 0.02;
+        // Joint 4's upper limit is -0.0698: a start 0.01 inside it keeps its upper bound.
+        r.start = vec![0.0, 0.0, 0.0, -0.0798, 0.0, 1.0, 0.0];
+        let problem = Problem::from_request(&robot, &r, None).expect("a problem");
+        for (j, (l, full)) in problem.limits.iter().zip(robot.limits()).enumerate() {
+            assert!(
+                (l.velocity - 0.6 * full.velocity).abs() < 1e-12,
+                "joint {j}"
+            );
+            assert!(
+                (l.acceleration - 0.6 * full.acceleration).abs() < 1e-12,
+                "joint {j}"
+            );
+            assert!((l.lower - (full.lower + 0.02)).abs() < 1e-12, "joint {j}");
+            let upper = if j == 3 { -0.0798 } else { full.upper - 0.02 };
+            assert!((l.upper - upper).abs() < 1e-12, "joint {j}: {}", l.upper);
+        }
     }
 
     /// Without tracks there is no path (every obstacle at its pose, as before tracks).

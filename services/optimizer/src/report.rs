@@ -78,6 +78,8 @@ pub fn request(
         objective,
         max_iterations: 200,
         obstacle_tracks: Vec::new(),
+        limit_scale: 1.0,
+        joint_margin_rad: 0.0,
     }
 }
 

@@ -221,6 +221,20 @@ pub fn plan(
     solve_request(robot, request, sim_obstacles).0
 }
 
+/// The SQP settings of a served plan: the defaults with an initial clearance penalty of
+/// 1e4 per metre, above the tracking term's pull into an obstacle on the path (`2 w_t
+/// |e|`, a few hundred per metre with the weights plans use), so that the exact penalty
+/// enforces the clearance from the first iterations instead of raising the penalty step
+/// by step, and a stationarity tolerance of 1e-6 (the predicted decrease below which a
+/// plan counts as converged: a few micrometres of tracking at these weights).
+pub fn served_settings() -> SqpSettings {
+    SqpSettings {
+        penalty: 1e4,
+        tolerance: 1e-6,
+        ..SqpSettings::default()
+    }
+}
+
 /// [`plan`], and whether a problem was solved (not: the request did not resolve to one).
 fn solve_request(
     robot: &Robot,
@@ -229,7 +243,7 @@ fn solve_request(
 ) -> (Trajectory, bool) {
     match Problem::from_request(robot, request, sim_obstacles) {
         Ok(problem) => {
-            let solution = solve(robot, &problem, None, &SqpSettings::default());
+            let solution = solve(robot, &problem, None, &served_settings());
             let t = Trajectory {
                 dt_s: problem.dt,
                 waypoints: solution.waypoints,

@@ -10,7 +10,8 @@
 //! tracking weight 1000, acceleration 0.02, jerk 1e-4, at most 100 SQP iterations. The
 //! obstacles are given at their poses at t = 0, and each moving one (a motion that is not
 //! `static`) with its track: its pose at every waypoint time, which the node interpolates
-//! linearly between them.
+//! linearly between them. The plan uses [`LIMIT_SCALE`] of the joint velocity and
+//! acceleration limits and stays [`JOINT_MARGIN_RAD`] inside the position limits.
 
 use zenarm_config::scenario::{Motion, Scenario, Task};
 use zenarm_messages::{
@@ -29,6 +30,11 @@ pub const SAFETY_MARGIN_M: f64 = 0.005;
 pub const OVERRUN_S: f64 = 1.0;
 /// The plan's iteration cap.
 pub const MAX_ITERATIONS: u32 = 100;
+/// Fraction of the joint velocity and acceleration limits the plan uses, so that the
+/// node's spline playback and the sim's PD drive behind it stay within the real ones.
+pub const LIMIT_SCALE: f64 = 0.6;
+/// The plan stays this far inside the joint position limits, rad.
+pub const JOINT_MARGIN_RAD: f64 = 0.02;
 
 /// The scenario's task as the wire's (a fixed point as one waypoint, held).
 pub fn plan_task(task: &Task) -> PlanTask {
@@ -112,6 +118,8 @@ pub fn request(robot: &Robot, scenario: &Scenario) -> PlanRequest {
         objective: PlanObjective::Constrained,
         max_iterations: MAX_ITERATIONS,
         obstacle_tracks,
+        limit_scale: LIMIT_SCALE,
+        joint_margin_rad: JOINT_MARGIN_RAD,
     }
 }
 
