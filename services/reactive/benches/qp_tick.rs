@@ -1,5 +1,6 @@
-//! One `qp` tick with 3 obstacles near the arm (target: p99 <= 100 us), and one `seed`
-//! tick for comparison. The distances are the sim's own (a rapier world with three
+//! One `qp` tick with 3 obstacles near the arm (target: p99 <= 100 us), one `seed`
+//! tick for comparison, and one relaxed `qp` tick (an obstacle inside the safety
+//! distance, the arm at rest: the hard QP infeasible, its relaxation solved). The distances are the sim's own (a rapier world with three
 //! spheres around the ready pose, every one inside the influence distance of some
 //! capsule), so the QP carries its full set of damper rows.
 //!
@@ -56,6 +57,36 @@ fn inputs() -> (JointState, Distances, FlangeTarget) {
     (state, distances, target)
 }
 
+/// A relaxed tick (issue 15): the ready pose at rest with a sphere of radius 6 cm 2 cm
+/// from the flange, inside the 5 cm safety distance. From rest no velocity in the
+/// acceleration band meets the dampers' escape demand: the hard QP is infeasible and the
+/// relaxation's two stages are solved (three Clarabel solves in all).
+fn relaxed_inputs() -> (JointState, Distances, FlangeTarget) {
+    let (state, _, target) = inputs();
+    let robot = Robot::panda();
+    let settings = WorldSettings::from_config(&SimConfig::default(), &robot).expect("settings");
+    let mut world = World::new(robot.clone(), settings, &PANDA_READY).expect("world");
+    let shape = Shape::Primitive(Primitive::Sphere { radius_m: 0.06 });
+    let flange = state.flange.position;
+    let mut distances = Distances {
+        tick: 0,
+        sim_time_s: 0.0,
+        obstacles: Vec::new(),
+    };
+    // Lower the sphere onto the flange from above until it is 2 cm away.
+    for mm in (0..400).rev() {
+        let p = [flange[0], flange[1], flange[2] + f64::from(mm) * 1e-3];
+        world
+            .set_obstacle("inside", Pose::at(p), Some(shape.clone()))
+            .expect("obstacle");
+        world.distances_into(0.0, &mut distances);
+        if distances.min_distance().unwrap_or(f64::INFINITY) <= 0.02 {
+            break;
+        }
+    }
+    (state, distances, target)
+}
+
 fn controller(strategy: ReactiveStrategy) -> Controller {
     let config = ReactiveConfig {
         strategy,
@@ -86,6 +117,26 @@ fn bench(c: &mut Criterion) {
     }
 }
 
+fn bench_relaxed(c: &mut Criterion) {
+    let (mut state, distances, target) = relaxed_inputs();
+    let mut ctl = controller(ReactiveStrategy::Qp);
+    let (_, report) = ctl.step(&state, &distances, &target).expect("step");
+    eprintln!(
+        "qp relaxed: {} damper rows, min distance {:.3} m, {:?}",
+        report.active_constraints,
+        distances.min_distance().unwrap_or(f64::NAN),
+        report.condition
+    );
+    c.bench_function("qp_tick_relaxed", |b| {
+        b.iter(|| {
+            // From rest every time: every tick is a relaxed one.
+            ctl.reset();
+            state.tick += 1;
+            black_box(ctl.step(&state, &distances, &target).expect("step"))
+        })
+    });
+}
+
 fn tail() {
     let (mut state, distances, target) = inputs();
     let mut ctl = controller(ReactiveStrategy::Qp);
@@ -108,6 +159,7 @@ fn tail() {
 
 fn all(c: &mut Criterion) {
     bench(c);
+    bench_relaxed(c);
     tail();
 }
 
