@@ -29,6 +29,16 @@ use crate::sqp::Qp;
 /// The largest half-bandwidth the banded path accepts (wider is not worth it).
 const MAX_BANDWIDTH: usize = 64;
 
+/// Clarabel's reduced tolerances (its `reduced_tol_feas` and `reduced_tol_gap_abs` /
+/// `reduced_tol_gap_rel` defaults): a solve that stalls or reaches its cap within them
+/// is returned, as Clarabel returns AlmostSolved (which the SQP accepts).
+const REDUCED_TOL_FEAS: f64 = 1e-4;
+/// See [`REDUCED_TOL_FEAS`].
+const REDUCED_TOL_GAP: f64 = 5e-5;
+/// Iterations with the primal residual and the gap converged but the dual residual not
+/// halving, after which the solve counts as stalled.
+const STALL_ITERATIONS: u32 = 5;
+
 /// A solved subproblem.
 #[derive(Debug, Clone, PartialEq)]
 pub struct IpmSolution {
@@ -394,6 +404,8 @@ pub fn solve(qp: &Qp, tolerance: f64, max_iterations: u32) -> Option<IpmSolution
     }
     let scale_c = 1.0 + norm_inf(&st.c);
     let scale_h = 1.0 + norm_inf(&st.h);
+    let mut best_dual = f64::INFINITY;
+    let mut stalled_for = 0;
     for iteration in 0..=max_iterations {
         // Residuals: dual r_x = P x + c + G^T z, primal r_s = G x + s - h.
         let px = st.p_mul(&x);
@@ -404,18 +416,36 @@ pub fn solve(qp: &Qp, tolerance: f64, max_iterations: u32) -> Option<IpmSolution
         let gap = dot(&s, &z);
         let primal = 0.5 * dot(&x, &px) + dot(&st.c, &x);
         let relative_gap = gap / primal.abs().max(1.0);
-        if norm_inf(&rx) <= tolerance * scale_c
-            && norm_inf(&rs) <= tolerance * scale_h
-            && (gap <= tolerance || relative_gap <= tolerance)
-        {
+        let (dual, primal_residual) = (norm_inf(&rx) / scale_c, norm_inf(&rs) / scale_h);
+        let gap_within = |tol: f64| gap <= tol || relative_gap <= tol;
+        if dual <= tolerance && primal_residual <= tolerance && gap_within(tolerance) {
             return Some(IpmSolution {
                 x,
                 objective: primal,
                 iterations: iteration,
             });
         }
-        if iteration == max_iterations || !gap.is_finite() {
-            return None;
+        // Within Clarabel's reduced tolerances: what it reports as AlmostSolved.
+        let almost = dual <= REDUCED_TOL_FEAS.max(tolerance)
+            && primal_residual <= REDUCED_TOL_FEAS.max(tolerance)
+            && gap_within(REDUCED_TOL_GAP.max(tolerance));
+        // The primal residual and the gap converged but the dual residual stopped
+        // falling (the Newton systems' rounding as W = z / s spreads): stalled.
+        if primal_residual <= tolerance && gap_within(tolerance) {
+            if dual < 0.5 * best_dual {
+                best_dual = dual;
+                stalled_for = 0;
+            } else {
+                stalled_for += 1;
+            }
+        }
+        let stalled = stalled_for >= STALL_ITERATIONS;
+        if iteration == max_iterations || stalled || !gap.is_finite() {
+            return (almost && gap.is_finite()).then_some(IpmSolution {
+                x,
+                objective: primal,
+                iterations: iteration,
+            });
         }
         let w: Vec<f64> = z.iter().zip(&s).map(|(z, s)| z / s).collect();
         let newton = Newton::new(&st, &w, &mut scratch)?;
@@ -459,7 +489,11 @@ pub fn solve(qp: &Qp, tolerance: f64, max_iterations: u32) -> Option<IpmSolution
         }
         let alpha = 0.99 * alpha_s.min(alpha_z);
         if alpha <= 1e-12 {
-            return None;
+            return almost.then_some(IpmSolution {
+                x,
+                objective: primal,
+                iterations: iteration,
+            });
         }
         for i in 0..nv {
             x[i] += alpha * dx[i];
