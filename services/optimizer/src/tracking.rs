@@ -8,7 +8,9 @@
 //! time. The obstacles are refreshed every [`OBSTACLE_REFRESH_S`] of sim time: the core
 //! then answers [`TrackingAnswer::NeedSnapshot`], the node performs the `Snapshot` query
 //! and hands the world (or `None`, the sim did not answer: the last obstacles it gave are
-//! kept) to [`TrackingCore::snapshot`], which finishes that tick's answer.
+//! kept) to [`TrackingCore::snapshot`], which finishes that tick's answer. The re-plan
+//! after a run's first state asks again (that state's world may not hold the run's
+//! obstacles yet).
 //!
 //! The core knows the obstacles only from those snapshots ([`SensedObstacles`]): each
 //! one's velocity is estimated from its last two snapshots and every re-plan sees the
@@ -19,10 +21,15 @@
 //!
 //! - A repeated tick (a waiting lockstep sim re-sends it) gets the same answer again, no
 //!   re-plan; a tick that goes backwards (a sim reset) drops the plan.
-//! - Until the first plan exists it holds the measured position; while the last re-plan
-//!   failed it follows the previous plan; a re-plan that ends infeasible (one SQP
-//!   iteration may leave a capsule a little inside the safety distance) is followed. All
-//!   three are reported as `Fallback`, with the reason.
+//! - Until the first plan exists it holds the measured position, and while the last
+//!   re-plan failed (numerically) it follows the previous plan: both reported as
+//!   `Fallback`, with the reason.
+//! - A re-plan that ends infeasible is followed, and that is the MPC working, not a
+//!   fallback (`Nominal`): one SQP iteration may leave a capsule a little inside the
+//!   safety distance somewhere over the horizon, an arm that starts inside it or an
+//!   obstacle that closes in fast leaves it there for the first re-plans while they move
+//!   the arm out, and the next re-plans refine it. The status's `min_distance_m` is that
+//!   plan's clearance, below the safety distance then.
 //! - A state that does not fit the robot is not answered (`Fallback` status).
 //!
 //! `compute_us` in the statuses is left 0: the node measures the call and fills it.
@@ -72,6 +79,9 @@ pub struct TrackingCore {
     last_plan_tick: Option<u64>,
     /// Sim time of the last obstacle snapshot asked for, s.
     last_snapshot_s: Option<f64>,
+    /// Whether that snapshot was asked at the first state of a run (since the core was
+    /// built, reset or saw time go backwards).
+    snapshot_at_first_state: bool,
     /// The last tick answered and its target (re-sent for a repeated tick).
     answered: Option<(u64, JointTarget)>,
     last_status: Option<NodeStatus>,
@@ -100,6 +110,7 @@ impl TrackingCore {
             replan_ticks: u64::from(replan_ticks.max(1)),
             last_plan_tick: None,
             last_snapshot_s: None,
+            snapshot_at_first_state: false,
             answered: None,
             last_status: None,
             sensed: SensedObstacles::new(),
@@ -187,12 +198,17 @@ impl TrackingCore {
             self.last_plan_tick = Some(state.tick);
             // The sim's obstacles, asked for every OBSTACLE_REFRESH_S of sim time (a
             // Snapshot round trip costs about as much as a re-plan); if the sim does not
-            // answer, the last ones it gave.
+            // answer, the last ones it gave. The snapshot of a run's first state may
+            // predate its world (a scenario adds its obstacles in answer to that state,
+            // and in lockstep they are in the sim before the next one): the re-plan after
+            // it asks again instead of planning blind for 0.05 s.
             let refresh = !self.sensed_any
                 || self
                     .last_snapshot_s
-                    .is_none_or(|t| state.sim_time_s >= t + OBSTACLE_REFRESH_S - 1e-9);
+                    .is_none_or(|t| state.sim_time_s >= t + OBSTACLE_REFRESH_S - 1e-9)
+                || self.snapshot_at_first_state;
             if refresh {
+                self.snapshot_at_first_state = self.last_snapshot_s.is_none();
                 self.last_snapshot_s = Some(state.sim_time_s);
                 self.waiting = Some(state.clone());
                 return TrackingAnswer::NeedSnapshot;
@@ -242,11 +258,8 @@ impl TrackingCore {
                             stats.detail
                         )
                     }),
-                    // The MPC follows it (the next re-plan refines it): say so.
-                    SolveStatus::Infeasible => Some(format!(
-                        "following a plan that is not feasible ({})",
-                        stats.detail
-                    )),
+                    // Infeasible: followed, as the best the iteration found (the next
+                    // re-plan refines it); its clearance is in the status.
                     _ => None,
                 };
                 status.min_distance_m = Some(stats.min_clearance_m);

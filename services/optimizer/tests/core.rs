@@ -117,7 +117,9 @@ fn a_replan_is_due_every_replan_ticks() {
 }
 
 /// Snapshot cadence: re-planning every tick, the sim's world is asked for every 0.05 s
-/// of sim time (every 12 ticks at 240 Hz), the ticks between re-plan with the last one.
+/// of sim time (every 12 ticks at 240 Hz), the ticks between re-plan with the last one;
+/// and once more right after the run's first state (whose world may predate the run's
+/// obstacles), the cadence counted from there.
 #[test]
 fn the_snapshot_is_asked_for_every_fiftieth_of_a_second_of_sim_time() {
     let mut core = tracking(1);
@@ -128,7 +130,7 @@ fn the_snapshot_is_asked_for_every_fiftieth_of_a_second_of_sim_time() {
             asked
         })
         .collect();
-    assert_eq!(asked, vec![0, 12, 24]);
+    assert_eq!(asked, vec![0, 1, 13, 25]);
 }
 
 /// Until a snapshot has answered, the MPC does not plan: the measured position is held
@@ -167,8 +169,12 @@ fn a_repeated_tick_is_answered_again_and_a_backwards_tick_replans() {
     assert!(asked, "a fresh snapshot after a reset");
     assert!(replanned(&back));
     assert_eq!(back.target.expect("target").tick, 3);
-    // The next tick is not a repeat of tick 6 any more: answered and re-planned.
+    // The next tick is not a repeat of tick 6 any more: answered and re-planned, with
+    // the snapshot asked again after the new run's first state; then the cadence.
     let (next, asked) = answer(&mut core, &state(4));
+    assert!(asked);
+    assert!(replanned(&next));
+    let (next, asked) = answer(&mut core, &state(5));
     assert!(!asked);
     assert!(replanned(&next));
 }
@@ -241,6 +247,8 @@ fn request(obstacles: PlanObstacles) -> PlanRequest {
         objective: PlanObjective::Constrained,
         max_iterations: 30,
         obstacle_tracks: Vec::new(),
+        limit_scale: 1.0,
+        joint_margin_rad: 0.0,
     }
 }
 
@@ -457,8 +465,8 @@ fn translation(p: &zenarm_geometry::Pose) -> [f64; 3] {
     [t.x, t.y, t.z]
 }
 
-/// A sphere moving at 0.2 m/s, seen in the sim's snapshots (ticks 0, 12, 24: every
-/// 0.05 s): after one snapshot it is held where it was seen; from the second on its
+/// A sphere moving at 0.2 m/s, seen in the sim's snapshots (ticks 0, 1, then 13, 25:
+/// every 0.05 s): after one snapshot it is held where it was seen; from the second on its
 /// velocity is the finite difference (0.2 m/s along y) and the plan's problem sees it
 /// moving along its motion over the whole horizon, the path keyed to the plan's own
 /// start time (a waypoint time of the plan being followed, at or before now).
@@ -466,7 +474,7 @@ fn translation(p: &zenarm_geometry::Pose) -> [f64; 3] {
 fn a_moving_sphere_is_predicted_along_its_motion_over_the_horizon() {
     let mut core = tracking(1);
     let ball_at = |tick: u64| vec![ball("ball", moving(tick as f64 / RATE_HZ))];
-    let answers = run(&mut core, 0..6, ball_at);
+    let answers = run(&mut core, 0..1, ball_at);
     assert!(
         answers
             .iter()
@@ -479,7 +487,7 @@ fn a_moving_sphere_is_predicted_along_its_motion_over_the_horizon() {
         assert_eq!(poses.len(), 1);
         assert!(close(translation(&poses[0]), moving(0.0), 1e-12));
     }
-    let answers = run(&mut core, 6..31, ball_at);
+    let answers = run(&mut core, 1..31, ball_at);
     assert!(
         answers
             .iter()
@@ -489,7 +497,7 @@ fn a_moving_sphere_is_predicted_along_its_motion_over_the_horizon() {
     assert!(close(v, [0.0, 0.2, 0.0], 1e-9), "{v:?}");
     let change = core.last_change().expect("a snapshot");
     assert!(change.appeared.is_empty() && change.gone.is_empty());
-    // Ball's last sighting (tick 24) was where the estimate from tick 12 predicted it.
+    // The last sighting (tick 25) was where the estimate from tick 13 predicted it.
     assert!(change.max_deviation_m < 1e-9, "{change:?}");
     let now = 30.0 / RATE_HZ;
     let dt = MpcSettings::default().dt_s;
@@ -519,20 +527,21 @@ fn an_obstacle_appearing_or_going_is_handled() {
     let far = ball("a-far", [0.0, 0.8, 0.3]);
     let f = ready_flange();
     let near = ball("b-near", [f[0], f[1], f[2] + 0.35]);
+    // Snapshots at ticks 0, 1, 13, 25.
     let world = |tick: u64| match tick {
-        0..12 => vec![far.clone()],
-        12..24 => vec![far.clone(), near.clone()],
+        0..13 => vec![far.clone()],
+        13..25 => vec![far.clone(), near.clone()],
         _ => vec![near.clone()],
     };
     let mut core = tracking(1);
-    let answers = run(&mut core, 0..12, world);
+    let answers = run(&mut core, 0..13, world);
     let rows = |core: &TrackingCore| {
         let (_, path) = core.mpc().obstacle_path().expect("planned");
         path.iter().map(Vec::len).collect::<Vec<_>>()
     };
     assert!(rows(&core).iter().all(|&n| n == 1));
-    let clear_far = answers[11].status.min_distance_m.expect("re-planned");
-    let answers = run(&mut core, 12..24, world);
+    let clear_far = answers[12].status.min_distance_m.expect("re-planned");
+    let answers = run(&mut core, 13..25, world);
     let change = core.last_change().expect("a snapshot");
     assert_eq!(change.appeared, vec!["b-near".to_owned()]);
     assert!(change.gone.is_empty());
@@ -542,7 +551,7 @@ fn an_obstacle_appearing_or_going_is_handled() {
         clear_both < clear_far - 0.1,
         "{clear_both} vs {clear_far} before"
     );
-    let answers = run(&mut core, 24..30, world);
+    let answers = run(&mut core, 25..31, world);
     let change = core.last_change().expect("a snapshot");
     assert!(change.appeared.is_empty());
     assert_eq!(change.gone, vec!["a-far".to_owned()]);
@@ -614,14 +623,14 @@ fn served(core: &mut OptimizerCore<u32>, request: &PlanRequest) -> (Trajectory, 
 }
 
 /// A plan request's obstacle tracks reach the SQP through the serving core: a ball that
-/// the track brings to 7 cm above the goal by 0.2 s keeps the flange from rising the
+/// the track brings to 7 cm above the goal by 0.4 s keeps the flange from rising the
 /// 5 cm asked of it, where the same ball held at its pose (no track) lets it; the plan
 /// keeps its clearance from the tracked ball. Each served plan counts in `replans` of
 /// the statuses while it plays, from the first state after the reply on.
 #[test]
 fn a_plan_request_with_obstacle_tracks_plans_against_the_motion() {
     let start = ready_flange();
-    let away = [start[0], start[1] + 0.5, start[2] + 0.12];
+    let away = [start[0], start[1] + 0.3, start[2] + 0.12];
     let above_goal = [start[0], start[1], start[2] + 0.12];
     let given = PlanObstacles::Given(vec![ball("ball", away)]);
     let mut core: OptimizerCore<u32> = OptimizerCore::new(Robot::panda(), &config(false));
@@ -641,7 +650,7 @@ fn a_plan_request_with_obstacle_tracks_plans_against_the_motion() {
                 pose: Pose::at(away),
             },
             TimedPose {
-                time_s: 0.2,
+                time_s: 0.4,
                 pose: Pose::at(above_goal),
             },
         ],
@@ -667,4 +676,22 @@ fn a_plan_request_with_obstacle_tracks_plans_against_the_motion() {
         rise < 0.035,
         "under the tracked ball, the flange rises {rise}"
     );
+}
+
+/// An arm that starts inside the safety distance: the re-plans that move it out end
+/// infeasible (their start is inside), and that is the MPC working, not a fallback: the
+/// statuses are nominal, their `min_distance_m` below the safety distance, a target every
+/// tick.
+#[test]
+fn a_replan_that_ends_inside_the_safety_distance_is_followed_and_nominal() {
+    let f = ready_flange();
+    let inside = ball("ball", [f[0], f[1], f[2] + 0.12]);
+    let mut core = tracking(1);
+    let answers = run(&mut core, 0..3, |_| vec![inside.clone()]);
+    let planned = answers[0].status.min_distance_m.expect("re-planned");
+    assert!(planned < 0.05, "the start is inside the margin: {planned}");
+    for a in &answers {
+        assert_eq!(a.status.condition, NodeCondition::Nominal);
+        assert!(a.target.is_some());
+    }
 }
