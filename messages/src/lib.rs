@@ -44,7 +44,8 @@ pub use validate::{
 /// - 2: [`SolverStats::banded_fallbacks`] (u32) after [`SolverStats::iterations`].
 /// - 3: [`NodeStatus::replans`] and [`NodeStatus::late_ticks`] (u64 each) at its end;
 ///   [`PlanRequest::obstacle_tracks`], [`PlanRequest::limit_scale`] and
-///   [`PlanRequest::joint_margin_rad`] at its end; the new [`PlannedTrajectory`] (kind 12).
+///   [`PlanRequest::joint_margin_rad`] at its end; [`NodeCondition::Degraded`] (variant 3);
+///   the new [`PlannedTrajectory`] (kind 12).
 pub const PROTOCOL_VERSION: u16 = 3;
 
 /// Most parts a [`Shape::Compound`] may have.

@@ -506,6 +506,18 @@ fn node_status_every_condition() {
         ),
     );
     golden(
+        &node_status(NodeCondition::Degraded {
+            detail: "no plan".into(),
+        }),
+        body(
+            Bytes::header(10)
+                .u64(42)
+                .f64(12.5)
+                .variant(3)
+                .str("no plan"),
+        ),
+    );
+    golden(
         &NodeStatus {
             min_distance_m: None,
             ..node_status(NodeCondition::Nominal)

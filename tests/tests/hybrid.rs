@@ -167,7 +167,7 @@ fn the_hybrid_tracks_the_task_alone_when_its_planner_is_killed_and_stays_safe() 
                 .map(|s| &s.condition)
         };
         let alone = |c: &NodeCondition| match c {
-            NodeCondition::Fallback { detail } => detail.contains("plan"),
+            NodeCondition::Degraded { detail } => detail.contains("no valid plan"),
             _ => false,
         };
         assert!(

@@ -19,6 +19,15 @@ pub enum NodeCondition {
         /// Why, in words.
         detail: String,
     },
+    /// A controller commands, but not with its whole problem: the reactive QP relaxed
+    /// its dampers (they and the joint limits could not all hold: an obstacle inside the
+    /// safety distance or closing faster than the limits allow; the arm is pushed out as
+    /// fast as they permit), or the hybrid's reactive layer has no valid plan and tracks
+    /// the task alone.
+    Degraded {
+        /// What is missing, in words.
+        detail: String,
+    },
 }
 
 /// Published by every node that works per tick on `zenarm/<robot>/status/<node>`: what

@@ -9,7 +9,9 @@ impl NodeStatus {
         non_negative(Path::root("compute_us"), self.compute_us)?;
         match &self.condition {
             NodeCondition::Nominal => {}
-            NodeCondition::Fallback { detail } | NodeCondition::Idle { detail } => {
+            NodeCondition::Fallback { detail }
+            | NodeCondition::Idle { detail }
+            | NodeCondition::Degraded { detail } => {
                 text(Path::root("condition").field("detail"), detail)?;
             }
         }

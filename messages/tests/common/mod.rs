@@ -231,6 +231,9 @@ pub fn node_conditions() -> Vec<NodeCondition> {
         NodeCondition::Idle {
             detail: "no goal".into(),
         },
+        NodeCondition::Degraded {
+            detail: "no plan".into(),
+        },
     ]
 }
 

@@ -30,10 +30,11 @@
 //!   the plan has started and not ended, and is at most `max_plan_age_s` old). Tick N is
 //!   answered with the current plan's sample at the tick's end (its state's sim time
 //!   plus a tick) when there is a valid plan; else as `qp` would, with a
-//!   `Fallback { detail: "no valid plan: tracking the task alone (<why>)" }` status, so
-//!   that a run's fallback count says how long it ran without a plan. A tick going back
+//!   `Degraded { detail: "no valid plan: tracking the task alone (<why>)" }` status, so
+//!   that a run's degraded count says how long it ran without a plan. A tick going back
 //!   (a sim reset) forgets the plans too. A relaxed QP tick (`Condition::Relaxed`) is
-//!   `Nominal` on the wire.
+//!   `Degraded` on the wire too (with the total slack), never `Fallback`: `Fallback` is
+//!   the braking of a numerical failure only.
 //!
 //! The core reads no clock: the times passed in are only compared with each other, and
 //! the compute time in a status is the node's to measure.
@@ -295,6 +296,9 @@ impl ReactiveCore {
             let now = plan.as_ref().ok().map(|(sequence, _)| *sequence);
             if now != self.following {
                 match plan {
+                    Ok((sequence, _)) if self.following.is_some() => {
+                        tracing::debug!(tick = state.tick, sequence, "following a newer plan")
+                    }
                     Ok((sequence, _)) => {
                         tracing::info!(tick = state.tick, sequence, "following a plan")
                     }
@@ -317,14 +321,18 @@ impl ReactiveCore {
                 };
                 let condition = match (report.condition, no_plan) {
                     (Condition::Fallback(detail), _) => NodeCondition::Fallback { detail },
-                    // Hybrid without a valid plan: the task alone, said as a fallback (a
-                    // run's fallback count then shows how long it had no plan).
-                    (_, Some(why)) => NodeCondition::Fallback {
+                    // Hybrid without a valid plan: the task alone, said as degraded (a
+                    // run's degraded count then shows how long it had no plan).
+                    (_, Some(why)) => NodeCondition::Degraded {
                         detail: format!("no valid plan: tracking the task alone ({why})"),
                     },
                     (Condition::Relaxed { slack_m_s, detail }, None) => {
                         tracing::debug!(tick = state.tick, slack_m_s, "dampers relaxed ({detail})");
-                        NodeCondition::Nominal
+                        NodeCondition::Degraded {
+                            detail: format!(
+                                "dampers relaxed by {slack_m_s:.3e} m/s in total ({detail})"
+                            ),
+                        }
                     }
                     (Condition::Nominal, None) => NodeCondition::Nominal,
                 };

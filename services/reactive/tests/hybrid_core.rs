@@ -168,7 +168,7 @@ impl Run {
 
 fn no_plan(status: &NodeStatus) -> Option<&str> {
     match &status.condition {
-        NodeCondition::Fallback { detail } => {
+        NodeCondition::Degraded { detail } => {
             detail.strip_prefix("no valid plan: tracking the task alone")
         }
         _ => None,

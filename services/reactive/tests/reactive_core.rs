@@ -118,8 +118,11 @@ fn expected(
         .step(state, &distances(state.tick), target)
         .expect("the oracle's step");
     let condition = match report.condition {
-        // A relaxed QP is working as designed: Nominal on the wire.
-        Condition::Nominal | Condition::Relaxed { .. } => NodeCondition::Nominal,
+        Condition::Nominal => NodeCondition::Nominal,
+        // A relaxed QP: Degraded on the wire, with the total slack.
+        Condition::Relaxed { slack_m_s, detail } => NodeCondition::Degraded {
+            detail: format!("dampers relaxed by {slack_m_s:.3e} m/s in total ({detail})"),
+        },
         Condition::Fallback(detail) => NodeCondition::Fallback { detail },
     };
     let mut status = NodeStatus::nominal(state.tick);

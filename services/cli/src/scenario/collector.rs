@@ -170,6 +170,7 @@ struct Statuses {
     controller_us: BTreeMap<u64, f64>,
     iterations: BTreeMap<u64, u32>,
     fallback_ticks: usize,
+    degraded_ticks: usize,
     /// The planner's compute time, re-plans and late ticks by tick.
     planner_us: BTreeMap<u64, (f64, u64, u64)>,
 }
@@ -187,6 +188,9 @@ impl Statuses {
             self.iterations.insert(s.tick, s.solver_iterations);
             if matches!(s.condition, NodeCondition::Fallback { .. }) {
                 self.fallback_ticks += 1;
+            }
+            if matches!(s.condition, NodeCondition::Degraded { .. }) {
+                self.degraded_ticks += 1;
             }
         }
     }
@@ -220,6 +224,7 @@ impl Statuses {
                 .map(|(_, v)| f64::from(*v))
                 .collect();
             record.fallback_ticks = Some(self.fallback_ticks);
+            record.degraded_ticks = Some(self.degraded_ticks);
         }
     }
 }

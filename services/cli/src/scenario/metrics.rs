@@ -52,6 +52,8 @@ pub struct RunRecord {
     pub solver_iterations: Vec<f64>,
     /// Ticks the controller answered with its fallback (`None`: no controller node).
     pub fallback_ticks: Option<usize>,
+    /// Ticks the controller answered degraded (`None`: no controller node).
+    pub degraded_ticks: Option<usize>,
     /// The offline plan's solver statistics (the `sqp` strategy).
     pub plan: Option<zenarm_messages::SolverStats>,
     /// Wall time of the whole run, s.
@@ -83,6 +85,10 @@ pub struct Metrics {
     pub controller_tick_us_p50: Option<f64>,
     /// 99th percentile of the same, us.
     pub controller_tick_us_p99: Option<f64>,
+    /// Ticks the controller node answered with a `Degraded` status (the reactive QP's
+    /// dampers relaxed; the hybrid's reactive layer without a valid plan, tracking the
+    /// task alone); `None` for strategies without a controller node.
+    pub degraded_ticks: Option<u64>,
     /// Ticks the controller node answered with a `Fallback` status (the reactive QP's
     /// braking fallback; the MPC holding or following an old plan after a failed or
     /// infeasible re-plan); `None` for `script`.
@@ -435,6 +441,7 @@ pub fn compute(scenario: &Scenario, strategy: &str, robot: &Robot, record: &RunR
         controller_tick_us_p50: finite(percentile(us, 0.5)),
         controller_tick_us_p99: finite(percentile(us, 0.99)),
         fallback_ticks: record.fallback_ticks.map(count),
+        degraded_ticks: record.degraded_ticks.map(count),
         jitter_peak_above_2hz_rad: finite(Some(jitter)),
         joint_acc_rms: finite(
             (!acc_sq.is_empty()).then(|| (acc_sq.iter().sum::<f64>() / acc_sq.len() as f64).sqrt()),
@@ -554,7 +561,7 @@ mod tests {
             .filter_map(|l| l.trim_start().strip_prefix('"'))
             .filter_map(|l| l.split('"').next())
             .collect();
-        assert_eq!(keys.len(), 44, "{text}");
+        assert_eq!(keys.len(), 45, "{text}");
         let mut sorted = keys.clone();
         sorted.sort_unstable();
         sorted.dedup();
