@@ -70,6 +70,15 @@ pub struct HybridConfig {
     /// Re-plan when a sensed obstacle is further than this from where the plan
     /// predicted it, m. Default 0.02.
     pub deviation_threshold_m: f64,
+    /// An obstacle sensed moving up to this speed is predicted at that constant velocity
+    /// over the whole plan, m/s. Default 0.3.
+    pub slow_obstacle_m_s: f64,
+    /// A faster one is predicted to move on at most this far from where it was last
+    /// seen, m, and held there: a 0.8 m/s drop extrapolated over a 3 s plan would sweep
+    /// the sphere through the arm and the floor, and where a fast obstacle stops is for
+    /// the next snapshots to show (and the reactive layer to handle meanwhile). Default
+    /// 0.05.
+    pub fast_obstacle_travel_m: f64,
     /// Minimum capsule-obstacle distance the plan keeps, m (the scenario runner sets
     /// the scenario's safety distance plus a margin). Default 0.06.
     pub safety_distance_m: f64,
@@ -90,6 +99,8 @@ impl Default for HybridConfig {
             replan_period_s: 0.25,
             min_remaining_s: 1.0,
             deviation_threshold_m: 0.02,
+            slow_obstacle_m_s: 0.3,
+            fast_obstacle_travel_m: 0.05,
             safety_distance_m: 0.06,
             follow_plan_within_rad: 0.02,
         }
@@ -112,6 +123,8 @@ impl HybridConfig {
         }
         for (name, value) in [
             ("min_remaining_s", self.min_remaining_s),
+            ("slow_obstacle_m_s", self.slow_obstacle_m_s),
+            ("fast_obstacle_travel_m", self.fast_obstacle_travel_m),
             ("safety_distance_m", self.safety_distance_m),
         ] {
             crate::non_negative(value).map_err(|m| (field(name), m))?;

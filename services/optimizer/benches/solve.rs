@@ -206,6 +206,23 @@ mod hybrid {
         }
     }
 
+    /// The shipped front-circle scenarios' names (`config/scenarios/front-circle-*`),
+    /// sorted.
+    pub fn front_circle() -> Vec<String> {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/scenarios");
+        let mut names: Vec<String> = std::fs::read_dir(dir)
+            .expect("config/scenarios")
+            .filter_map(|e| e.ok())
+            .filter_map(|e| {
+                let name = e.file_name().to_string_lossy().into_owned();
+                let stem = name.strip_suffix(".toml")?;
+                stem.starts_with("front-circle-").then(|| stem.to_owned())
+            })
+            .collect();
+        names.sort();
+        names
+    }
+
     /// The scenario file `config/scenarios/<name>.toml`.
     pub fn scenario(name: &str) -> Scenario {
         let path = Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -248,7 +265,12 @@ mod hybrid {
         pub cold_ms: f64,
         pub errors_m: Vec<f64>,
         pub free_errors_m: Vec<f64>,
+        /// The joint positions along the plans as followed, every tick after the first.
+        pub q: Vec<Vec<f64>>,
         pub min_clearance_m: f64,
+        /// Plans taken, and of those how many ended `Infeasible`.
+        pub plans: usize,
+        pub infeasible: usize,
         pub jump: (f64, f64),
         pub job: Option<PlanJob>,
     }
@@ -279,7 +301,10 @@ mod hybrid {
             cold_ms: 0.0,
             errors_m: Vec::new(),
             free_errors_m: Vec::new(),
+            q: Vec::new(),
             min_clearance_m: f64::INFINITY,
+            plans: 0,
+            infeasible: 0,
             jump: (0.0, 0.0),
             job: None,
         };
@@ -298,6 +323,9 @@ mod hybrid {
                 .rev()
                 .find_map(|p| (p.start_time_s <= t).then(|| p.sample(t)).flatten())
                 .unwrap_or((scenario.start.clone(), vec![0.0; 7]));
+            if tick > 0 {
+                out.q.push(q.clone());
+            }
             if t >= scenario.metrics_from_s {
                 let target = nalgebra::Vector3::from(scenario.task.target(t));
                 let e = (flange(&q) - target).norm();
@@ -356,6 +384,9 @@ mod hybrid {
                     out.jump = (out.jump.0.max(dq), out.jump.1.max(dv));
                 }
                 out.min_clearance_m = out.min_clearance_m.min(plan.min_clearance_m);
+                out.plans += 1;
+                out.infeasible +=
+                    usize::from(plan.status == zenarm_messages::SolveStatus::Infeasible);
                 plans.push(plan);
             }
             if out.warm_ms.len() >= replans {
@@ -370,6 +401,44 @@ mod hybrid {
         (v.iter().map(|e| e * e).sum::<f64>() / v.len() as f64).sqrt()
     }
 
+    /// The scenario metrics' `jitter_peak_above_2hz_rad` (`services/cli`'s
+    /// `spectral_peak_above`, replicated: the cli is not a dependency): per joint, the
+    /// position with its mean removed, Hann-windowed; the largest single-sided amplitude
+    /// above 2 Hz over all joints, rad.
+    pub fn jitter(q: &[Vec<f64>], dt: f64) -> f64 {
+        let n = q.len();
+        if n < 4 {
+            return 0.0;
+        }
+        let window: Vec<f64> = (0..n)
+            .map(|i| 0.5 * (1.0 - (2.0 * std::f64::consts::PI * i as f64 / (n - 1) as f64).cos()))
+            .collect();
+        let gain: f64 = window.iter().sum();
+        let mut peak: f64 = 0.0;
+        for j in 0..q[0].len() {
+            let mean = q.iter().map(|v| v[j]).sum::<f64>() / n as f64;
+            let y: Vec<f64> = q
+                .iter()
+                .zip(&window)
+                .map(|(v, w)| (v[j] - mean) * w)
+                .collect();
+            for k in 1..=n / 2 {
+                if k as f64 / (n as f64 * dt) <= 2.0 {
+                    continue;
+                }
+                let (mut re, mut im) = (0.0, 0.0);
+                let step = -2.0 * std::f64::consts::PI * k as f64 / n as f64;
+                for (i, v) in y.iter().enumerate() {
+                    let (s, c) = (step * i as f64).sin_cos();
+                    re += v * c;
+                    im += v * s;
+                }
+                peak = peak.max(2.0 * (re * re + im * im).sqrt() / gain);
+            }
+        }
+        peak
+    }
+
     /// The `p`-quantile of sorted `v`.
     pub fn quantile(v: &[f64], p: f64) -> f64 {
         v[((p * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1]
@@ -380,7 +449,7 @@ mod hybrid {
 /// static and sweeping front-circle scenarios: 200 consecutive warm re-plans (one every
 /// 0.05 s of sim time, every snapshot, so that 200 fit in the run), for knots 0.1 s and
 /// 0.05 s apart, each timed. Then, with the default re-plan period (0.25 s), the
-/// flange's error along the plans as followed on the three front-circle scenarios (what
+/// flange's error along the plans as followed on every shipped front-circle scenario (what
 /// the reactive layer is asked to track). Then one warm re-plan timed by criterion.
 fn hybrid(c: &mut Criterion) {
     if !wanted("hybrid_replan_3s") {
@@ -409,23 +478,23 @@ fn hybrid(c: &mut Criterion) {
             }
         }
     }
-    for name in [
-        "front-circle-free",
-        "front-circle-static-sphere",
-        "front-circle-sweeping-sphere",
-    ] {
-        let scenario = hybrid::scenario(name);
+    for name in hybrid::front_circle() {
+        let scenario = hybrid::scenario(&name);
         for knot in [0.1, 0.05] {
-            let run = hybrid::run(&scenario, knot, 0.25, usize::MAX);
+            let mut run = hybrid::run(&scenario, knot, 0.25, usize::MAX);
             let mut e = run.errors_m.clone();
             e.sort_by(f64::total_cmp);
+            run.warm_ms.sort_by(f64::total_cmp);
             eprintln!(
-                "hybrid plans as followed, {name}, knots {knot} s, re-plan every 0.25 s: {} re-plans; flange error rms {:.2} mm, max {:.2} mm, free rms {:.2} mm ({} free ticks); plans' min clearance {:.4} m",
-                run.warm_ms.len() + 1,
+                "hybrid plans as followed, {name}, knots {knot} s, re-plan every 0.25 s: {} plans ({} infeasible), warm p99 {:.1} ms; flange error rms {:.2} mm, max {:.2} mm, free rms {:.2} mm ({} free ticks); jitter above 2 Hz {:.3} mrad; plans' min clearance {:.4} m",
+                run.plans,
+                run.infeasible,
+                hybrid::quantile(&run.warm_ms, 0.99),
                 hybrid::rms(&run.errors_m) * 1e3,
                 hybrid::quantile(&e, 1.0) * 1e3,
                 hybrid::rms(&run.free_errors_m) * 1e3,
                 run.free_errors_m.len(),
+                hybrid::jitter(&run.q, 1.0 / 240.0) * 1e3,
                 run.min_clearance_m,
             );
         }

@@ -48,7 +48,7 @@ use zenarm_messages::{
 };
 use zenarm_model::Robot;
 
-use crate::hybrid_plan::{HybridSettings, Measured, Plan, PlanJob, PlanResult};
+use crate::hybrid_plan::{HybridSettings, Measured, Plan, PlanJob, PlanResult, Sensing};
 use crate::sensed::SensedObstacles;
 
 /// The sim's obstacles are asked for this often, s of sim time (as the MPC's).
@@ -349,7 +349,10 @@ impl HybridCore {
                 &self.robot,
                 &settings,
                 &self.task,
-                &self.sensed,
+                Sensing {
+                    obstacles: &self.sensed,
+                    seen_s: self.sighting.as_ref().map_or(now, |s| s.time_s),
+                },
                 Measured {
                     now_s: now,
                     q: &state.q,

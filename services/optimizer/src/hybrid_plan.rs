@@ -5,8 +5,11 @@
 //! A plan covers the task over `horizon_steps` knots `dt_s` apart (`q_0..q_T`), solved by
 //! the SQP ([`crate::sqp::solve`]) with a fixed start, the start's velocity and
 //! acceleration given (so the smoothness terms reach back to it), the obstacles as
-//! sensed and predicted at every knot ([`SensedObstacles::path`]), warm-started from the
-//! previous plan at the new knots' times. Its first knot is where the arm will be when
+//! sensed and predicted at every knot ([`Sensing::path`]: at their estimated constant
+//! velocity; one faster than `slow_obstacle_m_s` only until it has travelled
+//! `fast_obstacle_travel_m`, held there after: a drop or a dash extrapolated over the
+//! whole horizon would sweep the obstacle through the arm's workspace, while where it
+//! stops is the next snapshots' to tell and the reactive layer's to handle now), warm-started from the previous plan at the new knots' times. Its first knot is where the arm will be when
 //! the plan starts ([`Start`]): while the arm follows the previous plan, the first knot
 //! of that plan's time grid at least `lead_s` after now, with that plan's position,
 //! velocity and acceleration there; else the measured state extrapolated over the lead
@@ -31,6 +34,7 @@ use crate::playback::{Playback, no_further_out};
 use crate::problem::Problem;
 use crate::sensed::SensedObstacles;
 use crate::sqp::{QpSolver, SqpSettings, solve};
+use zenarm_geometry::Pose;
 
 /// The hybrid planner's parameters: `[optimizer.hybrid]` and the formulation's
 /// constants (units in the names).
@@ -52,6 +56,12 @@ pub struct HybridSettings {
     pub min_remaining_s: f64,
     /// Re-plan when a sensed obstacle is further than this from its predicted position, m.
     pub deviation_threshold_m: f64,
+    /// An obstacle up to this speed is predicted at constant velocity over the whole
+    /// plan, m/s.
+    pub slow_obstacle_m_s: f64,
+    /// A faster one is predicted to move at most this far from its last sighting, m
+    /// (held there after).
+    pub fast_obstacle_travel_m: f64,
     /// Minimum capsule-obstacle distance, m.
     pub safety_distance_m: f64,
     /// A re-plan starts from the previous plan while the arm is within this of it on
@@ -86,6 +96,8 @@ impl HybridSettings {
             replan_period_s: config.replan_period_s,
             min_remaining_s: config.min_remaining_s,
             deviation_threshold_m: config.deviation_threshold_m,
+            slow_obstacle_m_s: config.slow_obstacle_m_s,
+            fast_obstacle_travel_m: config.fast_obstacle_travel_m,
             safety_distance_m: config.safety_distance_m,
             follow_plan_within_rad: config.follow_plan_within_rad,
             weights: PlanWeights {
@@ -252,6 +264,63 @@ pub struct PlanResult {
     pub plan: Option<Plan>,
 }
 
+/// The obstacles as sensed, and the sim time of the snapshot that showed them.
+#[derive(Debug, Clone, Copy)]
+pub struct Sensing<'a> {
+    /// The estimate.
+    pub obstacles: &'a SensedObstacles,
+    /// Sim time of the last snapshot, s.
+    pub seen_s: f64,
+}
+
+impl Sensing<'_> {
+    /// The obstacles' predicted poses at `t0 + k dt`, `k = 0..=steps`: each at its
+    /// estimated constant velocity from the last sighting; one faster than `slow_m_s`
+    /// only until it has travelled `travel_m`, held there after (orientation held
+    /// throughout).
+    pub fn path(
+        &self,
+        t0: f64,
+        dt: f64,
+        steps: usize,
+        slow_m_s: f64,
+        travel_m: f64,
+    ) -> Vec<Vec<Pose>> {
+        let ids: Vec<String> = self
+            .obstacles
+            .obstacles()
+            .into_iter()
+            .map(|o| o.id)
+            .collect();
+        // How long each obstacle's prediction moves on, s.
+        let reach: Vec<f64> = ids
+            .iter()
+            .map(|id| {
+                let v = self.obstacles.velocity(id).unwrap_or([0.0; 3]);
+                let speed = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+                if speed > slow_m_s {
+                    travel_m / speed
+                } else {
+                    f64::INFINITY
+                }
+            })
+            .collect();
+        (0..=steps)
+            .map(|k| {
+                let t = t0 + k as f64 * dt;
+                reach
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(o, reach)| {
+                        let at = t.min(self.seen_s + reach);
+                        self.obstacles.path(at, 0.0, 0).first()?.get(o).copied()
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+}
+
 /// The arm at sim time `now`, as measured.
 #[derive(Debug, Clone, Copy)]
 pub struct Measured<'a> {
@@ -325,14 +394,15 @@ pub fn start(
 
 impl PlanJob {
     /// The re-plan of `task` for the arm measured at `arm` with the obstacles as
-    /// `sensed` (their predicted path over the plan's knots), warm-started from
+    /// `sensed` (their predicted path over the plan's knots, [`Sensing::path`]),
+    /// warm-started from
     /// `previous` (cold, the start held, without one).
     #[allow(clippy::too_many_arguments)]
     pub fn new(
         robot: &Robot,
         settings: &HybridSettings,
         task: &Task,
-        sensed: &SensedObstacles,
+        sensed: Sensing<'_>,
         arm: Measured<'_>,
         previous: Option<&Plan>,
         epoch: u64,
@@ -351,9 +421,10 @@ impl PlanJob {
             l.lower = (l.lower + s.joint_margin_rad).min(*q0);
             l.upper = (l.upper - s.joint_margin_rad).max(*q0);
         }
-        let obstacles = sensed.obstacles();
+        let obstacles = sensed.obstacles.obstacles();
         let ids: Vec<String> = obstacles.iter().map(|o| o.id.clone()).collect();
-        let obstacle_path = (!obstacles.is_empty()).then(|| sensed.path(t0, s.dt_s, h));
+        let obstacle_path = (!obstacles.is_empty())
+            .then(|| sensed.path(t0, s.dt_s, h, s.slow_obstacle_m_s, s.fast_obstacle_travel_m));
         let cold = previous.is_none();
         let problem = Problem {
             start: start.q.clone(),

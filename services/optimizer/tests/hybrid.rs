@@ -81,6 +81,8 @@ fn settings(replan_period_s: f64) -> HybridSettings {
         replan_period_s,
         min_remaining_s: 0.5,
         deviation_threshold_m: 0.02,
+        slow_obstacle_m_s: 0.1,
+        fast_obstacle_travel_m: 0.1,
         safety_distance_m: 0.05,
         follow_plan_within_rad: 0.02,
     })
@@ -227,10 +229,19 @@ fn an_obstacle_off_its_prediction_replans_once() {
     assert_eq!(deviated.len(), 1, "{replans:?}");
     let t = time(deviated[0]);
     assert!((0.6..=0.66).contains(&t), "re-planned at {t} s");
-    // The new plan's prediction: the ball at 0.2 m/s (within a snapshot's estimate).
+    // The new plan's prediction: the ball at 0.2 m/s, for 0.5 s past the sighting that
+    // re-planned (0.1 m of travel: faster than `slow_obstacle_m_s`), held there after.
     let plan = core.plan().expect("a plan");
-    let later = plan.predicted_position("ball", 1.0).expect("known");
-    assert!((later[1] - (0.8 - 0.2 * 0.5)).abs() < 1e-6, "{later:?}");
+    let later = plan.predicted_position("ball", t + 0.3).expect("known");
+    assert!(
+        (later[1] - (0.8 - 0.2 * (t + 0.3 - 0.5))).abs() < 1e-9,
+        "{later:?}"
+    );
+    let held = 0.8 - 0.2 * (t + 0.5 - 0.5);
+    for at in [t + 0.6, plan.end_s()] {
+        let p = plan.predicted_position("ball", at).expect("known");
+        assert!((p[1] - held).abs() < 1e-9, "at {at}: {p:?}, held at {held}");
+    }
 }
 
 /// An obstacle appearing re-plans at the snapshot that shows it; one going, too.
@@ -637,4 +648,44 @@ fn a_state_that_does_not_fit_the_robot_gets_a_fallback_status() {
         &out.status.expect("status").condition,
         NodeCondition::Fallback { detail } if detail.contains("7 positions and 6 velocities")
     ));
+}
+
+/// The prediction a plan takes: an obstacle sensed at 0.1 m/s moves on at that velocity
+/// over the whole plan; one at 1 m/s (faster than `slow_obstacle_m_s`, 0.3) only 5 cm
+/// further than where it was last seen (`fast_obstacle_travel_m`), then held; a static
+/// one stays.
+#[test]
+fn a_slow_obstacle_is_predicted_over_the_plan_and_a_fast_one_only_a_little_further() {
+    use zenarm_optimizer::hybrid_plan::Sensing;
+    use zenarm_optimizer::sensed::SensedObstacles;
+    let mut sensed = SensedObstacles::new();
+    let at = |t: f64| {
+        vec![
+            ball("fast", [0.0, 1.0 * t, 0.0]),
+            ball("slow", [0.1 * t, 0.0, 0.0]),
+            ball("still", [0.0, 0.0, 1.0]),
+        ]
+    };
+    sensed.observe(1.0, &at(1.0));
+    sensed.observe(1.05, &at(1.05));
+    let sensing = Sensing {
+        obstacles: &sensed,
+        seen_s: 1.05,
+    };
+    let path = sensing.path(1.2, 0.1, 30, 0.3, 0.05);
+    assert_eq!(path.len(), 31);
+    for (k, poses) in path.iter().enumerate() {
+        let t = 1.2 + k as f64 * 0.1;
+        let p = |o: usize| {
+            let v = poses[o].translation;
+            [v.x, v.y, v.z]
+        };
+        assert!(
+            (p(0)[1] - (1.05 + 0.05)).abs() < 1e-9,
+            "fast at {t}: {:?}",
+            p(0)
+        );
+        assert!((p(1)[0] - 0.1 * t).abs() < 1e-9, "slow at {t}: {:?}", p(1));
+        assert!((p(2)[2] - 1.0).abs() < 1e-12);
+    }
 }
