@@ -76,6 +76,8 @@ fn mpc_runs_in_the_optimizer_node_and_reports_its_figures() -> anyhow::Result<()
     assert_eq!(m.planner_late_ticks, Some(0), "{m:?}");
     assert!(number(m.solver_iterations_p50, "solver_iterations_p50", &m) >= 1.0);
     assert!(m.plan_status.is_none(), "no offline plan: {m:?}");
+    // No braking fallback: no numerical failure on this run.
+    assert_eq!(m.fallback_ticks, Some(0), "{m:?}");
     Ok(())
 }
 

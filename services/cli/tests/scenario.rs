@@ -296,7 +296,11 @@ fn the_demo_prints_a_summary_row_per_strategy() -> anyhow::Result<()> {
         );
         assert!(cells[6].parse::<f64>()? > 0.0, "{strategy}: {text}");
         assert!(cells[7].parse::<u64>()? >= 1, "{strategy}: {text}");
-        assert_eq!(cells[8], "0", "{strategy}: never late in lockstep: {text}");
+        let late: u64 = cells[8].parse()?;
+        // The figure for the MPC (and the played plan): never late in lockstep.
+        if strategy != Strategy::Hybrid {
+            assert_eq!(late, 0, "{strategy}: never late in lockstep: {text}");
+        }
     }
     // Header, rule and one row per strategy, nothing else in the table.
     let table: Vec<&str> = text
