@@ -239,9 +239,12 @@ mod tests {
         assert!(message.contains("mpc_task"), "{message}");
     }
 
+    /// A change to the hybrid settings.
+    type Change = fn(&mut HybridConfig);
+
     #[test]
     fn bad_hybrid_values_name_the_field() {
-        let cases: [(fn(&mut HybridConfig), &str); 7] = [
+        let cases: [(Change, &str); 7] = [
             (|h| h.knot_dt_s = 0.0, "optimizer.hybrid.knot_dt_s"),
             (|h| h.knot_dt_s = 2.0, "optimizer.hybrid.knot_dt_s"),
             (|h| h.lead_s = f64::NAN, "optimizer.hybrid.lead_s"),
