@@ -69,12 +69,12 @@ pub enum Condition {
     /// The controller's problem was solved (or, for `seed`, its IK ran).
     Nominal,
     /// The QP's dampers could not all hold with the joint bounds (an obstacle inside the
-    /// safety distance, or closing faster than the limits allow): the exact-penalty
-    /// relaxation was solved instead, leaving or avoiding the obstacle as fast as the
-    /// limits permit. Reported as `Nominal` on the wire: it is the controller working
-    /// as designed, not a failure.
+    /// safety distance, or closing faster than the limits allow): the relaxation (least
+    /// total damper violation, then the cost) was solved instead, leaving or avoiding the
+    /// obstacle as fast as the limits permit. Reported as `Degraded` on the wire
+    /// (commanding without its whole problem), never as the braking `Fallback`.
     Relaxed {
-        /// The largest damper slack used, m/s.
+        /// The total damper slack used (the sum over the rows of their violations), m/s.
         slack_m_s: f64,
         /// Why the hard problem had no solution (Clarabel's status).
         detail: String,

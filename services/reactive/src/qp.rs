@@ -79,8 +79,8 @@
 //!   the joint bounds permit: it moves out of the margin, or away from the fast obstacle,
 //!   at the acceleration limit, instead of braking into it. The hard problem is always
 //!   tried first, so a tick it solves is exactly what it was without the relaxation. The
-//!   controller reports such a tick as [`Condition::Relaxed`] with the largest slack
-//!   (Nominal on the wire: the controller is working as designed).
+//!   controller reports such a tick as [`Condition::Relaxed`] with the total slack
+//!   (`Degraded` on the wire: commanding without its whole problem, not braking).
 //! - Fallback, for the solver failing only: when Clarabel returns no solution for the
 //!   relaxation either (iteration limit, numerical trouble) or a point that misses a
 //!   constraint by more than 1e-6, the command brakes along its previous direction as
@@ -708,7 +708,7 @@ impl QpController {
         match relaxed {
             Ok(solution) => {
                 let iterations = hard.iterations + solution.iterations;
-                let slack_m_s = solution.slack.iter().copied().fold(0.0, f64::max);
+                let slack_m_s = solution.slack.iter().sum();
                 self.problem.slack = solution.slack;
                 self.problem.multipliers = solution.multipliers;
                 let condition = Condition::Relaxed {

@@ -5,7 +5,7 @@
 //! Checked: the target follows the plan's position and velocity; a newer plan takes over
 //! at its start time, not before; without a valid plan (none yet, the planner not alive
 //! or gone, the plan stale or ended) the core answers exactly as `qp` does and says so in
-//! a `Fallback` status naming the plan; and it follows again when a plan returns. The
+//! a `Degraded` status naming the plan; and it follows again when a plan returns. The
 //! oracle for the hand-over and the fallbacks is a hybrid [`Controller`] stepped by hand
 //! with the plan sample the rules say (or none): the core's answer must be its encoded
 //! target, byte for byte.
@@ -259,7 +259,7 @@ fn a_newer_plan_takes_over_at_its_start_time() {
 /// No valid plan: none yet, the planner not alive (a plan alone is not enough), the
 /// planner gone (its plan forgotten, even once it is back), the plan stale, the plan
 /// ended. Each time the core answers as with no plan at all (the oracle steps with
-/// none) and its status is a Fallback saying it tracks the task alone and why; when a
+/// none) and its status is Degraded, saying it tracks the task alone and why; when a
 /// valid plan comes back it follows it, Nominal again.
 #[test]
 fn without_a_valid_plan_it_tracks_the_task_alone_and_says_why() {

@@ -14,12 +14,15 @@ mod common;
 
 use common::{DT, Sphere, Tick, fallbacks, front_circle, ready, relaxed, run_kinematic, target};
 use nalgebra::{DMatrix, DVector, Vector3};
-use zenarm_config::QpConfig;
+use std::time::Duration;
+
 use zenarm_config::reactive::HybridConfig;
 use zenarm_config::scenario::Task;
+use zenarm_config::{QpConfig, ReactiveConfig};
+use zenarm_messages::NodeCondition;
 use zenarm_model::Robot;
 use zenarm_reactive::qp::{DamperRow, Problem, QpController};
-use zenarm_reactive::{Condition, PlanSample};
+use zenarm_reactive::{Command, Condition, Inbound, PlanSample, ReactiveCore};
 
 /// The scenario's own safety distance; the controller keeps 3 mm more, as a scenario run
 /// sets it (`safety_distance_m` + `safety_margin_m`).
@@ -394,5 +397,34 @@ fn the_braking_fallback_is_kept_for_a_solver_that_fails() {
         }
         q = out.q;
         prev = braked;
+    }
+}
+
+/// On the wire a relaxed tick is `Degraded` (commanding without its whole problem, the
+/// total slack said), never the braking `Fallback` that `fallback_ticks` counts.
+#[test]
+fn a_relaxed_tick_is_degraded_on_the_wire_not_a_fallback() {
+    let robot = Robot::panda();
+    let q0 = ready();
+    let frames = robot.forward_kinematics(&q0).expect("fk");
+    let hand = frames[robot.end_effector()].translation;
+    let centre = sphere_at_distance(&robot, &q0, hand, Vector3::new(0.0, 0.3, 1.0), 0.05, 0.02);
+    let config = ReactiveConfig {
+        qp: scenario_config(),
+        ..ReactiveConfig::default()
+    };
+    let mut core = ReactiveCore::new(robot.clone(), &config, &q0, DT);
+    let state = common::state(&robot, 0, &q0, &[0.0; 7]);
+    let distances = common::sphere_distances(&robot, 0, &q0, &[("ball", centre, 0.05)]);
+    core.handle(Inbound::State(state), Duration::ZERO);
+    let out = core.handle(Inbound::Distances(distances), Duration::ZERO);
+    let Some(Command::Answer { status, .. }) = out.command else {
+        panic!("{out:?}");
+    };
+    match status.condition {
+        NodeCondition::Degraded { detail } => {
+            assert!(detail.starts_with("dampers relaxed by"), "{detail}")
+        }
+        other => panic!("{other:?}"),
     }
 }
