@@ -25,11 +25,13 @@
 //!   re-plan failed (numerically) it follows the previous plan: both reported as
 //!   `Fallback`, with the reason.
 //! - A re-plan that ends infeasible is followed, and that is the MPC working, not a
-//!   fallback (`Nominal`): one SQP iteration may leave a capsule a little inside the
-//!   safety distance somewhere over the horizon, an arm that starts inside it or an
-//!   obstacle that closes in fast leaves it there for the first re-plans while they move
-//!   the arm out, and the next re-plans refine it. The status's `min_distance_m` is that
-//!   plan's clearance, below the safety distance then.
+//!   braking fallback: one SQP iteration may leave a capsule a little inside the safety
+//!   distance somewhere over the horizon, an arm that starts inside it or an obstacle
+//!   that closes in fast leaves it there for the first re-plans while they move the arm
+//!   out, and the next re-plans refine it. It is reported `Degraded` (commanding, but not
+//!   with the whole problem: as the reactive QP with relaxed dampers), with the reason,
+//!   until a re-plan is feasible again; the status's `min_distance_m` is that plan's
+//!   clearance, below the safety distance then.
 //! - A state that does not fit the robot is not answered (`Fallback` status).
 //!
 //! `compute_us` in the statuses is left 0: the node measures the call and fills it.
@@ -95,6 +97,9 @@ pub struct TrackingCore {
     replans: u64,
     /// Why the last re-plan did not give a new plan, while that holds.
     problem: Option<String>,
+    /// Why the plan followed does not keep the whole problem (it ended infeasible), while
+    /// that holds.
+    degraded: Option<String>,
     /// The state whose answer waits for a snapshot.
     waiting: Option<JointState>,
 }
@@ -118,6 +123,7 @@ impl TrackingCore {
             last_change: None,
             replans: 0,
             problem: None,
+            degraded: None,
             waiting: None,
         }
     }
@@ -258,8 +264,15 @@ impl TrackingCore {
                             stats.detail
                         )
                     }),
-                    // Infeasible: followed, as the best the iteration found (the next
-                    // re-plan refines it); its clearance is in the status.
+                    _ => None,
+                };
+                // Infeasible: followed, as the best the iteration found (the next
+                // re-plan refines it); its clearance is in the status.
+                self.degraded = match stats.status {
+                    SolveStatus::Infeasible => Some(format!(
+                        "following a plan inside the safety distance ({})",
+                        stats.detail
+                    )),
                     _ => None,
                 };
                 status.min_distance_m = Some(stats.min_clearance_m);
@@ -284,6 +297,11 @@ impl TrackingCore {
                 detail: problem.clone(),
             };
         }
+        if let (NodeCondition::Nominal, Some(detail)) = (&status.condition, &self.degraded) {
+            status.condition = NodeCondition::Degraded {
+                detail: detail.clone(),
+            };
+        }
         let target = JointTarget {
             tick: state.tick,
             q,
@@ -303,6 +321,7 @@ impl TrackingCore {
         self.mpc.reset();
         self.last_plan_tick = None;
         self.last_snapshot_s = None;
+        self.degraded = None;
     }
 
     /// A nominal status for `tick`, with the re-plans made so far.
@@ -322,6 +341,7 @@ impl TrackingCore {
         self.sensed_any = false;
         self.last_change = None;
         self.problem = None;
+        self.degraded = None;
         self.waiting = None;
     }
 }

@@ -679,19 +679,36 @@ fn a_plan_request_with_obstacle_tracks_plans_against_the_motion() {
 }
 
 /// An arm that starts inside the safety distance: the re-plans that move it out end
-/// infeasible (their start is inside), and that is the MPC working, not a fallback: the
-/// statuses are nominal, their `min_distance_m` below the safety distance, a target every
-/// tick.
+/// infeasible (their start is inside), and that is the MPC working, not a braking
+/// fallback: the statuses are `Degraded` (saying so), their `min_distance_m` below the
+/// safety distance, a target every tick; once the sphere is gone and a re-plan is
+/// feasible again, nominal.
 #[test]
-fn a_replan_that_ends_inside_the_safety_distance_is_followed_and_nominal() {
+fn a_replan_that_ends_inside_the_safety_distance_is_followed_and_degraded() {
     let f = ready_flange();
     let inside = ball("ball", [f[0], f[1], f[2] + 0.12]);
     let mut core = tracking(1);
-    let answers = run(&mut core, 0..3, |_| vec![inside.clone()]);
+    // Snapshots at ticks 0, 1, 13: the sphere is gone from tick 13 on.
+    let world = |tick: u64| {
+        if tick < 13 {
+            vec![inside.clone()]
+        } else {
+            Vec::new()
+        }
+    };
+    let answers = run(&mut core, 0..3, world);
     let planned = answers[0].status.min_distance_m.expect("re-planned");
     assert!(planned < 0.05, "the start is inside the margin: {planned}");
     for a in &answers {
-        assert_eq!(a.status.condition, NodeCondition::Nominal);
+        assert!(
+            matches!(&a.status.condition, NodeCondition::Degraded { detail } if detail.starts_with("following a plan inside the safety distance")),
+            "{:?}",
+            a.status.condition
+        );
         assert!(a.target.is_some());
     }
+    let answers = run(&mut core, 3..20, world);
+    let last = answers.last().expect("answers");
+    assert_eq!(last.status.condition, NodeCondition::Nominal);
+    assert!(last.target.is_some());
 }
