@@ -230,8 +230,12 @@ impl SimCore {
         {
             self.answered_obstacles.insert(key_segment.to_owned());
         }
+        // An update tagged for a tick waits for that tick's step, the next one's
+        // included: what the sim reports of tick N (a `Snapshot` asked while it waits in
+        // lockstep) is tick N's world whether or not the driver's updates for N+1 have
+        // arrived yet, so lockstep runs that query it are deterministic.
         match update.apply_at_tick {
-            Some(at) if at > next => {
+            Some(at) if at >= next => {
                 if self.pending_count >= MAX_PENDING_UPDATES {
                     self.reject_obstacle(
                         key_segment,

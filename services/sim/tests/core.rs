@@ -34,6 +34,19 @@ fn an_update_tagged_for_a_future_tick_waits_for_that_tick() {
     }
 }
 
+/// An update tagged for the next tick is not in the world the sim reports for the current
+/// one (a Snapshot taken while a lockstep sim waits), only from that tick's step on.
+#[test]
+fn an_update_tagged_for_the_next_tick_is_not_in_the_current_snapshot() {
+    let mut c = core(&SimConfig::default());
+    c.handle_obstacle("ball", Some(&sphere([0.8, 0.0, 0.5], 0.05, None)));
+    c.handle_obstacle("ball", Some(&sphere([0.7, 0.0, 0.5], 0.05, Some(1))));
+    let x = |c: &SimCore| c.snapshot().obstacles[0].pose.position[0];
+    assert_eq!(x(&c), 0.8, "tick 0 still has the ball where tick 0 put it");
+    c.step();
+    assert_eq!(x(&c), 0.7, "tick 1 applied its update");
+}
+
 #[test]
 fn lockstep_is_answered_by_the_active_source_and_the_obstacle_drivers() {
     let mut config = SimConfig::default();
