@@ -78,11 +78,13 @@ impl<'a> Driver<'a> {
         let obstacles = &self.scenario.obstacles;
         let mut out = TickOutput::default();
         if tick == 0 {
-            // Add every obstacle with its shape at its start pose first.
+            // Add every obstacle with its shape at its start pose first (in lockstep
+            // tagged for tick 1 too: the world the sim reports of tick 0, to a planner's
+            // Snapshot, is then the same in every run, without the obstacles).
             out.obstacles
                 .extend(obstacles.iter().enumerate().map(|(i, o)| {
                     let add = ObstacleUpdate {
-                        apply_at_tick: None,
+                        apply_at_tick: self.lockstep.then_some(tick + 1),
                         action: ObstacleAction::Set {
                             pose: Pose::at(o.motion.position(0.0)),
                             shape: Some(wire_shape(&o.shape)),
@@ -170,7 +172,7 @@ mod tests {
         assert_eq!(
             out.obstacles,
             [
-                (0, set(motion.position(0.0), true, &s, None)),
+                (0, set(motion.position(0.0), true, &s, Some(1))),
                 (0, set(motion.position(DT), false, &s, Some(1))),
             ]
         );
