@@ -17,9 +17,10 @@
 //! SCENARIO_PLANS_BASELINE=1 cargo bench -p zenarm-optimizer --bench scenario_plans -- summary-only
 //! ```
 //!
-//! `SCENARIO_PLANS_BASELINE` (any value) adds the same table with the SQP's settings before issue 15 (Clarabel
-//! subproblems, no clearance buffer, no second-order correction, Gauss-Newton tracking
-//! everywhere), solved in the same run.
+//! `SCENARIO_PLANS_BASELINE` (any value) adds the same table with the SQP's settings
+//! before issue 15 (Clarabel subproblems, no clearance buffer, no second-order
+//! correction, Gauss-Newton tracking everywhere), solved in the same run: the same
+//! figures as the code before the change gave (checked once against it, 2026-12-16).
 
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
