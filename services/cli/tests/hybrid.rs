@@ -100,3 +100,18 @@ fn hybrid_with_its_planner_stopped_mid_run_tracks_the_task_alone_and_stays_safe(
     assert!(m.planner_replans.is_some_and(|n| n >= 1), "{m:?}");
     Ok(())
 }
+
+#[test]
+fn hybrid_runs_twice_in_lockstep_are_bit_identical() -> anyhow::Result<()> {
+    // The planner reads the sim's world (Snapshot queries): the runner sends the next
+    // tick's obstacle poses only once it has answered, so both runs see the same worlds.
+    let s = short_sweep()?;
+    let (a, ra) = scenario::run(&Config::default(), &s, Strategy::Hybrid, false)?;
+    let (b, rb) = scenario::run(&Config::default(), &s, Strategy::Hybrid, false)?;
+    assert!(
+        ra.states == rb.states && ra.distances == rb.distances,
+        "the streams are bit-identical"
+    );
+    assert_eq!(a.without_timings(), b.without_timings());
+    Ok(())
+}

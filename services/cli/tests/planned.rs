@@ -111,3 +111,18 @@ fn sqp_plays_the_nodes_plan_that_knew_the_spheres_motion() -> anyhow::Result<()>
     assert!((4.5..4.6).contains(&clear), "{m:?}");
     Ok(())
 }
+
+#[test]
+fn mpc_runs_twice_in_lockstep_are_bit_identical() -> anyhow::Result<()> {
+    // The planner reads the sim's world (Snapshot queries): the runner sends the next
+    // tick's obstacle poses only once it has answered, so both runs see the same worlds.
+    let s = short_sweep()?;
+    let (a, ra) = scenario::run(&Config::default(), &s, Strategy::Mpc, false)?;
+    let (b, rb) = scenario::run(&Config::default(), &s, Strategy::Mpc, false)?;
+    assert!(
+        ra.states == rb.states && ra.distances == rb.distances,
+        "the streams are bit-identical"
+    );
+    assert_eq!(a.without_timings(), b.without_timings());
+    Ok(())
+}
