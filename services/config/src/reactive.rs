@@ -182,6 +182,15 @@ pub struct QpConfig {
     /// the point can still slow down to the dampers' own demand at that boundary, so the
     /// arm leaves in finite time instead of creeping out exponentially.
     pub escape_acceleration_m_s2: f64,
+    /// When the dampers cannot all hold, a relaxed tick may leave this share of the
+    /// violation reduction the joint bounds allow this tick unused (and at most the least
+    /// violation itself), for the tick's cost; in [0, 1). Default 0: the least violation,
+    /// escaping as fast as the limits permit, which drives every joint that helps even a
+    /// little to its acceleration bound and can throw the flange far off the task (0.49 m
+    /// on a sphere dropped onto the elbow, kinematically; 0.05 m with 0.5). Not safe
+    /// above 0 when the cost pulls into the obstacle (the hybrid following a plan made
+    /// without it: 1.0 cm of clearance with 0.5, against 4.8 cm with 0).
+    pub relaxation_allowance: f64,
     /// Obstacle speeds estimated from the sim's witness points are clamped to this, m/s.
     pub max_obstacle_speed_m_s: f64,
     /// Most capsule-obstacle constraints per tick (the closest pairs are kept).
@@ -216,6 +225,7 @@ impl Default for QpConfig {
             influence_band_m: 0.15,
             damper_gain_m_s: 0.5,
             escape_acceleration_m_s2: 1.0,
+            relaxation_allowance: 0.0,
             max_obstacle_speed_m_s: 2.0,
             max_constraints: 24,
             joint_margin_rad: 0.05,
@@ -288,16 +298,17 @@ impl ReactiveConfig {
         }
         for (name, v) in [
             ("seed.beta", s.beta),
+            ("qp.relaxation_allowance", q.relaxation_allowance),
             ("qp.velocity_scale", q.velocity_scale),
             ("qp.acceleration_scale", q.acceleration_scale),
         ] {
-            let ok = if name == "seed.beta" {
+            let ok = if name == "seed.beta" || name == "qp.relaxation_allowance" {
                 (0.0..1.0).contains(&v)
             } else {
                 v > 0.0 && v <= 1.0
             };
             if !ok {
-                let range = if name == "seed.beta" {
+                let range = if name == "seed.beta" || name == "qp.relaxation_allowance" {
                     "[0, 1)"
                 } else {
                     "(0, 1]"

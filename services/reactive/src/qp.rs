@@ -66,7 +66,10 @@
 //!   dampers and the acceleration band allow): each damper row gets a slack,
 //!   `n_i^T J_i x - s_i <= rhs_i`, `s_i >= 0`, and the problem is solved lexicographically,
 //!   (1) the least total violation `min sum s_i` within the joint bounds, then (2) the
-//!   tick's cost with `sum s_i` at most that (plus the solver's tolerance). This is the L1
+//!   tick's cost with `sum s_i` at most that (plus the solver's tolerance, and, with
+//!   `relaxation_allowance` eta > 0, plus `min(eta (s_mid - s*), s*)`, `s_mid` the
+//!   violation at the middle of the joint band: a share of this tick's possible
+//!   reduction left to the cost; default 0, see the README for why). This is the L1
 //!   exact penalty `cost + rho sum s_i` in its limit `rho -> infinity`: for any finite
 //!   rho, the penalty is exact (a feasible problem keeps `s = 0` and its solution) only
 //!   when rho exceeds every damper's Lagrange multiplier (Nocedal & Wright, Numerical
@@ -180,16 +183,29 @@ impl Problem {
     }
 
     /// Solves the relaxation, always feasible (the joint bounds are never empty): the
-    /// least total damper violation first, then the best cost within it (see the module
-    /// docs: the exact L1 penalty in its limit of an infinite weight, in two stages).
-    /// On a feasible problem the first stage finds no violation and the second is the
-    /// hard problem within the solver's tolerance.
+    /// least total damper violation `s*` first, then the best cost with the total
+    /// violation at most `s* + min(eta (s_mid - s*), s*)` (`eta` =
+    /// `relaxation_allowance`, `s_mid` the violation at the middle of the joint band:
+    /// see the module docs). On a feasible problem the first stage finds no violation
+    /// and the second is the hard problem within the solver's tolerance.
     pub fn solve_relaxed(&self, c: &QpConfig) -> Result<Solution, SolveFailure> {
         let least = self.solve_stage(c, Stage::LeastViolation)?;
         let total: f64 = least.slack.iter().sum();
+        let middle: Vec<f64> = self
+            .lower
+            .iter()
+            .zip(&self.upper)
+            .map(|(lo, hi)| 0.5 * (lo + hi))
+            .collect();
+        let at_middle: f64 = self
+            .dampers
+            .iter()
+            .map(|r| r.excess(&middle).max(0.0))
+            .sum();
+        let allowance = (c.relaxation_allowance * (at_middle - total).max(0.0)).min(total);
         // The first stage's total is exact to the solver's tolerance; the second may use
         // that much more so that it is never infeasible by a rounding.
-        let budget = total + c.tolerance * (1.0 + total);
+        let budget = total + allowance + c.tolerance * (1.0 + total);
         let mut best = self.solve_stage(c, Stage::WithinViolation(budget))?;
         best.iterations += least.iterations;
         Ok(best)

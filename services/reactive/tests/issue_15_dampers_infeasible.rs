@@ -308,15 +308,19 @@ fn a_feasible_problem_gives_the_same_solution_with_and_without_the_relaxation() 
 }
 
 /// On a tick the hard problem cannot meet, the relaxation violates the dampers by the
-/// least total the joint bounds allow: here one damper asks an escape speed the box
-/// cannot give, so the solution sits on the box's best corner for it, and the slack is
-/// exactly what is left.
+/// least total the joint bounds allow, plus (`relaxation_allowance` eta) a share of the
+/// reduction this tick could make, for the cost. Here one damper asks an escape speed
+/// the box cannot give. With eta = 0 the solution sits on the box's best corner for it
+/// and the slack is exactly what is left (0.85 m/s); with 0.5 the total may
+/// be 0.85 + 0.5 (1.0 - 0.85) = 0.925 m/s (1.0: the violation at the box's middle), and
+/// the cost, pulling against the damper, uses it all: the KKT point of
+/// `|x|^2 / 2 - 0.05 sum x` on `x0 + x1 / 2 <= -0.075` is (-0.07, -0.01, 0.05).
 #[test]
-fn an_infeasible_damper_is_relaxed_by_the_least_violation_the_bounds_allow() {
+fn an_infeasible_damper_is_relaxed_by_the_least_violation_and_the_allowance() {
     let n = 3;
     let problem = Problem {
         hessian: DMatrix::<f64>::identity(n, n),
-        // The cost pulls every joint towards +0.1: against the damper.
+        // The cost pulls every joint towards +0.05: against the damper.
         linear: DVector::from_element(n, -0.05),
         lower: vec![-0.1; n],
         upper: vec![0.1; n],
@@ -327,23 +331,30 @@ fn an_infeasible_damper_is_relaxed_by_the_least_violation_the_bounds_allow() {
         }],
         ..Problem::default()
     };
-    let config = QpConfig::default();
-    assert!(
-        problem.solve(&config).is_err(),
-        "the hard problem is infeasible"
-    );
-    let relaxed = problem.solve_relaxed(&config).expect("the relaxation");
-    // The damper's joints at their lower bound (the least n^T J x: -0.15); the free
-    // joint where the cost wants it.
-    let expected = [-0.1, -0.1, 0.05];
-    for (x, e) in relaxed.x.iter().zip(expected) {
-        assert!((x - e).abs() < 1e-6, "{:?}", relaxed.x);
+    for (allowance, expected, slack) in [
+        // The damper's joints at their lower bound (the least n^T J x: -0.15); the free
+        // joint where the cost wants it.
+        (0.0, [-0.1, -0.1, 0.05], 0.85),
+        (0.5, [-0.07, -0.01, 0.05], 0.925),
+    ] {
+        let config = QpConfig {
+            relaxation_allowance: allowance,
+            ..QpConfig::default()
+        };
+        assert!(
+            problem.solve(&config).is_err(),
+            "the hard problem is infeasible"
+        );
+        let relaxed = problem.solve_relaxed(&config).expect("the relaxation");
+        for (x, e) in relaxed.x.iter().zip(expected) {
+            assert!((x - e).abs() < 1e-6, "eta {allowance}: {:?}", relaxed.x);
+        }
+        assert!(
+            (relaxed.slack[0] - slack).abs() < 1e-6,
+            "eta {allowance}: {:?}",
+            relaxed.slack
+        );
     }
-    assert!(
-        (relaxed.slack[0] - 0.85).abs() < 1e-6,
-        "{:?}",
-        relaxed.slack
-    );
 }
 
 /// The braking fallback is left for the solver failing: with an iteration cap of 1
@@ -426,5 +437,71 @@ fn a_relaxed_tick_is_degraded_on_the_wire_not_a_fallback() {
             assert!(detail.starts_with("dampers relaxed by"), "{detail}")
         }
         other => panic!("{other:?}"),
+    }
+}
+
+/// The shipped dropping-sphere scenario, kinematically: a 5 cm sphere falls at 0.8 m/s
+/// onto the elbow (from z = 1.1 m to 0.78 m over x = 0.09 m between 2.6 s and 3.0 s),
+/// stays until 3.8 s and rises back by 4.6 s, while the flange follows the front circle.
+/// What `relaxation_allowance` trades: with 0 (the default: the least violation, every
+/// helpful joint at its acceleration bound) the clearance stays above 5 cm but the flange
+/// goes 0.49 m off the circle; with 0.5, at most 0.1 m off (measured 0.046 m), 2 cm rms,
+/// the clearance still above 5 cm. Under the hybrid's layer with a plan that holds the
+/// arm where the sphere lands (a plan made without it), the allowance is not safe (its
+/// cost pulls into the sphere: 1.0 cm of clearance with 0.5, measured), hence the default
+/// 0; with it the clearance stays within 3 mm of the safety distance (measured 47.7 mm).
+#[test]
+fn a_relaxed_escape_and_the_relaxation_allowance() {
+    let z_at = |t: f64| {
+        let points = [(2.6, 1.1), (3.0, 0.78), (3.8, 0.78), (4.6, 1.1)];
+        if t <= points[0].0 {
+            return points[0].1;
+        }
+        for w in points.windows(2) {
+            let ((t0, z0), (t1, z1)) = (w[0], w[1]);
+            if t <= t1 {
+                return z0 + (t - t0) / (t1 - t0) * (z1 - z0);
+            }
+        }
+        1.1
+    };
+    let task = front_circle();
+    for (controller, allowance) in [("qp", 0.0), ("qp", 0.5), ("hybrid", 0.0)] {
+        let config = QpConfig {
+            relaxation_allowance: allowance,
+            ..scenario_config()
+        };
+        let run = run_qp(controller, config, &task, 240 * 6, |t| {
+            vec![("ball", Vector3::new(0.09, 0.0, z_at(t)), 0.05)]
+        });
+        let case = format!("{controller}, allowance {allowance}");
+        assert_eq!(fallbacks(&run), 0, "{case}: no tick brakes");
+        assert!(relaxed(&run) > 0, "{case}: the drop outran the dampers");
+        let errors: Vec<f64> = run
+            .iter()
+            .filter(|t| t.tick >= 240)
+            .map(|t| (Vector3::from(task.target(t.tick as f64 * DT)) - t.flange).norm())
+            .collect();
+        let worst = errors.iter().copied().fold(0.0, f64::max);
+        let rms = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt();
+        let clearance = run
+            .iter()
+            .map(|t| t.min_distance_m)
+            .fold(f64::INFINITY, f64::min);
+        match (controller, allowance > 0.0) {
+            ("qp", false) => {
+                assert!(clearance >= SAFETY, "{case}: clearance {clearance} m");
+                assert!(worst > 0.3, "{case}: the flange went {worst} m off");
+            }
+            ("qp", true) => {
+                assert!(clearance >= SAFETY, "{case}: clearance {clearance} m");
+                assert!(worst <= 0.1, "{case}: the flange went {worst} m off");
+                assert!(rms <= 0.02, "{case}: {rms} m rms off the task");
+            }
+            _ => assert!(
+                clearance >= SAFETY - 3e-3,
+                "{case}: clearance {clearance} m"
+            ),
+        }
     }
 }
