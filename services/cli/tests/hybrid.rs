@@ -103,8 +103,8 @@ fn hybrid_with_its_planner_stopped_mid_run_tracks_the_task_alone_and_stays_safe(
 
 #[test]
 fn hybrid_runs_twice_in_lockstep_are_bit_identical() -> anyhow::Result<()> {
-    // The planner reads the sim's world (Snapshot queries): the runner sends the next
-    // tick's obstacle poses only once it has answered, so both runs see the same worlds.
+    // The planner reads the sim's world (Snapshot queries): an update for the next tick
+    // waits for that tick's step, so both runs see the same worlds whatever the timing.
     let s = short_sweep()?;
     let (a, ra) = scenario::run(&Config::default(), &s, Strategy::Hybrid, false)?;
     let (b, rb) = scenario::run(&Config::default(), &s, Strategy::Hybrid, false)?;

@@ -114,8 +114,8 @@ fn sqp_plays_the_nodes_plan_that_knew_the_spheres_motion() -> anyhow::Result<()>
 
 #[test]
 fn mpc_runs_twice_in_lockstep_are_bit_identical() -> anyhow::Result<()> {
-    // The planner reads the sim's world (Snapshot queries): the runner sends the next
-    // tick's obstacle poses only once it has answered, so both runs see the same worlds.
+    // The planner reads the sim's world (Snapshot queries): an update for the next tick
+    // waits for that tick's step, so both runs see the same worlds whatever the timing.
     let s = short_sweep()?;
     let (a, ra) = scenario::run(&Config::default(), &s, Strategy::Mpc, false)?;
     let (b, rb) = scenario::run(&Config::default(), &s, Strategy::Mpc, false)?;

@@ -121,11 +121,6 @@ impl Collector {
         }
     }
 
-    /// Whether the planner's status of `tick` is in.
-    pub fn planner_answered(&self, tick: u64) -> bool {
-        self.statuses.planner_us.contains_key(&tick)
-    }
-
     /// Moves the ready tick's state and distances into the record and expects the next.
     pub fn advance(&mut self) {
         if let (Some(s), Some(d)) = (
@@ -383,9 +378,7 @@ mod tests {
         let mut c = Collector::new(0.5, 2, Planner::Separate);
         c.take(Seen::ControllerStatus(planner_status(0, 1.0, 9, 9)));
         c.take(Seen::PlannerStatus(planner_status(1, 30.0, 2, 1)));
-        assert!(c.planner_answered(1) && !c.planner_answered(0));
         c.take(Seen::PlannerStatus(planner_status(0, 20.0, 1, 0)));
-        assert!(c.planner_answered(0));
         assert!(
             !c.statuses_complete(2),
             "the sim's and the controller's missing"

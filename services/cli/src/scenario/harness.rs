@@ -172,13 +172,6 @@ pub fn run(
         }
         let start = Instant::now();
         let mut collector = Collector::new(dt, last_tick, planner);
-        // In lockstep, the obstacles of tick N+1 go out only once a planner that reads the
-        // sim's world (its Snapshot: mpc, the hybrid's planner) has answered tick N: the
-        // sim applies an update tagged N+1 as soon as it arrives, and a snapshot taken
-        // after that would see the next tick's world (a race, and a run that is not
-        // bit-identical to the next).
-        let mut wait_for_planner =
-            !realtime && matches!(strategy, Strategy::Mpc | Strategy::Hybrid);
         while !collector.done() {
             match rx.recv_timeout(STALL) {
                 Ok(seen) => collector.take(seen),
@@ -188,20 +181,12 @@ pub fn run(
                 ),
                 Err(RecvTimeoutError::Disconnected) => anyhow::bail!("the sim's streams closed"),
             }
-            // Answer every tick whose state and distances are both in (and, with a
-            // planner that looks at the world, whose planner status is in).
-            while let Some(tick) = collector.ready().map(|s| s.tick) {
-                if Some(tick) == stop_planner_tick {
+            // Answer every tick whose state and distances are both in.
+            while let Some(state) = collector.ready() {
+                if Some(state.tick) == stop_planner_tick {
                     // The planner goes away (its thread ends, its liveliness token goes).
                     nodes.stop("planner");
-                    wait_for_planner = false;
                 }
-                if wait_for_planner && tick < last_tick && !collector.planner_answered(tick) {
-                    break;
-                }
-                let Some(state) = collector.ready() else {
-                    break;
-                };
                 let compute = Instant::now();
                 let out = driver.tick(state);
                 let updates: Vec<(usize, Vec<u8>)> =
