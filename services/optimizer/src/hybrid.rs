@@ -30,10 +30,10 @@
 //!   the next re-plans doubles (up to what the horizon allows), easing back by a tenth
 //!   per result in time (never below `lead_s`). In lockstep no result is late.
 //! - **Statuses.** `Nominal` while a plan stands; `Fallback` with the reason while
-//!   there is none (no snapshot yet, planning, the last re-plan failed), while the last
-//!   re-plan failed and the previous plan stands, and while the plan is not feasible
-//!   (it ends a little inside the safety distance: the reactive layer keeps the
-//!   clearance). `replans` counts every re-plan solved since the node started,
+//!   there is none (no snapshot yet, planning, the last re-plan failed) and while the
+//!   last re-plan failed and the previous plan stands; `Degraded` while the plan is not
+//!   feasible (it ends a little inside the safety distance: published all the same, the
+//!   reactive layer keeps the clearance), as the MPC's tracking reports it. `replans` counts every re-plan solved since the node started,
 //!   `solver_iterations` the iterations of those finished since the last status,
 //!   `min_distance_m` the plan's clearance (`None` without obstacles).
 //! - **Repeats and resets.** A repeated tick gets the same status again; a tick that
@@ -504,7 +504,7 @@ impl HybridCore {
                         detail: format!("the previous plan stands: the last re-plan failed ({f})"),
                     }
                 } else if plan.trajectory().status == SolveStatus::Infeasible {
-                    NodeCondition::Fallback {
+                    NodeCondition::Degraded {
                         detail: format!("the plan is not feasible ({})", plan.stats().detail),
                     }
                 } else {

@@ -689,3 +689,22 @@ fn a_slow_obstacle_is_predicted_over_the_plan_and_a_fast_one_only_a_little_furth
         assert!((p(2)[2] - 1.0).abs() < 1e-12);
     }
 }
+
+/// A plan that cannot keep the safety distance (a ball on the flange, where the task
+/// holds it) is still published, `Infeasible`, and the status says `Degraded` with the
+/// reason (not `Fallback`: there is a plan to follow).
+#[test]
+fn an_infeasible_plan_is_published_and_reported_degraded() {
+    let mut core = HybridCore::new(Robot::panda(), hold(), settings(0.25), true);
+    let out = step(&mut core, &rest(0), &[ball("ball", ready_flange())]);
+    let plan = out.trajectory.expect("published");
+    assert_eq!(plan.status, zenarm_messages::SolveStatus::Infeasible);
+    assert!(plan.min_clearance_m < 0.05);
+    let status = out.status.expect("status");
+    assert!(
+        matches!(&status.condition, NodeCondition::Degraded { detail } if detail.contains("not feasible")),
+        "{:?}",
+        status.condition
+    );
+    assert_eq!(status.min_distance_m, Some(plan.min_clearance_m));
+}
