@@ -3,8 +3,8 @@
 //!
 //! Fed the JointState of tick N (once the sim's state and distances of N are both in),
 //! it returns the obstacle updates for tick N+1 (each obstacle posed by its motion at
-//! `(N + 1) dt`, tagged with N+1 in lockstep; at tick 0 every obstacle is first added
-//! with its shape at its start pose) and, for the `script` strategy, the JointTarget
+//! `(N + 1) dt`, tagged with N+1 in lockstep, the first one with its shape; in realtime
+//! every obstacle is first added with its shape at its start pose at tick 0) and, for the `script` strategy, the JointTarget
 //! answering tick N from the script's waypoints. Every other strategy is answered by its
 //! node; the driver plans nothing. The last tick is not answered: the run ends there.
 
@@ -77,14 +77,12 @@ impl<'a> Driver<'a> {
         let t_next = (tick + 1) as f64 * dt;
         let obstacles = &self.scenario.obstacles;
         let mut out = TickOutput::default();
-        if tick == 0 {
-            // Add every obstacle with its shape at its start pose first (in lockstep
-            // tagged for tick 1 too: the world the sim reports of tick 0, to a planner's
-            // Snapshot, is then the same in every run, without the obstacles).
+        if tick == 0 && !self.lockstep {
+            // Realtime: add every obstacle with its shape at its start pose first.
             out.obstacles
                 .extend(obstacles.iter().enumerate().map(|(i, o)| {
                     let add = ObstacleUpdate {
-                        apply_at_tick: self.lockstep.then_some(tick + 1),
+                        apply_at_tick: None,
                         action: ObstacleAction::Set {
                             pose: Pose::at(o.motion.position(0.0)),
                             shape: Some(wire_shape(&o.shape)),
@@ -93,13 +91,18 @@ impl<'a> Driver<'a> {
                     (i, add)
                 }));
         }
+        // In lockstep the first update of each obstacle carries its shape and is tagged
+        // for tick 1 like every later one: one update per obstacle and tick, so the one
+        // the sim counts as the tick's answer is the pose the tick needs, and the world
+        // the sim reports of tick 0 (to a planner's Snapshot) is the same in every run,
+        // without the obstacles.
         out.obstacles
             .extend(obstacles.iter().enumerate().map(|(i, o)| {
                 let update = ObstacleUpdate {
                     apply_at_tick: self.lockstep.then_some(tick + 1),
                     action: ObstacleAction::Set {
                         pose: Pose::at(o.motion.position(t_next)),
-                        shape: None,
+                        shape: (tick == 0 && self.lockstep).then(|| wire_shape(&o.shape)),
                     },
                 };
                 (i, update)
@@ -167,14 +170,11 @@ mod tests {
         assert!(driver.commands());
         let motion = &s.obstacles[0].motion;
 
-        // Tick 0: the ball is added with its shape, then posed for tick 1.
+        // Tick 0 (lockstep): the ball posed for tick 1, with its shape.
         let out = driver.tick(&state(&s, 0));
         assert_eq!(
             out.obstacles,
-            [
-                (0, set(motion.position(0.0), true, &s, Some(1))),
-                (0, set(motion.position(DT), false, &s, Some(1))),
-            ]
+            [(0, set(motion.position(DT), true, &s, Some(1)))]
         );
         let qd: Vec<f64> = script
             .q(DT)
