@@ -390,6 +390,23 @@ impl Config {
         self.optimizer
             .check()
             .map_err(|(field, message)| invalid(&field, message))?;
+        // The two halves of a hybrid in one config must find each other: the reactive
+        // node follows the liveliness of the planner it names.
+        if self.reactive.strategy == ReactiveStrategy::Hybrid
+            && self.optimizer.hybrid_task.is_some()
+            && self.reactive.hybrid.planner != self.optimizer.source
+        {
+            return Err(invalid(
+                "reactive.hybrid.planner",
+                format!(
+                    "{:?} is not the optimizer's source {:?}: the hybrid's reactive node would \
+                     never see its planner (set optimizer.source = {:?})",
+                    self.reactive.hybrid.planner,
+                    self.optimizer.source,
+                    self.reactive.hybrid.planner
+                ),
+            ));
+        }
         Ok(())
     }
 
@@ -436,6 +453,16 @@ mod tests {
             ..Config::default()
         };
         assert_eq!(loaded, defaults, "config/zenarm.toml and Default disagree");
+    }
+
+    #[test]
+    fn a_hybrid_config_names_its_own_planner() {
+        let hybrid = "[reactive]\nstrategy = \"hybrid\"\n[optimizer]\nhybrid_task = { kind = \"circle\", center = [0.5, 0.0, 0.5], radius_m = 0.1, omega_rad_s = 1.0, normal = [0.0, 0.0, 1.0], phase_rad = 0.0 }\n";
+        let err = Config::from_toml_str(hybrid, Path::new("h.toml"))
+            .expect_err("the optimizer's default source is not the reactive's planner");
+        assert!(err.to_string().contains("reactive.hybrid.planner"), "{err}");
+        let named = format!("{hybrid}source = \"hybrid-planner\"\n");
+        assert!(Config::from_toml_str(&named, Path::new("h.toml")).is_ok());
     }
 
     #[test]
