@@ -107,11 +107,14 @@ fn the_reports_scenario_under_seed_and_qp() -> anyhow::Result<()> {
         number(qp.min_clearance_m, "min_clearance_m", &qp) >= s.safety_distance_m - 0.002,
         "{qp:?}"
     );
-    // Not asserted here: no fallback. Since panda_link4's inertia was repaired (issue 14),
-    // the arm reaches the tree's margin moving faster than the dampers and the
-    // acceleration limits allow together, and the QP is infeasible for 70 ticks (from
-    // tick 1339), braked by the fallback: the failure class issue 15 item 3 removes. The
-    // front-circle tests above still assert no fallback.
-    no_limit_violated(&qp);
+    // The arm reaches the tree's margin moving faster than the dampers and the
+    // acceleration limits allow together (since panda_link4's inertia was repaired in
+    // issue 14): the hard QP is infeasible there, and before issue 15 the fallback braked
+    // for 70 ticks. Now the dampers are relaxed on those ticks (Degraded), never braked.
+    no_limit_violated_and_no_fallback(&qp);
+    assert!(
+        qp.degraded_ticks.is_some_and(|d| d > 0),
+        "the relaxation is reported: {qp:?}"
+    );
     Ok(())
 }
