@@ -5,56 +5,11 @@
 //! stopped mid-run, the reactive node goes on tracking the task alone (as `qp` does,
 //! `Degraded` in its statuses) and keeps every safety figure.
 
-use std::path::Path;
+mod common;
 
-use zenarm_cli::scenario::{self, Metrics, RunOptions, Strategy};
+use common::{number, safe_within_limits, short_sweep};
+use zenarm_cli::scenario::{self, RunOptions, Strategy};
 use zenarm_config::Config;
-use zenarm_config::scenario::{Motion, Scenario};
-
-/// The shipped sweeping sphere, shortened to 5 s: the sphere crosses at 0.2 m/s from
-/// t = 0.5 s (y from -0.5 m to 0.5 m by t = 5.5 s), over the circle's centre at 3 s.
-fn short_sweep() -> anyhow::Result<Scenario> {
-    let file = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../config/scenarios/front-circle-sweeping-sphere.toml");
-    let mut s = Scenario::load(&file)?;
-    s.duration_s = 5.0;
-    let Motion::Linear { t0_s, t1_s, .. } = &mut s.obstacles[0].motion else {
-        anyhow::bail!("the shipped sweep is linear");
-    };
-    (*t0_s, *t1_s) = (0.5, 5.5);
-    Ok(s)
-}
-
-fn number(value: Option<f64>, what: &str, m: &Metrics) -> f64 {
-    value.unwrap_or_else(|| panic!("{what} is null in {m:?}"))
-}
-
-/// No penetration, the safety distance kept within 2 mm, every limit held, every tick
-/// answered in time.
-fn safe_within_limits(s: &Scenario, m: &Metrics) {
-    assert_eq!(m.penetration_ticks, 0, "{m:?}");
-    assert!(
-        number(m.min_clearance_m, "min_clearance_m", m) >= s.safety_distance_m - 0.002,
-        "{m:?}"
-    );
-    for (key, n) in [
-        ("joint_limit_violation_ticks", m.joint_limit_violation_ticks),
-        (
-            "velocity_limit_violation_ticks",
-            m.velocity_limit_violation_ticks,
-        ),
-        (
-            "acceleration_limit_violation_ticks",
-            m.acceleration_limit_violation_ticks,
-        ),
-        ("clamped_commands", m.clamped_commands),
-        ("rejected_commands", m.rejected_commands),
-        ("missed_ticks", m.missed_ticks),
-        ("watchdog_holds", m.watchdog_holds),
-    ] {
-        assert_eq!(n, 0, "{key}: {m:?}");
-    }
-}
 
 #[test]
 fn hybrid_plans_in_the_optimizer_node_and_tracks_in_the_reactive_one() -> anyhow::Result<()> {

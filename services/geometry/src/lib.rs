@@ -8,6 +8,7 @@
 //!   points and normal included), and a point's distance to an obstacle.
 //! - [`PosedObstacle`]: an obstacle posed in the world with its parts, built from the
 //!   wire types.
+//! - [`scenario`]: a scenario file's shapes as wire shapes ([`wire_shape`]).
 //! - [`oracle`]: an analytic capsule-sphere distance independent of parry, the reference
 //!   the tests check the parry queries (and the nodes built on them) against.
 //!
@@ -20,10 +21,12 @@
 pub mod distance;
 mod obstacle;
 pub mod oracle;
+pub mod scenario;
 pub mod shape;
 
 pub use distance::{FAR_M, capsule_distance, point_distance};
 pub use obstacle::PosedObstacle;
 /// parry itself, for crates that build on the same shapes (the sim's rapier colliders).
 pub use parry3d_f64 as parry;
+pub use scenario::wire_shape;
 pub use shape::{Part, Pose, parts_of, pose_from_wire, primitives};

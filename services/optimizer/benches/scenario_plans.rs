@@ -28,11 +28,9 @@ use std::time::{Duration, Instant};
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::Vector3;
-use zenarm_config::scenario::{PrimitiveSpec, Scenario, ShapeSpec};
-use zenarm_geometry::pose_from_wire;
-use zenarm_messages::{
-    ObstacleState, PlanObjective, PlanWeights, Pose, Primitive, Shape, ShapePart,
-};
+use zenarm_config::scenario::Scenario;
+use zenarm_geometry::{pose_from_wire, wire_shape};
+use zenarm_messages::{ObstacleState, PlanObjective, PlanWeights, Pose};
 use zenarm_model::Robot;
 use zenarm_optimizer::problem::{Obstacle, Problem};
 use zenarm_optimizer::sqp::cost_terms;
@@ -57,33 +55,6 @@ fn scenario_path(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../config/scenarios")
         .join(format!("{name}.toml"))
-}
-
-fn primitive(p: &PrimitiveSpec) -> Primitive {
-    match *p {
-        PrimitiveSpec::Sphere { radius_m } => Primitive::Sphere { radius_m },
-        PrimitiveSpec::Box { size_m } => Primitive::Box { size_m },
-        PrimitiveSpec::Capsule { radius_m, length_m } => Primitive::Capsule { radius_m, length_m },
-        PrimitiveSpec::Cylinder { radius_m, length_m } => {
-            Primitive::Cylinder { radius_m, length_m }
-        }
-    }
-}
-
-/// cli `scenario/shapes.rs`'s `wire_shape`.
-fn wire_shape(shape: &ShapeSpec) -> Shape {
-    match shape {
-        ShapeSpec::Primitive(p) => Shape::Primitive(primitive(p)),
-        ShapeSpec::Compound(c) => Shape::Compound(
-            c.parts
-                .iter()
-                .map(|part| ShapePart {
-                    offset: Pose::at(part.offset),
-                    shape: primitive(&part.shape),
-                })
-                .collect(),
-        ),
-    }
 }
 
 /// planned.rs's `problem()`.

@@ -170,41 +170,13 @@ mod hybrid {
     use std::time::Instant;
 
     use zenarm_config::optimizer::HybridConfig;
-    use zenarm_config::scenario::{PrimitiveSpec, Scenario, ShapeSpec};
+    use zenarm_config::scenario::Scenario;
+    use zenarm_geometry::wire_shape as shape;
     use zenarm_messages::{
-        JointState, ObstacleState, PlannedTrajectory, Pose, Primitive, Shape, ShapePart,
-        WorldSnapshot,
+        JointState, ObstacleState, PlannedTrajectory, Pose, Primitive, Shape, WorldSnapshot,
     };
     use zenarm_model::Robot;
     use zenarm_optimizer::{HybridAnswer, HybridCore, HybridSettings, PlanJob};
-
-    fn primitive(p: &PrimitiveSpec) -> Primitive {
-        match *p {
-            PrimitiveSpec::Sphere { radius_m } => Primitive::Sphere { radius_m },
-            PrimitiveSpec::Box { size_m } => Primitive::Box { size_m },
-            PrimitiveSpec::Capsule { radius_m, length_m } => {
-                Primitive::Capsule { radius_m, length_m }
-            }
-            PrimitiveSpec::Cylinder { radius_m, length_m } => {
-                Primitive::Cylinder { radius_m, length_m }
-            }
-        }
-    }
-
-    fn shape(shape: &ShapeSpec) -> Shape {
-        match shape {
-            ShapeSpec::Primitive(p) => Shape::Primitive(primitive(p)),
-            ShapeSpec::Compound(c) => Shape::Compound(
-                c.parts
-                    .iter()
-                    .map(|part| ShapePart {
-                        offset: Pose::at(part.offset),
-                        shape: primitive(&part.shape),
-                    })
-                    .collect(),
-            ),
-        }
-    }
 
     /// The shipped front-circle scenarios' names (`config/scenarios/front-circle-*`),
     /// sorted.

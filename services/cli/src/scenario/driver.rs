@@ -11,7 +11,7 @@
 use zenarm_config::scenario::{Scenario, Script};
 use zenarm_messages::{JointState, JointTarget, ObstacleAction, ObstacleUpdate, Pose};
 
-use super::shapes::wire_shape;
+use zenarm_geometry::wire_shape;
 
 /// Where the commands of a run come from.
 pub enum Commands<'a> {

@@ -17,7 +17,7 @@ use zenarm_geometry::PosedObstacle;
 use zenarm_messages::{Distances, JointState, Pose, SimEvent, SimEventKind};
 use zenarm_model::Robot;
 
-use super::shapes::wire_shape;
+use zenarm_geometry::wire_shape;
 
 /// The task's path is sampled this often for `path_clear_from_s`, s of task time.
 pub const PATH_SAMPLE_S: f64 = 0.05;

@@ -28,7 +28,6 @@ pub mod driver;
 mod harness;
 pub mod metrics;
 pub mod plan_request;
-mod shapes;
 pub mod strategy;
 
 use std::path::PathBuf;
@@ -39,8 +38,8 @@ use zenarm_config::scenario::Scenario;
 use zenarm_model::Robot;
 
 pub use metrics::{Metrics, RunRecord};
-pub use shapes::wire_shape;
 pub use strategy::Strategy;
+pub use zenarm_geometry::wire_shape;
 
 use crate::UsageError;
 use driver::{Commands, Driver};

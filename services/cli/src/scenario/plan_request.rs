@@ -20,7 +20,7 @@ use zenarm_messages::{
 };
 use zenarm_model::Robot;
 
-use super::shapes::wire_shape;
+use zenarm_geometry::wire_shape;
 
 /// Time between plan waypoints, s.
 pub const PLAN_DT_S: f64 = 0.05;

@@ -1,4 +1,6 @@
-//! Scenario shapes as wire shapes.
+//! A scenario file's obstacle shapes (`zenarm_config::scenario::ShapeSpec`) as wire
+//! shapes: what the scenario runner adds to the sim and plans with, and what the
+//! optimizer's benches build their problems from.
 
 use zenarm_config::scenario::{PrimitiveSpec, ShapeSpec};
 use zenarm_messages::{Pose, Primitive, Shape, ShapePart};
