@@ -33,6 +33,7 @@ mod core;
 pub mod node;
 mod plans;
 pub mod qp;
+mod qp_problem;
 pub mod seed;
 
 use nalgebra::Vector3;
