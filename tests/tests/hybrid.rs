@@ -10,6 +10,7 @@
 //! - Re-plans hand over without a jump: on the free circle every new plan starts on the
 //!   previous one's trajectory, in position and velocity.
 
+use std::thread::JoinHandle;
 use std::time::Duration;
 
 use zenarm_config::scenario::{PrimitiveSpec, Scenario, ShapeSpec};
@@ -21,8 +22,8 @@ use zenarm_messages::{
 use zenarm_model::Robot;
 use zenarm_optimizer::OptimizerNode;
 use zenarm_reactive::ReactiveNode;
-use zenarm_runtime::{LoopbackNet, Shutdown};
-use zenarm_tests::{Inbox, start_sim, wait_alive};
+use zenarm_runtime::{LoopbackNet, NodeError, Shutdown};
+use zenarm_tests::{Inbox, RunningNode, start_sim, wait_alive};
 
 const PLANNER: &str = "hybrid-planner";
 const SOURCE: &str = "hybrid";
@@ -54,6 +55,22 @@ fn scenario(name: &str) -> anyhow::Result<Scenario> {
     Ok(Scenario::load(
         &zenarm_tests::repo_root().join(format!("config/scenarios/{name}.toml")),
     )?)
+}
+
+/// Joins the two planner nodes (their shutdown already triggered), stops the sim, and
+/// returns the test's result first, then what the nodes returned.
+fn finish(
+    result: anyhow::Result<()>,
+    nodes: [JoinHandle<Result<(), NodeError>>; 2],
+    sim: RunningNode,
+) -> anyhow::Result<()> {
+    let joined: Vec<_> = nodes.into_iter().map(JoinHandle::join).collect();
+    sim.stop()?;
+    result?;
+    for node in joined {
+        node.map_err(|_| anyhow::anyhow!("a node thread panicked"))??;
+    }
+    Ok(())
 }
 
 /// States up to `last_tick` (each tick once, in order).
@@ -192,13 +209,7 @@ fn the_hybrid_tracks_the_task_alone_when_its_planner_is_killed_and_stays_safe() 
     })();
     reactive_stop.trigger();
     planner_stop.trigger();
-    let joined_reactive = reactive.join();
-    let joined_planner = planner.join();
-    sim.stop()?;
-    result?;
-    joined_reactive.map_err(|_| anyhow::anyhow!("the reactive thread panicked"))??;
-    joined_planner.map_err(|_| anyhow::anyhow!("the planner thread panicked"))??;
-    Ok(())
+    finish(result, [reactive, planner], sim)
 }
 
 #[test]
@@ -286,11 +297,5 @@ fn re_plans_hand_over_without_a_jump_in_position_or_velocity() -> anyhow::Result
         Ok(())
     })();
     shutdown.trigger();
-    let joined_reactive = reactive.join();
-    let joined_planner = planner.join();
-    sim.stop()?;
-    result?;
-    joined_reactive.map_err(|_| anyhow::anyhow!("the reactive thread panicked"))??;
-    joined_planner.map_err(|_| anyhow::anyhow!("the planner thread panicked"))??;
-    Ok(())
+    finish(result, [reactive, planner], sim)
 }
