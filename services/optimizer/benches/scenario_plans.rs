@@ -1,12 +1,11 @@
-//! The offline `sqp` plans of the shipped scenarios, built exactly as the scenario
-//! runner builds them (`services/cli/src/scenario/planned.rs`, `problem()` and `plan()`:
-//! waypoints every 0.05 s over the duration plus 1 s, a fixed start at rest, weights
+//! The offline `sqp` plans of the shipped scenarios, exactly as the optimizer node solves
+//! them for the scenario runner: the request of [`zenarm_optimizer::scenario_plan`]
+//! (waypoints every 0.05 s over the duration plus 1 s, a fixed start at rest, weights
 //! tracking 1000 / velocity 0 / acceleration 0.02 / jerk 1e-4, the safety distance plus
-//! 5 mm, the obstacles posed along their motion, the velocity and acceleration limits
-//! scaled by 0.6 and the position limits 0.02 rad inside, penalty 1e4, tolerance 1e-6,
-//! 100 iterations at most). The cli crate is not a dependency of the optimizer, so the
-//! construction is replicated here; keep it in step with `planned.rs`.
-//!
+//! 5 mm, the obstacles' tracks, the velocity and acceleration limits scaled by 0.6 and the
+//! position limits 0.02 rad inside, 100 iterations at most), resolved by
+//! `Problem::from_request` and solved with the node's `served_settings` (penalty 1e4,
+//! tolerance 1e-6).//!
 //! First one solve per scenario, printed: status, iterations, time, final cost, tracking
 //! cost and the plan's exact minimum clearance against the safety distance asked. Then
 //! each plan timed by criterion (10 samples).
@@ -27,12 +26,11 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use nalgebra::Vector3;
 use zenarm_config::scenario::Scenario;
-use zenarm_geometry::{pose_from_wire, wire_shape};
-use zenarm_messages::{ObstacleState, PlanObjective, PlanWeights, Pose};
 use zenarm_model::Robot;
-use zenarm_optimizer::problem::{Obstacle, Problem};
+use zenarm_optimizer::problem::Problem;
+use zenarm_optimizer::scenario_plan;
+use zenarm_optimizer::serving::served_settings;
 use zenarm_optimizer::sqp::cost_terms;
 use zenarm_optimizer::{QpSolver, SqpSettings, solve};
 
@@ -44,84 +42,24 @@ const SCENARIOS: [&str; 4] = [
     "report-helicopter-tree",
 ];
 
-// planned.rs's constants.
-const PLAN_DT_S: f64 = 0.05;
-const SAFETY_MARGIN_M: f64 = 0.005;
-const LIMIT_SCALE: f64 = 0.6;
-const OVERRUN_S: f64 = 1.0;
-const JOINT_MARGIN_RAD: f64 = 0.02;
-
 fn scenario_path(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../config/scenarios")
         .join(format!("{name}.toml"))
 }
 
-/// planned.rs's `problem()`.
+/// The problem the node solves for the scenario runner's `sqp` request.
 fn problem(robot: &Robot, scenario: &Scenario) -> Problem {
-    let steps = ((scenario.duration_s + OVERRUN_S) / PLAN_DT_S).ceil() as usize;
-    let mut start = scenario.start.clone();
-    robot.clamp_to_limits(&mut start);
-    let obstacles: Vec<ObstacleState> = scenario
-        .obstacles
-        .iter()
-        .map(|o| ObstacleState {
-            id: o.id.clone(),
-            pose: Pose::at(o.motion.position(0.0)),
-            shape: wire_shape(&o.shape),
-        })
-        .collect();
-    let path = (0..=steps)
-        .map(|k| {
-            let t = k as f64 * PLAN_DT_S;
-            scenario
-                .obstacles
-                .iter()
-                .map(|o| pose_from_wire(&Pose::at(o.motion.position(t))))
-                .collect()
-        })
-        .collect();
-    let mut limits = robot.limits();
-    for (l, s) in limits.iter_mut().zip(&start) {
-        l.velocity *= LIMIT_SCALE;
-        l.acceleration *= LIMIT_SCALE;
-        l.lower = (l.lower + JOINT_MARGIN_RAD).min(*s);
-        l.upper = (l.upper - JOINT_MARGIN_RAD).max(*s);
-    }
-    Problem {
-        start,
-        free_start: false,
-        targets: (0..=steps)
-            .map(|k| Vector3::from(scenario.task.target(k as f64 * PLAN_DT_S)))
-            .collect(),
-        dt: PLAN_DT_S,
-        weights: PlanWeights {
-            tracking: 1000.0,
-            velocity: 0.0,
-            acceleration: 0.02,
-            jerk: 1e-4,
-        },
-        safety_distance_m: scenario.safety_distance_m + SAFETY_MARGIN_M,
-        obstacles: obstacles.iter().map(Obstacle::from_state).collect(),
-        objective: PlanObjective::Constrained,
-        max_iterations: 100,
-        limits,
-        obstacle_path: Some(path),
-        start_velocity: None,
-        start_acceleration: None,
-    }
+    Problem::from_request(robot, &scenario_plan::request(robot, scenario), None)
+        .expect("a scenario's request resolves")
 }
 
-/// planned.rs's `plan()` settings.
+/// The node's settings for a served plan.
 fn settings() -> SqpSettings {
-    SqpSettings {
-        penalty: 1e4,
-        tolerance: 1e-6,
-        ..SqpSettings::default()
-    }
+    served_settings()
 }
 
-/// planned.rs's settings with the SQP as it was before the banded default, the clearance
+/// The node's settings with the SQP as it was before the banded default, the clearance
 /// buffer, the second-order correction and the far-residual curvature (issue 15): the
 /// baseline printed in the same run.
 fn previous_settings() -> SqpSettings {
@@ -173,7 +111,12 @@ fn bench(c: &mut Criterion) {
             (*name, problem(&robot, &scenario))
         })
         .collect();
-    summary(&robot, &problems, &settings, "planned.rs's settings:");
+    summary(
+        &robot,
+        &problems,
+        &settings,
+        "the node's request and settings:",
+    );
     if std::env::var_os("SCENARIO_PLANS_BASELINE").is_some() {
         summary(
             &robot,

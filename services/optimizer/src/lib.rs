@@ -7,7 +7,7 @@
 //! ([`mpc`]), its subproblems solved by a banded interior-point method ([`ipm`]); the
 //! hybrid's planner: plans over seconds with the obstacles as sensed and predicted
 //! ([`sensed`]), re-planned when the world departs from them ([`hybrid`],
-//! [`hybrid_plan`]).
+//! [`hybrid_plan`]); a scenario's offline plan request ([`scenario_plan`]).
 //! Beside the SQP loop: exact evaluation (`evaluate`), the cost (`cost`), the
 //! subproblem's assembly (`qp_build`) and its solve and solver choice (`qp_solve`),
 //! reached through [`sqp`].
@@ -32,6 +32,7 @@ pub mod problem;
 mod qp_build;
 mod qp_solve;
 pub mod report;
+pub mod scenario_plan;
 pub mod sensed;
 pub mod serving;
 pub mod sparse;

@@ -287,69 +287,17 @@ fn a_fixed_start_says_the_timing_is_infeasible_and_returns_a_feasible_plan() {
     );
 }
 
-/// The offline `sqp` plan of the shipped sweeping-sphere scenario, built as the scenario
-/// runner builds it (services/cli/src/scenario/planned.rs; the bench `scenario_plans`
-/// has the whole construction): waypoints every 0.05 s over 13 s, a fixed start at rest,
-/// the sphere posed along its motion, safety 0.055 m, limits scaled by 0.6.
+/// The offline `sqp` plan of the shipped sweeping-sphere scenario, as the node solves it
+/// for the scenario runner ([`zenarm_optimizer::scenario_plan::request`]): waypoints every
+/// 0.05 s over 13 s, a fixed start at rest, the sphere's track, safety 0.055 m, limits
+/// scaled by 0.6.
 fn sweeping_sphere_plan() -> (Robot, Problem) {
-    use nalgebra::Vector3;
-    use zenarm_config::scenario::{PrimitiveSpec, Scenario, ShapeSpec};
-    use zenarm_messages::{ObstacleState, PlanWeights, Pose, Primitive, Shape};
-    use zenarm_optimizer::problem::Obstacle;
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../config/scenarios/front-circle-sweeping-sphere.toml");
-    let scenario = Scenario::load(&path).expect("shipped scenario");
+    let scenario = zenarm_config::scenario::Scenario::load(&path).expect("shipped scenario");
     let robot = Robot::panda();
-    let dt = 0.05;
-    let steps = ((scenario.duration_s + 1.0) / dt).ceil() as usize;
-    let mut start = scenario.start.clone();
-    robot.clamp_to_limits(&mut start);
-    let ball = &scenario.obstacles[0];
-    let ShapeSpec::Primitive(PrimitiveSpec::Sphere { radius_m }) = ball.shape else {
-        panic!("the scenario's obstacle is a sphere");
-    };
-    let state = ObstacleState {
-        id: ball.id.clone(),
-        pose: Pose::at(ball.motion.position(0.0)),
-        shape: Shape::Primitive(Primitive::Sphere { radius_m }),
-    };
-    let mut limits = robot.limits();
-    for (l, s) in limits.iter_mut().zip(&start) {
-        l.velocity *= 0.6;
-        l.acceleration *= 0.6;
-        l.lower = (l.lower + 0.02).min(*s);
-        l.upper = (l.upper - 0.02).max(*s);
-    }
-    let problem = Problem {
-        start,
-        free_start: false,
-        targets: (0..=steps)
-            .map(|k| Vector3::from(scenario.task.target(k as f64 * dt)))
-            .collect(),
-        dt,
-        weights: PlanWeights {
-            tracking: 1000.0,
-            velocity: 0.0,
-            acceleration: 0.02,
-            jerk: 1e-4,
-        },
-        safety_distance_m: scenario.safety_distance_m + 0.005,
-        obstacles: vec![Obstacle::from_state(&state)],
-        objective: PlanObjective::Constrained,
-        max_iterations: 100,
-        limits,
-        obstacle_path: Some(
-            (0..=steps)
-                .map(|k| {
-                    vec![zenarm_geometry::pose_from_wire(&Pose::at(
-                        ball.motion.position(k as f64 * dt),
-                    ))]
-                })
-                .collect(),
-        ),
-        start_velocity: None,
-        start_acceleration: None,
-    };
+    let request = zenarm_optimizer::scenario_plan::request(&robot, &scenario);
+    let problem = Problem::from_request(&robot, &request, None).expect("the request resolves");
     (robot, problem)
 }
 
@@ -361,11 +309,7 @@ fn sweeping_sphere_plan() -> (Robot, Problem) {
 #[test]
 fn the_sweeping_sphere_plan_converges_instead_of_stopping_at_the_iteration_cap() {
     let (robot, problem) = sweeping_sphere_plan();
-    let settings = SqpSettings {
-        penalty: 1e4,
-        tolerance: 1e-6,
-        ..SqpSettings::default()
-    };
+    let settings = zenarm_optimizer::serving::served_settings();
     let solution = solve(&robot, &problem, None, &settings);
     assert_eq!(
         solution.stats.status,

@@ -27,7 +27,7 @@ pub mod collector;
 pub mod driver;
 mod harness;
 pub mod metrics;
-pub mod plan_request;
+pub use zenarm_optimizer::scenario_plan as plan_request;
 pub mod strategy;
 
 use std::path::PathBuf;

@@ -1,6 +1,8 @@
-//! The `sqp` strategy's request: the whole scenario as one `PlanRequest` to the optimizer
-//! node's `optimizer/plan` queryable, the obstacles' motion included (the offline planner
-//! is the one strategy told the future).
+//! A scenario's offline plan request (the scenario runner's `sqp` strategy): the whole
+//! scenario as one `PlanRequest` to the optimizer node's `optimizer/plan` queryable, the
+//! obstacles' motion included (the offline planner is the one strategy told the future).
+//! Here, beside the problem it resolves to ([`crate::problem::Problem::from_request`]), so
+//! that the runner and the optimizer's `scenario_plans` bench plan exactly the same thing.
 //!
 //! The problem: waypoints every [`PLAN_DT_S`] over the scenario's duration (and
 //! [`OVERRUN_S`] beyond, so the plan's final stop is not part of the run), a fixed start at
@@ -134,7 +136,7 @@ mod tests {
     #[test]
     fn the_request_is_the_scenario_with_each_moving_obstacles_track_at_the_waypoint_times() {
         let s = scenario(include_str!(
-            "../../../../config/scenarios/front-circle-pinch.toml"
+            "../../../config/scenarios/front-circle-pinch.toml"
         ));
         let r = request(&Robot::panda(), &s);
         assert_eq!(r.steps, 260, "13 s at 0.05 s");
@@ -168,7 +170,7 @@ mod tests {
     #[test]
     fn a_static_obstacle_has_no_track_and_the_task_goes_over_as_it_is() {
         let s = scenario(include_str!(
-            "../../../../config/scenarios/front-circle-static-sphere.toml"
+            "../../../config/scenarios/front-circle-static-sphere.toml"
         ));
         let r = request(&Robot::panda(), &s);
         assert!(r.obstacle_tracks.is_empty());
