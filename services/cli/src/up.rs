@@ -13,6 +13,8 @@
 //! session of it, so outside clients reach every node through the one endpoint. With
 //! `--zenoh-config FILE`, every node opens its own session from that file instead.
 
+use std::time::Duration;
+
 use zenarm_config::{Config, TimeMode};
 use zenarm_reactive::ReactiveNode;
 use zenarm_runtime::{Role, Shutdown, ZenohArgs};
@@ -51,18 +53,43 @@ pub fn select(only: Option<&str>) -> Result<Vec<&'static str>, UsageError> {
     Ok(chosen)
 }
 
-/// Runs the nodes until a signal arrives.
+/// Runs the nodes until a signal arrives, or until one of them ends on its own (an
+/// error or a panic): then every other node is stopped and joined, and the error names
+/// the node that ended ([`Running::supervise`]).
 pub fn run(
     config: &Config,
     zenoh: &ZenohArgs,
     nodes: &[&str],
     mode: Option<TimeMode>,
 ) -> anyhow::Result<()> {
+    let shutdown = Shutdown::on_signals()?;
+    start(config, zenoh, nodes, mode, &shutdown)?.supervise(&shutdown)
+}
+
+/// The nodes of a `zenarm up`, each on its thread (and the in-process hub, if any).
+#[derive(Debug)]
+pub struct Running {
+    threads: Vec<(String, NodeThread)>,
+    hub: Option<zenoh::Session>,
+    hub_endpoint: Option<String>,
+}
+
+/// How often [`Running::supervise`] looks at the node threads.
+const SUPERVISE_POLL: Duration = Duration::from_millis(20);
+
+/// Starts `nodes` on threads of their own, stopped by `shutdown`. When one cannot be
+/// started, the ones already running are stopped and joined before the error returns.
+pub fn start(
+    config: &Config,
+    zenoh: &ZenohArgs,
+    nodes: &[&str],
+    mode: Option<TimeMode>,
+    shutdown: &Shutdown,
+) -> anyhow::Result<Running> {
     let mut config = config.clone();
     if let Some(mode) = mode {
         config.sim.mode = mode;
     }
-    let shutdown = Shutdown::on_signals()?;
     let hub = if nodes.len() > 1 && zenoh.zenoh_config.is_none() {
         Some(zenarm_runtime::open(zenoh.hub_config()?)?)
     } else {
@@ -71,58 +98,140 @@ pub fn run(
     let hub_endpoint = hub
         .as_ref()
         .and_then(|h| zenarm_runtime::listening_endpoints(h).into_iter().next());
-    let session = || -> anyhow::Result<zenoh::Session> {
-        let config = match &hub_endpoint {
-            Some(endpoint) => zenarm_runtime::loopback_config("client", &[], &[endpoint])?,
-            None => zenoh.to_config(Role::Node)?,
-        };
-        zenarm_runtime::open(config)
+    let mut running = Running {
+        threads: Vec::new(),
+        hub,
+        hub_endpoint,
     };
-    let mut threads = Vec::new();
     for &name in nodes {
-        match name {
-            "sim" => {
-                let node = SimNode::new(&config)?;
-                let handle = node.spawn(session()?, shutdown.clone())?;
-                threads.push((name, handle.join_result()));
+        match running.start_one(&config, zenoh, name, shutdown) {
+            Ok(thread) => running.add(name, thread),
+            Err(e) => {
+                shutdown.trigger();
+                // The start error is the one to report; the others stop on the signal.
+                let _ = running.join_all(None);
+                return Err(e.context(format!("cannot start the {name} node")));
             }
-            "reactive" => {
-                let node = ReactiveNode::new(&config)?;
-                let handle = node.spawn(session()?, shutdown.clone())?;
-                threads.push((name, handle.join_result()));
-            }
-            "optimizer" => {
-                let node = zenarm_optimizer::OptimizerNode::new(&config)?;
-                let handle = node.spawn(session()?, shutdown.clone())?;
-                threads.push((name, handle.join_result()));
-            }
+        }
+    }
+    Ok(running)
+}
+
+impl Running {
+    fn start_one(
+        &self,
+        config: &Config,
+        zenoh: &ZenohArgs,
+        name: &str,
+        shutdown: &Shutdown,
+    ) -> anyhow::Result<NodeThread> {
+        let session = || -> anyhow::Result<zenoh::Session> {
+            let config = match &self.hub_endpoint {
+                Some(endpoint) => zenarm_runtime::loopback_config("client", &[], &[endpoint])?,
+                None => zenoh.to_config(Role::Node)?,
+            };
+            zenarm_runtime::open(config)
+        };
+        Ok(match name {
+            "sim" => SimNode::new(config)?
+                .spawn(session()?, shutdown.clone())?
+                .join_result(),
+            "reactive" => ReactiveNode::new(config)?
+                .spawn(session()?, shutdown.clone())?
+                .join_result(),
+            "optimizer" => zenarm_optimizer::OptimizerNode::new(config)?
+                .spawn(session()?, shutdown.clone())?
+                .join_result(),
             other => anyhow::bail!("node {other} cannot be started"),
+        })
+    }
+
+    /// Adds a node thread to supervise with the others (a node of the caller's own).
+    pub fn add(&mut self, name: &str, thread: NodeThread) {
+        self.threads.push((name.to_owned(), thread));
+    }
+
+    /// The in-process hub's endpoint, where outside clients reach the nodes (None: one
+    /// node, or `--zenoh-config`).
+    pub fn hub_endpoint(&self) -> Option<&str> {
+        self.hub_endpoint.as_deref()
+    }
+
+    /// Waits until `shutdown` is triggered or a node thread ends, whichever comes first.
+    /// A node that ends while no shutdown was asked for (an error, a panic, or even a
+    /// clean return: a node runs until told to stop) triggers the shutdown of all the
+    /// others; every thread is joined, the hub closed, and the result is the error of the
+    /// node that ended first, naming it. After a requested shutdown: Ok, unless a node
+    /// failed on the way out.
+    pub fn supervise(self, shutdown: &Shutdown) -> anyhow::Result<()> {
+        let first = loop {
+            if shutdown.is_triggered() {
+                break None;
+            }
+            if let Some(i) = self.threads.iter().position(|(_, t)| t.is_finished()) {
+                eprintln!("the {} node ended: stopping all nodes", self.threads[i].0);
+                shutdown.trigger();
+                break Some(i);
+            }
+            std::thread::sleep(SUPERVISE_POLL);
+        };
+        self.join_all(first)
+    }
+
+    /// Joins every thread (after the shutdown signal), then closes the hub. The error of
+    /// `first` (the node that ended unasked) comes first; else the first failure.
+    fn join_all(self, first: Option<usize>) -> anyhow::Result<()> {
+        let mut failure = None;
+        let mut others = None;
+        for (i, (name, thread)) in self.threads.into_iter().enumerate() {
+            let outcome = match thread.join() {
+                Ok(Ok(())) if Some(i) == first => Err(anyhow::anyhow!(
+                    "the {name} node stopped although no shutdown was asked for"
+                )),
+                Ok(Ok(())) => Ok(()),
+                Ok(Err(e)) => Err(e.context(format!("the {name} node failed"))),
+                Err(panic) => Err(anyhow::anyhow!(
+                    "the {name} node panicked: {}",
+                    panic_message(&*panic)
+                )),
+            };
+            if let Err(e) = outcome {
+                if Some(i) == first {
+                    failure = Some(e);
+                } else {
+                    eprintln!("error: {e:#}");
+                    others.get_or_insert(e);
+                }
+            }
+        }
+        if let Some(hub) = self.hub {
+            let _ = hub.close().wait();
+        }
+        match failure.or(others) {
+            Some(e) => Err(e),
+            None => Ok(()),
         }
     }
-    let mut failure = None;
-    for (name, thread) in threads {
-        match thread.join() {
-            Ok(Ok(())) => {}
-            Ok(Err(e)) => {
-                shutdown.trigger();
-                failure.get_or_insert(e.context(format!("the {name} node failed")));
-            }
-            Err(_) => {
-                shutdown.trigger();
-                failure.get_or_insert(anyhow::anyhow!("the {name} node panicked"));
-            }
-        }
+}
+
+/// The text of a panic's payload (`panic!("...")` gives a `&str` or a `String`).
+fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
+    if let Some(s) = payload.downcast_ref::<&str>() {
+        (*s).to_owned()
+    } else if let Some(s) = payload.downcast_ref::<String>() {
+        s.clone()
+    } else {
+        "(no message)".to_owned()
     }
-    if let Some(hub) = hub {
-        let _ = hub.close().wait();
-    }
-    failure.map_or(Ok(()), Err)
 }
 
 /// A node thread whose result is an `anyhow` error, whatever the node's error type.
-type NodeThread = std::thread::JoinHandle<anyhow::Result<()>>;
+pub type NodeThread = std::thread::JoinHandle<anyhow::Result<()>>;
 
-trait JoinResult {
+/// Turns a node's thread into a [`NodeThread`].
+pub trait JoinResult {
+    /// The thread, its error made an `anyhow::Error` (a panic stays a panic, for
+    /// [`Running::supervise`] to report with its message).
     fn join_result(self) -> NodeThread;
 }
 
@@ -134,7 +243,7 @@ impl<E: std::error::Error + Send + Sync + 'static> JoinResult
     fn join_result(self) -> NodeThread {
         std::thread::spawn(move || match self.join() {
             Ok(result) => result.map_err(anyhow::Error::from),
-            Err(_) => Err(anyhow::anyhow!("panicked")),
+            Err(panic) => std::panic::resume_unwind(panic),
         })
     }
 }
