@@ -46,7 +46,7 @@ pub use validate::{
 ///   [`PlanRequest::obstacle_tracks`], [`PlanRequest::limit_scale`] and
 ///   [`PlanRequest::joint_margin_rad`] at its end; [`NodeCondition::Degraded`] (variant 3);
 ///   the new [`PlannedTrajectory`] (kind 12).
-pub const PROTOCOL_VERSION: u16 = 3;
+pub const PROTOCOL_VERSION: u16 = 4;
 
 /// Most parts a [`Shape::Compound`] may have.
 pub const MAX_COMPOUND_PARTS: usize = 16;

@@ -63,7 +63,7 @@ fn trailing_bytes_are_rejected() {
 
 #[test]
 fn other_versions_are_rejected() {
-    for version in [0u16, 1, 2, 4, 0x0300, u16::MAX] {
+    for version in [0u16, 1, 2, 3, 5, 0x0400, u16::MAX] {
         let mut bytes = encode(&joint_state());
         bytes[..2].copy_from_slice(&version.to_le_bytes());
         assert_eq!(
@@ -132,15 +132,15 @@ fn unknown_variant_indices_are_rejected() {
             variants: 4
         })
     );
-    // SimEventKind has 11 variants.
+    // SimEventKind has 16 variants.
     let mut bytes = encode(&sim_event(SimEventKind::Reset));
-    bytes[20..24].copy_from_slice(&11u32.to_le_bytes());
+    bytes[20..24].copy_from_slice(&16u32.to_le_bytes());
     assert_eq!(
         decode::<SimEvent>(&bytes),
         Err(DecodeError::UnknownVariant {
             offset: 24,
-            index: 11,
-            variants: 11
+            index: 16,
+            variants: 16
         })
     );
 }

@@ -23,7 +23,7 @@ fn golden<M: Message + PartialEq + Debug>(msg: &M, expected: Bytes) {
 }
 
 /// The README's worked JointState example.
-const JOINT_STATE_HEX: &str = "03000100\
+const JOINT_STATE_HEX: &str = "04000100\
      f000000000000000\
      000000000000f03f\
      0200000000000000 000000000000e03f 000000000000f0bf\
@@ -34,7 +34,7 @@ const JOINT_STATE_HEX: &str = "03000100\
 
 /// The README's worked ObstacleUpdate example: a sphere of radius 0.1 m at
 /// (0.5, 0, 0.25), identity orientation.
-const OBSTACLE_UPDATE_HEX: &str = "03000500\
+const OBSTACLE_UPDATE_HEX: &str = "04000500\
      00\
      00000000\
      000000000000e03f 0000000000000000 000000000000d03f\
@@ -119,7 +119,7 @@ fn primitive_encodings() {
     assert_eq!(
         encode(&msg),
         [
-            &[3u8, 0, 4, 0][..],
+            &[4u8, 0, 4, 0][..],
             &1u64.to_le_bytes(),
             &1u64.to_le_bytes(),
             &2.0f64.to_le_bytes(),
@@ -243,6 +243,7 @@ fn sim_event_every_kind() {
             p().variant(0).str("mpc").variant(1),
             p().variant(0).str("mpc").variant(2).u32(7).u32(6),
             p().variant(0).str("mpc").variant(3),
+            p().variant(0).str("mpc").variant(4).u64(7).u64(30),
             p().variant(1).str("qp").u64(0b101),
             p().variant(2).str("qp").f64(0.25),
             p().variant(3).str("qp"),
@@ -251,8 +252,13 @@ fn sim_event_every_kind() {
             p().variant(6).str("b").u16(5),
             p().variant(7).str("b").u16(5),
             p().variant(8).u64(3).f64(0.001),
-            p().variant(9).str("reactive").u64(2),
+            p().variant(9).str("cmd/reactive,status/hybrid-planner").u64(2),
             p().variant(10),
+            p().variant(11).str("cmd/reactive").u64(41),
+            p().variant(12).str("obstacles").u64(9),
+            p().variant(13).str("reactive"),
+            p().variant(14).str("reactive"),
+            p().variant(15).str("q[2] is NaN"),
         ]
     };
     let kinds = sim_event_kinds();
@@ -367,7 +373,8 @@ fn plan_request_every_task_obstacles_and_objective() {
         .u32(30)
         .len(0) // no obstacle tracks
         .f64(0.75)
-        .f64(0.02);
+        .f64(0.02)
+        .f64(2.5);
     golden(&plan_request(), waypoints);
 
     let circle = Bytes::header(8)
@@ -393,7 +400,8 @@ fn plan_request_every_task_obstacles_and_objective() {
         .f64(0.5)
         .pose([0.6, -0.1, 0.0], [0.0, 0.0, 0.0, 1.0])
         .f64(0.75)
-        .f64(0.02);
+        .f64(0.02)
+        .f64(2.5);
     golden(
         &PlanRequest {
             free_start: true,

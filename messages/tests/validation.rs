@@ -436,6 +436,14 @@ fn plan_request_rules() {
         PlanRequest { joint_margin_rad: -0.01, ..p() },
         ValidationError::Negative { field, .. } if field == "joint_margin_rad"
     );
+    assert_invalid!(
+        PlanRequest { max_solve_s: -0.5, ..p() },
+        ValidationError::Negative { field, .. } if field == "max_solve_s"
+    );
+    assert_invalid!(
+        PlanRequest { max_solve_s: f64::NAN, ..p() },
+        ValidationError::NonFinite { field, .. } if field == "max_solve_s"
+    );
 
     // Waypoint times: finite, >= 0, strictly increasing; at least one waypoint.
     assert_invalid!(

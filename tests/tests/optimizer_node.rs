@@ -60,6 +60,7 @@ fn a_plan_request_is_answered_and_executed_by_the_sim() -> anyhow::Result<()> {
             obstacle_tracks: Vec::new(),
             limit_scale: 1.0,
             joint_margin_rad: 0.0,
+            max_solve_s: 0.0,
         };
         let states: Inbox<JointState> = Inbox::new(&client, &keys::state("panda")?)?;
         let replies = client

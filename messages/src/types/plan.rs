@@ -104,6 +104,11 @@ pub struct PlanRequest {
     /// The plan stays this far inside the joint position limits, rad (>= 0); never so
     /// far that a fixed start is outside.
     pub joint_margin_rad: f64,
+    /// The longest the solve may take, seconds of the server's wall time (>= 0): the
+    /// solver stops at its last iterate when it runs out, with the status
+    /// [`SolveStatus::IterationLimit`]. 0 asks for the server's own cap
+    /// (`optimizer.max_solve_s`); a longer one is cut to that cap.
+    pub max_solve_s: f64,
 }
 
 /// An obstacle pose at a time.

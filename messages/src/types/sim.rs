@@ -99,6 +99,14 @@ pub enum RejectReason {
     },
     /// The target came from a source that is not the active one.
     InactiveSource,
+    /// Realtime: the target answers a tick too far behind the sim's
+    /// (`sim.stale_command_ticks`): a command delayed in the network, or replayed.
+    Stale {
+        /// The tick the target answers.
+        tick: u64,
+        /// The sim's tick when it arrived.
+        sim_tick: u64,
+    },
 }
 
 /// Something notable the sim reports on `zenarm/<robot>/sim/events`.
@@ -168,13 +176,47 @@ pub enum SimEventKind {
     },
     /// Lockstep mode: a participant did not answer within the timeout.
     LockstepMiss {
-        /// The participant that was waited for.
+        /// What was waited for: the keys that did not answer, comma-separated
+        /// (`cmd/<source>`, `obstacles/<id>`, `status/<node>`).
         participant: String,
         /// Total misses since start.
         total: u64,
     },
     /// The sim was reset.
     Reset,
+    /// Rejections of input on `key` were not reported one by one (at most one event per
+    /// key per second of sim time): this many since the last event for that key.
+    InputSuppressed {
+        /// The key's tail (`cmd/<source>`, `obstacles/<id>`), quoted as bounded text.
+        key: String,
+        /// Rejections not reported.
+        suppressed: u64,
+    },
+    /// Inbound messages dropped unhandled: a queue was full (the oldest go first) or a
+    /// payload was larger than any zenarm message. Reported at most once a second.
+    InputDropped {
+        /// Which queue: `commands`, `obstacles`, `control`, `status`, or `oversized`.
+        queue: String,
+        /// Total dropped from it since start.
+        total: u64,
+    },
+    /// Lockstep: a participant's liveliness token went away. The sim no longer waits for
+    /// it; when it is the active command source the arm holds until it is back.
+    ParticipantGone {
+        /// The participant (a node name, or the active source).
+        participant: String,
+    },
+    /// Lockstep: a participant's liveliness token is back.
+    ParticipantBack {
+        /// The participant.
+        participant: String,
+    },
+    /// The physics produced a non-finite or out-of-range state: it was not published;
+    /// the arm was put back at its last valid state, at rest, and holds there.
+    StateInvalid {
+        /// What was wrong.
+        detail: String,
+    },
 }
 
 /// A [`SimEventKind`] stamped with the tick it happened at.

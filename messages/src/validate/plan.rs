@@ -103,7 +103,8 @@ impl PlanRequest {
                 max: 1.0,
             });
         }
-        non_negative(Path::root("joint_margin_rad"), self.joint_margin_rad)
+        non_negative(Path::root("joint_margin_rad"), self.joint_margin_rad)?;
+        non_negative(Path::root("max_solve_s"), self.max_solve_s)
     }
 }
 

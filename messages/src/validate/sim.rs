@@ -69,7 +69,8 @@ fn reject_reason(path: Path<'_>, reason: &RejectReason) -> Result<(), Validation
         RejectReason::Undecodable { detail } => text(path.field("detail"), detail),
         RejectReason::NonFinite
         | RejectReason::WrongLength { .. }
-        | RejectReason::InactiveSource => Ok(()),
+        | RejectReason::InactiveSource
+        | RejectReason::Stale { .. } => Ok(()),
     }
 }
 
@@ -107,9 +108,16 @@ impl SimEvent {
             }
             SimEventKind::Overrun { late_s, .. } => non_negative(kind.field("late_s"), *late_s),
             SimEventKind::LockstepMiss { participant, .. } => {
-                id(kind.field("participant"), participant)
+                text(kind.field("participant"), participant)
             }
             SimEventKind::Reset => Ok(()),
+            SimEventKind::InputSuppressed { key, .. } => text(kind.field("key"), key),
+            SimEventKind::InputDropped { queue, .. } => id(kind.field("queue"), queue),
+            SimEventKind::ParticipantGone { participant }
+            | SimEventKind::ParticipantBack { participant } => {
+                id(kind.field("participant"), participant)
+            }
+            SimEventKind::StateInvalid { detail } => text(kind.field("detail"), detail),
         }
     }
 }

@@ -15,7 +15,7 @@ pub struct Bytes(pub Vec<u8>);
 impl Bytes {
     /// A frame header: protocol version 3, then `kind`.
     pub fn header(kind: u16) -> Self {
-        Self::default().u16(3).u16(kind)
+        Self::default().u16(4).u16(kind)
     }
     pub fn raw(mut self, bytes: &[u8]) -> Self {
         self.0.extend_from_slice(bytes);
@@ -319,6 +319,7 @@ pub fn plan_request() -> PlanRequest {
         obstacle_tracks: Vec::new(),
         limit_scale: 0.75,
         joint_margin_rad: 0.02,
+        max_solve_s: 2.5,
     }
 }
 
@@ -491,6 +492,13 @@ pub fn sim_event_kinds() -> Vec<SimEventKind> {
             source: "mpc".into(),
             reason: RejectReason::InactiveSource,
         },
+        SimEventKind::CommandRejected {
+            source: "mpc".into(),
+            reason: RejectReason::Stale {
+                tick: 7,
+                sim_tick: 30,
+            },
+        },
         SimEventKind::CommandClamped {
             source: "qp".into(),
             joints_mask: 0b101,
@@ -523,9 +531,26 @@ pub fn sim_event_kinds() -> Vec<SimEventKind> {
             late_s: 0.001,
         },
         SimEventKind::LockstepMiss {
-            participant: "reactive".into(),
+            participant: "cmd/reactive,status/hybrid-planner".into(),
             total: 2,
         },
         SimEventKind::Reset,
+        SimEventKind::InputSuppressed {
+            key: "cmd/reactive".into(),
+            suppressed: 41,
+        },
+        SimEventKind::InputDropped {
+            queue: "obstacles".into(),
+            total: 9,
+        },
+        SimEventKind::ParticipantGone {
+            participant: "reactive".into(),
+        },
+        SimEventKind::ParticipantBack {
+            participant: "reactive".into(),
+        },
+        SimEventKind::StateInvalid {
+            detail: "q[2] is NaN".into(),
+        },
     ]
 }

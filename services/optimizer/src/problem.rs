@@ -297,6 +297,7 @@ mod tests {
             obstacle_tracks: tracks,
             limit_scale: 1.0,
             joint_margin_rad: 0.0,
+            max_solve_s: 0.0,
         }
     }
 

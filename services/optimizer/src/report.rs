@@ -80,6 +80,7 @@ pub fn request(
         obstacle_tracks: Vec::new(),
         limit_scale: 1.0,
         joint_margin_rad: 0.0,
+        max_solve_s: 0.0,
     }
 }
 

@@ -122,6 +122,7 @@ pub fn request(robot: &Robot, scenario: &Scenario) -> PlanRequest {
         obstacle_tracks,
         limit_scale: LIMIT_SCALE,
         joint_margin_rad: JOINT_MARGIN_RAD,
+        max_solve_s: 0.0,
     }
 }
 
