@@ -33,7 +33,10 @@
 //!   there is none (no snapshot yet, planning, the last re-plan failed) and while the
 //!   last re-plan failed and the previous plan stands; `Degraded` while the plan is not
 //!   feasible (it ends a little inside the safety distance: published all the same, the
-//!   reactive layer keeps the clearance), as the MPC's tracking reports it. `replans` counts every re-plan solved since the node started,
+//!   reactive layer keeps the clearance), as the MPC's tracking reports it; `Degraded`
+//!   too while the last `Snapshot` went unanswered (the plan and its re-plans see the
+//!   obstacles of the last answer, predicted), until one answers. `replans` counts every
+//!   re-plan solved since the node started,
 //!   `solver_iterations` the iterations of those finished since the last status,
 //!   `min_distance_m` the plan's clearance (`None` without obstacles).
 //! - **Repeats and resets.** A repeated tick gets the same status again; a tick that
@@ -113,6 +116,8 @@ pub struct HybridCore {
     sensed: SensedObstacles,
     /// The last snapshot that answered since the last reset.
     sighting: Option<Sighting>,
+    /// Why the obstacles are old (the last snapshot went unanswered), until one answers.
+    stale: Option<String>,
     /// Sim time of the last snapshot asked for, s.
     last_snapshot_s: Option<f64>,
     plan: Option<Plan>,
@@ -153,6 +158,7 @@ impl HybridCore {
             synchronous,
             sensed: SensedObstacles::new(),
             sighting: None,
+            stale: None,
             last_snapshot_s: None,
             plan: None,
             epoch: 0,
@@ -279,6 +285,19 @@ impl HybridCore {
     /// state waits.
     pub fn snapshot(&mut self, world: Option<&WorldSnapshot>) -> Option<HybridOutput> {
         let state = self.waiting.take()?;
+        match (world, &self.sighting) {
+            (None, Some(sighting)) => {
+                let detail = format!(
+                    "the sim did not answer the Snapshot query at {:.3} s: planning with the \
+                     obstacles seen at {:.3} s, predicted",
+                    state.sim_time_s, sighting.time_s
+                );
+                tracing::warn!(%detail, "hybrid obstacles stale");
+                self.stale = Some(detail);
+            }
+            (Some(_), _) => self.stale = None,
+            (None, None) => {}
+        }
         if let Some(world) = world {
             let change = self.sensed.observe(world.sim_time_s, &world.obstacles);
             if change.membership_changed() {
@@ -319,6 +338,7 @@ impl HybridCore {
         self.plan = None;
         self.sensed.reset();
         self.sighting = None;
+        self.stale = None;
         self.last_snapshot_s = None;
         self.in_flight = false;
         self.last_replan_s = None;
@@ -506,6 +526,10 @@ impl HybridCore {
                 } else if plan.trajectory().status == SolveStatus::Infeasible {
                     NodeCondition::Degraded {
                         detail: format!("the plan is not feasible ({})", plan.stats().detail),
+                    }
+                } else if let Some(stale) = &self.stale {
+                    NodeCondition::Degraded {
+                        detail: stale.clone(),
                     }
                 } else {
                     NodeCondition::Nominal

@@ -33,6 +33,10 @@
 //!   until a re-plan is feasible again; the status's `min_distance_m` is that plan's
 //!   clearance, below the safety distance then.
 //! - A state that does not fit the robot is not answered (`Fallback` status).
+//! - A `Snapshot` the sim did not answer (after one that did) leaves the MPC planning
+//!   with the obstacles of the last answer, predicted from there: reported `Degraded`,
+//!   with when they were seen, until a snapshot answers again (it used to say `Nominal`
+//!   while the obstacles aged).
 //!
 //! `compute_us` in the statuses is left 0: the node measures the call and fills it.
 
@@ -100,6 +104,11 @@ pub struct TrackingCore {
     /// Why the plan followed does not keep the whole problem (it ended infeasible), while
     /// that holds.
     degraded: Option<String>,
+    /// Sim time of the last snapshot that answered, s.
+    seen_s: Option<f64>,
+    /// Why the obstacles planned with are old (the last snapshot went unanswered), until
+    /// one answers.
+    stale: Option<String>,
     /// The state whose answer waits for a snapshot.
     waiting: Option<JointState>,
 }
@@ -124,6 +133,8 @@ impl TrackingCore {
             replans: 0,
             problem: None,
             degraded: None,
+            seen_s: None,
+            stale: None,
             waiting: None,
         }
     }
@@ -228,11 +239,26 @@ impl TrackingCore {
     /// no state waits.
     pub fn snapshot(&mut self, world: Option<&WorldSnapshot>) -> Option<TickAnswer> {
         let state = self.waiting.take()?;
-        if let Some(world) = world {
-            // The poses are the sim's at its own time (in realtime a little after the
-            // state's).
-            self.last_change = Some(self.sensed.observe(world.sim_time_s, &world.obstacles));
-            self.sensed_any = true;
+        match world {
+            Some(world) => {
+                // The poses are the sim's at its own time (in realtime a little after the
+                // state's).
+                self.last_change = Some(self.sensed.observe(world.sim_time_s, &world.obstacles));
+                self.sensed_any = true;
+                self.seen_s = Some(world.sim_time_s);
+                self.stale = None;
+            }
+            None if self.sensed_any => {
+                let detail = format!(
+                    "the sim did not answer the Snapshot query at {:.3} s: planning with the \
+                     obstacles seen at {:.3} s, predicted",
+                    state.sim_time_s,
+                    self.seen_s.unwrap_or(f64::NAN)
+                );
+                tracing::warn!(%detail, "MPC obstacles stale");
+                self.stale = Some(detail);
+            }
+            None => {}
         }
         let status = self.nominal(state.tick);
         Some(self.finish(&state, status, true))
@@ -302,6 +328,11 @@ impl TrackingCore {
                 detail: detail.clone(),
             };
         }
+        if let (NodeCondition::Nominal, Some(detail)) = (&status.condition, &self.stale) {
+            status.condition = NodeCondition::Degraded {
+                detail: detail.clone(),
+            };
+        }
         let target = JointTarget {
             tick: state.tick,
             q,
@@ -342,6 +373,8 @@ impl TrackingCore {
         self.last_change = None;
         self.problem = None;
         self.degraded = None;
+        self.seen_s = None;
+        self.stale = None;
         self.waiting = None;
     }
 }
