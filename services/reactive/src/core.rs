@@ -14,9 +14,12 @@
 //!   unanswered tick every 100 ms) gets the same bytes again, without a status and
 //!   without stepping the controller. A tick below the last answered one means the sim
 //!   was reset: the controller and the hold position start over.
-//! - **Goal.** The last [`FlangeGoal`] received (nothing clears it), else the configured
-//!   task at `(N+1) dt`, else the flange position of the first state answered since the
-//!   last start-over (hold).
+//! - **Goal.** The last [`FlangeGoal`] received, else the configured task at `(N+1) dt`,
+//!   else the flange position of the first state answered since the last start-over
+//!   (hold). A goal belongs to the sim it was given for: the sim's loss and a sim reset
+//!   (a tick going back) drop it, logged and said in a status (the loss's `Idle` status;
+//!   on a reset, the first answered tick's status is `Degraded` with the reason, or its
+//!   detail says it), and the task (or the hold) resumes.
 //! - **State timeout.** When no JointState came for longer than `state_timeout_s` (by
 //!   the clock passed in), the core says so once in an `Idle` status and forgets the
 //!   controller's carried state and the last answer; the next answered tick ends it.
@@ -125,6 +128,14 @@ pub struct ReactiveCore {
     following: Option<u64>,
 }
 
+/// What the status says when a sim reset dropped the flange goal.
+fn goal_dropped_on_reset(from: u64, to: u64) -> String {
+    format!(
+        "the sim was reset (tick {from} -> {to}): the flange goal was dropped, back to the \
+         configured task"
+    )
+}
+
 impl ReactiveCore {
     /// Builds the `[reactive]` strategy for `robot`, ticking every `dt` seconds, with
     /// `home` as the posture the QP pulls towards; the task and the state timeout come
@@ -193,6 +204,10 @@ impl ReactiveCore {
                 // The sim is gone: stop, forget the reference, say so; a new sim is
                 // picked up with its first state (its tick starts over).
                 tracing::warn!("the sim's liveliness token went away; holding off");
+                let dropped = self.goal.take().is_some();
+                if dropped {
+                    tracing::warn!("the flange goal was dropped with the sim");
+                }
                 self.controller.reset();
                 self.answered = None;
                 self.hold = None;
@@ -204,7 +219,12 @@ impl ReactiveCore {
                 }
                 out.idle = Some(NodeStatus::idle(
                     0,
-                    "the sim is gone (its liveliness token was dropped)",
+                    if dropped {
+                        "the sim is gone (its liveliness token was dropped); the flange goal \
+                         was dropped"
+                    } else {
+                        "the sim is gone (its liveliness token was dropped)"
+                    },
                 ));
             }
         }
@@ -252,6 +272,7 @@ impl ReactiveCore {
             _ => return None,
         };
         self.idle_reported = false;
+        let mut notice = None;
         match &self.answered {
             Some((tick, bytes)) if *tick == state.tick => {
                 return Some(Command::Repeat(bytes.clone()));
@@ -262,6 +283,11 @@ impl ReactiveCore {
                     to = state.tick,
                     "tick went back: starting over"
                 );
+                if self.goal.take().is_some() {
+                    let detail = goal_dropped_on_reset(*tick, state.tick);
+                    tracing::warn!("{detail}");
+                    notice = Some(detail);
+                }
                 self.controller.reset();
                 self.hold = None;
                 if let Some(plans) = &mut self.plans {
@@ -335,6 +361,19 @@ impl ReactiveCore {
                         }
                     }
                     (Condition::Nominal, None) => NodeCondition::Nominal,
+                };
+                let condition = match (condition, notice) {
+                    (c, None) => c,
+                    (NodeCondition::Nominal, Some(notice)) => {
+                        NodeCondition::Degraded { detail: notice }
+                    }
+                    (NodeCondition::Degraded { detail }, Some(notice)) => NodeCondition::Degraded {
+                        detail: format!("{detail}; {notice}"),
+                    },
+                    (NodeCondition::Fallback { detail }, Some(notice)) => NodeCondition::Fallback {
+                        detail: format!("{detail}; {notice}"),
+                    },
+                    (c, Some(_)) => c,
                 };
                 let mut status = NodeStatus::nominal(state.tick);
                 status.condition = condition;

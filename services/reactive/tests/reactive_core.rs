@@ -300,10 +300,11 @@ fn a_tick_going_back_starts_the_controller_and_the_hold_over() {
     }
 }
 
-/// Goal precedence: a FlangeGoal replaces the configured task from the next tick on,
-/// stays until the next goal, and nothing else clears it (not even the sim's loss).
-/// A node that went back to the task between goals, or dropped the goal with the sim,
-/// would fail here.
+/// Goal precedence: a FlangeGoal replaces the configured task from the next tick on and
+/// stays until the next goal; the sim's loss drops it (issue 16: a goal belongs to the
+/// sim it was given for), and the new sim's first tick follows the task again. A node
+/// that went back to the task between goals, or kept the goal across the sim's loss,
+/// would fail here (the reset case: `issue_16_goal_dropped.rs`).
 #[test]
 fn a_flange_goal_replaces_the_task_until_the_next_goal() {
     for strategy in STRATEGIES {
@@ -344,12 +345,12 @@ fn a_flange_goal_replaces_the_task_until_the_next_goal() {
             expected(&mut oracle, &state(3, &q), &towards(&g2))
         );
 
-        // The sim goes and a new one starts at tick 0: still the second goal.
+        // The sim goes and a new one starts at tick 0: the task again.
         c.handle(Inbound::SimGone, ms(14));
         oracle.reset();
         assert_eq!(
             answer(feed(&mut c, 0, &q, ms(16))),
-            expected(&mut oracle, &state(0, &q), &towards(&g2))
+            expected(&mut oracle, &state(0, &q), &task_target(&task, 0))
         );
     }
 }
