@@ -99,6 +99,14 @@ pub fn summary(stats: &RecordStats) -> String {
             stats.missed_ticks
         ));
     }
+    if stats.dropped_samples > 0 {
+        out.push_str(&format!(
+            "  dropped: {} messages on keys beyond the first {} (the recorder's cap on distinct \
+             keys)\n",
+            stats.dropped_samples,
+            stats.samples.len()
+        ));
+    }
     for (key, n) in &stats.samples {
         out.push_str(&format!("  {n:>8}  {key}\n"));
     }

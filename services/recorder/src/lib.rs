@@ -30,8 +30,8 @@ use std::sync::Arc;
 
 pub use foxglove;
 pub use recorder::{
-    ChannelError, LogClock, META_PROTOCOL_VERSION, META_ZENOH_KEY, RAW_ENCODING, RAW_PREFIX,
-    RecordStats, Recorder, now_ns, topics,
+    ChannelError, LogClock, MAX_KEYS, META_PROTOCOL_VERSION, META_ZENOH_KEY, RAW_ENCODING,
+    RAW_PREFIX, RecordStats, Recorder, now_ns, topics,
 };
 
 /// An MCAP file being written from a Foxglove context.

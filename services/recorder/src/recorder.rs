@@ -28,6 +28,15 @@ pub const META_ZENOH_KEY: &str = "zenoh_key";
 /// Metadata key of a raw channel holding the wire protocol version it was recorded with.
 pub const META_PROTOCOL_VERSION: &str = "protocol_version";
 
+/// Most distinct Zenoh keys a [`Recorder`] takes by default ([`Recorder::with_max_keys`]):
+/// a robot's traffic has a few dozen (the sim's streams, a `cmd/` and `status/` key per
+/// node, an `obstacles/<id>` key per obstacle, which the sim caps far below this), so
+/// only a client publishing on ever new keys reaches it. Every key costs a raw channel and
+/// entries in the per-key maps; beyond the cap a sample on a new key is counted
+/// ([`RecordStats::dropped_samples`]) and dropped, with a warning, and the keys already
+/// known are recorded as before.
+pub const MAX_KEYS: usize = 4096;
+
 /// The Foxglove topics the recorder writes (besides one raw channel per Zenoh key).
 pub mod topics {
     /// `foxglove.FrameTransforms`: every link frame in the world, once per JointState.
@@ -85,6 +94,9 @@ pub struct RecordStats {
     /// Newest tick seen per key, for the keys whose messages carry one (state, distances,
     /// events, targets, statuses).
     pub last_tick: BTreeMap<String, u64>,
+    /// Samples dropped unrecorded because they came on a new key once the recorder knew
+    /// as many keys as its cap ([`MAX_KEYS`] by default).
+    pub dropped_samples: u64,
 }
 
 const DISTANCES_SCHEMA: &str = r#"{
@@ -142,6 +154,8 @@ pub struct Recorder {
     statuses: BTreeMap<String, Arc<RawChannel>>,
     raw: BTreeMap<String, Arc<RawChannel>>,
     stats: RecordStats,
+    /// Most distinct keys taken ([`MAX_KEYS`] by default).
+    max_keys: usize,
 }
 
 impl std::fmt::Debug for Recorder {
@@ -208,7 +222,37 @@ impl Recorder {
             statuses: BTreeMap::new(),
             raw: BTreeMap::new(),
             stats: RecordStats::default(),
+            max_keys: MAX_KEYS,
         })
+    }
+
+    /// Takes at most `max_keys` distinct Zenoh keys instead of [`MAX_KEYS`].
+    pub fn with_max_keys(mut self, max_keys: usize) -> Self {
+        self.max_keys = max_keys;
+        self
+    }
+
+    /// Counts `key`'s sample, or, when `key` is new and the cap is reached, counts it as
+    /// dropped (warning at the first drop and at every power of two after) and says no.
+    fn admit(&mut self, key: &str) -> bool {
+        if let Some(n) = self.stats.samples.get_mut(key) {
+            *n += 1;
+            return true;
+        }
+        if self.stats.samples.len() < self.max_keys {
+            self.stats.samples.insert(key.to_owned(), 1);
+            return true;
+        }
+        self.stats.dropped_samples += 1;
+        if self.stats.dropped_samples.is_power_of_two() {
+            tracing::warn!(
+                key,
+                dropped = self.stats.dropped_samples,
+                cap = self.max_keys,
+                "the recorder knows as many keys as it takes: samples on new keys are dropped"
+            );
+        }
+        false
     }
 
     /// What has been taken in so far.
@@ -251,8 +295,12 @@ impl Recorder {
     /// Takes one sample: `payload` received on Zenoh key `key` at `received_ns` (ns since
     /// the Unix epoch). The payload always goes to the key's raw channel, byte for byte;
     /// if it decodes, it also goes to the Foxglove channels its kind feeds.
+    /// A sample on a new key once the recorder knows its cap of keys is only counted
+    /// ([`RecordStats::dropped_samples`]).
     pub fn ingest(&mut self, key: &str, payload: &[u8], received_ns: u64) {
-        *self.stats.samples.entry(key.to_owned()).or_default() += 1;
+        if !self.admit(key) {
+            return;
+        }
         // Advance the sim clock first, so that a message is logged at its own tick's time.
         let decoded = match peek_kind(payload) {
             Ok(kind) => self.decode_and_advance(kind, payload),
@@ -311,7 +359,9 @@ impl Recorder {
     /// never empty, so replay can tell), and on an obstacle's key the obstacle leaves the
     /// scene (the sim treats such a delete as a removal).
     pub fn ingest_delete(&mut self, key: &str, received_ns: u64) {
-        *self.stats.samples.entry(key.to_owned()).or_default() += 1;
+        if !self.admit(key) {
+            return;
+        }
         self.stats.deletes += 1;
         let log_time = self.log_time(received_ns);
         self.log_raw(key, &[], log_time);
