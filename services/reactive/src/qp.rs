@@ -228,7 +228,12 @@ impl QpController {
         let n = self.robot.dof();
         let dt = self.dt;
         let c = self.config.clone();
-        if self.last_tick.is_none_or(|t| t + 1 != state.tick) {
+        // `checked_add`: nothing follows tick u64::MAX (a sim's tick never gets there;
+        // a bad or hostile state may carry it), so the state after it starts over.
+        if self
+            .last_tick
+            .is_none_or(|t| t.checked_add(1) != Some(state.tick))
+        {
             // First tick, a reset (the tick went back) or a gap: start from the state.
             self.reference = None;
             self.witnesses.clear();

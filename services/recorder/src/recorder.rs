@@ -323,7 +323,9 @@ impl Recorder {
                     Some(self.stats.last_state_tick.map_or(s.tick, |t| t.max(s.tick)));
                 if self.state_tick.is_none_or(|t| s.tick > t) {
                     if let Some(t) = self.state_tick {
-                        self.stats.missed_ticks += s.tick - t - 1;
+                        // s.tick > t: the gap is at least 0 and never overflows.
+                        let gap = s.tick - t - 1;
+                        self.stats.missed_ticks = self.stats.missed_ticks.saturating_add(gap);
                     }
                     self.state_tick = Some(s.tick);
                     self.state(&s, stamp);
