@@ -106,14 +106,16 @@ fn garbage_on_every_key_gives_events_and_no_crash() -> anyhow::Result<()> {
         vec![2, 0, 4, 0, 0xde, 0xad],
         (0..500u32).map(|i| (i * 7 + 3) as u8).collect(),
     ];
+    // Well-formed but invalid values; the non-finite one first, so that it is the one
+    // reported by name (the sim reports one rejection per key per second of sim time and
+    // counts the others in an InputSuppressed event).
+    let mut nan = PANDA_READY.to_vec();
+    nan[1] = f64::NAN;
+    put(&client, &cmd_key, target(0, &nan))?;
     for bytes in &garbage {
         put(&client, &cmd_key, bytes.clone())?;
         put(&client, &obstacle_key, bytes.clone())?;
     }
-    // Well-formed but invalid values.
-    let mut nan = PANDA_READY.to_vec();
-    nan[1] = f64::NAN;
-    put(&client, &cmd_key, target(0, &nan))?;
     put(&client, &cmd_key, target(0, &[0.0; 3]))?;
     put(
         &client,
@@ -139,39 +141,44 @@ fn garbage_on_every_key_gives_events_and_no_crash() -> anyhow::Result<()> {
     let reply = control_bytes(&client, ROBOT, vec![9u8, 9, 9])?;
     assert!(matches!(reply, ControlReply::Refused { .. }), "{reply:?}");
 
-    let (mut cmd_rejects, mut obstacle_rejects) = (0, 0);
+    // Every rejection is accounted for: reported, or counted in an InputSuppressed. (In
+    // realtime a newer update of an obstacle replaces one still queued, so of the updates
+    // on `thing` only those handled before the next arrived are judged at all.)
+    let cmd_total = garbage.len() + 2;
+    let thing_total = garbage.len() + 3;
+    let mut seen: std::collections::BTreeMap<String, usize> = Default::default();
     let mut reasons = Vec::new();
     let deadline = std::time::Instant::now() + WAIT;
-    while (cmd_rejects < garbage.len() + 2 || obstacle_rejects < garbage.len() + 4)
-        && std::time::Instant::now() < deadline
-    {
+    let done = |seen: &std::collections::BTreeMap<String, usize>| {
+        seen.get("cmd/reactive") == Some(&cmd_total)
+            && seen
+                .get("obstacles/thing")
+                .is_some_and(|n| (1..=thing_total).contains(n))
+            && seen.get("obstacles/bad%id") == Some(&1)
+    };
+    while !done(&seen) && std::time::Instant::now() < deadline {
         let Ok((_, event)) = events.next(Duration::from_millis(500)) else {
             continue;
         };
         match event.kind {
-            SimEventKind::CommandRejected { reason, .. } => {
-                cmd_rejects += 1;
+            SimEventKind::CommandRejected { reason, source } => {
+                *seen.entry(format!("cmd/{source}")).or_default() += 1;
                 reasons.push(reason);
             }
-            SimEventKind::ObstacleRejected { .. } => obstacle_rejects += 1,
+            SimEventKind::ObstacleRejected { obstacle_id, .. } => {
+                *seen.entry(format!("obstacles/{obstacle_id}")).or_default() += 1;
+            }
+            SimEventKind::InputSuppressed { key, suppressed } => {
+                *seen.entry(key).or_default() += suppressed as usize;
+            }
             _ => {}
         }
     }
-    assert_eq!(
-        cmd_rejects,
-        garbage.len() + 2,
-        "every bad joint target is reported"
+    assert!(
+        done(&seen),
+        "every bad input is reported or counted: {seen:?}"
     );
-    assert_eq!(
-        obstacle_rejects,
-        garbage.len() + 4,
-        "every bad obstacle update is reported"
-    );
-    assert!(reasons.contains(&RejectReason::NonFinite));
-    assert!(reasons.contains(&RejectReason::WrongLength {
-        expected: 7,
-        got: 3
-    }));
+    assert_eq!(reasons, [RejectReason::NonFinite], "one event for the key");
     // The sim is alive, still ticking, with no obstacle added by any of it.
     let before = states.drain().last().map(|s| s.tick).unwrap_or(0);
     let after = states.next_matching(WAIT, |s| s.tick > before + 10)?;
@@ -199,6 +206,13 @@ fn the_watchdog_holds_a_silent_source_and_the_next_target_resumes() -> anyhow::R
     let client = net.session()?;
     let events: Inbox<SimEvent> = Inbox::new(&client, &keys::events(ROBOT)?)?;
     let states: Inbox<JointState> = Inbox::new(&client, &keys::state(ROBOT)?)?;
+    // The sim's tick, for targets that answer it (a target far from it is stale).
+    let ticks: Inbox<JointState> = Inbox::new(&client, &keys::state(ROBOT)?)?;
+    let mut tick = 0;
+    let mut now = move || {
+        tick = ticks.drain().last().map_or(tick, |s| s.tick);
+        tick
+    };
     let sim = start_sim(&net, &Config::default())?;
     states.next(WAIT)?;
     let cmd_key = keys::cmd(ROBOT, "reactive")?;
@@ -206,7 +220,7 @@ fn the_watchdog_holds_a_silent_source_and_the_next_target_resumes() -> anyhow::R
     let mut moving = PANDA_READY;
     for i in 0..72 {
         moving[0] = 0.004 * i as f64;
-        put(&client, &cmd_key, target(0, &moving))?;
+        put(&client, &cmd_key, target(now(), &moving))?;
         std::thread::sleep(Duration::from_secs_f64(1.0 / 240.0));
     }
     let hold = events.next_matching(WAIT, |e| {
@@ -240,12 +254,12 @@ fn the_watchdog_holds_a_silent_source_and_the_next_target_resumes() -> anyhow::R
     // The next valid target resumes control.
     let mut back = PANDA_READY;
     back[0] = -0.2;
-    put(&client, &cmd_key, target(0, &back))?;
+    put(&client, &cmd_key, target(now(), &back))?;
     events.next_matching(WAIT, |e| {
         matches!(e.kind, SimEventKind::WatchdogResume { .. })
     })?;
     for _ in 0..240 {
-        put(&client, &cmd_key, target(0, &back))?;
+        put(&client, &cmd_key, target(now(), &back))?;
         std::thread::sleep(Duration::from_secs_f64(1.0 / 240.0));
     }
     states.drain();
@@ -396,6 +410,79 @@ fn control_requests_pause_step_reset_and_switch_sources() -> anyhow::Result<()> 
         ControlReply::Refused { .. }
     ));
     control(&client, ROBOT, &ControlRequest::Resume)?;
+    sim.stop()?;
+    Ok(())
+}
+
+/// Issue 16, item 6: when the active source's liveliness token goes, a lockstep sim holds
+/// time at once (no timeout per tick, no misses) and says so; it resumes when the source
+/// is back and answers.
+#[test]
+fn lockstep_holds_at_once_while_the_active_source_is_gone() -> anyhow::Result<()> {
+    let net = LoopbackNet::new()?;
+    let client = net.session()?;
+    let controller = net.session()?;
+    let events: Inbox<SimEvent> = Inbox::new(&client, &keys::events(ROBOT)?)?;
+    let states: Inbox<JointState> = Inbox::new(&controller, &keys::state(ROBOT)?)?;
+    let mut config = lockstep_config(&[]);
+    // Short, so that without the hold the sim would step (with misses) within the wait.
+    config.sim.lockstep.timeout_s = 0.1;
+    let alive_key = keys::alive(ROBOT, "reactive")?;
+    let token = controller
+        .liveliness()
+        .declare_token(&alive_key)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let sim = start_sim(&net, &config)?;
+    let cmd = keys::cmd(ROBOT, "reactive")?;
+    let answer = |until: u64| -> anyhow::Result<u64> {
+        loop {
+            let (_, s) = states.next(WAIT)?;
+            put(&controller, &cmd, target(s.tick, &PANDA_READY))?;
+            if s.tick >= until {
+                return Ok(s.tick);
+            }
+        }
+    };
+    answer(20)?;
+    // The controller goes: its token with it, without answering.
+    drop(token);
+    events.next_matching(WAIT, |e| {
+        e.kind
+            == SimEventKind::ParticipantGone {
+                participant: "reactive".into(),
+            }
+    })?;
+    let held = states.next(WAIT)?.1.tick;
+    // Ten timeouts' worth of waiting: the tick stays (the state is only republished).
+    std::thread::sleep(Duration::from_secs(1));
+    let republished = states.drain();
+    assert!(
+        republished.iter().all(|s| s.tick == held),
+        "time held at {held}: {:?}",
+        republished.iter().map(|s| s.tick).collect::<Vec<_>>()
+    );
+    assert!(!republished.is_empty(), "the current tick is republished");
+    let misses = events
+        .drain()
+        .into_iter()
+        .filter(|e| matches!(e.kind, SimEventKind::LockstepMiss { .. }))
+        .count();
+    assert_eq!(misses, 0, "no miss while the source is gone");
+    // Back: reported, and the run goes on from the held tick.
+    let _token = controller
+        .liveliness()
+        .declare_token(&alive_key)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    events.next_matching(WAIT, |e| {
+        e.kind
+            == SimEventKind::ParticipantBack {
+                participant: "reactive".into(),
+            }
+    })?;
+    let reached = answer(held + 10)?;
+    assert!(reached >= held + 10);
     sim.stop()?;
     Ok(())
 }

@@ -175,6 +175,10 @@ pub struct SimConfig {
     /// Hold the arm when the active source has been silent this long, s of sim time.
     /// Default 0.05.
     pub watchdog_s: f64,
+    /// A joint target answering a tick more than this many ticks behind (or ahead of)
+    /// the sim's is refused as stale: a command delayed in the network, or replayed from
+    /// a recording. Default 48 (0.2 s at 240 Hz).
+    pub stale_command_ticks: u64,
     /// Lockstep mode settings.
     pub lockstep: LockstepConfig,
 }
@@ -190,6 +194,7 @@ impl Default for SimConfig {
             drive: DriveConfig::default(),
             default_source: "reactive".to_owned(),
             watchdog_s: 0.05,
+            stale_command_ticks: 48,
             lockstep: LockstepConfig::default(),
         }
     }
@@ -342,6 +347,9 @@ impl Config {
                 "sim.rate_hz",
                 format!("{} is above 10 kHz", sim.rate_hz),
             ));
+        }
+        if sim.stale_command_ticks == 0 {
+            return Err(invalid("sim.stale_command_ticks", "must be > 0".into()));
         }
         non_negative(sim.joint_damping).map_err(|m| invalid("sim.joint_damping", m))?;
         if sim.gravity_m_s2.iter().any(|g| !g.is_finite()) {

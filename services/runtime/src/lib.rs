@@ -130,10 +130,32 @@ pub fn loopback_config(
 }
 
 /// Opens a session (blocking; zenoh runs its own runtime threads).
-pub fn open(config: zenoh::Config) -> anyhow::Result<zenoh::Session> {
+///
+/// Zenoh's receive limit (`transport/link/rx/max_message_size`, 1 GiB by default) is cut
+/// to zenarm's largest message ([`zenarm_messages::MAX_MESSAGE_BYTES`]) unless the config
+/// already sets a smaller one: a peer cannot make a zenarm node reassemble more.
+pub fn open(mut config: zenoh::Config) -> anyhow::Result<zenoh::Session> {
+    limit_message_size(&mut config)?;
     zenoh::open(config)
         .wait()
         .map_err(|e| anyhow::anyhow!("cannot open the Zenoh session: {e}"))
+}
+
+/// The Zenoh config key of the receive limit.
+pub const MAX_MESSAGE_SIZE_KEY: &str = "transport/link/rx/max_message_size";
+
+/// Cuts the config's receive limit to [`zenarm_messages::MAX_MESSAGE_BYTES`] (a smaller
+/// one is kept).
+pub fn limit_message_size(config: &mut zenoh::Config) -> anyhow::Result<()> {
+    let max = zenarm_messages::MAX_MESSAGE_BYTES;
+    let current = config
+        .get_json(MAX_MESSAGE_SIZE_KEY)
+        .ok()
+        .and_then(|v| v.trim().parse::<usize>().ok());
+    if current.is_none_or(|c| c > max) {
+        insert(config, MAX_MESSAGE_SIZE_KEY, &max.to_string())?;
+    }
+    Ok(())
 }
 
 /// The locators a session listens on, e.g. `tcp/127.0.0.1:40123`.
@@ -445,4 +467,33 @@ pub fn init_logging() {
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
         .try_init();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn get(config: &zenoh::Config) -> anyhow::Result<String> {
+        config
+            .get_json(MAX_MESSAGE_SIZE_KEY)
+            .map_err(|e| anyhow::anyhow!("{e}"))
+    }
+
+    #[test]
+    fn the_receive_limit_is_cut_to_zenarms_largest_message() -> anyhow::Result<()> {
+        let max = zenarm_messages::MAX_MESSAGE_BYTES;
+        let mut config = loopback_config("peer", &[], &[])?;
+        assert_eq!(
+            get(&config)?.trim(),
+            (1usize << 30).to_string(),
+            "Zenoh's default"
+        );
+        limit_message_size(&mut config)?;
+        assert_eq!(get(&config)?.trim(), max.to_string());
+        // A smaller limit set by the user stays.
+        insert(&mut config, MAX_MESSAGE_SIZE_KEY, "100000")?;
+        limit_message_size(&mut config)?;
+        assert_eq!(get(&config)?.trim(), "100000");
+        Ok(())
+    }
 }

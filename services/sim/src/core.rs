@@ -19,6 +19,81 @@ use crate::world::{World, WorldError, WorldSettings};
 /// Most obstacle updates buffered for future ticks; beyond it updates are refused.
 pub const MAX_PENDING_UPDATES: usize = 10_000;
 
+/// Most nodes whose liveliness the core remembers as gone.
+pub const MAX_TRACKED_NODES: usize = 256;
+
+/// Most keys whose rejections are counted one by one; beyond them every other key shares
+/// one count (reported under the key `*`).
+pub const MAX_LIMITED_KEYS: usize = 256;
+
+/// A joint this far outside its limits is a broken physics state, not the drive's
+/// overshoot, rad.
+pub const INVALID_BEYOND_LIMITS_RAD: f64 = 0.5;
+
+/// Rejections reported at most once per key per `window` ticks.
+#[derive(Debug)]
+struct RejectionLimiter {
+    window: u64,
+    /// Key: (tick of the last report, rejections since not reported).
+    keys: BTreeMap<String, (u64, u64)>,
+}
+
+impl RejectionLimiter {
+    fn new(window: u64) -> Self {
+        Self {
+            window,
+            keys: BTreeMap::new(),
+        }
+    }
+
+    /// Whether to report a rejection on `key` at `tick`: `Some(suppressed since the
+    /// last report)` when it is, `None` when it is only counted.
+    fn admit(&mut self, key: &str, tick: u64) -> Option<u64> {
+        let key = if self.keys.contains_key(key) || self.keys.len() < MAX_LIMITED_KEYS {
+            key
+        } else {
+            "*"
+        };
+        match self.keys.get_mut(key) {
+            Some((last, suppressed))
+                if tick < last.saturating_add(self.window) && tick >= *last =>
+            {
+                *suppressed += 1;
+                None
+            }
+            Some((last, suppressed)) => {
+                *last = tick;
+                Some(std::mem::take(suppressed))
+            }
+            None => {
+                self.keys.insert(key.to_owned(), (tick, 0));
+                Some(0)
+            }
+        }
+    }
+
+    /// At `tick`: reports the counts of keys whose window is over, and forgets keys
+    /// with nothing left to report.
+    fn expire(&mut self, tick: u64, events: &mut Vec<SimEventKind>) {
+        if self.keys.is_empty() || !tick.is_multiple_of(self.window) {
+            return;
+        }
+        let window = self.window;
+        self.keys.retain(|key, (last, suppressed)| {
+            if tick < last.saturating_add(window) && tick >= *last {
+                return true;
+            }
+            if *suppressed > 0 {
+                events.push(SimEventKind::InputSuppressed {
+                    key: key.clone(),
+                    suppressed: std::mem::take(suppressed),
+                });
+            }
+            false
+        });
+    }
+}
+
 /// What to do with a control request.
 #[derive(Debug, Clone, PartialEq)]
 pub enum ControlOutcome {
@@ -43,8 +118,16 @@ pub struct SimCore {
     answered_active: bool,
     answered_obstacles: BTreeSet<String>,
     answered_participants: BTreeSet<String>,
-    /// Participants whose liveliness token went away: not waited for until it is back.
-    gone_participants: BTreeSet<String>,
+    /// Nodes whose liveliness token went away and has not come back (at most
+    /// [`MAX_TRACKED_NODES`]): a gone participant is not waited for; a gone active source
+    /// holds the arm, and lockstep time, until it is back.
+    gone_nodes: BTreeSet<String>,
+    /// Rejected input reported at most once per key per second of sim time.
+    limiter: RejectionLimiter,
+    /// The last joint positions that passed [`SimCore::step`]'s checks.
+    last_valid_q: Vec<f64>,
+    /// A state to inject after the next physics step (fault injection for tests).
+    injected: Option<Vec<f64>>,
     contacts: BTreeSet<(String, u16)>,
     events: Vec<SimEventKind>,
     lockstep_misses: u64,
@@ -65,7 +148,12 @@ impl SimCore {
         let world = World::new(robot, settings, &start)?;
         let n = world.q().len();
         let mut core = Self {
-            gate: CommandGate::new(&config.default_source, limits, config.watchdog_s),
+            gate: CommandGate::new(
+                &config.default_source,
+                limits,
+                config.watchdog_s,
+                config.stale_command_ticks,
+            ),
             world,
             config: config.clone(),
             start,
@@ -76,7 +164,10 @@ impl SimCore {
             answered_active: false,
             answered_obstacles: BTreeSet::new(),
             answered_participants: BTreeSet::new(),
-            gone_participants: BTreeSet::new(),
+            gone_nodes: BTreeSet::new(),
+            limiter: RejectionLimiter::new((config.rate_hz.round() as u64).max(1)),
+            last_valid_q: Vec::new(),
+            injected: None,
             contacts: BTreeSet::new(),
             events: Vec::new(),
             lockstep_misses: 0,
@@ -95,6 +186,7 @@ impl SimCore {
             },
         };
         core.refresh_outputs();
+        core.last_valid_q = core.world.q().to_vec();
         Ok(core)
     }
 
@@ -160,7 +252,19 @@ impl SimCore {
     /// A payload received on `cmd/<source>`.
     pub fn handle_command(&mut self, source: &str, payload: &[u8]) {
         let now = self.sim_time_s();
-        if let Some(target) = self.gate.offer(source, payload, now, &mut self.events) {
+        let mut events = Vec::new();
+        let accepted = self
+            .gate
+            .offer(source, payload, now, self.tick(), &mut events);
+        for kind in events {
+            match kind {
+                SimEventKind::CommandRejected { .. } | SimEventKind::CommandClamped { .. } => {
+                    self.report_rejection(&format!("cmd/{source}"), kind);
+                }
+                other => self.events.push(other),
+            }
+        }
+        if let Some(target) = accepted {
             self.world.set_target(&target.q, target.qd.as_deref());
             if target.tick == self.tick() {
                 self.answered_active = true;
@@ -183,20 +287,48 @@ impl SimCore {
         }
     }
 
-    /// A lockstep participant's liveliness token went away (`alive` false) or came
-    /// (back): a participant that is gone is not waited for (it answers no tick, and the
-    /// arm does not depend on it: the active source is waited for by its commands), so a
-    /// run goes on at full speed without it; once its token is back it is waited for
-    /// again from the next tick it answers. Unlisted nodes are ignored.
-    pub fn participant_alive(&mut self, node: &str, alive: bool) {
-        if !self.config.lockstep.participants.iter().any(|p| p == node) {
+    /// A node's liveliness token (`alive/<node>`) went away (`alive` false) or came
+    /// (back).
+    /// - A lockstep participant (`sim.lockstep.participants`) that is gone is not waited
+    ///   for (it answers no tick, and the arm does not depend on it), so a run goes on at
+    ///   full speed without it; once its token is back it is waited for again.
+    /// - The active command source gone: the arm holds where it is at once (not only after
+    ///   the watchdog), and in lockstep time holds too ([`Self::active_source_gone`]: the
+    ///   node stops counting misses) until the token is back and the source answers.
+    ///
+    /// Both are reported (`ParticipantGone` / `ParticipantBack`). Other nodes are only
+    /// remembered (at most [`MAX_TRACKED_NODES`]), in case one becomes the active source.
+    pub fn liveliness(&mut self, node: &str, alive: bool) {
+        let watched = node == self.gate.active_source()
+            || self.config.lockstep.participants.iter().any(|p| p == node);
+        let changed = if alive {
+            self.gone_nodes.remove(node)
+        } else if self.gone_nodes.contains(node) {
+            false
+        } else if watched || self.gone_nodes.len() < MAX_TRACKED_NODES {
+            self.gone_nodes.insert(node.to_owned())
+        } else {
+            false
+        };
+        if !(changed && watched) {
             return;
         }
+        let participant = node.to_owned();
         if alive {
-            self.gone_participants.remove(node);
+            self.events
+                .push(SimEventKind::ParticipantBack { participant });
         } else {
-            self.gone_participants.insert(node.to_owned());
+            if node == self.gate.active_source() {
+                self.world.hold();
+            }
+            self.events
+                .push(SimEventKind::ParticipantGone { participant });
         }
+    }
+
+    /// Whether the active command source's liveliness token has gone (and not come back).
+    pub fn active_source_gone(&self) -> bool {
+        self.gone_nodes.contains(self.gate.active_source())
     }
 
     /// A payload received on `obstacles/<key_segment>` (`None` payload: a Zenoh delete,
@@ -219,7 +351,7 @@ impl SimCore {
                 }
             },
         };
-        let next = self.tick() + 1;
+        let next = self.tick().saturating_add(1);
         if update.apply_at_tick == Some(next)
             && self
                 .config
@@ -263,10 +395,31 @@ impl SimCore {
             cut -= 1;
         }
         let obstacle_id = id[..cut].to_owned();
-        self.events.push(SimEventKind::ObstacleRejected {
-            obstacle_id,
-            detail,
-        });
+        let key = format!("obstacles/{obstacle_id}");
+        self.report_rejection(
+            &key,
+            SimEventKind::ObstacleRejected {
+                obstacle_id,
+                detail,
+            },
+        );
+    }
+
+    /// Reports a rejection of input on `key`: at once when it is the first on that key
+    /// for a second of sim time, preceded by the count of those not reported since; else
+    /// only counted ([`SimEventKind::InputSuppressed`] says how many, at the next report
+    /// or when the second is over).
+    fn report_rejection(&mut self, key: &str, kind: SimEventKind) {
+        let tick = self.tick();
+        if let Some(suppressed) = self.limiter.admit(key, tick) {
+            if suppressed > 0 {
+                self.events.push(SimEventKind::InputSuppressed {
+                    key: key.to_owned(),
+                    suppressed,
+                });
+            }
+            self.events.push(kind);
+        }
     }
 
     fn apply_obstacle(&mut self, id: &str, update: ObstacleUpdate) {
@@ -327,8 +480,8 @@ impl SimCore {
                         detail: "step needs the sim to be paused first".into(),
                     });
                 }
-                self.step_budget += u64::from(ticks);
-                ControlOutcome::ReplyAtTick(self.tick() + self.step_budget)
+                self.step_budget = self.step_budget.saturating_add(u64::from(ticks));
+                ControlOutcome::ReplyAtTick(self.tick().saturating_add(self.step_budget))
             }
             ControlRequest::SelectSource { source } => {
                 if let Err(e) = validate_id(&source) {
@@ -400,7 +553,7 @@ impl SimCore {
                 .iter()
                 .all(|id| self.answered_obstacles.contains(id))
             && lockstep.participants.iter().all(|node| {
-                self.answered_participants.contains(node) || self.gone_participants.contains(node)
+                self.answered_participants.contains(node) || self.gone_nodes.contains(node)
             })
     }
 
@@ -423,8 +576,7 @@ impl SimCore {
                 .participants
                 .iter()
                 .filter(|node| {
-                    !self.answered_participants.contains(*node)
-                        && !self.gone_participants.contains(*node)
+                    !self.answered_participants.contains(*node) && !self.gone_nodes.contains(*node)
                 })
                 .map(|node| format!("status/{node}")),
         );
@@ -438,7 +590,7 @@ impl SimCore {
     /// Steps one tick: obstacle updates due now, the watchdog, physics; then the outputs
     /// of the new tick ([`Self::state`], [`Self::distances`], events).
     pub fn step(&mut self) {
-        let next = self.tick() + 1;
+        let next = self.tick().saturating_add(1);
         let due: Vec<u64> = self.pending.range(..=next).map(|(t, _)| *t).collect();
         for t in due {
             for (id, update) in self.pending.remove(&t).unwrap_or_default() {
@@ -453,6 +605,19 @@ impl SimCore {
             self.world.hold();
         }
         self.world.step();
+        if let Some(q) = self.injected.take() {
+            self.world.inject_joint_state_for_tests(&q);
+        }
+        if let Some(detail) = self.invalid_state() {
+            // Never publish it: back to the last valid state, at rest, holding.
+            let q = self.last_valid_q.clone();
+            if let Err(e) = self.world.restore(&q) {
+                tracing::error!("cannot restore the last valid state: {e}");
+            }
+            self.events.push(SimEventKind::StateInvalid { detail });
+        }
+        self.last_valid_q.copy_from_slice(self.world.q());
+        self.limiter.expire(self.world.tick(), &mut self.events);
         if self.paused {
             self.step_budget = self.step_budget.saturating_sub(1);
         }
@@ -461,6 +626,36 @@ impl SimCore {
         self.answered_participants.clear();
         self.refresh_outputs();
         self.update_contacts();
+    }
+
+    /// Fault injection for tests: after the next physics step the joint state reads `q`
+    /// (e.g. NaN), as if the physics had produced it.
+    #[doc(hidden)]
+    pub fn inject_state_after_next_step_for_tests(&mut self, q: Vec<f64>) {
+        self.injected = Some(q);
+    }
+
+    /// What is wrong with the world's state, if anything: a non-finite joint position,
+    /// velocity or torque, or a position outside the joint limits by more than the
+    /// physics' own tolerance.
+    fn invalid_state(&self) -> Option<String> {
+        let w = &self.world;
+        for (name, values) in [("q", w.q()), ("qd", w.qd()), ("torque", w.torque())] {
+            if let Some((i, v)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+                return Some(format!("{name}[{i}] is {v}"));
+            }
+        }
+        let limits = w.robot().limits();
+        for (i, (q, l)) in w.q().iter().zip(&limits).enumerate() {
+            if *q < l.lower - INVALID_BEYOND_LIMITS_RAD || *q > l.upper + INVALID_BEYOND_LIMITS_RAD
+            {
+                return Some(format!(
+                    "q[{i}] = {q} rad is outside its limits [{}, {}] by more than {INVALID_BEYOND_LIMITS_RAD} rad",
+                    l.lower, l.upper
+                ));
+            }
+        }
+        None
     }
 
     fn refresh_outputs(&mut self) {

@@ -7,6 +7,9 @@
 //!   ignored (counted; one event per source until the next source switch);
 //! - a payload that does not decode or validate, holds a non-finite value, or has the
 //!   wrong length is rejected (counted, one event each) and changes nothing;
+//! - a target answering a tick more than the stale window behind (or ahead of) the sim's
+//!   tick is refused as stale (counted, one event each): a command delayed in the network
+//!   or replayed from a recording must not steer the arm;
 //! - a target outside the joint limits is clamped to them (counted, one event each);
 //! - once the active source has spoken, the watchdog holds the arm where it is when the
 //!   source stays silent longer than the watchdog time, and reports it; the next valid
@@ -33,6 +36,8 @@ pub struct GateCounters {
     pub clamped: u64,
     /// Targets from a source that is not the active one.
     pub ignored: u64,
+    /// Targets refused as stale (their tick too far from the sim's).
+    pub stale: u64,
     /// Watchdog holds.
     pub watchdog_holds: u64,
 }
@@ -56,6 +61,7 @@ pub struct CommandGate {
     active: String,
     limits: Vec<JointLimits>,
     watchdog_s: f64,
+    stale_ticks: u64,
     last_accepted_s: Option<f64>,
     holding: bool,
     warned_inactive: BTreeSet<String>,
@@ -63,12 +69,14 @@ pub struct CommandGate {
 }
 
 impl CommandGate {
-    /// A gate following `active`, for a robot with these joint limits.
-    pub fn new(active: &str, limits: Vec<JointLimits>, watchdog_s: f64) -> Self {
+    /// A gate following `active`, for a robot with these joint limits, refusing targets
+    /// more than `stale_ticks` ticks from the sim's.
+    pub fn new(active: &str, limits: Vec<JointLimits>, watchdog_s: f64, stale_ticks: u64) -> Self {
         Self {
             active: active.to_owned(),
             limits,
             watchdog_s,
+            stale_ticks,
             last_accepted_s: None,
             holding: false,
             warned_inactive: BTreeSet::new(),
@@ -112,13 +120,14 @@ impl CommandGate {
         self.holding = false;
     }
 
-    /// Judges a payload received on `cmd/<source>` at sim time `now_s`; events to
-    /// publish are pushed onto `events`.
+    /// Judges a payload received on `cmd/<source>` at sim time `now_s`, tick `sim_tick`;
+    /// events to publish are pushed onto `events`.
     pub fn offer(
         &mut self,
         source: &str,
         payload: &[u8],
         now_s: f64,
+        sim_tick: u64,
         events: &mut Vec<SimEventKind>,
     ) -> Option<AcceptedTarget> {
         let target = match decode::<JointTarget>(payload) {
@@ -157,6 +166,17 @@ impl CommandGate {
                     reason: RejectReason::InactiveSource,
                 });
             }
+            return None;
+        }
+        if target.tick.abs_diff(sim_tick) > self.stale_ticks {
+            self.counters.stale += 1;
+            events.push(SimEventKind::CommandRejected {
+                source: source.to_owned(),
+                reason: RejectReason::Stale {
+                    tick: target.tick,
+                    sim_tick,
+                },
+            });
             return None;
         }
         let expected = self.limits.len();
@@ -240,7 +260,7 @@ mod tests {
     use super::*;
 
     fn gate() -> CommandGate {
-        CommandGate::new("reactive", Robot::panda().limits(), 0.05)
+        CommandGate::new("reactive", Robot::panda().limits(), 0.05, 48)
     }
 
     fn target(q: Vec<f64>) -> Vec<u8> {
@@ -258,7 +278,7 @@ mod tests {
         let mut g = gate();
         let mut events = Vec::new();
         let t = g
-            .offer("reactive", &target(READY.to_vec()), 0.0, &mut events)
+            .offer("reactive", &target(READY.to_vec()), 0.0, 3, &mut events)
             .expect("accepted");
         assert_eq!((t.tick, t.q.as_slice(), t.resumed), (3, &READY[..], false));
         assert!(events.is_empty());
@@ -277,7 +297,7 @@ mod tests {
             qd: Some(vec![0.0; 3]),
         });
         for payload in [vec![1, 2, 3], target(vec![0.0; 6]), target(nan), bad_qd] {
-            assert!(g.offer("reactive", &payload, 0.0, &mut events).is_none());
+            assert!(g.offer("reactive", &payload, 0.0, 3, &mut events).is_none());
         }
         assert_eq!(g.counters().rejected, 4);
         let reasons: Vec<&RejectReason> = events
@@ -310,7 +330,7 @@ mod tests {
         let mut g = gate();
         let mut events = Vec::new();
         let t = g
-            .offer("reactive", &target(vec![0.0; 7]), 0.0, &mut events)
+            .offer("reactive", &target(vec![0.0; 7]), 0.0, 3, &mut events)
             .expect("clamped, not refused");
         // The all-zero pose is outside joint 4 (upper -0.0698) and joint 6 (lower -0.0175).
         assert_eq!(t.q[3], -0.0698);
@@ -330,7 +350,7 @@ mod tests {
         let mut events = Vec::new();
         for _ in 0..3 {
             assert!(
-                g.offer("optimizer", &target(READY.to_vec()), 0.0, &mut events)
+                g.offer("optimizer", &target(READY.to_vec()), 0.0, 3, &mut events)
                     .is_none()
             );
         }
@@ -345,7 +365,7 @@ mod tests {
             }
         );
         assert!(
-            g.offer("optimizer", &target(READY.to_vec()), 0.0, &mut events)
+            g.offer("optimizer", &target(READY.to_vec()), 0.0, 3, &mut events)
                 .is_some()
         );
         assert!(
@@ -359,7 +379,13 @@ mod tests {
         let mut g = gate();
         let mut events = Vec::new();
         for i in 0..(MAX_WARNED_SOURCES + 10) {
-            g.offer(&format!("s{i}"), &target(READY.to_vec()), 0.0, &mut events);
+            g.offer(
+                &format!("s{i}"),
+                &target(READY.to_vec()),
+                0.0,
+                3,
+                &mut events,
+            );
         }
         assert_eq!(events.len(), MAX_WARNED_SOURCES);
         assert_eq!(g.counters().ignored, (MAX_WARNED_SOURCES + 10) as u64);
@@ -373,7 +399,7 @@ mod tests {
             !g.check_watchdog(10.0, &mut events),
             "not armed before the source spoke"
         );
-        g.offer("reactive", &target(READY.to_vec()), 1.0, &mut events);
+        g.offer("reactive", &target(READY.to_vec()), 1.0, 3, &mut events);
         assert!(
             !g.check_watchdog(1.049, &mut events),
             "50 ms is not yet too long"
@@ -382,7 +408,7 @@ mod tests {
         assert!(!g.check_watchdog(1.2, &mut events), "one hold, one event");
         assert!(g.is_holding());
         let t = g
-            .offer("reactive", &target(READY.to_vec()), 1.3, &mut events)
+            .offer("reactive", &target(READY.to_vec()), 1.3, 3, &mut events)
             .expect("resumes");
         assert!(t.resumed && !g.is_holding());
         assert!(
@@ -390,5 +416,64 @@ mod tests {
         );
         assert!(matches!(&events[1], SimEventKind::WatchdogResume { .. }));
         assert_eq!(g.counters().watchdog_holds, 1);
+    }
+
+    #[test]
+    fn a_target_for_a_tick_outside_the_window_is_refused_as_stale() {
+        let mut g = gate();
+        let mut events = Vec::new();
+        // The target answers tick 3: within 48 ticks of the sim's it passes.
+        for sim_tick in [0, 3, 51] {
+            assert!(
+                g.offer(
+                    "reactive",
+                    &target(READY.to_vec()),
+                    0.0,
+                    sim_tick,
+                    &mut events
+                )
+                .is_some(),
+                "sim tick {sim_tick}"
+            );
+        }
+        assert!(events.is_empty(), "{events:?}");
+        // 49 ticks behind (a delayed or replayed command) and far ahead (a recording of a
+        // longer run): refused, counted, one event each, the arm untouched.
+        for sim_tick in [52, 10_000] {
+            assert!(
+                g.offer(
+                    "reactive",
+                    &target(READY.to_vec()),
+                    0.0,
+                    sim_tick,
+                    &mut events
+                )
+                .is_none()
+            );
+        }
+        let mut far = gate();
+        assert!(
+            far.offer(
+                "reactive",
+                &target(READY.to_vec()),
+                0.0,
+                u64::MAX,
+                &mut events
+            )
+            .is_none()
+        );
+        assert_eq!(g.counters().stale, 2);
+        assert_eq!(g.counters().accepted, 3);
+        assert!(matches!(
+            &events[0],
+            SimEventKind::CommandRejected {
+                reason: RejectReason::Stale {
+                    tick: 3,
+                    sim_tick: 52
+                },
+                ..
+            }
+        ));
+        assert_eq!(events.len(), 3);
     }
 }

@@ -15,7 +15,10 @@ mod gate;
 mod node;
 mod world;
 
-pub use core::{ControlOutcome, MAX_PENDING_UPDATES, SimCore};
+pub use core::{
+    ControlOutcome, INVALID_BEYOND_LIMITS_RAD, MAX_LIMITED_KEYS, MAX_PENDING_UPDATES,
+    MAX_TRACKED_NODES, SimCore,
+};
 pub use gate::{AcceptedTarget, CommandGate, GateCounters, MAX_WARNED_SOURCES};
-pub use node::{NodeError, SimNode};
+pub use node::{INBOX_CAPACITY, MAX_WAITING_STEPS, NodeError, SimNode};
 pub use world::{World, WorldError, WorldSettings};

@@ -8,8 +8,16 @@
 //! After each tick's state and distances, the node publishes a `NodeStatus` on
 //! `status/sim` with the step's compute time (physics plus distance queries).
 //!
-//! Zenoh callbacks only move received samples and queries into one channel; the loop
-//! thread owns all state, so nothing received can block or race the physics.
+//! Zenoh callbacks only move received samples and queries into one bounded queue
+//! ([`Inbox`]); the loop thread owns all state, so nothing received can block or race
+//! the physics. The tick comes first: the loop handles inbound messages only until the
+//! tick is due (never past it, however fast they arrive), the queue holds at most
+//! [`INBOX_CAPACITY`] messages and drops the oldest beyond (counted, reported at most
+//! once a second as `InputDropped`), a payload larger than any zenarm message is dropped
+//! before it is copied, and in realtime a newer update of an obstacle replaces one still
+//! queued (only the newest pose of an obstacle matters then; lockstep keeps every update,
+//! each tagged for its tick). Rejected input is reported at most once per key per second
+//! of sim time (`SimCore`).
 //!
 //! Clocks: in realtime mode tick `k` is due at `t0 + k dt` (absolute deadlines, no
 //! drift); a tick that starts more than one period late is an overrun: counted, reported
@@ -21,7 +29,8 @@
 //! JointTarget for the tick), the scenario driver's obstacles (updates tagged for the
 //! next tick) and `sim.lockstep.participants` (their NodeStatus for the tick).
 
-use std::sync::mpsc::{Receiver, RecvTimeoutError, channel};
+use std::collections::{HashMap, VecDeque};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 use zenarm_config::{Config, TimeMode};
@@ -48,18 +57,143 @@ enum Inbound {
         id: String,
         payload: Option<Vec<u8>>,
     },
+    /// Realtime: the newest update of obstacle `id`, kept in [`Queue::latest`].
+    LatestObstacle {
+        id: String,
+    },
     Control(Query),
     /// A lockstep participant's status.
     Status {
         node: String,
         payload: Vec<u8>,
     },
-    /// A lockstep participant's liveliness token came (true) or went (false).
-    Participant {
+    /// A node's liveliness token came (true) or went (false).
+    Liveliness {
         node: String,
         alive: bool,
     },
 }
+
+impl Inbound {
+    /// The queue name a dropped message is counted under.
+    fn class(&self) -> usize {
+        match self {
+            Inbound::Command { .. } => 0,
+            Inbound::Obstacle { .. } | Inbound::LatestObstacle { .. } => 1,
+            Inbound::Control(_) => 2,
+            Inbound::Status { .. } | Inbound::Liveliness { .. } => 3,
+        }
+    }
+}
+
+/// Most messages waiting in the sim's inbox; beyond it the oldest are dropped.
+pub const INBOX_CAPACITY: usize = 4096;
+
+/// The names of the drop counters, in `Inbound::class` order, then oversized payloads.
+const DROP_CLASSES: [&str; 5] = ["commands", "obstacles", "control", "status", "oversized"];
+
+#[derive(Default)]
+struct Queue {
+    fifo: VecDeque<Inbound>,
+    /// Realtime: the newest payload of each obstacle with a [`Inbound::LatestObstacle`]
+    /// in the fifo.
+    latest: HashMap<String, Option<Vec<u8>>>,
+    dropped: [u64; 5],
+}
+
+/// The bounded queue between Zenoh's callbacks and the sim's loop.
+struct Inbox {
+    queue: Mutex<Queue>,
+    ready: Condvar,
+    /// Realtime: coalesce obstacle updates by id.
+    coalesce_obstacles: bool,
+}
+
+impl Inbox {
+    fn new(coalesce_obstacles: bool) -> Arc<Self> {
+        Arc::new(Self {
+            queue: Mutex::new(Queue::default()),
+            ready: Condvar::new(),
+            coalesce_obstacles,
+        })
+    }
+
+    fn lock(&self) -> MutexGuard<'_, Queue> {
+        // A panic while holding the lock leaves a consistent queue (every operation is a
+        // push or a pop): keep using it.
+        self.queue
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    /// Whether a payload of `len` bytes may be queued at all (counted when not).
+    fn fits(&self, len: usize) -> bool {
+        if len <= zenarm_messages::MAX_MESSAGE_BYTES {
+            return true;
+        }
+        self.lock().dropped[4] += 1;
+        false
+    }
+
+    fn push(&self, message: Inbound) {
+        let mut q = self.lock();
+        let message = match message {
+            Inbound::Obstacle { id, payload } if self.coalesce_obstacles => {
+                if let Some(slot) = q.latest.get_mut(&id) {
+                    *slot = payload;
+                    return;
+                }
+                q.latest.insert(id.clone(), payload);
+                Inbound::LatestObstacle { id }
+            }
+            other => other,
+        };
+        if q.fifo.len() >= INBOX_CAPACITY
+            && let Some(old) = q.fifo.pop_front()
+        {
+            q.dropped[old.class()] += 1;
+            if let Inbound::LatestObstacle { id } = &old {
+                q.latest.remove(id);
+            }
+        }
+        q.fifo.push_back(message);
+        drop(q);
+        self.ready.notify_one();
+    }
+
+    /// The oldest message, waiting for one until `deadline`.
+    fn pop(&self, deadline: Instant) -> Option<Inbound> {
+        let mut q = self.lock();
+        loop {
+            if let Some(message) = q.fifo.pop_front() {
+                return Some(match message {
+                    Inbound::LatestObstacle { id } => {
+                        let payload = q.latest.remove(&id).flatten();
+                        Inbound::Obstacle { id, payload }
+                    }
+                    other => other,
+                });
+            }
+            let wait = deadline.saturating_duration_since(Instant::now());
+            if wait.is_zero() {
+                return None;
+            }
+            q = self
+                .ready
+                .wait_timeout(q, wait)
+                .unwrap_or_else(std::sync::PoisonError::into_inner)
+                .0;
+        }
+    }
+
+    /// Drop totals so far, per class.
+    fn dropped(&self) -> [u64; 5] {
+        self.lock().dropped
+    }
+}
+
+/// Most `Step` requests waiting for their ticks; more are refused.
+pub const MAX_WAITING_STEPS: usize = 64;
 
 /// How long lockstep waits before republishing the current tick.
 const REPUBLISH: Duration = Duration::from_millis(100);
@@ -96,7 +230,7 @@ impl SimNode {
     /// Runs on `session` until `shutdown` is triggered.
     pub fn run(mut self, session: &zenoh::Session, shutdown: &Shutdown) -> Result<(), NodeError> {
         let robot = self.robot.clone();
-        let (tx, rx) = channel::<Inbound>();
+        let inbox = Inbox::new(self.core.mode() == TimeMode::Realtime);
 
         // In lockstep every subscriber gets every tick (the run waits for its participants
         // anyway, so a slow recorder or viewer may hold it up rather than lose a tick); in
@@ -130,29 +264,35 @@ impl SimNode {
             .wait()
             .map_err(NodeError::zenoh("declare the status publisher"))?;
 
-        let cmd_tx = tx.clone();
+        let cmd_inbox = inbox.clone();
         let cmd_robot = robot.clone();
         let _cmd_sub = session
             .declare_subscriber(keys::cmd_all(&robot)?)
             .callback(move |sample| {
+                if !cmd_inbox.fits(sample.payload().len()) {
+                    return;
+                }
                 let key = sample.key_expr().as_str();
                 let source = keys::cmd_source(&cmd_robot, key).unwrap_or_else(|| keys_tail(key));
-                let _ = cmd_tx.send(Inbound::Command {
+                cmd_inbox.push(Inbound::Command {
                     source: source.to_owned(),
                     payload: sample.payload().to_bytes().into_owned(),
                 });
             })
             .wait()
             .map_err(NodeError::zenoh("declare the command subscriber"))?;
-        let obstacle_tx = tx.clone();
+        let obstacle_inbox = inbox.clone();
         let _obstacle_sub = session
             .declare_subscriber(keys::obstacles_all(&robot)?)
             .callback(move |sample| {
+                if !obstacle_inbox.fits(sample.payload().len()) {
+                    return;
+                }
                 let payload = match sample.kind() {
                     SampleKind::Put => Some(sample.payload().to_bytes().into_owned()),
                     SampleKind::Delete => None,
                 };
-                let _ = obstacle_tx.send(Inbound::Obstacle {
+                obstacle_inbox.push(Inbound::Obstacle {
                     id: keys_tail(sample.key_expr().as_str()).to_owned(),
                     payload,
                 });
@@ -161,16 +301,18 @@ impl SimNode {
             .map_err(NodeError::zenoh("declare the obstacle subscriber"))?;
         // Lockstep participants' statuses: their answer to each tick.
         let mut _participant_subs = Vec::new();
-        let mut _participant_alive = Vec::new();
         if self.core.mode() == TimeMode::Lockstep {
             for node in &self.participants {
-                let status_tx = tx.clone();
+                let status_inbox = inbox.clone();
                 let name = node.clone();
                 _participant_subs.push(
                     session
                         .declare_subscriber(keys::status(&robot, node)?)
                         .callback(move |sample| {
-                            let _ = status_tx.send(Inbound::Status {
+                            if !status_inbox.fits(sample.payload().len()) {
+                                return;
+                            }
+                            status_inbox.push(Inbound::Status {
                                 node: name.clone(),
                                 payload: sample.payload().to_bytes().into_owned(),
                             });
@@ -180,31 +322,38 @@ impl SimNode {
                             "declare a participant's status subscriber",
                         ))?,
                 );
-                let alive_tx = tx.clone();
-                let name = node.clone();
-                _participant_alive.push(
-                    session
-                        .liveliness()
-                        .declare_subscriber(keys::alive(&robot, node)?)
-                        .history(true)
-                        .callback(move |sample| {
-                            let _ = alive_tx.send(Inbound::Participant {
-                                node: name.clone(),
-                                alive: sample.kind() == SampleKind::Put,
-                            });
-                        })
-                        .wait()
-                        .map_err(NodeError::zenoh(
-                            "declare a participant's liveliness subscriber",
-                        ))?,
-                );
             }
         }
-        let control_tx = tx;
+        // Every node's liveliness: the lockstep participants', and the active source's
+        // (whichever it is now or becomes), with the tokens already present.
+        let alive_inbox = inbox.clone();
+        let alive_robot = robot.clone();
+        let _liveliness = session
+            .liveliness()
+            .declare_subscriber(keys::alive_all(&robot)?)
+            .history(true)
+            .callback(move |sample| {
+                let Some(node) = keys::alive_node(&alive_robot, sample.key_expr().as_str()) else {
+                    return;
+                };
+                alive_inbox.push(Inbound::Liveliness {
+                    node: node.to_owned(),
+                    alive: sample.kind() == SampleKind::Put,
+                });
+            })
+            .wait()
+            .map_err(NodeError::zenoh("declare the liveliness subscriber"))?;
+        let control_inbox = inbox.clone();
         let _control = session
             .declare_queryable(keys::control(&robot)?)
             .callback(move |query| {
-                let _ = control_tx.send(Inbound::Control(query));
+                if query
+                    .payload()
+                    .is_some_and(|p| !control_inbox.fits(p.len()))
+                {
+                    return;
+                }
+                control_inbox.push(Inbound::Control(query));
             })
             .wait()
             .map_err(NodeError::zenoh("declare the control queryable"))?;
@@ -225,9 +374,14 @@ impl SimNode {
             waiting_steps: Vec::new(),
         };
         out.publish_tick(&mut self.core);
+        let mut rx = Receiver {
+            inbox,
+            reported: [0; 5],
+            last_report: None,
+        };
         match self.core.mode() {
-            TimeMode::Realtime => self.run_realtime(&rx, &mut out, shutdown),
-            TimeMode::Lockstep => self.run_lockstep(&rx, &mut out, shutdown),
+            TimeMode::Realtime => self.run_realtime(&mut rx, &mut out, shutdown),
+            TimeMode::Lockstep => self.run_lockstep(&mut rx, &mut out, shutdown),
         }
         tracing::info!(tick = self.core.tick(), "sim node stopping");
         Ok(())
@@ -246,7 +400,7 @@ impl SimNode {
         })
     }
 
-    fn run_realtime(&mut self, rx: &Receiver<Inbound>, out: &mut Outputs, shutdown: &Shutdown) {
+    fn run_realtime(&mut self, rx: &mut Receiver, out: &mut Outputs, shutdown: &Shutdown) {
         let period = Duration::from_secs_f64(1.0 / self.rate_hz);
         let mut origin = Instant::now();
         let mut ticks_since_origin: u32 = 0;
@@ -282,6 +436,7 @@ impl SimNode {
             } else {
                 ticks_since_origin += 1;
             }
+            rx.report_drops(&mut self.core);
             let started = Instant::now();
             self.core.step();
             let compute_us = started.elapsed().as_secs_f64() * 1e6;
@@ -290,7 +445,7 @@ impl SimNode {
         }
     }
 
-    fn run_lockstep(&mut self, rx: &Receiver<Inbound>, out: &mut Outputs, shutdown: &Shutdown) {
+    fn run_lockstep(&mut self, rx: &mut Receiver, out: &mut Outputs, shutdown: &Shutdown) {
         let mut waiting_since = Instant::now();
         let mut last_publish = Instant::now();
         while !shutdown.is_triggered() {
@@ -301,6 +456,11 @@ impl SimNode {
             }
             if !self.core.lockstep_answered() {
                 let now = Instant::now();
+                // While the active source's token is gone, time holds: no timeout, no
+                // miss, until it is back and answers.
+                if self.core.active_source_gone() {
+                    waiting_since = now;
+                }
                 if now.duration_since(waiting_since) < self.lockstep_timeout {
                     let until =
                         (last_publish + REPUBLISH).min(waiting_since + self.lockstep_timeout);
@@ -314,6 +474,7 @@ impl SimNode {
                 }
                 self.core.record_lockstep_miss();
             }
+            rx.report_drops(&mut self.core);
             let started = Instant::now();
             self.core.step();
             let compute_us = started.elapsed().as_secs_f64() * 1e6;
@@ -324,30 +485,32 @@ impl SimNode {
         }
     }
 
-    /// Handles inbound messages until `deadline`.
-    fn serve_until(&mut self, rx: &Receiver<Inbound>, out: &mut Outputs, deadline: Instant) {
-        while self.serve_one(rx, out, deadline) {}
+    /// Handles inbound messages until `deadline`, never past it: however fast they
+    /// arrive, the tick due then comes first.
+    fn serve_until(&mut self, rx: &Receiver, out: &mut Outputs, deadline: Instant) {
+        drain_until(&rx.inbox, deadline, |message| self.handle(message, out));
     }
 
     /// Handles at most one inbound message, waiting until `deadline`; returns whether one
     /// was handled (false on timeout).
-    fn serve_one(&mut self, rx: &Receiver<Inbound>, out: &mut Outputs, deadline: Instant) -> bool {
-        let wait = deadline.saturating_duration_since(Instant::now());
-        let message = match rx.recv_timeout(wait) {
-            Ok(message) => message,
-            Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => return false,
+    fn serve_one(&mut self, rx: &Receiver, out: &mut Outputs, deadline: Instant) -> bool {
+        let Some(message) = rx.inbox.pop(deadline) else {
+            return false;
         };
+        self.handle(message, out);
+        true
+    }
+
+    fn handle(&mut self, message: Inbound, out: &mut Outputs) {
         match message {
             Inbound::Command { source, payload } => self.core.handle_command(&source, &payload),
             Inbound::Obstacle { id, payload } => self.core.handle_obstacle(&id, payload.as_deref()),
+            // Turned back into `Obstacle` by the inbox.
+            Inbound::LatestObstacle { .. } => {}
             Inbound::Status { node, payload } => self.core.handle_status(&node, &payload),
-            Inbound::Participant { node, alive } => {
-                if alive {
-                    tracing::info!(%node, "lockstep participant present");
-                } else {
-                    tracing::warn!(%node, "lockstep participant gone: not waiting for it");
-                }
-                self.core.participant_alive(&node, alive);
+            Inbound::Liveliness { node, alive } => {
+                tracing::debug!(%node, alive, "liveliness");
+                self.core.liveliness(&node, alive);
             }
             Inbound::Control(query) => {
                 let payload = query
@@ -355,6 +518,15 @@ impl SimNode {
                     .map(|p| p.to_bytes().into_owned())
                     .unwrap_or_default();
                 let outcome = match decode::<ControlRequest>(&payload) {
+                    Ok(ControlRequest::Step { .. })
+                        if out.waiting_steps.len() >= MAX_WAITING_STEPS =>
+                    {
+                        ControlOutcome::Reply(ControlReply::Refused {
+                            detail: format!(
+                                "{MAX_WAITING_STEPS} Step requests are already waiting for their ticks"
+                            ),
+                        })
+                    }
                     Ok(request) => {
                         let is_reset = matches!(request, ControlRequest::Reset { .. });
                         let outcome = self.core.handle_control(request);
@@ -374,7 +546,56 @@ impl SimNode {
             }
         }
         out.flush_events(&mut self.core);
-        true
+    }
+}
+
+/// Hands inbound messages to `handle` until `deadline`, never past it (a deadline
+/// already passed handles none, however many are queued); returns how many it handled.
+fn drain_until(inbox: &Inbox, deadline: Instant, mut handle: impl FnMut(Inbound)) -> usize {
+    let mut handled = 0;
+    while Instant::now() < deadline {
+        let Some(message) = inbox.pop(deadline) else {
+            break;
+        };
+        handle(message);
+        handled += 1;
+    }
+    handled
+}
+
+/// The loop's end of the inbox, and what of its drops has been reported.
+struct Receiver {
+    inbox: Arc<Inbox>,
+    reported: [u64; 5],
+    last_report: Option<Instant>,
+}
+
+impl Receiver {
+    /// Reports new drops (one `InputDropped` per queue with the total), at most once a
+    /// second.
+    fn report_drops(&mut self, core: &mut SimCore) {
+        let now = Instant::now();
+        if self
+            .last_report
+            .is_some_and(|t| now.duration_since(t) < Duration::from_secs(1))
+        {
+            return;
+        }
+        let dropped = self.inbox.dropped();
+        if dropped == self.reported {
+            return;
+        }
+        self.last_report = Some(now);
+        for (i, (total, reported)) in dropped.iter().zip(&self.reported).enumerate() {
+            if total > reported {
+                tracing::warn!(queue = DROP_CLASSES[i], total, "inbound messages dropped");
+                core.push_event(SimEventKind::InputDropped {
+                    queue: DROP_CLASSES[i].to_owned(),
+                    total: *total,
+                });
+            }
+        }
+        self.reported = dropped;
     }
 }
 
@@ -447,5 +668,101 @@ impl Outputs {
         if let Err(e) = query.reply(self.control_key.as_str(), encode(reply)).wait() {
             tracing::warn!("cannot answer a control request: {e}");
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn command(i: usize) -> Inbound {
+        Inbound::Command {
+            source: "reactive".into(),
+            payload: vec![i as u8],
+        }
+    }
+
+    fn obstacle(id: &str, byte: u8) -> Inbound {
+        Inbound::Obstacle {
+            id: id.into(),
+            payload: Some(vec![byte]),
+        }
+    }
+
+    #[test]
+    fn the_tick_comes_first_however_many_messages_wait() {
+        let inbox = Inbox::new(false);
+        for i in 0..10_000 {
+            inbox.push(command(i));
+        }
+        // A tick already due: nothing is handled before it.
+        assert_eq!(drain_until(&inbox, Instant::now(), |_| {}), 0);
+        // A deadline a few ms ahead with every message costing 10 us: it stops at the
+        // deadline with messages left, instead of draining the queue.
+        let handled = drain_until(&inbox, Instant::now() + Duration::from_millis(5), |_| {
+            std::thread::sleep(Duration::from_micros(10));
+        });
+        assert!(handled < 10_000, "handled {handled}");
+        assert!(
+            inbox.pop(Instant::now()).is_some(),
+            "the rest waits for the next tick"
+        );
+    }
+
+    #[test]
+    fn a_full_inbox_drops_the_oldest_and_counts_them() {
+        let inbox = Inbox::new(false);
+        for i in 0..INBOX_CAPACITY + 10 {
+            inbox.push(command(i));
+        }
+        assert_eq!(inbox.dropped(), [10, 0, 0, 0, 0]);
+        // The oldest went: the first left is the 11th pushed.
+        match inbox.pop(Instant::now()) {
+            Some(Inbound::Command { payload, .. }) => assert_eq!(payload, vec![10]),
+            _ => panic!("a command"),
+        }
+        assert!(!inbox.fits(zenarm_messages::MAX_MESSAGE_BYTES + 1));
+        assert!(inbox.fits(zenarm_messages::MAX_MESSAGE_BYTES));
+        assert_eq!(inbox.dropped()[4], 1, "oversized counted");
+    }
+
+    #[test]
+    fn realtime_keeps_only_the_newest_update_of_each_obstacle_in_arrival_order() {
+        let inbox = Inbox::new(true);
+        // 500 ids updated 20 times each (a flood): 500 entries, each the newest.
+        for round in 0..20u8 {
+            for i in 0..500 {
+                inbox.push(obstacle(&format!("o{i}"), round));
+            }
+        }
+        inbox.push(Inbound::Obstacle {
+            id: "o7".into(),
+            payload: None,
+        });
+        let mut seen = Vec::new();
+        while let Some(m) = inbox.pop(Instant::now()) {
+            match m {
+                Inbound::Obstacle { id, payload } => seen.push((id, payload)),
+                _ => panic!("only obstacles"),
+            }
+        }
+        assert_eq!(seen.len(), 500);
+        assert_eq!(seen[0], ("o0".into(), Some(vec![19])));
+        assert_eq!(
+            seen[7],
+            ("o7".into(), None),
+            "the delete, newest, replaced the put"
+        );
+        assert_eq!(inbox.dropped(), [0; 5]);
+        // Lockstep keeps every update (each is tagged for its tick).
+        let lockstep = Inbox::new(false);
+        for round in 0..3u8 {
+            lockstep.push(obstacle("o0", round));
+        }
+        let mut n = 0;
+        while lockstep.pop(Instant::now()).is_some() {
+            n += 1;
+        }
+        assert_eq!(n, 3);
     }
 }

@@ -227,13 +227,31 @@ impl World {
         }
     }
 
+    /// Puts the arm back at `q`, at rest and holding there, keeping the tick and the
+    /// obstacles: what the sim does after the physics produced an invalid state.
+    pub fn restore(&mut self, q: &[f64]) -> Result<(), WorldError> {
+        let tick = self.tick;
+        self.reset(q)?;
+        self.tick = tick;
+        Ok(())
+    }
+
+    /// Fault injection for the sim's own tests: overwrites the joint state as the
+    /// physics would if it produced `q` (e.g. NaN), so the core's checks of what it
+    /// publishes can be tested. Not for anything else.
+    #[doc(hidden)]
+    pub fn inject_joint_state_for_tests(&mut self, q: &[f64]) {
+        let n = self.q.len().min(q.len());
+        self.q[..n].copy_from_slice(&q[..n]);
+    }
+
     /// Advances the world by one time step: drive torques from the current state and
     /// target, one physics step, then the new joint state, frames and capsules.
     pub fn step(&mut self) {
         self.compute_drive_torques();
         self.apply_torques();
         self.physics.step();
-        self.tick += 1;
+        self.tick = self.tick.saturating_add(1);
         self.read_joint_state();
         self.update_kinematics();
     }

@@ -125,14 +125,14 @@ fn lockstep_waits_for_the_participants_statuses() {
         }),
     );
     assert!(!c.lockstep_answered());
-    c.participant_alive("other", false);
+    c.liveliness("other", false);
     assert!(!c.lockstep_answered(), "an unlisted node changes nothing");
-    c.participant_alive("hybrid-planner", false);
+    c.liveliness("hybrid-planner", false);
     assert!(
         c.lockstep_answered(),
         "a gone participant is not waited for"
     );
-    c.participant_alive("hybrid-planner", true);
+    c.liveliness("hybrid-planner", true);
     assert!(!c.lockstep_answered(), "back: waited for again");
 }
 
@@ -217,12 +217,78 @@ fn invalid_obstacle_updates_leave_the_world_unchanged() {
         c.handle_obstacle(id, Some(&payload));
     }
     assert_eq!(c.snapshot().obstacles, before);
-    let rejected = c
+    // One event per key per second of sim time: the first rejection of each key.
+    let rejected: Vec<String> = c
         .take_events()
         .into_iter()
+        .filter_map(|e| match e.kind {
+            SimEventKind::ObstacleRejected { obstacle_id, .. } => Some(obstacle_id),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(rejected, ["ball", "bad*id"]);
+    // When the second is over, what was not reported is counted in one event.
+    for _ in 0..240 {
+        c.step();
+    }
+    let events: Vec<SimEventKind> = c.take_events().into_iter().map(|e| e.kind).collect();
+    assert_eq!(
+        events,
+        [SimEventKind::InputSuppressed {
+            key: "obstacles/ball".into(),
+            suppressed: 2
+        }]
+    );
+    // And the next rejection is reported at once again.
+    c.handle_obstacle("ball", Some(&[9, 9]));
+    assert!(matches!(
+        &c.take_events()[..],
+        [e] if matches!(e.kind, SimEventKind::ObstacleRejected { .. })
+    ));
+}
+
+#[test]
+fn a_flood_of_rejected_input_is_reported_once_per_key_per_second() {
+    let mut c = core(&SimConfig::default());
+    // 10,000 garbage commands on the active source's key within one tick, and 1,000 on
+    // as many obstacle ids: the events stay bounded (one per key, plus the counts).
+    for _ in 0..10_000 {
+        c.handle_command("reactive", b"garbage");
+    }
+    for i in 0..1_000 {
+        c.handle_obstacle(&format!("o{i}"), Some(b"garbage"));
+    }
+    let first = c.take_events();
+    let commands = first
+        .iter()
+        .filter(|e| matches!(e.kind, SimEventKind::CommandRejected { .. }))
+        .count();
+    assert_eq!(commands, 1);
+    let obstacles = first
+        .iter()
         .filter(|e| matches!(e.kind, SimEventKind::ObstacleRejected { .. }))
         .count();
-    assert_eq!(rejected, 4);
+    // One per key for the first MAX_LIMITED_KEYS keys (`cmd/reactive` is one of them),
+    // then one for all the others together.
+    assert_eq!(obstacles, zenarm_sim::MAX_LIMITED_KEYS);
+    assert_eq!(c.gate_counters().rejected, 10_000, "every one is counted");
+    for _ in 0..240 {
+        c.step();
+    }
+    let counts: Vec<(String, u64)> = c
+        .take_events()
+        .into_iter()
+        .filter_map(|e| match e.kind {
+            SimEventKind::InputSuppressed { key, suppressed } => Some((key, suppressed)),
+            _ => None,
+        })
+        .collect();
+    assert!(
+        counts.contains(&("cmd/reactive".into(), 9_999)),
+        "{counts:?}"
+    );
+    let overflow = 1_000 - (zenarm_sim::MAX_LIMITED_KEYS as u64 - 1) - 1;
+    assert!(counts.contains(&("*".into(), overflow)), "{counts:?}");
 }
 
 #[test]
@@ -265,4 +331,111 @@ fn a_long_non_ascii_obstacle_key_is_rejected_without_panicking() {
         },
         other => panic!("{other:?}"),
     }
+}
+
+fn target_for(tick: u64, q0: f64) -> Vec<u8> {
+    let mut q = PANDA_READY.to_vec();
+    q[0] = q0;
+    encode(&JointTarget { tick, q, qd: None })
+}
+
+#[test]
+fn a_stale_or_replayed_target_does_not_steer_the_arm() {
+    let mut c = core(&SimConfig::default());
+    for _ in 0..100 {
+        c.step();
+    }
+    // A target answering tick 10 arrives at tick 100 (48 ticks is the window): refused.
+    let before = c.world().target().0.to_vec();
+    c.handle_command("reactive", &target_for(10, 0.4));
+    assert_eq!(
+        c.world().target().0,
+        before.as_slice(),
+        "the drive target unchanged"
+    );
+    assert_eq!(c.gate_counters().stale, 1);
+    assert!(c.take_events().iter().any(|e| matches!(
+        e.kind,
+        SimEventKind::CommandRejected {
+            reason: zenarm_messages::RejectReason::Stale {
+                tick: 10,
+                sim_tick: 100
+            },
+            ..
+        }
+    )));
+    // One for a tick near the sim's is applied.
+    c.handle_command("reactive", &target_for(99, 0.4));
+    assert_eq!(c.world().target().0[0], 0.4);
+    // A JointTarget for tick u64::MAX is refused, not an overflow.
+    c.handle_command("reactive", &target_for(u64::MAX, 0.1));
+    assert_eq!(c.world().target().0[0], 0.4);
+}
+
+#[test]
+fn the_active_source_gone_holds_the_arm_at_once_and_is_reported() {
+    let mut c = core(&SimConfig::default());
+    c.handle_command("reactive", &target_for(0, 0.5));
+    c.step();
+    c.liveliness("reactive", true);
+    assert!(!c.active_source_gone());
+    c.liveliness("reactive", false);
+    assert!(c.active_source_gone());
+    // Held where it is now, without waiting for the watchdog.
+    assert_eq!(c.world().target().0, c.state().q.as_slice());
+    let events: Vec<SimEventKind> = c.take_events().into_iter().map(|e| e.kind).collect();
+    assert_eq!(
+        events,
+        [SimEventKind::ParticipantGone {
+            participant: "reactive".into()
+        }]
+    );
+    // A second "gone" is not news; an unwatched node is only remembered.
+    c.liveliness("reactive", false);
+    c.liveliness("somebody", false);
+    assert!(c.take_events().is_empty());
+    // Switching to a source known to be gone: gone; back: reported, no longer gone.
+    c.handle_control(ControlRequest::SelectSource {
+        source: "somebody".into(),
+    });
+    assert!(c.active_source_gone());
+    c.liveliness("somebody", true);
+    assert!(!c.active_source_gone());
+    assert!(c.take_events().iter().any(|e| e.kind
+        == SimEventKind::ParticipantBack {
+            participant: "somebody".into()
+        }));
+}
+
+#[test]
+fn a_non_finite_physics_state_is_never_published_and_the_arm_holds() {
+    let mut c = core(&SimConfig::default());
+    c.step();
+    let valid = c.state().q.clone();
+    let mut bad = valid.clone();
+    bad[2] = f64::NAN;
+    c.inject_state_after_next_step_for_tests(bad);
+    c.step();
+    let state = c.state();
+    assert!(
+        state.q.iter().chain(&state.qd).all(|v| v.is_finite()),
+        "{state:?}"
+    );
+    assert_eq!(state.q, valid, "back at the last valid state");
+    assert!(state.qd.iter().all(|v| *v == 0.0), "at rest");
+    assert_eq!(state.tick, 2, "time goes on");
+    assert!(
+        zenarm_messages::decode::<zenarm_messages::JointState>(&encode(state)).is_ok(),
+        "what is published decodes"
+    );
+    assert!(c.take_events().iter().any(|e| matches!(
+        &e.kind,
+        SimEventKind::StateInvalid { detail } if detail.contains("q[2]")
+    )));
+    // Far outside the limits is broken too.
+    let mut far = valid.clone();
+    far[0] = 10.0;
+    c.inject_state_after_next_step_for_tests(far);
+    c.step();
+    assert_eq!(c.state().q, valid);
 }
