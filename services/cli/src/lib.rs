@@ -126,6 +126,12 @@ pub enum Command {
         duration: Option<f64>,
     },
     /// Republish a recording's raw messages on Zenoh with their recorded timing.
+    ///
+    /// Messages that act on a robot (joint targets on cmd/*, obstacle updates on
+    /// obstacles/*, flange goals on reactive/goal, hybrid plans on optimizer/trajectory)
+    /// are held back, so that a replay onto a live robot's keys does not drive its arm:
+    /// they go out with --with-commands, or when --robot NAME replays them under another
+    /// robot's name than the recorded one.
     Replay {
         /// The MCAP recording (from `zenarm record` or `scenario run --record`).
         file: PathBuf,
@@ -139,6 +145,11 @@ pub enum Command {
         /// Wait at most this long for a subscriber before the first message, s.
         #[arg(long, default_value_t = 2.0, value_name = "S")]
         wait: f64,
+        /// Also publish the messages that act on the robot (cmd/*, obstacles/*,
+        /// reactive/goal, optimizer/trajectory) onto the recorded robot's keys: only for
+        /// a robot that is meant to be driven by the recording.
+        #[arg(long)]
+        with_commands: bool,
     },
     /// Serve a running robot's traffic live to Foxglove over its WebSocket protocol.
     View {
@@ -321,6 +332,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             speed,
             fast,
             wait,
+            with_commands,
         } => {
             if !(speed.is_finite() && speed > 0.0) {
                 return Err(
@@ -336,12 +348,25 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 zenarm_recorder::replay::Pace::Speed(speed)
             };
             let session = zenarm_runtime::open(cli.zenoh.to_config(Role::Client)?)?;
-            let result = record::replay(&session, &file, pace, wait, cli.common.robot.as_deref());
+            let result = record::replay(
+                &session,
+                &file,
+                pace,
+                wait,
+                cli.common.robot.as_deref(),
+                with_commands,
+            );
             let _ = zenoh::Wait::wait(session.close());
-            let stats = result?;
+            let replayed = result?;
             println!(
-                "replayed {} messages on {} keys",
-                stats.published, stats.keys
+                "replayed {} messages on {} keys{}",
+                replayed.stats.published,
+                replayed.stats.keys,
+                if replayed.held_back > 0 {
+                    format!(" ({} held back: they act on the robot)", replayed.held_back)
+                } else {
+                    String::new()
+                }
             );
             Ok(ExitCode::SUCCESS)
         }

@@ -5,6 +5,8 @@
 //! ```text
 //! zenarm record --out run.mcap --duration 10     # or until Ctrl-C
 //! zenarm replay run.mcap --speed 2               # twice as fast; --fast: no waiting
+//! zenarm --robot twin replay run.mcap            # onto robot twin's keys, commands too
+//! zenarm replay run.mcap --with-commands         # cmd/*, obstacles/*, goals, plans too
 //! zenarm view --port 8765                        # then open ws://localhost:8765 in Foxglove
 //! ```
 
@@ -113,16 +115,31 @@ pub fn summary(stats: &RecordStats) -> String {
     out
 }
 
+/// What `replay` did: the replay's figures, and the messages held back (on keys that act
+/// on a robot, [`zenarm_recorder::replay::actuates`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Replayed {
+    /// Messages and keys published.
+    pub stats: ReplayStats,
+    /// Messages not published because they would act on the robot they went to.
+    pub held_back: u64,
+}
+
 /// Republishes the raw messages of `file` on `session` at `pace`; with `robot`, on that
 /// robot's keys instead of the recorded robot's (`zenarm/<recorded>/...` becomes
-/// `zenarm/<robot>/...`).
+/// `zenarm/<robot>/...`). The messages that act on a robot (joint targets, obstacle
+/// updates, flange goals, hybrid plans: [`zenarm_recorder::replay::actuates`]) are held
+/// back unless `with_commands`, or unless they go under another robot's name than the
+/// one they were recorded for (`robot` given and different): a recording replayed onto
+/// its own robot's keys must not drive that robot's arm.
 pub fn replay(
     session: &zenoh::Session,
     file: &Path,
     pace: Pace,
     wait_for_subscribers: Duration,
     robot: Option<&str>,
-) -> anyhow::Result<ReplayStats> {
+    with_commands: bool,
+) -> anyhow::Result<Replayed> {
     let bytes =
         std::fs::read(file).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", file.display()))?;
     let (mut messages, truncated) = zenarm_recorder::replay::read_raw(&bytes)
@@ -141,29 +158,62 @@ pub fn replay(
         ))
         .into());
     }
+    // Whether each message goes under another robot's name than its own.
+    let mut renamed = vec![false; messages.len()];
     if let Some(robot) = robot {
         zenarm_messages::keys::state(robot)?;
         let root = zenarm_messages::keys::ROOT;
-        for m in &mut messages {
-            let rest = m
+        for (m, renamed) in messages.iter_mut().zip(&mut renamed) {
+            let split = m
                 .key
                 .strip_prefix(root)
                 .and_then(|r| r.strip_prefix('/'))
                 .and_then(|r| r.split_once('/'))
-                .map(|(_, rest)| rest.to_owned());
-            if let Some(rest) = rest {
+                .map(|(recorded, rest)| (recorded != robot, rest.to_owned()));
+            if let Some((other, rest)) = split {
                 m.key = format!("{root}/{robot}/{rest}");
+                *renamed = other;
             }
         }
     }
+    let before = messages.len();
+    let mut held_keys = std::collections::BTreeSet::new();
+    let messages: Vec<_> = messages
+        .into_iter()
+        .zip(renamed)
+        .filter_map(|(m, renamed)| {
+            if with_commands || renamed || !zenarm_recorder::replay::actuates(&m.key) {
+                Some(m)
+            } else {
+                held_keys.insert(m.key);
+                None
+            }
+        })
+        .collect();
+    let held_back = (before - messages.len()) as u64;
+    if held_back > 0 {
+        eprintln!(
+            "holding back {held_back} messages on {} keys that act on the robot ({}): pass \
+             --with-commands to publish them, or --robot NAME to replay under another robot",
+            held_keys.len(),
+            held_keys.into_iter().collect::<Vec<_>>().join(", ")
+        );
+    }
+    if messages.is_empty() {
+        return Ok(Replayed {
+            stats: ReplayStats::default(),
+            held_back,
+        });
+    }
     let shutdown = Shutdown::on_signals()?;
-    zenarm_recorder::replay::replay_when_matched(
+    let stats = zenarm_recorder::replay::replay_when_matched(
         session,
         &messages,
         pace,
         &shutdown,
         wait_for_subscribers,
-    )
+    )?;
+    Ok(Replayed { stats, held_back })
 }
 
 /// Serves robot `config.robot.name`'s live traffic over the Foxglove WebSocket protocol

@@ -1,5 +1,12 @@
 //! Replay: the raw channels of a recording read back and republished on Zenoh with their
 //! original timing (scaled), or as fast as possible.
+//!
+//! A recording holds what drove the arm as well as what the arm did: joint targets
+//! (`cmd/*`), obstacle updates (`obstacles/*`), flange goals (`reactive/goal`) and the
+//! hybrid's plans (`optimizer/trajectory`). Replayed onto the keys of a live robot they
+//! would drive it (issue 16), so [`hold_back_commands`] takes them out, and `zenarm
+//! replay` applies it unless told `--with-commands` or replaying under another robot's
+//! name ([`actuates`] says which keys).
 
 use std::time::{Duration, Instant};
 
@@ -91,6 +98,46 @@ pub fn read_raw(
     }
     out.sort_by_key(|m| m.log_time_ns);
     Ok((out, truncated))
+}
+
+/// Whether `key` (`zenarm/<robot>/...`) is one of the keys that act on a robot: a joint
+/// target (`cmd/**`), an obstacle update (`obstacles/**`), a flange goal
+/// (`reactive/goal`), a hybrid plan the reactive layer follows (`optimizer/trajectory`),
+/// or a query key (`sim/control`, `optimizer/plan`; never recorded as samples, listed so
+/// that a hand-made file cannot slip one in). A key outside `zenarm/<robot>/` is not one.
+pub fn actuates(key: &str) -> bool {
+    let Some(rest) = key
+        .strip_prefix(zenarm_messages::keys::ROOT)
+        .and_then(|r| r.strip_prefix('/'))
+        .and_then(|r| r.split_once('/'))
+        .map(|(_, rest)| rest)
+    else {
+        return false;
+    };
+    let under = |prefix: &str| {
+        rest == prefix
+            || rest
+                .strip_prefix(prefix)
+                .is_some_and(|r| r.starts_with('/'))
+    };
+    under("cmd")
+        || under("obstacles")
+        || [
+            "reactive/goal",
+            "optimizer/trajectory",
+            "sim/control",
+            "optimizer/plan",
+        ]
+        .contains(&rest)
+}
+
+/// `messages` without those on keys that act on a robot ([`actuates`]), in order, and how
+/// many were taken out.
+pub fn hold_back_commands(messages: Vec<RawMessage>) -> (Vec<RawMessage>, u64) {
+    let before = messages.len();
+    let kept: Vec<RawMessage> = messages.into_iter().filter(|m| !actuates(&m.key)).collect();
+    let held = (before - kept.len()) as u64;
+    (kept, held)
 }
 
 /// How fast to replay.
