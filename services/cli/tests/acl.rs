@@ -3,7 +3,10 @@
 //! logged in as an obstacle client, and a session without credentials, each try to
 //! publish joint targets for many ticks. The sim never applies one (its state and events
 //! show it), while the authorised controller keeps working, and the obstacle client can
-//! still do what it is allowed to (add an obstacle).
+//! still do what it is allowed to (add an obstacle). And the optimizer node, logged in as
+//! `optimizer`, gets the sim's world for a plan (its `Snapshot` query on `sim/control`)
+//! and answers the operator's plan request, never the obstacle client's. (Every role and
+//! verb, allowed and denied: `issue_16_acl_roles.rs`.)
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -12,8 +15,10 @@ use std::time::{Duration, Instant};
 
 use zenarm_messages::{
     Distances, JointState, JointTarget, NodeCondition, NodeStatus, ObstacleAction, ObstacleUpdate,
-    Pose, Primitive, Shape, SimEvent, SimEventKind, encode, keys,
+    PlanObjective, PlanObstacles, PlanRequest, PlanTask, PlanWeights, Pose, Primitive, Shape,
+    SimEvent, SimEventKind, SolveStatus, TimedWaypoint, Trajectory, decode, encode, keys,
 };
+use zenarm_model::{PANDA_READY, Robot};
 use zenarm_tests::Inbox;
 use zenoh::Wait;
 
@@ -43,8 +48,9 @@ fn session_as(file: &str, endpoint: &str) -> anyhow::Result<zenoh::Session> {
     zenarm_runtime::open(config)
 }
 
-#[test]
-fn only_the_controllers_can_command_the_arm() -> anyhow::Result<()> {
+/// The ACL router on a port the OS picks (`--listen` replaces the file's endpoint), and
+/// its loopback locator.
+fn start_router() -> anyhow::Result<(Child, String)> {
     let mut router = zenarm()
         .args(["router", "--zenoh-config", "config/zenoh/acl-router.json5"])
         .args(["--listen", "tcp/127.0.0.1:0"])
@@ -52,29 +58,41 @@ fn only_the_controllers_can_command_the_arm() -> anyhow::Result<()> {
         .stderr(Stdio::null())
         .spawn()?;
     let mut line = String::new();
-    BufReader::new(
-        router
-            .stdout
-            .take()
-            .ok_or_else(|| anyhow::anyhow!("stdout"))?,
-    )
-    .read_line(&mut line)?;
-    // The router listens on 0.0.0.0 too (from the file) and on the port given here;
-    // take the loopback locator.
-    let endpoint = line
-        .trim()
-        .strip_prefix("listening on ")
-        .ok_or_else(|| anyhow::anyhow!("router said {line:?}"))?
-        .to_owned();
-    let node = |name: &str| -> anyhow::Result<Child> {
-        Ok(zenarm()
-            .args(["up", "--only", name, "--zenoh-config"])
-            .arg(format!("config/zenoh/acl-client-{name}.json5"))
-            .args(["--connect", &endpoint])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()?)
-    };
+    let read = router
+        .stdout
+        .take()
+        .ok_or_else(|| anyhow::anyhow!("stdout"))
+        .and_then(|out| Ok(BufReader::new(out).read_line(&mut line)?));
+    let endpoint = read.and_then(|_| {
+        line.trim()
+            .strip_prefix("listening on ")
+            .map(str::to_owned)
+            .ok_or_else(|| anyhow::anyhow!("router said {line:?}"))
+    });
+    match endpoint {
+        Ok(endpoint) => Ok((router, endpoint)),
+        Err(e) => {
+            kill(&mut router);
+            Err(e)
+        }
+    }
+}
+
+/// `zenarm up --only <name>` logged in as the role of the same name.
+fn node(name: &str, endpoint: &str) -> anyhow::Result<Child> {
+    Ok(zenarm()
+        .args(["up", "--only", name, "--zenoh-config"])
+        .arg(format!("config/zenoh/acl-client-{name}.json5"))
+        .args(["--connect", endpoint])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()?)
+}
+
+#[test]
+fn only_the_controllers_can_command_the_arm() -> anyhow::Result<()> {
+    let (mut router, endpoint) = start_router()?;
+    let node = |name: &str| node(name, &endpoint);
     let mut sim = node("sim")?;
     let mut controller = node("reactive")?;
     let result = (|| -> anyhow::Result<()> {
@@ -181,6 +199,105 @@ fn only_the_controllers_can_command_the_arm() -> anyhow::Result<()> {
         Ok(())
     })();
     kill(&mut controller);
+    kill(&mut sim);
+    kill(&mut router);
+    result
+}
+
+/// A plan from the ready pose 5 cm up in 0.5 s, fixed start, around the sim's obstacles.
+fn plan_request() -> anyhow::Result<PlanRequest> {
+    let robot = Robot::panda();
+    let start = robot.forward_kinematics(&PANDA_READY)?[robot.end_effector()].translation;
+    Ok(PlanRequest {
+        start: PANDA_READY.to_vec(),
+        free_start: false,
+        task: PlanTask::Waypoints(vec![
+            TimedWaypoint {
+                time_s: 0.0,
+                position: start.into(),
+            },
+            TimedWaypoint {
+                time_s: 0.5,
+                position: [start.x, start.y, start.z + 0.05],
+            },
+        ]),
+        steps: 10,
+        dt_s: 0.05,
+        weights: PlanWeights {
+            tracking: 1000.0,
+            velocity: 0.0,
+            acceleration: 0.02,
+            jerk: 1e-4,
+        },
+        safety_distance_m: 0.05,
+        obstacles: PlanObstacles::FromSim,
+        objective: PlanObjective::Constrained,
+        max_iterations: 30,
+        obstacle_tracks: Vec::new(),
+        limit_scale: 1.0,
+        joint_margin_rad: 0.0,
+        max_solve_s: 0.0,
+    })
+}
+
+/// The trajectories `session` gets back for `request` on `optimizer/plan` (empty: no
+/// reply, e.g. the router refused the query).
+fn ask_for_plan(
+    session: &zenoh::Session,
+    request: &PlanRequest,
+) -> anyhow::Result<Vec<Trajectory>> {
+    let replies = session
+        .get(keys::plan("panda")?)
+        .payload(encode(request))
+        .timeout(Duration::from_secs(30))
+        .wait()
+        .map_err(|e| anyhow::anyhow!("get: {e}"))?;
+    let mut plans = Vec::new();
+    while let Ok(Some(reply)) = replies.recv_timeout(Duration::from_secs(40)) {
+        if let Ok(sample) = reply.result() {
+            plans.push(decode::<Trajectory>(&sample.payload().to_bytes())?);
+        }
+    }
+    Ok(plans)
+}
+
+#[test]
+fn the_optimizer_plans_with_the_sims_world_for_the_operator_only() -> anyhow::Result<()> {
+    let (mut router, endpoint) = start_router()?;
+    let mut sim = node("sim", &endpoint)?;
+    let mut optimizer = node("optimizer", &endpoint)?;
+    let result = (|| -> anyhow::Result<()> {
+        let operator = session_as("acl-client-operator.json5", &endpoint)?;
+        let obstacles = session_as("acl-client-obstacles.json5", &endpoint)?;
+        zenarm_tests::wait_alive(&operator, "panda", "sim", Duration::from_secs(20))?;
+        zenarm_tests::wait_alive(&operator, "panda", "optimizer", Duration::from_secs(20))?;
+        let request = plan_request()?;
+        // The obstacle client is refused: no plan, and the optimizer is not asked.
+        let refused = ask_for_plan(&obstacles, &request)?;
+        assert!(
+            refused.is_empty(),
+            "the obstacle client got {} plans",
+            refused.len()
+        );
+        // The operator gets one, which the optimizer could only make with the sim's
+        // world: without its Snapshot it fails ("obstacles from the sim").
+        let plans = ask_for_plan(&operator, &request)?;
+        let [plan] = plans.as_slice() else {
+            anyhow::bail!("the operator got {} plans", plans.len());
+        };
+        assert_eq!(plan.waypoints.len(), 11, "{:?}", plan.stats);
+        assert!(
+            matches!(
+                plan.stats.status,
+                SolveStatus::Converged | SolveStatus::IterationLimit
+            ),
+            "{:?}: {}",
+            plan.stats.status,
+            plan.stats.detail
+        );
+        Ok(())
+    })();
+    kill(&mut optimizer);
     kill(&mut sim);
     kill(&mut router);
     result
