@@ -14,7 +14,8 @@
 //! | `zenarm/<robot>/sim/events` | [`SimEvent`](crate::SimEvent) | sim | clients, tests |
 //! | `zenarm/<robot>/cmd/<source>` | [`JointTarget`](crate::JointTarget) | reactive, optimizer | sim |
 //! | `zenarm/<robot>/obstacles/<id>` | [`ObstacleUpdate`](crate::ObstacleUpdate) | obstacle clients | sim |
-//! | `zenarm/<robot>/sim/control` | queryable [`ControlRequest`](crate::ControlRequest) -> [`ControlReply`](crate::ControlReply) | sim | CLI, scenarios, optimizer |
+//! | `zenarm/<robot>/sim/control` | queryable [`ControlRequest`](crate::ControlRequest) -> [`ControlReply`](crate::ControlReply) | sim | CLI, scenarios |
+//! | `zenarm/<robot>/sim/snapshot` | queryable (any query) -> [`ControlReply::Snapshot`](crate::ControlReply::Snapshot) | sim | optimizer, recorder, viewers |
 //! | `zenarm/<robot>/optimizer/plan` | queryable [`PlanRequest`](crate::PlanRequest) -> [`Trajectory`](crate::Trajectory) | optimizer | CLI, scenarios |
 //! | `zenarm/<robot>/optimizer/trajectory` | [`PlannedTrajectory`](crate::PlannedTrajectory) | optimizer (hybrid mode) | reactive (hybrid), clients |
 //! | `zenarm/<robot>/alive/<node>` | liveliness token | every node | launcher, sim (lockstep) |
@@ -102,9 +103,19 @@ pub fn obstacles_all(robot: &str) -> Result<String, KeyError> {
 
 /// `zenarm/<robot>/sim/control`. Queryable declared by the sim: query payload
 /// [`ControlRequest`](crate::ControlRequest), reply [`ControlReply`](crate::ControlReply);
-/// queried by the CLI, scenario drivers, tests and the optimizer (world snapshots).
+/// queried by the CLI, scenario drivers and tests (operators: it resets, pauses, steps
+/// and switches sources).
 pub fn control(robot: &str) -> Result<String, KeyError> {
     robot_key(robot, "sim/control")
+}
+
+/// `zenarm/<robot>/sim/snapshot`. Read-only queryable declared by the sim: any query
+/// (the payload is ignored) is answered with
+/// [`ControlReply::Snapshot`](crate::ControlReply::Snapshot), the world now; queried by
+/// the optimizer's planners, recorders and viewers, which thus need no access to
+/// [`control`].
+pub fn snapshot(robot: &str) -> Result<String, KeyError> {
+    robot_key(robot, "sim/snapshot")
 }
 
 /// `zenarm/<robot>/optimizer/plan`. Queryable declared by the optimizer: query payload
@@ -221,6 +232,7 @@ mod tests {
         assert_eq!(plan(r).unwrap(), "zenarm/panda/optimizer/plan");
         assert_eq!(trajectory(r).unwrap(), "zenarm/panda/optimizer/trajectory");
         assert_eq!(alive(r, "sim").unwrap(), "zenarm/panda/alive/sim");
+        assert_eq!(snapshot(r).unwrap(), "zenarm/panda/sim/snapshot");
         assert_eq!(alive_all(r).unwrap(), "zenarm/panda/alive/*");
         assert_eq!(reactive_goal(r).unwrap(), "zenarm/panda/reactive/goal");
         assert_eq!(status(r, "sim").unwrap(), "zenarm/panda/status/sim");

@@ -4,7 +4,7 @@
 //! publish joint targets for many ticks. The sim never applies one (its state and events
 //! show it), while the authorised controller keeps working, and the obstacle client can
 //! still do what it is allowed to (add an obstacle). And the optimizer node, logged in as
-//! `optimizer`, gets the sim's world for a plan (its `Snapshot` query on `sim/control`)
+//! `optimizer`, gets the sim's world for a plan (its query on the read-only `sim/snapshot`)
 //! and answers the operator's plan request, never the obstacle client's. (Every role and
 //! verb, allowed and denied: `issue_16_acl_roles.rs`.)
 

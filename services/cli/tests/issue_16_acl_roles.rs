@@ -494,6 +494,14 @@ fn each_role_may_do_only_what_its_row_allows() -> anyhow::Result<()> {
             "Snapshot",
             encode(&ControlRequest::Snapshot),
         ),
+        // The optimizer takes its snapshots from the read-only sim/snapshot: it may not
+        // send a Reset (or anything) on sim/control.
+        (
+            "optimizer",
+            control_key.clone(),
+            "Reset",
+            encode(&ControlRequest::Reset { q: None }),
+        ),
         (
             "viewer",
             "zenarm/**".to_owned(),
@@ -560,9 +568,20 @@ fn each_role_may_do_only_what_its_row_allows() -> anyhow::Result<()> {
             "the operator's Resume: {resume:?} (wanted one Done)"
         ));
     }
-    // The optimizer's world snapshot, through the helper its node uses.
-    if zenarm_runtime::world_snapshot(&optimizer, ROBOT, Duration::from_secs(5)).is_none() {
-        holes.push("the optimizer got no Snapshot from sim/control".into());
+    // The world snapshot, through the helper the optimizer's node, recorders and viewers
+    // use (the read-only sim/snapshot), for every role.
+    for role in [
+        "optimizer",
+        "viewer",
+        "reactive",
+        "obstacles",
+        "goal",
+        "operator",
+    ] {
+        if zenarm_runtime::world_snapshot(session_of(role), ROBOT, Duration::from_secs(5)).is_none()
+        {
+            holes.push(format!("the {role} role got no Snapshot from sim/snapshot"));
+        }
     }
 
     // ---- The planner's queryable: the optimizer may serve plans, the operator may ask.

@@ -265,15 +265,16 @@ pub fn forward_samples<T: Send + 'static>(
         .map_err(NodeError::zenoh(what))
 }
 
-/// Asks the sim of robot `robot` for a snapshot of its world (a `Snapshot` request on
-/// its `control` queryable); `None` if no sim answers one within `timeout`.
+/// Asks the sim of robot `robot` for a snapshot of its world (a query on its read-only
+/// `sim/snapshot` queryable, which needs no right to control the sim); `None` if no sim
+/// answers one within `timeout`.
 pub fn world_snapshot(
     session: &zenoh::Session,
     robot: &str,
     timeout: Duration,
 ) -> Option<zenarm_messages::WorldSnapshot> {
     use zenarm_messages::{ControlReply, ControlRequest, decode, encode, keys};
-    let key = keys::control(robot).ok()?;
+    let key = keys::snapshot(robot).ok()?;
     let replies = session
         .get(key)
         .payload(encode(&ControlRequest::Snapshot))

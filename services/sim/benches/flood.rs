@@ -1,29 +1,57 @@
-//! The realtime sim under a flood of obstacle updates: 10 s at 240 Hz without, then 10 s
-//! with a client publishing 10,000 `ObstacleUpdate`s a second (batches of 50 every 5 ms)
-//! on one obstacle. Tick periods are measured at a subscriber from the arrival times of
-//! consecutive JointStates (so they include the delivery jitter); missed deadlines are
-//! the sim's own `Overrun` count. Prints one line per phase.
+//! The realtime sim under floods, each phase 10 s at 240 Hz, the sim on a loopback
+//! router and every client on its own session:
+//! 1. no flood;
+//! 2. garbage (bytes that do not decode) on `cmd/reactive`, the active source's key, as
+//!    fast as one publisher thread can put them;
+//! 3. valid `ObstacleUpdate`s on 500 obstacle ids in turn, as fast as one publisher
+//!    thread can put them (the world holds the 500 spheres, out of the arm's reach);
+//! 4. the garbage flood again, with a real controller answering every state on the same
+//!    key for 2 s and then stopping: how long the sim took to hold the arm (the
+//!    watchdog's `silent_s`, in sim time).
+//!
+//! Tick periods are measured at a subscriber from the arrival times of consecutive
+//! JointStates (so they include the delivery jitter); missed deadlines are the sim's own
+//! `Overrun` count; the sim's dropped input is its `InputDropped` totals. Prints one
+//! line per phase.
 //!
 //! ```text
 //! cargo bench -p zenarm-sim --bench flood
 //! ```
 
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::channel;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use zenarm_config::Config;
 use zenarm_messages::{
-    JointState, ObstacleAction, ObstacleUpdate, Pose, Primitive, Shape, SimEvent, SimEventKind,
-    decode, encode, keys,
+    JointState, JointTarget, ObstacleAction, ObstacleUpdate, Pose, Primitive, Shape, SimEvent,
+    SimEventKind, decode, encode, keys,
 };
+use zenarm_model::PANDA_READY;
 use zenarm_runtime::{LoopbackNet, Shutdown};
 use zenarm_sim::SimNode;
 use zenoh::Wait;
 
+const PHASE: Duration = Duration::from_secs(10);
+const IDS: usize = 500;
+
 fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
     sorted[((p * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1]
+}
+
+fn err(e: zenoh::Error) -> anyhow::Error {
+    anyhow::anyhow!("{e}")
+}
+
+#[derive(Clone, Copy, PartialEq)]
+enum Flood {
+    None,
+    Garbage,
+    Obstacles,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -38,105 +66,195 @@ fn main() -> anyhow::Result<()> {
         Duration::from_secs(10),
     )?;
     let (tx, rx) = channel::<Instant>();
+    let last_tick = Arc::new(AtomicU64::new(0));
+    let tick_seen = last_tick.clone();
     let _states = client
         .declare_subscriber(keys::state("panda")?)
         .callback(move |s| {
-            if decode::<JointState>(&s.payload().to_bytes()).is_ok() {
+            if let Ok(state) = decode::<JointState>(&s.payload().to_bytes()) {
+                tick_seen.store(state.tick, Ordering::Relaxed);
                 let _ = tx.send(Instant::now());
             }
         })
         .wait()
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
+        .map_err(err)?;
     let overruns = Arc::new(AtomicU64::new(0));
-    let seen = overruns.clone();
+    let dropped = Arc::new(Mutex::new(Vec::<(String, u64)>::new()));
+    let holds = Arc::new(Mutex::new(Vec::<f64>::new()));
+    let (o, d, h) = (overruns.clone(), dropped.clone(), holds.clone());
     let _events = client
         .declare_subscriber(keys::events("panda")?)
-        .callback(move |s| {
-            if let Ok(SimEvent {
+        .callback(move |s| match decode::<SimEvent>(&s.payload().to_bytes()) {
+            Ok(SimEvent {
                 kind: SimEventKind::Overrun { total, .. },
                 ..
-            }) = decode::<SimEvent>(&s.payload().to_bytes())
-            {
-                seen.fetch_max(total, Ordering::Relaxed);
+            }) => {
+                o.fetch_max(total, Ordering::Relaxed);
             }
+            Ok(SimEvent {
+                kind: SimEventKind::InputDropped { queue, total },
+                ..
+            }) => {
+                if let Ok(mut d) = d.lock() {
+                    d.push((queue, total));
+                }
+            }
+            Ok(SimEvent {
+                kind: SimEventKind::WatchdogHold { silent_s, .. },
+                ..
+            }) => {
+                if let Ok(mut h) = h.lock() {
+                    h.push(silent_s);
+                }
+            }
+            _ => {}
         })
         .wait()
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let flooder_session = net.session()?;
-    let publisher = flooder_session
-        .declare_publisher(keys::obstacle("panda", "flood")?)
+        .map_err(err)?;
+
+    // The flooder: one session, one thread, as fast as it can put.
+    let flooder = net.session()?;
+    let garbage_pub = flooder
+        .declare_publisher(keys::cmd("panda", "reactive")?)
         .wait()
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    publisher
-        .put(encode(&ObstacleUpdate {
-            apply_at_tick: None,
-            action: ObstacleAction::Set {
-                pose: Pose::at([0.8, 0.5, 0.5]),
-                shape: Some(Shape::Primitive(Primitive::Sphere { radius_m: 0.05 })),
-            },
-        }))
-        .wait()
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let flooding = Arc::new(AtomicBool::new(false));
+        .map_err(err)?;
+    let obstacle_pubs = (0..IDS)
+        .map(|i| {
+            flooder
+                .declare_publisher(keys::obstacle("panda", &format!("f{i}"))?)
+                .wait()
+                .map_err(err)
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let mode = Arc::new(Mutex::new(Flood::None));
     let stop = Arc::new(AtomicBool::new(false));
     let sent = Arc::new(AtomicU64::new(0));
     let flood = {
-        let (flooding, stop, sent) = (flooding.clone(), stop.clone(), sent.clone());
+        let (mode, stop, sent) = (mode.clone(), stop.clone(), sent.clone());
         std::thread::spawn(move || {
-            let mut i = 0u64;
-            let mut next = Instant::now();
+            let garbage = vec![0xde_u8, 0xad, 0xbe, 0xef, 1, 2, 3, 4];
+            let mut i = 0usize;
             while !stop.load(Ordering::Relaxed) {
-                if flooding.load(Ordering::Relaxed) {
-                    for _ in 0..50 {
+                let now = mode.lock().map(|m| *m).unwrap_or(Flood::None);
+                match now {
+                    Flood::None => std::thread::sleep(Duration::from_millis(5)),
+                    Flood::Garbage => {
+                        let _ = garbage_pub.put(garbage.clone()).wait();
+                        sent.fetch_add(1, Ordering::Relaxed);
+                    }
+                    Flood::Obstacles => {
                         i += 1;
-                        let y = 0.5 + 0.1 * ((i % 1000) as f64 / 1000.0);
+                        let k = i % IDS;
+                        // Spheres on a plane 2 m behind the base, out of the arm's reach.
+                        let y = -2.5 + 5.0 * (k as f64 / IDS as f64);
+                        let jiggle = 0.01 * ((i / IDS) % 10) as f64;
                         let update = ObstacleUpdate {
                             apply_at_tick: None,
                             action: ObstacleAction::Set {
-                                pose: Pose::at([0.8, y, 0.5]),
-                                shape: None,
+                                pose: Pose::at([-2.0, y, 0.5 + jiggle]),
+                                shape: Some(Shape::Primitive(Primitive::Sphere {
+                                    radius_m: 0.02,
+                                })),
                             },
                         };
-                        let _ = publisher.put(encode(&update)).wait();
+                        let _ = obstacle_pubs[k].put(encode(&update)).wait();
                         sent.fetch_add(1, Ordering::Relaxed);
                     }
                 }
-                next += Duration::from_millis(5);
-                std::thread::sleep(next.saturating_duration_since(Instant::now()));
             }
         })
     };
-    for (name, flood_on) in [("no flood", false), ("10,000 updates/s", true)] {
-        flooding.store(flood_on, Ordering::Relaxed);
+
+    // A real controller: answers every state it sees while `controlling`.
+    let controller = net.session()?;
+    let controlling = Arc::new(AtomicBool::new(false));
+    let cmd = controller
+        .declare_publisher(keys::cmd("panda", "reactive")?)
+        .wait()
+        .map_err(err)?;
+    let answering = controlling.clone();
+    let _controller_states = controller
+        .declare_subscriber(keys::state("panda")?)
+        .callback(move |s| {
+            if !answering.load(Ordering::Relaxed) {
+                return;
+            }
+            if let Ok(state) = decode::<JointState>(&s.payload().to_bytes()) {
+                let _ = cmd
+                    .put(encode(&JointTarget {
+                        tick: state.tick,
+                        q: PANDA_READY.to_vec(),
+                        qd: None,
+                    }))
+                    .wait();
+            }
+        })
+        .wait()
+        .map_err(err)?;
+
+    let phases = [
+        ("no flood", Flood::None, false),
+        ("garbage on cmd/reactive", Flood::Garbage, false),
+        ("valid updates on 500 obstacle ids", Flood::Obstacles, false),
+        (
+            "garbage on cmd/reactive, controller stops after 2 s",
+            Flood::Garbage,
+            true,
+        ),
+    ];
+    for (name, flood_mode, with_controller) in phases {
+        if let Ok(mut m) = mode.lock() {
+            *m = flood_mode;
+        }
+        controlling.store(with_controller, Ordering::Relaxed);
         std::thread::sleep(Duration::from_millis(500)); // settle
         while rx.try_recv().is_ok() {}
         let overruns_before = overruns.load(Ordering::Relaxed);
         let sent_before = sent.load(Ordering::Relaxed);
+        let holds_before = holds.lock().map(|h| h.len()).unwrap_or(0);
+        let tick_before = last_tick.load(Ordering::Relaxed);
         let start = Instant::now();
         let mut arrivals = Vec::new();
-        while start.elapsed() < Duration::from_secs(10) {
+        let mut stopped = false;
+        while start.elapsed() < PHASE {
+            if with_controller && !stopped && start.elapsed() > Duration::from_secs(2) {
+                controlling.store(false, Ordering::Relaxed);
+                stopped = true;
+            }
             if let Ok(t) = rx.recv_timeout(Duration::from_millis(100)) {
                 arrivals.push(t);
             }
         }
         let elapsed = start.elapsed().as_secs_f64();
+        let ticks = last_tick.load(Ordering::Relaxed) - tick_before;
         let mut periods: Vec<f64> = arrivals
             .windows(2)
             .map(|w| (w[1] - w[0]).as_secs_f64() * 1e3)
             .collect();
         periods.sort_by(f64::total_cmp);
         let rate = sent.load(Ordering::Relaxed) - sent_before;
+        let hold = holds
+            .lock()
+            .ok()
+            .and_then(|h| h.get(holds_before..).map(|h| h.to_vec()))
+            .unwrap_or_default();
+        let dropped_now = dropped.lock().map(|d| d.clone()).unwrap_or_default();
         println!(
-            "{name}: {} ticks in {elapsed:.1} s ({:.1} Hz), tick period p50 {:.3} ms, p99 {:.3} ms, \
-             max {:.3} ms; overruns (missed deadlines) {}; updates sent {:.0}/s",
+            "{name}: {} states received in {elapsed:.1} s ({:.1} /s; the sim stepped {ticks} ticks, \
+             {:.1} /s), tick period p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms; overruns {}; \
+             flood sent {:.0}/s; watchdog holds (silent_s) {hold:?}; input dropped so far {dropped_now:?}",
             arrivals.len(),
             arrivals.len() as f64 / elapsed,
+            ticks as f64 / elapsed,
             percentile(&periods, 0.5),
             percentile(&periods, 0.99),
             percentile(&periods, 1.0),
             overruns.load(Ordering::Relaxed) - overruns_before,
             rate as f64 / elapsed,
         );
+    }
+    if let Ok(mut m) = mode.lock() {
+        *m = Flood::None;
     }
     stop.store(true, Ordering::Relaxed);
     let _ = flood.join();

@@ -62,6 +62,8 @@ enum Inbound {
         id: String,
     },
     Control(Query),
+    /// A query on the read-only `sim/snapshot`.
+    Snapshot(Query),
     /// A lockstep participant's status.
     Status {
         node: String,
@@ -80,7 +82,7 @@ impl Inbound {
         match self {
             Inbound::Command { .. } => 0,
             Inbound::Obstacle { .. } | Inbound::LatestObstacle { .. } => 1,
-            Inbound::Control(_) => 2,
+            Inbound::Control(_) | Inbound::Snapshot(_) => 2,
             Inbound::Status { .. } | Inbound::Liveliness { .. } => 3,
         }
     }
@@ -357,6 +359,12 @@ impl SimNode {
             })
             .wait()
             .map_err(NodeError::zenoh("declare the control queryable"))?;
+        let snapshot_inbox = inbox.clone();
+        let _snapshot = session
+            .declare_queryable(keys::snapshot(&robot)?)
+            .callback(move |query| snapshot_inbox.push(Inbound::Snapshot(query)))
+            .wait()
+            .map_err(NodeError::zenoh("declare the snapshot queryable"))?;
         let _alive = session
             .liveliness()
             .declare_token(keys::alive(&robot, "sim")?)
@@ -371,6 +379,7 @@ impl SimNode {
             status: status_pub,
             buffer: Vec::with_capacity(4096),
             control_key: keys::control(&robot)?,
+            snapshot_key: keys::snapshot(&robot)?,
             waiting_steps: Vec::new(),
         };
         out.publish_tick(&mut self.core);
@@ -512,6 +521,15 @@ impl SimNode {
                 tracing::debug!(%node, alive, "liveliness");
                 self.core.liveliness(&node, alive);
             }
+            Inbound::Snapshot(query) => {
+                let reply = ControlReply::Snapshot(self.core.snapshot());
+                if let Err(e) = query
+                    .reply(out.snapshot_key.as_str(), encode(&reply))
+                    .wait()
+                {
+                    tracing::warn!("cannot answer a snapshot query: {e}");
+                }
+            }
             Inbound::Control(query) => {
                 let payload = query
                     .payload()
@@ -611,6 +629,7 @@ struct Outputs {
     status: zenoh::pubsub::Publisher<'static>,
     buffer: Vec<u8>,
     control_key: String,
+    snapshot_key: String,
     waiting_steps: Vec<(Query, u64)>,
 }
 
