@@ -179,6 +179,11 @@ pub struct SimConfig {
     /// the sim's is refused as stale: a command delayed in the network, or replayed from
     /// a recording. Default 48 (0.2 s at 240 Hz).
     pub stale_command_ticks: u64,
+    /// Most obstacle parts (a primitive is one part, a compound as many as it has) the
+    /// world holds in all; an update that would exceed it is refused, so the per-tick
+    /// distance work stays inside the tick's period. Default 256 (BENCHMARKS.md, "Issue
+    /// 16": the tick with 256 parts next to the arm).
+    pub max_obstacle_parts: usize,
     /// Lockstep mode settings.
     pub lockstep: LockstepConfig,
 }
@@ -195,6 +200,7 @@ impl Default for SimConfig {
             default_source: "reactive".to_owned(),
             watchdog_s: 0.05,
             stale_command_ticks: 48,
+            max_obstacle_parts: 256,
             lockstep: LockstepConfig::default(),
         }
     }
@@ -347,6 +353,9 @@ impl Config {
                 "sim.rate_hz",
                 format!("{} is above 10 kHz", sim.rate_hz),
             ));
+        }
+        if sim.max_obstacle_parts == 0 {
+            return Err(invalid("sim.max_obstacle_parts", "must be > 0".into()));
         }
         if sim.stale_command_ticks == 0 {
             return Err(invalid("sim.stale_command_ticks", "must be > 0".into()));

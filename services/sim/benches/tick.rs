@@ -1,5 +1,6 @@
 //! Criterion benches of one sim tick: the physics step plus all capsule-obstacle
-//! distances, with 1 and with 3 obstacles near the arm; and the node's whole per-tick
+//! distances, with 1 and with 3 obstacles near the arm, and with 16 to 1024 obstacle
+//! parts around it (the part budget); and the node's whole per-tick
 //! work without the network (SimCore step, events, encoding JointState and Distances).
 //!
 //! Run: `cargo bench -p zenarm-sim --bench tick`
@@ -49,6 +50,42 @@ fn bench(c: &mut Criterion) {
                 black_box(&out);
             })
         });
+    }
+    // The part budget (`sim.max_obstacle_parts`): N single-sphere obstacles on a shell
+    // 0.25 to 0.45 m beyond the arm's reach of the ready pose (every one in the distance
+    // work, none touching), against the tick's period (4.17 ms at 240 Hz).
+    for n in [16, 64, 256, 1024] {
+        let robot = Robot::panda();
+        let settings = WorldSettings::from_config(&SimConfig::default(), &robot).expect("settings");
+        let mut w = World::new(robot, settings, &PANDA_READY).expect("world");
+        for i in 0..n {
+            let a = i as f64 * 2.399_963; // golden angle: spread over the shell
+            let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
+            let r = (1.0 - z * z).sqrt();
+            let radius = 1.3 + 0.2 * (i % 2) as f64;
+            let p = [radius * r * a.cos(), radius * r * a.sin(), 0.4 + radius * z];
+            let shape = Shape::Primitive(Primitive::Sphere { radius_m: 0.03 });
+            w.set_obstacle(&format!("s{i}"), Pose::at(p), Some(shape))
+                .expect("obstacle");
+        }
+        let mut out = Distances {
+            tick: 0,
+            sim_time_s: 0.0,
+            obstacles: Vec::new(),
+        };
+        let mut target = PANDA_READY;
+        c.bench_function(
+            &format!("tick_physics_plus_distances_{n}_obstacle_parts"),
+            |b| {
+                b.iter(|| {
+                    target[0] = 0.3 * (w.tick() as f64 / 240.0).sin();
+                    w.set_target(&target, None);
+                    w.step();
+                    w.distances_into(0.0, &mut out);
+                    black_box(&out);
+                })
+            },
+        );
     }
     let robot = Robot::panda();
     let mut core = SimCore::new(robot, &SimConfig::default(), &PANDA_READY).expect("core");

@@ -433,6 +433,24 @@ impl SimCore {
                     self.reject_obstacle(id, format!("the world already holds {limit} obstacles"));
                     return;
                 }
+                if let Some(shape) = &shape {
+                    let budget = self.config.max_obstacle_parts;
+                    let parts = match shape {
+                        zenarm_messages::Shape::Compound(parts) => parts.len(),
+                        _ => 1,
+                    };
+                    let after = self.world.obstacle_parts() - self.world.parts_of(id) + parts;
+                    if after > budget {
+                        self.reject_obstacle(
+                            id,
+                            format!(
+                                "{parts} more obstacle parts would make {after}, above the \
+                                 budget of {budget} (sim.max_obstacle_parts)"
+                            ),
+                        );
+                        return;
+                    }
+                }
                 if let Err(e) = self.world.set_obstacle(id, pose, shape) {
                     self.reject_obstacle(id, e.to_string());
                 }

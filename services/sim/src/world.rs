@@ -333,6 +333,19 @@ impl World {
         );
     }
 
+    /// Obstacle parts in the world in all (a primitive is one part).
+    pub fn obstacle_parts(&self) -> usize {
+        self.obstacles
+            .values()
+            .map(|o| o.geometry.parts.len())
+            .sum()
+    }
+
+    /// The parts of obstacle `id` (0 when there is none).
+    pub fn parts_of(&self, id: &str) -> usize {
+        self.obstacles.get(id).map_or(0, |o| o.geometry.parts.len())
+    }
+
     /// Removes the obstacle `id`; returns whether it existed.
     pub fn remove_obstacle(&mut self, id: &str) -> bool {
         let Some(obstacle) = self.obstacles.remove(id) else {

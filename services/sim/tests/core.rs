@@ -293,7 +293,11 @@ fn a_flood_of_rejected_input_is_reported_once_per_key_per_second() {
 
 #[test]
 fn the_world_holds_at_most_max_obstacles() {
-    let mut c = core(&SimConfig::default());
+    // A part budget above the count limit, so that the count is what binds here.
+    let mut c = core(&SimConfig {
+        max_obstacle_parts: 100_000,
+        ..SimConfig::default()
+    });
     let limit = zenarm_messages::MAX_OBSTACLES;
     for i in 0..=limit {
         c.handle_obstacle(
@@ -438,4 +442,49 @@ fn a_non_finite_physics_state_is_never_published_and_the_arm_holds() {
     c.inject_state_after_next_step_for_tests(far);
     c.step();
     assert_eq!(c.state().q, valid);
+}
+
+#[test]
+fn the_world_holds_at_most_its_obstacle_part_budget() {
+    let mut c = core(&SimConfig {
+        max_obstacle_parts: 40,
+        ..SimConfig::default()
+    });
+    let compound = |n: usize| {
+        encode(&ObstacleUpdate {
+            apply_at_tick: None,
+            action: ObstacleAction::Set {
+                pose: Pose::at([3.0, 0.0, 0.0]),
+                shape: Some(Shape::Compound(
+                    (0..n)
+                        .map(|i| zenarm_messages::ShapePart {
+                            offset: Pose::at([0.0, 0.0, 0.1 * i as f64]),
+                            shape: Primitive::Sphere { radius_m: 0.01 },
+                        })
+                        .collect(),
+                )),
+            },
+        })
+    };
+    // Two compounds of 16 and 8 spheres: 40 parts, the budget.
+    c.handle_obstacle("a", Some(&compound(16)));
+    c.handle_obstacle("b", Some(&compound(16)));
+    c.handle_obstacle("c", Some(&compound(8)));
+    assert_eq!(c.world().obstacle_parts(), 40);
+    assert!(c.take_events().is_empty());
+    // One more sphere is refused; the world unchanged.
+    let before = c.snapshot().obstacles;
+    c.handle_obstacle("d", Some(&sphere([2.0, 0.0, 0.0], 0.01, None)));
+    assert_eq!(c.snapshot().obstacles, before);
+    assert!(c.take_events().iter().any(|e| matches!(
+        &e.kind,
+        SimEventKind::ObstacleRejected { obstacle_id, detail }
+            if obstacle_id == "d" && detail.contains("sim.max_obstacle_parts")
+    )));
+    // Replacing a compound by a smaller shape, or moving one, is within the budget.
+    c.handle_obstacle("a", Some(&sphere([2.0, 0.0, 0.0], 0.01, None)));
+    assert_eq!(c.world().obstacle_parts(), 25);
+    c.handle_obstacle("d", Some(&sphere([2.0, 1.0, 0.0], 0.01, None)));
+    assert_eq!(c.world().obstacle_parts(), 26);
+    assert!(c.take_events().is_empty());
 }
