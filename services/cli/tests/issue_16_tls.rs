@@ -15,7 +15,9 @@
 //! - on the wire (a relay between a client and the router records the bytes) a put's
 //!   payload and the client's name are visible over the TCP ACL router and are not over
 //!   the TLS one;
-//! - the TLS router keeps acl-router.json5's rules and policies, word for word.
+//! - the TLS router keeps acl-router.json5's rules and policies, word for word;
+//! - the certificates `config/zenoh/make-certs.sh` makes with openssl (the README's way
+//!   to make real ones) work with the shipped configs.
 
 #[path = "common/tls.rs"]
 mod tls;
@@ -510,6 +512,72 @@ fn the_tls_router_keeps_the_acl_rules() -> anyhow::Result<()> {
     assert_eq!(
         json(&tls, "transport/link/tls/enable_mtls")?,
         serde_json::json!(true)
+    );
+    Ok(())
+}
+
+#[test]
+fn the_certificates_of_make_certs_sh_work() -> anyhow::Result<()> {
+    if Command::new("openssl").arg("version").output().is_err() {
+        eprintln!("openssl is not installed: make-certs.sh cannot run, skipped");
+        return Ok(());
+    }
+    let scratch = CertDir::new("script", &[])?;
+    let certs = scratch.path.join("openssl");
+    let made = Command::new("sh")
+        .arg(root().join("config/zenoh/make-certs.sh"))
+        .arg(&certs)
+        .env("ROLES", "sim viewer")
+        .output()?;
+    assert!(made.status.success(), "make-certs.sh: {made:?}");
+    for file in [
+        "ca.pem",
+        "router.pem",
+        "router-key.pem",
+        "sim.pem",
+        "viewer-key.pem",
+    ] {
+        assert!(certs.join(file).is_file(), "make-certs.sh made no {file}");
+    }
+    let router_file = scratch.config_for(&root(), "tls-router.json5", &certs)?;
+    let (_router, endpoint) = start_router(&router_file, "tls/127.0.0.1:0")?;
+    let open = |role: &str| {
+        let file = scratch.config_for(&root(), &format!("tls-client-{role}.json5"), &certs)?;
+        zenarm_runtime::open(client_config(&file, &endpoint)?)
+    };
+    let (sim, viewer) = (open("sim")?, open("viewer")?);
+    // The sim's role (its certificate's CN) may put on sim/state; the viewer sees it.
+    let key = keys::state(ROBOT)?;
+    let seen = viewer
+        .declare_subscriber(key.clone())
+        .with(zenoh::handlers::FifoChannel::new(100))
+        .wait()
+        .map_err(|e| anyhow::anyhow!("subscribe: {e}"))?;
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        anyhow::ensure!(
+            Instant::now() < deadline,
+            "the viewer never saw the sim's put"
+        );
+        zenarm_tests::put(&sim, &key, b"from the sim".to_vec())?;
+        if let Ok(Some(_)) = seen.recv_timeout(Duration::from_millis(200)) {
+            break;
+        }
+    }
+    // The shipped CA only: the test's own (rcgen) CA is not trusted by this router.
+    let mut stranger = client_config(
+        &scratch.config(&root(), "tls-client-viewer.json5")?,
+        &endpoint,
+    )?;
+    scratch.add_client("viewer", &scratch.ca, "viewer")?;
+    set(
+        &mut stranger,
+        "transport/link/tls/root_ca_certificate",
+        &format!("{:?}", certs.join("ca.pem").display().to_string()),
+    )?;
+    assert!(
+        zenarm_runtime::open(stranger).is_err(),
+        "a viewer certificate of another CA connected"
     );
     Ok(())
 }

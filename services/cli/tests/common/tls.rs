@@ -117,8 +117,13 @@ impl CertDir {
     /// The shipped config `config/zenoh/<name>` with its `certs/` paths pointing into this
     /// folder, written here; returns its path.
     pub fn config(&self, repo: &Path, name: &str) -> anyhow::Result<PathBuf> {
+        self.config_for(repo, name, &self.path)
+    }
+
+    /// As [`CertDir::config`], with its `certs/` paths pointing into `certs` instead.
+    pub fn config_for(&self, repo: &Path, name: &str, certs: &Path) -> anyhow::Result<PathBuf> {
         let text = std::fs::read_to_string(repo.join("config/zenoh").join(name))?;
-        let certs = format!("{}/", self.path.display());
+        let certs = format!("{}/", certs.display());
         anyhow::ensure!(text.contains("\"certs/"), "{name} names no certs/ file");
         self.write(name, &text.replace("\"certs/", &format!("\"{certs}")))
     }
