@@ -34,6 +34,26 @@ pub struct OptimizerConfig {
     pub hybrid_task: Option<Task>,
     /// The hybrid planner's settings (used with `hybrid_task`).
     pub hybrid: HybridConfig,
+    /// A `PlanRequest` for more steps than this is refused (a `Failed` reply naming the
+    /// cap). Default 2000 (100 s at 0.05 s; a scenario's plan has about 260).
+    pub max_plan_steps: u32,
+    /// A `PlanRequest` for more SQP iterations than this is refused. Default 1000 (the
+    /// scenario plans take 100, the report's problem 200).
+    pub max_plan_iterations: u32,
+    /// A `PlanRequest` whose obstacles (given, or the sim's for "from the sim") have more
+    /// primitive parts than this in all is refused (a compound obstacle counts its
+    /// parts, a primitive 1): the SQP's distance work grows with parts x capsules x
+    /// steps. Default 256.
+    pub max_plan_obstacle_parts: u32,
+    /// Longest a served plan may be solved, s of the node's wall time: the SQP stops at
+    /// its last iterate when the budget runs out, with the status `IterationLimit` and a
+    /// detail that says so. A request's own `max_solve_s` (when > 0) may only shorten
+    /// it. Default 60 (a scenario's plan takes 1 to 6 s, BENCHMARKS.md).
+    pub max_solve_s: f64,
+    /// Plan requests held at once (being solved, or queued behind it); one more is
+    /// refused as busy. Plans are solved one at a time on the node's worker thread, so
+    /// the ticks keep being answered meanwhile. Default 4.
+    pub max_pending_plans: u32,
 }
 
 /// `[optimizer.hybrid]`: the hybrid planner (services/optimizer/README.md, "Hybrid").
@@ -172,6 +192,11 @@ impl Default for OptimizerConfig {
             mpc_safety_distance_m: 0.05,
             hybrid_task: None,
             hybrid: HybridConfig::default(),
+            max_plan_steps: 2000,
+            max_plan_iterations: 1000,
+            max_plan_obstacle_parts: 256,
+            max_solve_s: 60.0,
+            max_pending_plans: 4,
         }
     }
 }
@@ -207,6 +232,20 @@ impl OptimizerConfig {
             task.check("optimizer.hybrid_task")?;
         }
         self.hybrid.check("optimizer.hybrid")?;
+        for (name, value) in [
+            ("optimizer.max_plan_steps", self.max_plan_steps),
+            ("optimizer.max_plan_iterations", self.max_plan_iterations),
+            (
+                "optimizer.max_plan_obstacle_parts",
+                self.max_plan_obstacle_parts,
+            ),
+            ("optimizer.max_pending_plans", self.max_pending_plans),
+        ] {
+            if value == 0 {
+                return Err((name.into(), "must be >= 1".into()));
+            }
+        }
+        crate::positive(self.max_solve_s).map_err(|m| ("optimizer.max_solve_s".into(), m))?;
         Ok(())
     }
 }
@@ -237,6 +276,24 @@ mod tests {
         let (field, message) = c.check().expect_err("exclusive");
         assert_eq!(field, "optimizer.hybrid_task");
         assert!(message.contains("mpc_task"), "{message}");
+    }
+
+    #[test]
+    fn bad_plan_caps_name_the_field() {
+        let mut c = OptimizerConfig {
+            max_plan_steps: 0,
+            ..OptimizerConfig::default()
+        };
+        assert_eq!(
+            c.check().map_err(|(f, _)| f),
+            Err("optimizer.max_plan_steps".to_owned())
+        );
+        c.max_plan_steps = 10;
+        c.max_solve_s = f64::NAN;
+        assert_eq!(
+            c.check().map_err(|(f, _)| f),
+            Err("optimizer.max_solve_s".to_owned())
+        );
     }
 
     /// A change to the hybrid settings.

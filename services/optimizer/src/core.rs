@@ -9,10 +9,14 @@
 //! with `optimizer.hybrid_task` set, [`HybridCore`] (the hybrid's planner), which takes
 //! every state (plan requests are still answered, but not played: the hybrid's planner
 //! never commands the arm). The clock is the sim's: every state carries its tick and
-//! sim time; the node measures how long each call took and fills `compute_us` and
-//! `solve_time_s` ([`Output`]). In lockstep (`sim.mode`) the hybrid re-plans inside the
-//! call; in realtime it hands out a job ([`Output::Hybrid`]) that the node runs on a
-//! worker thread and hands back as [`Inbound::Planned`].
+//! sim time; the node measures how long each call took and fills `compute_us`. In
+//! lockstep (`sim.mode`) the hybrid re-plans inside the call; in realtime it hands out a
+//! job ([`Output::Hybrid`]) that the node runs on a worker thread and hands back as
+//! [`Inbound::Planned`]. A plan request is always solved off the tick thread: the core
+//! hands out a [`SolveJob`] ([`Output::Solve`]), the node runs it on its plan worker
+//! (timing it for `solve_time_s`, stopping it at its budget) and hands the result back
+//! as [`Inbound::Solved`], which gives the reply; the states keep being answered
+//! meanwhile.
 //!
 //! [`Mailbox`] holds the rule for a node that fell behind: a state with newer states
 //! queued behind it is passed over and the newest one is answered; it also tells the
@@ -27,7 +31,7 @@ use zenarm_model::Robot;
 use crate::hybrid::{HybridAnswer, HybridCore, HybridOutput};
 use crate::hybrid_plan::{HybridSettings, PlanResult};
 use crate::mpc::{Mpc, MpcSettings};
-use crate::serving::{Playing, Served, ServingCore};
+use crate::serving::{PlanLimits, Playing, Served, ServingCore, SolveJob, Solved};
 use crate::tracking::{TickAnswer, TrackingAnswer, TrackingCore};
 
 /// A message for the core; `Q` is the handle a plan request is replied through.
@@ -46,6 +50,8 @@ pub enum Inbound<Q> {
     SimLost,
     /// A hybrid re-plan run by the node's worker ([`Output::Hybrid`]'s job) finished.
     Planned(Box<PlanResult>),
+    /// A plan request's job ([`Output::Solve`]) finished.
+    Solved(Box<Solved<Q>>),
 }
 
 /// What to publish for one message.
@@ -62,16 +68,18 @@ pub enum Output<Q> {
     /// the status (if any) on `status/<source>` with `compute_us` set; start the job (if
     /// any) on the worker and hand its result back as [`Inbound::Planned`].
     Hybrid(HybridOutput),
-    /// Reply to a plan request (with `timed`, `solve_time_s` set to how long the call
-    /// that returned it took).
+    /// Reply to a plan request (as it is: a solved plan carries the solve time the node
+    /// measured on its worker, a refusal 0).
     Reply {
         /// The request's handle.
         to: Q,
         /// The answer.
         trajectory: Trajectory,
-        /// Whether `solve_time_s` is to be measured.
-        timed: bool,
     },
+    /// Run this plan request's job off the tick thread (one at a time, stopped at its
+    /// budget: [`SolveJob::budget_s`]), set its solve time, and hand the result back as
+    /// [`Inbound::Solved`].
+    Solve(Box<SolveJob<Q>>),
     /// Query the sim's world (`Snapshot`) and hand the answer to
     /// [`OptimizerCore::snapshot`] before anything else; it returns the output of the
     /// message that asked.
@@ -120,7 +128,7 @@ impl<Q> OptimizerCore<Q> {
             )
         });
         Self {
-            serving: ServingCore::new(robot, dt),
+            serving: ServingCore::new(robot, dt).with_limits(PlanLimits::from_config(o)),
             tracking,
             hybrid,
             awaiting: None,
@@ -178,6 +186,10 @@ impl<Q> OptimizerCore<Q> {
             }
             Inbound::Plan { payload, reply_to } => {
                 let served = self.serving.request(&payload, reply_to);
+                self.served(served)
+            }
+            Inbound::Solved(result) => {
+                let served = self.serving.solved(*result);
                 self.served(served)
             }
             Inbound::Planned(result) => match self.hybrid.as_mut() {
@@ -242,15 +254,8 @@ impl<Q> OptimizerCore<Q> {
 
     fn served(&mut self, served: Served<Q>) -> Output<Q> {
         match served {
-            Served::Reply {
-                to,
-                trajectory,
-                timed,
-            } => Output::Reply {
-                to,
-                trajectory,
-                timed,
-            },
+            Served::Reply { to, trajectory } => Output::Reply { to, trajectory },
+            Served::Solve(job) => Output::Solve(job),
             Served::NeedSnapshot => {
                 self.awaiting = Some(Awaiting::Plan);
                 Output::NeedSnapshot

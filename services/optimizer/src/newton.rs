@@ -165,6 +165,18 @@ pub fn solve(
     initial: Vec<Vec<f64>>,
     settings: &SqpSettings,
 ) -> Solution {
+    solve_until(robot, problem, initial, settings, &mut || false)
+}
+
+/// [`solve`], asking `stop` after every iteration whether to end there, as
+/// [`crate::sqp::solve_until`] does (status `IterationLimit`, the detail saying so).
+pub fn solve_until(
+    robot: &Robot,
+    problem: &Problem,
+    initial: Vec<Vec<f64>>,
+    settings: &SqpSettings,
+    stop: &mut dyn FnMut() -> bool,
+) -> Solution {
     debug_assert_eq!(problem.objective, PlanObjective::Report);
     let n = robot.dof();
     let first = problem.first_free();
@@ -177,7 +189,15 @@ pub fn solve(
     let mut status = SolveStatus::IterationLimit;
     let mut model = eval.model(&x);
     let mut stalled: Option<f64> = None;
+    let mut budget = None;
     'outer: while iterations < problem.max_iterations {
+        if iterations > 0 && stop() {
+            budget = Some(crate::sqp::budget_detail(
+                iterations,
+                problem.max_iterations,
+            ));
+            break;
+        }
         iterations += 1;
         let vars = model.gradient.len();
         // Fix the variables the gradient presses against a bound.
@@ -260,8 +280,12 @@ pub fn solve(
             lambda = (lambda * 4.0).max(1e-6);
         }
     }
-    let detail = stalled.map_or_else(String::new, |g| {
-        format!("no descent step found (projected gradient {g:.2e}): stopped before convergence")
+    let detail = budget.unwrap_or_else(|| {
+        stalled.map_or_else(String::new, |g| {
+            format!(
+                "no descent step found (projected gradient {g:.2e}): stopped before convergence"
+            )
+        })
     });
     crate::sqp::finish(
         robot,

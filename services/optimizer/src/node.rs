@@ -12,14 +12,20 @@
 //! (with the query to reply to) and the sim's loss into one channel; its loop hands them
 //! to the core, passing over stale states ([`crate::core::Mailbox`]), performs the
 //! `Snapshot` query the core asks for, times each message (`compute_us` of the
-//! statuses, `solve_time_s` of a plan) and publishes what comes out. A hybrid re-plan
-//! job (realtime) runs on the node's worker thread, one at a time, and its result comes
-//! back through the same channel.
+//! statuses) and publishes what comes out. A hybrid re-plan job (realtime) runs on the
+//! node's worker thread, one at a time, and its result comes back through the same
+//! channel. A plan request is solved on a thread of its own too (the plan solver, one
+//! request at a time, the others queued behind it up to `optimizer.max_pending_plans`),
+//! stopped at its solve-time budget, timed there for `solve_time_s`, and replied to from
+//! the loop when its result comes back: the loop keeps answering the states while a plan
+//! is solved.
 //!
 //! `late_ticks` (every status): the states the mailbox passed over, plus the answers
 //! finished after a newer state had arrived (looked for after computing, before
 //! publishing), counted since the node started.
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{RecvTimeoutError, Sender, channel};
 use std::time::{Duration, Instant};
 
@@ -32,6 +38,7 @@ use zenoh::query::Query;
 
 use crate::core::{Inbound, Mailbox, OptimizerCore, Output};
 use crate::hybrid_plan::PlanJob;
+use crate::serving::SolveJob;
 
 /// How long a `Snapshot` query for the sim's obstacles may take.
 const SNAPSHOT_WAIT: Duration = Duration::from_secs(2);
@@ -101,6 +108,7 @@ impl OptimizerNode {
         } else {
             None
         };
+        let solver = Solver::spawn(self.robot.clone(), tx.clone())?;
         let status = session
             .declare_publisher(keys::status(&robot, &self.source)?)
             .express(true)
@@ -168,14 +176,14 @@ impl OptimizerNode {
                 tracing::debug!(skipped, tick, "answering the newest state");
                 late_ticks += skipped as u64;
             }
-            // `started` times the whole message (the query included) for `compute_us`;
-            // `call` the core call that returned the output, for a plan's solve time.
+            // `started` times the whole message (the query included) for `compute_us`.
             let started = Instant::now();
-            let mut call = started;
             let mut output = self.core.handle(message);
             if matches!(output, Output::NeedSnapshot) {
                 let world = zenarm_runtime::world_snapshot(session, &robot, SNAPSHOT_WAIT);
-                call = Instant::now();
+                if world.is_none() {
+                    tracing::warn!("the sim did not answer a Snapshot query in {SNAPSHOT_WAIT:?}");
+                }
                 output = self.core.snapshot(world.as_ref());
             }
             let compute_us = started.elapsed().as_secs_f64() * 1e6;
@@ -217,24 +225,19 @@ impl OptimizerNode {
                         }
                     }
                 }
-                Output::Reply {
-                    to,
-                    mut trajectory,
-                    timed,
-                } => {
-                    if timed {
-                        trajectory.stats.solve_time_s = call.elapsed().as_secs_f64();
-                    }
+                Output::Reply { to, trajectory } => {
                     if let Err(e) = to.reply(plan_key.as_str(), encode(&trajectory)).wait() {
                         tracing::warn!("cannot answer a plan request: {e}");
                     }
                 }
+                Output::Solve(job) => solver.start(*job),
             }
         }
         tracing::info!("optimizer node stopping");
         if let Some(worker) = worker {
             worker.stop();
         }
+        solver.stop();
         Ok(())
     }
 
@@ -248,6 +251,71 @@ impl OptimizerNode {
         zenarm_runtime::spawn_node(&name, session, shutdown, move |session, shutdown| {
             self.run(session, shutdown)
         })
+    }
+}
+
+/// The thread that solves plan requests, one at a time, each within its budget (the
+/// deadline counted from when its solve starts), timed, its result sent back into the
+/// node's channel as [`Inbound::Solved`].
+struct Solver {
+    jobs: Sender<SolveJob<Query>>,
+    /// Set at the node's stop: the solve running ends at its next iteration.
+    cancel: Arc<AtomicBool>,
+    thread: std::thread::JoinHandle<()>,
+}
+
+impl Solver {
+    fn spawn(robot: Robot, results: Sender<Inbound<Query>>) -> Result<Self, NodeError> {
+        let (jobs, queue) = channel::<SolveJob<Query>>();
+        let cancel = Arc::new(AtomicBool::new(false));
+        let cancelled = cancel.clone();
+        let thread = std::thread::Builder::new()
+            .name("plan-solver".into())
+            .spawn(move || {
+                while let Ok(job) = queue.recv() {
+                    if cancelled.load(Ordering::Relaxed) {
+                        break;
+                    }
+                    let started = Instant::now();
+                    // A budget too large for a deadline is no deadline.
+                    let deadline = Duration::try_from_secs_f64(job.budget_s())
+                        .ok()
+                        .and_then(|budget| started.checked_add(budget));
+                    let mut stop = || {
+                        cancelled.load(Ordering::Relaxed)
+                            || deadline.is_some_and(|d| Instant::now() >= d)
+                    };
+                    let mut solved = job.run(&robot, &mut stop);
+                    solved.set_solve_time_s(started.elapsed().as_secs_f64());
+                    if results.send(Inbound::Solved(Box::new(solved))).is_err() {
+                        break;
+                    }
+                }
+            })
+            .map_err(|e| NodeError::Build {
+                node: "optimizer (the plan solver's thread)",
+                source: Box::new(e),
+            })?;
+        Ok(Self {
+            jobs,
+            cancel,
+            thread,
+        })
+    }
+
+    fn start(&self, job: SolveJob<Query>) {
+        if self.jobs.send(job).is_err() {
+            tracing::warn!("the plan solver is gone: plan request dropped");
+        }
+    }
+
+    /// Ends the solve running at its next iteration, drops the queued ones, joins.
+    fn stop(self) {
+        self.cancel.store(true, Ordering::Relaxed);
+        drop(self.jobs);
+        if self.thread.join().is_err() {
+            tracing::warn!("the plan solver panicked");
+        }
     }
 }
 

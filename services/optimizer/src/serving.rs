@@ -3,10 +3,19 @@
 //! without a clock of its own.
 //!
 //! - A `PlanRequest` (its bytes, and a handle `Q` the node replies through) is decoded
-//!   and solved; one whose obstacles come "from the sim" first asks the node for the
-//!   sim's world ([`Served::NeedSnapshot`], answered through [`ServingCore::snapshot`]).
-//!   The reply is the `Trajectory` with its statistics; `solve_time_s` is left 0 for the
-//!   node, which measures the call that solved it ([`Served::Reply`]'s `timed`).
+//!   and checked against the server's bounds ([`PlanLimits`], `[optimizer]`: steps,
+//!   iterations, obstacle parts, plans held at once); one whose obstacles come "from the
+//!   sim" first asks the node for the sim's world ([`Served::NeedSnapshot`], answered
+//!   through [`ServingCore::snapshot`]). A request out of bounds, or one that cannot be
+//!   decoded, is answered at once with a `Failed` trajectory whose detail names the
+//!   bound ([`Served::Reply`]).
+//! - A request in bounds becomes a [`SolveJob`] ([`Served::Solve`]) for the node to run
+//!   off its tick thread, one at a time, with its solve-time budget (the request's
+//!   `max_solve_s` when > 0, never more than `optimizer.max_solve_s`): the SQP asks a
+//!   `stop` closure after every iteration and ends at the budget with the status
+//!   `IterationLimit` ([`crate::sqp::solve_until`]). The job's result ([`Solved`], with
+//!   the solve time the node measured) comes back through [`ServingCore::solved`], which
+//!   gives the reply. While a job runs the core keeps answering the states.
 //! - A plan with a fixed start (`free_start = false`) is then executed: from the next
 //!   JointState on, every tick N is answered with the plan's C2 spline at the time since
 //!   the plan started plus one tick, its velocity as feed-forward; after the plan's end
@@ -14,40 +23,187 @@
 //!   over: that state gets no answer from the plan ([`Playing::Over`]) and the states
 //!   after it go to the tracking.
 //! - When the sim goes away the plan being executed is dropped (it belonged to that
-//!   sim's world and clock).
+//!   sim's world and clock), and a plan still being solved is replied to but not played.
 //! - A request's obstacle tracks become the problem's obstacle path
 //!   ([`Problem::from_request`]): the SQP plans against the obstacles' motion it was told.
 //! - The statuses of a plan being played carry `replans`: the plans this core has solved
 //!   since it was built (a request that could not be decoded or resolved solved none).
 
+use zenarm_config::optimizer::OptimizerConfig;
 use zenarm_messages::{
-    JointState, JointTarget, NodeStatus, ObstacleState, PlanObstacles, PlanRequest, SolveStatus,
-    SolverStats, Trajectory, WorldSnapshot, decode,
+    JointState, JointTarget, NodeStatus, ObstacleState, PlanObstacles, PlanRequest, Shape,
+    SolveStatus, SolverStats, Trajectory, WorldSnapshot, decode,
 };
 use zenarm_model::Robot;
 
 use crate::playback::Playback;
 use crate::problem::Problem;
-use crate::sqp::{SqpSettings, solve};
+use crate::sqp::{SqpSettings, solve_until};
 use crate::tracking::TickAnswer;
 
 /// What a plan request asks of the node.
 #[derive(Debug)]
 pub enum Served<Q> {
-    /// Reply `trajectory` through `to`. With `timed`, the node sets the trajectory's
-    /// `solve_time_s` to the time the call took (a request that could not be decoded
-    /// was not solved: its 0 stays).
+    /// Reply `trajectory` through `to` (a refusal, a bad request, or a solved plan).
     Reply {
         /// The handle the request came with.
         to: Q,
         /// The answer.
         trajectory: Trajectory,
-        /// Whether the call solved a problem (and `solve_time_s` is to be measured).
-        timed: bool,
     },
     /// The request takes its obstacles from the sim: query the sim's world and hand it
-    /// to [`ServingCore::snapshot`], which returns the reply.
+    /// to [`ServingCore::snapshot`], which returns what comes next.
     NeedSnapshot,
+    /// Solve this off the tick thread ([`SolveJob::run`]) and hand the result to
+    /// [`ServingCore::solved`].
+    Solve(Box<SolveJob<Q>>),
+}
+
+/// The server's bounds on plan requests (`[optimizer]`'s `max_plan_*`, `max_solve_s`,
+/// `max_pending_plans`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlanLimits {
+    /// Most steps a request may ask for.
+    pub max_steps: u32,
+    /// Most SQP iterations a request may ask for.
+    pub max_iterations: u32,
+    /// Most primitive parts its obstacles may have in all (a compound counts its parts).
+    pub max_obstacle_parts: u32,
+    /// Longest a solve may take, s (a request may ask for less).
+    pub max_solve_s: f64,
+    /// Most requests held at once: being solved, queued, or waiting for the sim's world.
+    pub max_pending: u32,
+}
+
+impl PlanLimits {
+    /// The limits of `config`.
+    pub fn from_config(config: &OptimizerConfig) -> Self {
+        Self {
+            max_steps: config.max_plan_steps,
+            max_iterations: config.max_plan_iterations,
+            max_obstacle_parts: config.max_plan_obstacle_parts,
+            max_solve_s: config.max_solve_s,
+            max_pending: config.max_pending_plans,
+        }
+    }
+
+    /// Why `request` is refused, if it is: too many steps or iterations, or (once they
+    /// are known: given, or the sim's) obstacles with too many parts.
+    pub fn refusal(
+        &self,
+        request: &PlanRequest,
+        obstacles: Option<&[ObstacleState]>,
+    ) -> Option<String> {
+        if request.steps > self.max_steps {
+            return Some(format!(
+                "refused: {} steps asked, the server takes at most {} (optimizer.max_plan_steps)",
+                request.steps, self.max_steps
+            ));
+        }
+        if request.max_iterations > self.max_iterations {
+            return Some(format!(
+                "refused: {} iterations asked, the server takes at most {} \
+                 (optimizer.max_plan_iterations)",
+                request.max_iterations, self.max_iterations
+            ));
+        }
+        let obstacles = match (&request.obstacles, obstacles) {
+            (PlanObstacles::Given(list), _) => list.as_slice(),
+            (PlanObstacles::FromSim, Some(list)) => list,
+            (PlanObstacles::FromSim, None) => return None,
+        };
+        let parts: usize = obstacles
+            .iter()
+            .map(|o| match &o.shape {
+                Shape::Compound(parts) => parts.len(),
+                Shape::Primitive(_) => 1,
+            })
+            .sum();
+        (parts > self.max_obstacle_parts as usize).then(|| {
+            format!(
+                "refused: {} obstacles of {parts} parts in all, the server takes at most {} \
+                 parts (optimizer.max_plan_obstacle_parts)",
+                obstacles.len(),
+                self.max_obstacle_parts
+            )
+        })
+    }
+
+    /// The solve-time budget of `request`, s: its `max_solve_s` when it asks for one (> 0)
+    /// shorter than the server's, else the server's.
+    pub fn budget_s(&self, request: &PlanRequest) -> f64 {
+        if request.max_solve_s > 0.0 {
+            request.max_solve_s.min(self.max_solve_s)
+        } else {
+            self.max_solve_s
+        }
+    }
+}
+
+impl Default for PlanLimits {
+    fn default() -> Self {
+        Self::from_config(&OptimizerConfig::default())
+    }
+}
+
+/// A plan request to solve off the tick thread.
+#[derive(Debug)]
+pub struct SolveJob<Q> {
+    reply_to: Q,
+    request: PlanRequest,
+    sim_obstacles: Option<Vec<ObstacleState>>,
+    budget_s: f64,
+    epoch: u64,
+}
+
+impl<Q> SolveJob<Q> {
+    /// The solve-time budget, s: the node stops the solve ([`SolveJob::run`]'s `stop`)
+    /// this long after it started.
+    pub fn budget_s(&self) -> f64 {
+        self.budget_s
+    }
+
+    /// The request.
+    pub fn request(&self) -> &PlanRequest {
+        &self.request
+    }
+
+    /// Solves the request for `robot`, asking `stop` after every SQP iteration whether
+    /// the budget has run out (the caller's clock: the solve reads none). The result's
+    /// `solve_time_s` is 0 until the caller sets it ([`Solved::set_solve_time_s`]).
+    pub fn run(self, robot: &Robot, stop: &mut dyn FnMut() -> bool) -> Solved<Q> {
+        let (trajectory, solved) =
+            solve_request_until(robot, &self.request, self.sim_obstacles.as_deref(), stop);
+        Solved {
+            reply_to: self.reply_to,
+            trajectory,
+            solved,
+            free_start: self.request.free_start,
+            epoch: self.epoch,
+        }
+    }
+}
+
+/// A [`SolveJob`]'s result, for [`ServingCore::solved`].
+#[derive(Debug)]
+pub struct Solved<Q> {
+    reply_to: Q,
+    trajectory: Trajectory,
+    solved: bool,
+    free_start: bool,
+    epoch: u64,
+}
+
+impl<Q> Solved<Q> {
+    /// The plan as it will be replied.
+    pub fn trajectory(&self) -> &Trajectory {
+        &self.trajectory
+    }
+
+    /// Sets the plan's `solve_time_s` (the node times the job).
+    pub fn set_solve_time_s(&mut self, seconds: f64) {
+        self.trajectory.stats.solve_time_s = seconds;
+    }
 }
 
 /// What a state means for the plan being played.
@@ -81,10 +237,16 @@ pub struct ServingCore<Q> {
     waiting: Option<(PlanRequest, Q)>,
     /// Plans solved since the core was built.
     plans: u64,
+    limits: PlanLimits,
+    /// Jobs handed out and not back yet.
+    in_flight: u32,
+    /// Bumped when the sim goes: a job from before is replied to, not played.
+    epoch: u64,
 }
 
 impl<Q> ServingCore<Q> {
-    /// Serves plans for `robot`, played back at ticks of `dt` s.
+    /// Serves plans for `robot`, played back at ticks of `dt` s, within the default
+    /// [`PlanLimits`].
     pub fn new(robot: Robot, dt: f64) -> Self {
         Self {
             robot,
@@ -92,7 +254,26 @@ impl<Q> ServingCore<Q> {
             execution: None,
             waiting: None,
             plans: 0,
+            limits: PlanLimits::default(),
+            in_flight: 0,
+            epoch: 0,
         }
+    }
+
+    /// Serves within `limits` instead.
+    pub fn with_limits(mut self, limits: PlanLimits) -> Self {
+        self.limits = limits;
+        self
+    }
+
+    /// The limits served within.
+    pub fn limits(&self) -> &PlanLimits {
+        &self.limits
+    }
+
+    /// Jobs handed out ([`Served::Solve`]) whose result has not come back.
+    pub fn in_flight(&self) -> u32 {
+        self.in_flight
     }
 
     /// Plans solved since the core was built (every status of a plan being played
@@ -120,56 +301,92 @@ impl<Q> ServingCore<Q> {
     /// another waits for its snapshot replaces it (that one gets no reply).
     pub fn request(&mut self, payload: &[u8], reply_to: Q) -> Served<Q> {
         self.waiting = None;
-        match decode::<PlanRequest>(payload) {
-            Ok(request) => match request.obstacles {
-                PlanObstacles::FromSim => {
-                    self.waiting = Some((request, reply_to));
-                    Served::NeedSnapshot
-                }
-                _ => self.serve(&request, None, reply_to),
-            },
-            Err(e) => Served::Reply {
-                to: reply_to,
-                trajectory: Trajectory {
-                    dt_s: 1.0,
-                    waypoints: Vec::new(),
-                    stats: failed(format!("bad plan request: {e}")),
-                },
-                timed: false,
-            },
+        let request = match decode::<PlanRequest>(payload) {
+            Ok(request) => request,
+            Err(e) => return refuse(reply_to, 1.0, format!("bad plan request: {e}")),
+        };
+        if self.in_flight >= self.limits.max_pending {
+            return refuse(
+                reply_to,
+                request.dt_s,
+                format!(
+                    "refused: busy, {} plan requests already held (optimizer.max_pending_plans)",
+                    self.in_flight
+                ),
+            );
+        }
+        if let Some(why) = self.limits.refusal(&request, None) {
+            return refuse(reply_to, request.dt_s, why);
+        }
+        match request.obstacles {
+            PlanObstacles::FromSim => {
+                self.waiting = Some((request, reply_to));
+                Served::NeedSnapshot
+            }
+            PlanObstacles::Given(_) => self.job(request, None, reply_to),
         }
     }
 
-    /// Solves the request that asked for the sim's world (`None`: the sim did not
-    /// answer); `None` if no request waits.
+    /// The job of the request that asked for the sim's world (`None`: the sim did not
+    /// answer: a `Failed` reply), or its refusal; `None` if no request waits.
     pub fn snapshot(&mut self, world: Option<&WorldSnapshot>) -> Option<Served<Q>> {
         let (request, reply_to) = self.waiting.take()?;
-        let sim_obstacles = world.map(|w| w.obstacles.as_slice());
-        Some(self.serve(&request, sim_obstacles, reply_to))
+        let Some(world) = world else {
+            let why = "the request takes its obstacles from the sim, which did not answer the \
+                       Snapshot query"
+                .to_owned();
+            return Some(refuse(reply_to, request.dt_s, why));
+        };
+        if let Some(why) = self.limits.refusal(&request, Some(&world.obstacles)) {
+            return Some(refuse(reply_to, request.dt_s, why));
+        }
+        Some(self.job(request, Some(world.obstacles.clone()), reply_to))
     }
 
-    /// Solves `request` and starts playing the plan when it has a fixed start.
-    fn serve(
+    fn job(
         &mut self,
-        request: &PlanRequest,
-        sim_obstacles: Option<&[ObstacleState]>,
+        request: PlanRequest,
+        sim_obstacles: Option<Vec<ObstacleState>>,
         reply_to: Q,
     ) -> Served<Q> {
-        let (t, solved) = solve_request(&self.robot, request, sim_obstacles);
+        self.in_flight = self.in_flight.saturating_add(1);
+        Served::Solve(Box::new(SolveJob {
+            reply_to,
+            budget_s: self.limits.budget_s(&request),
+            request,
+            sim_obstacles,
+            epoch: self.epoch,
+        }))
+    }
+
+    /// A job's result: the reply, after which the plan is played when it has a fixed
+    /// start (and was asked for before the sim last went away).
+    pub fn solved(&mut self, result: Solved<Q>) -> Served<Q> {
+        self.in_flight = self.in_flight.saturating_sub(1);
+        let Solved {
+            reply_to,
+            trajectory: t,
+            solved,
+            free_start,
+            epoch,
+        } = result;
         if solved {
             self.plans = self.plans.saturating_add(1);
         }
-        if !request.free_start && !t.waypoints.is_empty() {
-            self.execution = Some(Execution {
-                playback: Playback::new(t.waypoints.clone(), t.dt_s, self.robot.limits()),
-                first_tick: None,
-                iterations: t.stats.iterations,
-            });
+        if !free_start && !t.waypoints.is_empty() {
+            if epoch == self.epoch {
+                self.execution = Some(Execution {
+                    playback: Playback::new(t.waypoints.clone(), t.dt_s, self.robot.limits()),
+                    first_tick: None,
+                    iterations: t.stats.iterations,
+                });
+            } else {
+                tracing::warn!("a plan solved for a sim that has gone: replied, not played");
+            }
         }
         Served::Reply {
             to: reply_to,
             trajectory: t,
-            timed: true,
         }
     }
 
@@ -207,6 +424,7 @@ impl<Q> ServingCore<Q> {
     /// sim's world); whether a plan was being played.
     pub fn sim_lost(&mut self) -> bool {
         self.waiting = None;
+        self.epoch = self.epoch.wrapping_add(1);
         self.execution.take().is_some()
     }
 }
@@ -241,9 +459,32 @@ fn solve_request(
     request: &PlanRequest,
     sim_obstacles: Option<&[ObstacleState]>,
 ) -> (Trajectory, bool) {
+    solve_request_until(robot, request, sim_obstacles, &mut || false)
+}
+
+/// A `Failed` reply to `to` saying `why` (nothing solved).
+fn refuse<Q>(to: Q, dt_s: f64, why: String) -> Served<Q> {
+    tracing::warn!("plan request not solved: {why}");
+    Served::Reply {
+        to,
+        trajectory: Trajectory {
+            dt_s,
+            waypoints: Vec::new(),
+            stats: failed(why),
+        },
+    }
+}
+
+/// [`solve_request`] within `stop` ([`crate::sqp::solve_until`]).
+fn solve_request_until(
+    robot: &Robot,
+    request: &PlanRequest,
+    sim_obstacles: Option<&[ObstacleState]>,
+    stop: &mut dyn FnMut() -> bool,
+) -> (Trajectory, bool) {
     match Problem::from_request(robot, request, sim_obstacles) {
         Ok(problem) => {
-            let solution = solve(robot, &problem, None, &served_settings());
+            let solution = solve_until(robot, &problem, None, &served_settings(), stop);
             let t = Trajectory {
                 dt_s: problem.dt,
                 waypoints: solution.waypoints,

@@ -170,12 +170,36 @@ pub fn solve(
     initial: Option<&[Vec<f64>]>,
     settings: &SqpSettings,
 ) -> Solution {
+    solve_until(robot, problem, initial, settings, &mut || false)
+}
+
+/// The detail of a solve that [`solve_until`]'s `stop` ended.
+pub const BUDGET_DETAIL: &str = "the solve-time budget ran out";
+
+/// [`solve`], asking `stop` after every iteration whether to end there (a solve-time
+/// budget: `stop` reads the caller's clock, the solver reads none). Stopped, the plan is
+/// the last iterate, checked like any other, with the status
+/// [`SolveStatus::IterationLimit`] (the solve ran out of the iterations it could take,
+/// as with `max_iterations`; not `Failed`: the iterate is a plan, the best so far) and a
+/// detail that starts with [`BUDGET_DETAIL`]. At least one iteration always runs.
+pub fn solve_until(
+    robot: &Robot,
+    problem: &Problem,
+    initial: Option<&[Vec<f64>]>,
+    settings: &SqpSettings,
+    stop: &mut dyn FnMut() -> bool,
+) -> Solution {
     let x = initial_waypoints(robot, problem, initial);
     if problem.objective == PlanObjective::Report {
         // Bounds only and a smooth cost: projected Newton, no QP needed.
-        return crate::newton::solve(robot, problem, x, settings);
+        return crate::newton::solve_until(robot, problem, x, settings, stop);
     }
-    sqp_from(robot, problem, x, settings)
+    sqp_from(robot, problem, x, settings, stop)
+}
+
+/// The detail of a solve `stop` ended after `iterations` of `max`.
+pub(crate) fn budget_detail(iterations: u32, max: u32) -> String {
+    format!("{BUDGET_DETAIL} after {iterations} of {max} iterations: the plan is the last iterate")
 }
 
 /// The SQP loop on Clarabel for any objective, the report's included (for comparison
@@ -191,6 +215,7 @@ pub fn solve_sqp(
         problem,
         initial_waypoints(robot, problem, initial),
         settings,
+        &mut || false,
     )
 }
 
@@ -199,6 +224,7 @@ fn sqp_from(
     problem: &Problem,
     x: Vec<Vec<f64>>,
     settings: &SqpSettings,
+    stop: &mut dyn FnMut() -> bool,
 ) -> Solution {
     let limits = &problem.limits;
     let first = problem.first_free();
@@ -216,6 +242,11 @@ fn sqp_from(
     let mut detail = String::new();
     let merit = |terms: &CostTerms, violation: f64, mu: f64| terms.total() + mu * violation;
     while iterations < problem.max_iterations {
+        if iterations > 0 && stop() {
+            status = SolveStatus::IterationLimit;
+            detail = budget_detail(iterations, problem.max_iterations);
+            break;
+        }
         iterations += 1;
         let (mut qp, rows) = build_qp_with_rows(robot, problem, &x, radius, lambda, mu, settings);
         let Some((step, slack_cost, model)) = solve_qp(&qp, settings, &mut banded_fallbacks) else {
@@ -437,9 +468,15 @@ pub(crate) fn finish(
     let (max_violation, min_clearance) = clearance(robot, problem, &x);
     if !report_mode && max_violation > settings.feasibility_tolerance_m {
         status = SolveStatus::Infeasible;
-        detail = format!(
+        let infeasible = format!(
             "a capsule stays {max_violation:.4} m inside the safety distance: no feasible plan found"
         );
+        // What the solver said (a budget that ran out, say) stays beside it.
+        detail = if detail.is_empty() {
+            infeasible
+        } else {
+            format!("{infeasible} ({detail})")
+        };
     }
     let mut eval = Evaluator::new(robot, problem);
     let tracking_errors_m: Vec<f64> = x

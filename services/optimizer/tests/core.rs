@@ -205,14 +205,28 @@ fn config(mpc: bool) -> Config {
     config
 }
 
-/// Feeds `inbound`, answering a snapshot request with `world`.
+/// Feeds `inbound`, answering a snapshot request with `world` and running a plan
+/// request's job at once (as the node's plan solver would, without a budget), its
+/// result handed back.
 fn handle(
     core: &mut OptimizerCore<u32>,
     inbound: Inbound<u32>,
     world: Option<&WorldSnapshot>,
 ) -> Output<u32> {
-    match core.handle(inbound) {
+    let out = match core.handle(inbound) {
         Output::NeedSnapshot => core.snapshot(world),
+        other => other,
+    };
+    solve_now(core, out)
+}
+
+/// `out`, or, for a plan request's job, what its result gives.
+fn solve_now(core: &mut OptimizerCore<u32>, out: Output<u32>) -> Output<u32> {
+    match out {
+        Output::Solve(job) => {
+            let solved = job.run(&Robot::panda(), &mut || false);
+            core.handle(Inbound::Solved(Box::new(solved)))
+        }
         other => other,
     }
 }
@@ -253,8 +267,9 @@ fn request(obstacles: PlanObstacles) -> PlanRequest {
     }
 }
 
-/// A plan request (obstacles from the sim) asks for the snapshot, is replied to through
-/// its handle with the solved trajectory (to be timed), and is then played: tick `N` is
+/// A plan request (obstacles from the sim) asks for the snapshot, becomes a job for the
+/// node's plan solver, is replied to through its handle with the solved trajectory once
+/// the job's result is back, and is then played: tick `N` is
 /// answered with the plan's spline at `(N - first + 1) dt`, the plan's iterations in the
 /// status; past its end the last waypoint is held (no MPC task).
 #[test]
@@ -269,15 +284,18 @@ fn a_plan_request_is_served_and_played() {
         reply_to: 7,
     });
     assert!(matches!(ask, Output::NeedSnapshot));
-    let Output::Reply {
-        to,
-        trajectory,
-        timed,
-    } = core.snapshot(Some(&world()))
-    else {
+    let job = core.snapshot(Some(&world()));
+    assert!(matches!(job, Output::Solve(_)), "{job:?}");
+    // While the job is out, the states are handled (nothing to play yet).
+    assert!(matches!(
+        handle(&mut core, Inbound::State(state(1)), None),
+        Output::Nothing
+    ));
+    assert!(!core.serving().is_playing());
+    let Output::Reply { to, trajectory } = solve_now(&mut core, job) else {
         panic!("a reply")
     };
-    assert_eq!((to, timed), (7, true));
+    assert_eq!(to, 7);
     assert!(
         matches!(
             trajectory.stats.status,
@@ -324,13 +342,16 @@ fn a_plan_request_is_served_and_played() {
 fn a_plan_that_is_over_hands_over_to_the_mpc() {
     let mut core: OptimizerCore<u32> = OptimizerCore::new(Robot::panda(), &config(true));
     let given = PlanObstacles::Given(world().obstacles);
-    let Output::Reply { timed, .. } = core.handle(Inbound::Plan {
-        payload: encode(&request(given)),
-        reply_to: 1,
-    }) else {
+    let Output::Reply { .. } = handle(
+        &mut core,
+        Inbound::Plan {
+            payload: encode(&request(given)),
+            reply_to: 1,
+        },
+        None,
+    ) else {
         panic!("a reply without a snapshot")
     };
-    assert!(timed);
     let mut tick = 0;
     while let Output::Tick(_) = handle(&mut core, Inbound::State(state(tick)), None) {
         tick += 1;
@@ -363,10 +384,14 @@ fn sim_loss_drops_the_plan_and_the_mpc_starts_again() {
     }
     let given = PlanObstacles::Given(world().obstacles);
     assert!(matches!(
-        core.handle(Inbound::Plan {
-            payload: encode(&request(given)),
-            reply_to: 2
-        }),
+        handle(
+            &mut core,
+            Inbound::Plan {
+                payload: encode(&request(given)),
+                reply_to: 2
+            },
+            None
+        ),
         Output::Reply { .. }
     ));
     assert!(core.serving().is_playing());
@@ -394,23 +419,18 @@ fn sim_loss_drops_the_plan_and_the_mpc_starts_again() {
     ));
 }
 
-/// A plan request that cannot be decoded is replied to with a `Failed` trajectory that
-/// says so, not to be timed (nothing was solved); nothing is played.
+/// A plan request that cannot be decoded is replied to at once with a `Failed`
+/// trajectory that says so (nothing solved, no job); nothing is played.
 #[test]
 fn a_bad_plan_request_is_replied_to_as_failed() {
     let mut core: OptimizerCore<u32> = OptimizerCore::new(Robot::panda(), &config(false));
-    let Output::Reply {
-        to,
-        trajectory,
-        timed,
-    } = core.handle(Inbound::Plan {
+    let Output::Reply { to, trajectory } = core.handle(Inbound::Plan {
         payload: vec![1, 2, 3],
         reply_to: 9,
-    })
-    else {
+    }) else {
         panic!("a reply")
     };
-    assert_eq!((to, timed), (9, false));
+    assert_eq!(to, 9);
     assert_eq!(trajectory.stats.status, SolveStatus::Failed);
     assert!(trajectory.stats.detail.starts_with("bad plan request"));
     assert!(!core.serving().is_playing());
@@ -611,10 +631,14 @@ fn flange_at(q: &[f64]) -> [f64; 3] {
 /// The plan replied to `request` by a core that also plays it, and the status of the
 /// first state after the reply.
 fn served(core: &mut OptimizerCore<u32>, request: &PlanRequest) -> (Trajectory, TickAnswer) {
-    let Output::Reply { trajectory, .. } = core.handle(Inbound::Plan {
-        payload: encode(request),
-        reply_to: 3,
-    }) else {
+    let Output::Reply { trajectory, .. } = handle(
+        core,
+        Inbound::Plan {
+            payload: encode(request),
+            reply_to: 3,
+        },
+        None,
+    ) else {
         panic!("a reply")
     };
     let Output::Tick(a) = handle(core, Inbound::State(state(0)), None) else {

@@ -1,6 +1,6 @@
 //! The optimizer node as the hybrid's planner over real Zenoh sessions on loopback,
 //! against a scripted sim (a session publishing `sim/state`, answering `Snapshot` on
-//! `sim/control` and holding `alive/sim`): plans arrive on `optimizer/trajectory`, a
+//! `sim/snapshot` and holding `alive/sim`): plans arrive on `optimizer/trajectory`, a
 //! status for every state on `status/<source>`, nothing on `cmd/`; lockstep (the script
 //! waits for each tick's status) and realtime (states at 240 Hz, the re-plans on the
 //! node's worker); the sim's loss gives an `Idle` status.
@@ -107,7 +107,7 @@ fn rig(mode: TimeMode) -> anyhow::Result<Rig> {
     let sim = net.session()?;
     // The sim's control queryable: every request answered with the world.
     let control = sim
-        .declare_queryable(keys::control("panda")?)
+        .declare_queryable(keys::snapshot("panda")?)
         .callback(|query| {
             let key = query.key_expr().clone();
             let _ = query
