@@ -256,9 +256,12 @@ impl SimCore {
         let accepted = self
             .gate
             .offer(source, payload, now, self.tick(), &mut events);
+        // Rejections are reported at most once per key a second; clamps (of targets the
+        // active source sent, and the sim applied) one by one, as the run's record of what
+        // the arm was told.
         for kind in events {
             match kind {
-                SimEventKind::CommandRejected { .. } | SimEventKind::CommandClamped { .. } => {
+                SimEventKind::CommandRejected { .. } => {
                     self.report_rejection(&format!("cmd/{source}"), kind);
                 }
                 other => self.events.push(other),
