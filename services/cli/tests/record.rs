@@ -223,7 +223,9 @@ fn a_recorded_scenario_opens_with_foxglove_schemas_and_its_raw_channel_is_the_si
     let error = again.err().map(|e| e.to_string()).unwrap_or_default();
     assert!(error.contains("exists"), "{error}");
 
-    // Replay through the binary into a fresh subscriber reproduces every stream.
+    // Replay through the binary into a fresh subscriber reproduces every stream (with
+    // --with-commands: onto the recorded robot's own keys, replay holds back what acts on
+    // the robot unless told).
     let net = LoopbackNet::new()?;
     let listener = net.session()?;
     let received: Arc<Mutex<Vec<KeyedPayload>>> = Arc::default();
@@ -244,6 +246,7 @@ fn a_recorded_scenario_opens_with_foxglove_schemas_and_its_raw_channel_is_the_si
         .args([
             "replay",
             "--fast",
+            "--with-commands",
             "--zenoh-mode",
             "client",
             "--connect",
