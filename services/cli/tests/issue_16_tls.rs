@@ -343,8 +343,13 @@ impl Relay {
     }
 
     fn seen(&self, needle: &[u8]) -> bool {
+        self.find(needle).is_some()
+    }
+
+    /// Where `needle` first occurs in the recording.
+    fn find(&self, needle: &[u8]) -> Option<usize> {
         let bytes = self.bytes.lock().map(|b| b.clone()).unwrap_or_default();
-        bytes.windows(needle.len()).any(|w| w == needle)
+        bytes.windows(needle.len()).position(|w| w == needle)
     }
 
     fn len(&self) -> usize {
@@ -434,9 +439,13 @@ fn tls_hides_on_the_wire_what_tcp_shows() -> anyhow::Result<()> {
         relay.seen(&marker),
         "the put's payload is not on the TCP wire"
     );
+    // The user name comes in the login, before any key expression (which would hold
+    // "obstacles" too).
+    let user = relay.find(b"obstacles");
+    let first_key = relay.find(b"zenarm/");
     assert!(
-        relay.seen(b"obstacles"),
-        "the user name is not on the TCP wire"
+        matches!((user, first_key), (Some(u), Some(k)) if u < k),
+        "the user name is not in the TCP login: at {user:?}, first key at {first_key:?}"
     );
     drop((sender, watcher));
 
@@ -459,8 +468,8 @@ fn tls_hides_on_the_wire_what_tcp_shows() -> anyhow::Result<()> {
     );
     assert!(!relay.seen(&marker), "the put's payload is on the TLS wire");
     assert!(
-        !relay.seen(b"obstacles"),
-        "the client's name is on the TLS wire"
+        !relay.seen(b"obstacles") && !relay.seen(b"zenarm/"),
+        "the client's name or a key expression is on the TLS wire"
     );
     Ok(())
 }
