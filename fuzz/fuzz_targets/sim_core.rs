@@ -50,6 +50,16 @@ const SOURCES: [&str; 3] = ["reactive", "optimizer", "hybrid-planner"];
 const OBSTACLE_IDS: [&str; 4] = ["ball", "tree", "wall", "o.3"];
 const NODES: [&str; 4] = ["reactive", "optimizer", "hybrid-planner", "recorder"];
 
+/// With `ZENARM_FUZZ_TRACE` set, every operation is printed before it runs (to read
+/// what a crashing input does: `cargo fuzz run sim_core <file>`).
+static TRACE: LazyLock<bool> = LazyLock::new(|| std::env::var_os("ZENARM_FUZZ_TRACE").is_some());
+
+fn trace(line: impl FnOnce() -> String) {
+    if *TRACE {
+        eprintln!("sim_core: {}", line());
+    }
+}
+
 static ROBOT: LazyLock<Robot> = LazyLock::new(Robot::panda);
 static LIMITS: LazyLock<Vec<JointLimits>> = LazyLock::new(|| ROBOT.limits());
 
@@ -327,6 +337,7 @@ fn command(u: &mut Unstructured<'_>, core: &mut SimCore) -> Result<()> {
     let payload = corrupt(u, encode(&msg))?;
     let (before, world) = (target(core), obstacles(core));
     let counters = core.gate_counters();
+    trace(|| format!("command {source:?} {:?}", decode::<JointTarget>(&payload)));
     core.handle_command(&source, &payload);
     let after = core.gate_counters();
     assert_eq!(obstacles(core), world, "a command changed the obstacles");
@@ -354,6 +365,10 @@ fn obstacle(u: &mut Unstructured<'_>, core: &mut SimCore) -> Result<()> {
     };
     let before = obstacles(core);
     let drive = target(core);
+    trace(|| {
+        let update = payload.as_deref().map(decode::<ObstacleUpdate>);
+        format!("obstacle {id:?} {update:?}")
+    });
     core.handle_obstacle(&id, payload.as_deref());
     let mut after = obstacles(core);
     assert_eq!(
@@ -409,6 +424,7 @@ fn control(u: &mut Unstructured<'_>, core: &mut SimCore) -> Result<()> {
         return Ok(()); // the node refuses it before the core sees it
     };
     let (before, drive) = (core.snapshot(), target(core));
+    trace(|| format!("control {request:?}"));
     match core.handle_control(request) {
         ControlOutcome::Reply(ControlReply::Refused { detail }) => {
             assert_eq!(
@@ -433,6 +449,7 @@ fn status(u: &mut Unstructured<'_>, core: &mut SimCore) -> Result<()> {
     let msg = NodeStatus::nominal(tick_near(u, core.tick())?);
     let payload = corrupt(u, encode(&msg))?;
     let (before, drive) = (core.snapshot(), target(core));
+    trace(|| format!("status {node:?} {:?}", decode::<NodeStatus>(&payload)));
     core.handle_status(&node, &payload);
     assert_eq!(core.snapshot(), before, "a status changed the world");
     assert_eq!(target(core), drive, "a status changed the target");
@@ -444,6 +461,7 @@ fn liveliness(u: &mut Unstructured<'_>, core: &mut SimCore) -> Result<()> {
     let alive = u.arbitrary()?;
     let before = core.snapshot();
     let drive = target(core);
+    trace(|| format!("liveliness {node:?} {alive}"));
     core.liveliness(&node, alive);
     assert_eq!(
         core.snapshot(),
@@ -471,6 +489,7 @@ fn step(core: &mut SimCore, ticks: u32, stepped: &mut u32) {
             }
             core.record_lockstep_miss();
         }
+        trace(|| format!("step to tick {}", core.tick() + 1));
         core.step();
         *stepped += 1;
         check_outputs(core);
@@ -479,6 +498,7 @@ fn step(core: &mut SimCore, ticks: u32, stepped: &mut u32) {
 
 fn run(u: &mut Unstructured<'_>) -> Result<()> {
     let config = config(u)?;
+    trace(|| format!("config {config:?}"));
     let mut core = match SimCore::new(ROBOT.clone(), &config, &PANDA_READY) {
         Ok(core) => core,
         Err(e) => panic!("the default world does not build: {e}"),

@@ -85,3 +85,8 @@ pub const MAX_MESSAGE_BYTES: usize = 64 * 1024 * 1024;
 
 /// Smallest quaternion norm accepted; below it the orientation cannot be normalised.
 pub const MIN_QUATERNION_NORM: f64 = 1e-9;
+
+/// Largest radius, length or box edge of a shape, m. A kilometre is no obstacle for an arm
+/// of a metre; far larger sizes (about 1e200 m, whose squares overflow) made the contact
+/// query under the sim's distances panic (parry's EPA, found by `fuzz/`'s sim_core target).
+pub const MAX_SHAPE_SIZE_M: f64 = 1000.0;

@@ -2,6 +2,7 @@
 
 use super::error::ValidationError;
 use super::rules::{Path, finite_all, max_len, positive};
+use crate::MAX_SHAPE_SIZE_M;
 use crate::types::{Pose, Primitive, Shape};
 use crate::{MAX_COMPOUND_PARTS, MIN_QUATERNION_NORM};
 
@@ -25,19 +26,34 @@ pub(super) fn pose(path: Path<'_>, pose: &Pose) -> Result<(), ValidationError> {
     }
 }
 
+/// A shape size: finite, > 0 and at most [`MAX_SHAPE_SIZE_M`].
+fn size(path: Path<'_>, value: f64) -> Result<(), ValidationError> {
+    positive(path, value)?;
+    if value <= MAX_SHAPE_SIZE_M {
+        Ok(())
+    } else {
+        Err(ValidationError::OutOfRange {
+            field: path.render(),
+            value,
+            min: 0.0,
+            max: MAX_SHAPE_SIZE_M,
+        })
+    }
+}
+
 pub(super) fn primitive(path: Path<'_>, shape: &Primitive) -> Result<(), ValidationError> {
     match *shape {
-        Primitive::Sphere { radius_m } => positive(path.field("radius_m"), radius_m),
+        Primitive::Sphere { radius_m } => size(path.field("radius_m"), radius_m),
         Primitive::Box { size_m } => {
-            let size = path.field("size_m");
+            let sizes = path.field("size_m");
             for (i, &edge) in size_m.iter().enumerate() {
-                positive(size.index(i), edge)?;
+                size(sizes.index(i), edge)?;
             }
             Ok(())
         }
         Primitive::Capsule { radius_m, length_m } | Primitive::Cylinder { radius_m, length_m } => {
-            positive(path.field("radius_m"), radius_m)?;
-            positive(path.field("length_m"), length_m)
+            size(path.field("radius_m"), radius_m)?;
+            size(path.field("length_m"), length_m)
         }
     }
 }

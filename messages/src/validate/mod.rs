@@ -69,7 +69,9 @@ pub fn validate_pose(field: &'static str, pose: &Pose) -> Result<(), ValidationE
     self::pose(Path::root(field), pose)
 }
 
-/// Checks a primitive: finite, strictly positive sizes. `field` names it in the error.
+/// Checks a primitive: finite, strictly positive sizes of at most
+/// [`MAX_SHAPE_SIZE_M`](crate::MAX_SHAPE_SIZE_M).
+/// `field` names it in the error.
 pub fn validate_primitive(field: &'static str, shape: &Primitive) -> Result<(), ValidationError> {
     primitive(Path::root(field), shape)
 }
