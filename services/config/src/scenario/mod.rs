@@ -20,7 +20,7 @@ mod task;
 
 pub use motion::Motion;
 pub use script::{Script, TimedJoints};
-pub use shape::{CompoundKind, CompoundSpec, PartSpec, PrimitiveSpec, ShapeSpec};
+pub use shape::{CompoundKind, CompoundSpec, MAX_SHAPE_SIZE_M, PartSpec, PrimitiveSpec, ShapeSpec};
 pub use task::Task;
 
 /// Why a scenario file could not be used.

@@ -73,6 +73,11 @@ pub enum CompoundKind {
     Compound,
 }
 
+/// Largest radius, length or box edge of an obstacle, m: the wire's limit
+/// (`zenarm_messages::MAX_SHAPE_SIZE_M`), so that every shape a scenario accepts can be
+/// sent to the sim.
+pub const MAX_SHAPE_SIZE_M: f64 = 1000.0;
+
 /// Checks an obstacle's shape; `field` names one of the obstacle's fields.
 pub(super) fn check(shape: &ShapeSpec, field: impl Fn(&str) -> String) -> Result<(), Failure> {
     let check_primitive = |p: &PrimitiveSpec, name: String| -> Result<(), Failure> {
@@ -82,10 +87,16 @@ pub(super) fn check(shape: &ShapeSpec, field: impl Fn(&str) -> String) -> Result
             PrimitiveSpec::Capsule { radius_m, length_m }
             | PrimitiveSpec::Cylinder { radius_m, length_m } => vec![*radius_m, *length_m],
         };
-        if sizes.iter().all(|s| s.is_finite() && *s > 0.0) {
+        if sizes
+            .iter()
+            .all(|s| s.is_finite() && *s > 0.0 && *s <= MAX_SHAPE_SIZE_M)
+        {
             Ok(())
         } else {
-            Err((name, "sizes must be finite and > 0".into()))
+            Err((
+                name,
+                format!("sizes must be finite, > 0 and at most {MAX_SHAPE_SIZE_M} m"),
+            ))
         }
     };
     match shape {
