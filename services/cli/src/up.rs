@@ -1,6 +1,8 @@
 //! `zenarm up`: runs the chosen nodes in this process, each on its own Zenoh session,
 //! until Ctrl-C or SIGTERM; then each node undeclares its liveliness token and closes its
-//! session.
+//! session. A node that ends before that (an error, a panic) stops every other node, and
+//! `up` exits non-zero with a message naming it: the sim must not run on without its
+//! controller, unnoticed.
 //!
 //! ```text
 //! zenarm up                          # every node: sim, reactive and optimizer
