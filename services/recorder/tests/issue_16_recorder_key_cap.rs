@@ -34,7 +34,11 @@ fn keys_beyond_the_cap_are_counted_and_dropped() -> anyhow::Result<()> {
     recorder.ingest("zenarm/panda/cmd/source0", &target(500), 500);
     let stats = recorder.stats().clone();
     assert_eq!(stats.samples.len(), 8);
-    assert_eq!(stats.last_tick.len(), 4, "four of the eight are targets with a tick");
+    assert_eq!(
+        stats.last_tick.len(),
+        4,
+        "four of the eight are targets with a tick"
+    );
     assert_eq!(stats.dropped_samples, 200 - 8);
     assert_eq!(stats.samples.get("zenarm/panda/cmd/source0"), Some(&2));
     assert_eq!(stats.last_tick.get("zenarm/panda/cmd/source0"), Some(&500));
