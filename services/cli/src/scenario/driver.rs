@@ -74,7 +74,7 @@ impl<'a> Driver<'a> {
             return TickOutput::default();
         }
         let dt = self.dt;
-        let t_next = (tick + 1) as f64 * dt;
+        let t_next = tick.saturating_add(1) as f64 * dt;
         let obstacles = &self.scenario.obstacles;
         let mut out = TickOutput::default();
         if tick == 0 && !self.lockstep {
@@ -99,7 +99,7 @@ impl<'a> Driver<'a> {
         out.obstacles
             .extend(obstacles.iter().enumerate().map(|(i, o)| {
                 let update = ObstacleUpdate {
-                    apply_at_tick: self.lockstep.then_some(tick + 1),
+                    apply_at_tick: self.lockstep.then_some(tick.saturating_add(1)),
                     action: ObstacleAction::Set {
                         pose: Pose::at(o.motion.position(t_next)),
                         shape: (tick == 0 && self.lockstep).then(|| wire_shape(&o.shape)),
