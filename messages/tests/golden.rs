@@ -252,7 +252,9 @@ fn sim_event_every_kind() {
             p().variant(6).str("b").u16(5),
             p().variant(7).str("b").u16(5),
             p().variant(8).u64(3).f64(0.001),
-            p().variant(9).str("cmd/reactive,status/hybrid-planner").u64(2),
+            p().variant(9)
+                .str("cmd/reactive,status/hybrid-planner")
+                .u64(2),
             p().variant(10),
             p().variant(11).str("cmd/reactive").u64(41),
             p().variant(12).str("obstacles").u64(9),
