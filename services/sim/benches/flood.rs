@@ -152,9 +152,7 @@ fn main() -> anyhow::Result<()> {
                             apply_at_tick: None,
                             action: ObstacleAction::Set {
                                 pose: Pose::at([-2.0, y, 0.5 + jiggle]),
-                                shape: Some(Shape::Primitive(Primitive::Sphere {
-                                    radius_m: 0.02,
-                                })),
+                                shape: Some(Shape::Primitive(Primitive::Sphere { radius_m: 0.02 })),
                             },
                         };
                         let _ = obstacle_pubs[k].put(encode(&update)).wait();
