@@ -67,6 +67,13 @@ router_args() {
     esac
 }
 
+# Stops this run's router and nodes.
+stop_all() {
+    for pid in "${pids[@]}"; do kill -INT "$pid" 2>/dev/null || true; done
+    for pid in "${pids[@]}"; do wait "$pid" 2>/dev/null || true; done
+    pids=()
+}
+
 # tick KIND ENDPOINT: the sim's tick now, as the viewer sees it.
 tick() {
     # shellcheck disable=SC2046
@@ -77,15 +84,19 @@ tick() {
 one_run() {
     local kind=$1
     # shellcheck disable=SC2046
-    "$zenarm" router $(router_args "$kind") >"$work/router.out" 2>/dev/null &
+    # A new file each run: reading before the new router has written must not find the
+    # last one's locator.
+    local out
+    out=$(mktemp -p "$work" router.XXXXXX)
+    "$zenarm" router $(router_args "$kind") >"$out" 2>/dev/null &
     pids=("$!")
     local endpoint=""
     for _ in $(seq 100); do
-        endpoint=$(sed -n 's/^listening on //p' "$work/router.out" | head -n 1)
+        endpoint=$(sed -n 's/^listening on //p' "$out" | head -n 1)
         [ -n "$endpoint" ] && break
         sleep 0.05
     done
-    [ -n "$endpoint" ] || { echo "$kind: the router did not start" >&2; return 1; }
+    [ -n "$endpoint" ] || { echo "$kind: the router did not start" >&2; stop_all; return 1; }
     # shellcheck disable=SC2046
     "$zenarm" up --only sim --mode lockstep $(client_args "$kind" sim) --connect "$endpoint" \
         >/dev/null 2>&1 &
@@ -94,17 +105,22 @@ one_run() {
     "$zenarm" up --only reactive $(client_args "$kind" reactive) --connect "$endpoint" \
         >/dev/null 2>&1 &
     pids+=("$!")
-    tick "$kind" "$endpoint" >/dev/null # the sim is up
-    sleep 2                              # and the reactive controller answers
+    # The sim is up (a few tries: on a busy machine the processes take a while).
+    local up=""
+    for _ in 1 2 3 4 5; do
+        up=$(tick "$kind" "$endpoint" 2>/dev/null || true)
+        [ -n "$up" ] && break
+        sleep 1
+    done
+    [ -n "$up" ] || { echo "$kind: the sim did not come up" >&2; stop_all; return 1; }
+    sleep 2 # and the reactive controller answers
     local t0 k0 t1 k1
     t0=$(date +%s.%N)
     k0=$(tick "$kind" "$endpoint")
     sleep "$secs"
     t1=$(date +%s.%N)
     k1=$(tick "$kind" "$endpoint")
-    for pid in "${pids[@]}"; do kill -INT "$pid" 2>/dev/null || true; done
-    for pid in "${pids[@]}"; do wait "$pid" 2>/dev/null || true; done
-    pids=()
+    stop_all
     awk -v k="$kind" -v a="$k0" -v b="$k1" -v s="$t0" -v e="$t1" \
         'BEGIN { r = (b - a) / (e - s); printf "%-9s %8.0f ticks/s  realtime factor %5.2f  (%d ticks in %.2f s)\n", k, r, r / 240, b - a, e - s }' |
         tee -a "$work/results"
@@ -113,10 +129,22 @@ one_run() {
 kinds=(tcp-acl tls-acl tcp-open tls-open)
 for round in $(seq "$runs"); do
     if ((round % 2)); then order=("${kinds[@]}"); else order=(tls-open tcp-open tls-acl tcp-acl); fi
-    for kind in "${order[@]}"; do one_run "$kind"; done
+    for kind in "${order[@]}"; do
+        printf '%-5s ' "$round" >>"$work/results"
+        one_run "$kind" || echo "$kind-failed" | tee -a "$work/results"
+    done
 done
+median() { sort -n | awk '{ v[NR] = $1 } END { print (NR % 2) ? v[(NR + 1) / 2] : (v[NR / 2] + v[NR / 2 + 1]) / 2 }'; }
 echo "medians over $runs runs of $secs s:"
 for kind in "${kinds[@]}"; do
-    awk -v k="$kind" '$1 == k { print $2 }' "$work/results" | sort -n |
-        awk -v k="$kind" '{ v[NR] = $1 } END { m = (NR % 2) ? v[(NR + 1) / 2] : (v[NR / 2] + v[NR / 2 + 1]) / 2; printf "%-9s %8.0f ticks/s  realtime factor %5.2f\n", k, m, m / 240 }'
+    m=$(awk -v k="$kind" '$2 == k { print $3 }' "$work/results" | median)
+    awk -v k="$kind" -v m="$m" 'BEGIN { printf "%-9s %8.0f ticks/s  realtime factor %5.2f\n", k, m, m / 240 }'
+done
+# TLS against TCP within each round (the two ran a minute apart at most): the median
+# of the ratios is less sensitive to a machine whose load changes between rounds.
+for pair in "tls-acl tcp-acl" "tls-open tcp-open"; do
+    set -- $pair
+    r=$(awk -v a="$1" -v b="$2" '$2 == a { x[$1] = $3 } $2 == b { y[$1] = $3 }
+        END { for (k in x) if (k in y) print x[k] / y[k] }' "$work/results" | median)
+    echo "$1 / $2 ticks/s, median of the per-round ratios: $r"
 done
