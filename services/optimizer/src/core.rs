@@ -269,12 +269,15 @@ impl<Q> OptimizerCore<Q> {
 #[derive(Debug)]
 pub struct Mailbox<Q> {
     pending: VecDeque<Inbound<Q>>,
+    /// The tick of the last state handed out (to be answered).
+    answered: Option<u64>,
 }
 
 impl<Q> Default for Mailbox<Q> {
     fn default() -> Self {
         Self {
             pending: VecDeque::new(),
+            answered: None,
         }
     }
 }
@@ -325,7 +328,15 @@ impl<Q> Mailbox<Q> {
                 None => break,
             }
         }
-        let skipped = passed.iter().filter(|&&t| t != state.tick).count();
+        // Neither a re-send of the state taken nor one of the tick handed out before (a
+        // lockstep sim re-sends its tick every 100 ms while it waits, so a slow answer
+        // finds that copy queued ahead of the next tick) is a state passed over.
+        let before = self.answered;
+        let skipped = passed
+            .iter()
+            .filter(|&&t| t != state.tick && Some(t) != before)
+            .count();
+        self.answered = Some(state.tick);
         (Inbound::State(state), skipped)
     }
 
@@ -422,6 +433,14 @@ mod tests {
         let first = rx.recv().expect("a message");
         let (m, skipped) = mailbox.newest(first, || rx.try_recv().ok());
         assert_eq!((tick_of(&m), skipped), (Some(8), 0));
+        // Tick 8 answered slowly: the sim re-sent it, then stepped to 9. The copy of 8
+        // ahead of 9 is not a tick passed over (it was answered).
+        for m in [state(8), state(9)] {
+            tx.send(m).expect("send");
+        }
+        let first = rx.recv().expect("a message");
+        let (m, skipped) = mailbox.newest(first, || rx.try_recv().ok());
+        assert_eq!((tick_of(&m), skipped), (Some(9), 0));
     }
 
     /// A message other than a state is never replaced, and nothing is taken behind it.
