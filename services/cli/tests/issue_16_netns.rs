@@ -22,6 +22,8 @@
 //!    makes the sim hold within its watchdog (`WatchdogHold` after 0.05 s of sim time,
 //!    at most two ticks more), the arm stays put, and it resumes (`WatchdogResume`) once
 //!    the link is up, and tracks again;
+//!    after a cut longer than Zenoh's lease (12 s) too: the arm holds throughout, and
+//!    when the link is back the controller's targets arrive again by themselves;
 //! 4. the router's restart (SIGKILL, started again on the same addresses) is survived:
 //!    the sim, the controller and the observer reconnect by themselves, the arm is
 //!    commanded and tracks again;
@@ -83,6 +85,8 @@ const DT_S: f64 = 1.0 / 240.0;
 /// How long the controller's link stays cut, s (shorter than Zenoh's 10 s lease: the
 /// session survives; what is tested is the hold and the resumption).
 const CUT: Duration = Duration::from_secs(3);
+/// The second cut, longer than Zenoh's lease (10 s by default).
+const LONG_CUT: Duration = Duration::from_secs(12);
 /// Outside the router's restart, the longest run of ticks the recording may miss (Zenoh
 /// drops a realtime sample that waits over `wait_before_drop` for a free batch; see
 /// [`QUEUE`]), and the share of the recording that may be missed so.
@@ -804,6 +808,43 @@ fn run(lab: &Lab, dir: &Path, procs: &mut Procs) -> anyhow::Result<()> {
     let (cut_first, cut_last) = (
         cut_window.first().map_or(0, |s| s.0),
         cut_window.last().map_or(0, |s| s.0),
+    );
+
+    // ---- 3b. A cut longer than Zenoh's lease (10 s): the sim holds the arm all along,
+    // and once the link is back the controller's targets arrive again by themselves
+    // (over the same session or a new one) and the arm tracks.
+    let before_long_cut = obs.mark();
+    lab.set_link("ctl", false)?;
+    obs.until(
+        "a WatchdogHold after the long cut",
+        Duration::from_secs(10),
+        |s| matches!(s, Seen::Event { kind, .. } if hold_silent_s(kind).is_some()).then_some(()),
+    )?;
+    obs.lines.gather(LONG_CUT);
+    let long_cut_events: Vec<String> = obs
+        .since(before_long_cut)
+        .into_iter()
+        .filter_map(|s| match s {
+            Seen::Event { kind, .. } if !kind.starts_with("Overrun") => Some(kind),
+            _ => None,
+        })
+        .collect();
+    anyhow::ensure!(
+        !long_cut_events.iter().any(|k| is_resume(k)),
+        "the sim resumed while the controller's link was cut: {long_cut_events:?}"
+    );
+    lab.set_link("ctl", true)?;
+    let long_restored_at = Instant::now();
+    obs.until("WatchdogResume after the long cut", RECONNECT, |s| {
+        matches!(s, Seen::Event { kind, .. } if is_resume(kind)).then_some(())
+    })?;
+    let resumed_after = long_restored_at.elapsed();
+    wait_tracking(&mut obs, RECONNECT)?;
+    eprintln!(
+        "long cut ({:.0} s): resumed {:.1} s after the link came back; events during the cut: \
+         {long_cut_events:?}",
+        LONG_CUT.as_secs_f64(),
+        resumed_after.as_secs_f64()
     );
 
     // ---- 4. The router restarts; everyone reconnects and the arm is commanded again.
