@@ -42,7 +42,12 @@
 //!
 //! Needs root (CI has it): where namespaces cannot be made the test says why and passes
 //! as skipped. Every process has a log file in the scratch folder; on failure their
-//! tails are printed and the folder is kept.
+//! tails are printed and the folder is kept (also with `ZENARM_TEST_KEEP=1`).
+//!
+//! Seen here: during the 12 s cut neither side's 10 s lease closed the session; the
+//! controller's session was replaced only after the link came back (the sim's
+//! `ParticipantGone` and `ParticipantBack` follow the link's return by about 0.7 and
+//! 1.6 s). The arm's safety does not wait for that: the watchdog holds it at once.
 //!
 //! The test binary doubles as the observer and the intruder: `netns_agent` (ignored in
 //! normal runs) is run inside a namespace with `ZENARM_NETNS_AGENT` set, opens its Zenoh

@@ -433,7 +433,7 @@ impl Lines {
 }
 
 /// A folder of this test's own under the temp dir (logs, configs, recordings), removed
-/// when dropped unless the test failed (kept for a look).
+/// when dropped unless the test failed or `ZENARM_TEST_KEEP` is set (kept for a look).
 pub struct Scratch {
     /// The folder.
     pub path: PathBuf,
@@ -453,7 +453,7 @@ impl Scratch {
 
 impl Drop for Scratch {
     fn drop(&mut self) {
-        if self.keep || std::thread::panicking() {
+        if self.keep || std::thread::panicking() || std::env::var_os("ZENARM_TEST_KEEP").is_some() {
             eprintln!("kept {} for a look", self.path.display());
         } else {
             let _ = std::fs::remove_dir_all(&self.path);
