@@ -211,6 +211,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Kin(command) => kin::run(&cli.common, command),
         Command::Demo => {
+            own_network_only(&cli.zenoh, "demo")?;
             let config = load_config(&cli.common)?;
             print!("{}", demo::run(&config)?);
             Ok(ExitCode::SUCCESS)
@@ -245,6 +246,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             record,
             plots,
         }) => {
+            own_network_only(&cli.zenoh, "scenario run")?;
             let config = load_config(&cli.common)?;
             let scenario = zenarm_config::scenario::Scenario::load(&file)?;
             let strategy: scenario::Strategy = strategy.parse()?;
@@ -394,4 +396,17 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
     }
+}
+
+/// `command` runs every node on an in-process loopback network of its own: Zenoh options
+/// would be ignored, so they are refused.
+fn own_network_only(zenoh: &ZenohArgs, command: &str) -> anyhow::Result<()> {
+    if zenoh.any_given() {
+        anyhow::bail!(
+            "`zenarm {command}` runs the sim and its controllers on an in-process loopback \
+             network of its own; --zenoh-config, --connect, --listen and --zenoh-mode do not \
+             apply to it (to run nodes on a network, use `zenarm up` and `zenarm router`)"
+        );
+    }
+    Ok(())
 }

@@ -165,6 +165,30 @@ fn the_same_scenario_twice_gives_identical_metrics() -> anyhow::Result<()> {
 }
 
 #[test]
+fn scenario_run_and_demo_refuse_zenoh_options_they_would_ignore() -> anyhow::Result<()> {
+    let file =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/scenarios/front-circle-free.toml");
+    for args in [
+        vec![
+            "scenario",
+            "run",
+            file.to_str().unwrap_or_default(),
+            "--connect",
+            "tcp/127.0.0.1:9",
+        ],
+        vec!["--zenoh-mode", "client", "demo"],
+    ] {
+        let out = Command::new(env!("CARGO_BIN_EXE_zenarm"))
+            .args(&args)
+            .output()?;
+        assert!(!out.status.success(), "{args:?}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains("in-process loopback network"), "{stderr}");
+    }
+    Ok(())
+}
+
+#[test]
 fn the_binary_writes_the_metrics_json_and_refuses_unknown_strategies() -> anyhow::Result<()> {
     let file = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../config/scenarios/front-circle-static-sphere.toml");

@@ -49,6 +49,15 @@ pub struct ZenohArgs {
 }
 
 impl ZenohArgs {
+    /// Whether any option was given (a command that runs on its own in-process network
+    /// refuses them rather than ignore them).
+    pub fn any_given(&self) -> bool {
+        self.zenoh_config.is_some()
+            || !self.connect.is_empty()
+            || !self.listen.is_empty()
+            || self.zenoh_mode.is_some()
+    }
+
     /// The Zenoh config these options describe for a binary of `role`.
     pub fn to_config(&self, role: Role) -> anyhow::Result<zenoh::Config> {
         let mut config = match &self.zenoh_config {
