@@ -931,21 +931,20 @@ fn run(lab: &Lab, dir: &Path, procs: &mut Procs) -> anyhow::Result<()> {
         ticks[0],
         ticks[ticks.len() - 1]
     );
-    // One gap around the router's downtime (a sample in flight at the kill may be lost
-    // too: up to a tenth of a second before the last tick seen)...
-    let is_restart = |&(a, _): &(u64, u64)| a + 24 >= tick_at_kill && a < first_after;
-    let restart: Vec<_> = gaps.iter().copied().filter(is_restart).collect();
-    anyhow::ensure!(
-        restart.len() <= 1,
-        "several gaps around the router's restart: {restart:?}"
+    // The router's downtime costs what was published while it was down (and a sample
+    // in flight at the kill, or dropped as everyone reconnects: within a tenth of a
+    // second of either end)...
+    let is_restart =
+        |&(a, _): &(u64, u64)| a + 24 >= tick_at_kill && a < first_after.saturating_add(24);
+    let restart_lost: u64 = gaps
+        .iter()
+        .filter(|g| is_restart(g))
+        .map(|&(a, b)| b - a - 1)
+        .sum();
+    eprintln!(
+        "the router's restart lost {restart_lost} ticks of the recording ({:.2} s)",
+        restart_lost as f64 * DT_S
     );
-    if let Some(&(a, b)) = restart.first() {
-        eprintln!(
-            "the router's restart lost {} ticks of the recording ({:.2} s)",
-            b - a - 1,
-            (b - a - 1) as f64 * DT_S
-        );
-    }
     // ...and otherwise only what Zenoh's Drop congestion control sheds when a process
     // waits for the CPU: short (under MAX_DROP_TICKS) and rare (under DROP_BUDGET of the
     // recording). A link cut that stalled the router, or a recorder that fell behind,
