@@ -7,7 +7,9 @@
 //!    thread can put them (the world holds the 500 spheres, out of the arm's reach);
 //! 4. the garbage flood again, with a real controller answering every state on the same
 //!    key for 2 s and then stopping: how long the sim took to hold the arm (the
-//!    watchdog's `silent_s`, in sim time).
+//!    watchdog's `silent_s`, in sim time);
+//! 5. to 7. phases 2 to 4 with the flooder in a process of its own (the bench re-runs
+//!    itself as a client of the loopback router), as a deployment's client would be.
 //!
 //! Tick periods are measured at a subscriber from the arrival times of consecutive
 //! JointStates (so they include the delivery jitter); missed deadlines are the sim's own
@@ -54,7 +56,61 @@ enum Flood {
     Obstacles,
 }
 
+/// The flooder in a process of its own (the bench re-runs itself with
+/// `ZENARM_FLOOD_CHILD` set): a client session connected to the loopback router, putting
+/// as fast as one thread can for `ZENARM_FLOOD_SECONDS`; prints how many it put.
+fn flood_child(kind: &str) -> anyhow::Result<()> {
+    let endpoint = std::env::var("ZENARM_FLOOD_ENDPOINT")?;
+    let seconds: f64 = std::env::var("ZENARM_FLOOD_SECONDS")?.parse()?;
+    let session = zenarm_runtime::open(zenarm_runtime::loopback_config(
+        "client",
+        &[],
+        &[&endpoint],
+    )?)?;
+    let garbage_pub = session
+        .declare_publisher(keys::cmd("panda", "reactive")?)
+        .wait()
+        .map_err(err)?;
+    let obstacle_pubs = (0..IDS)
+        .map(|i| {
+            session
+                .declare_publisher(keys::obstacle("panda", &format!("f{i}"))?)
+                .wait()
+                .map_err(err)
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let garbage = vec![0xde_u8, 0xad, 0xbe, 0xef, 1, 2, 3, 4];
+    let end = Instant::now() + Duration::from_secs_f64(seconds);
+    let mut sent = 0u64;
+    let mut i = 0usize;
+    while Instant::now() < end {
+        if kind == "garbage" {
+            let _ = garbage_pub.put(garbage.clone()).wait();
+        } else {
+            i += 1;
+            let k = i % IDS;
+            let y = -2.5 + 5.0 * (k as f64 / IDS as f64);
+            let jiggle = 0.01 * ((i / IDS) % 10) as f64;
+            let update = ObstacleUpdate {
+                apply_at_tick: None,
+                action: ObstacleAction::Set {
+                    pose: Pose::at([-2.0, y, 0.5 + jiggle]),
+                    shape: Some(Shape::Primitive(Primitive::Sphere { radius_m: 0.02 })),
+                },
+            };
+            let _ = obstacle_pubs[k].put(encode(&update)).wait();
+        }
+        sent += 1;
+    }
+    println!("sent {sent}");
+    let _ = session.close().wait();
+    Ok(())
+}
+
 fn main() -> anyhow::Result<()> {
+    if let Ok(kind) = std::env::var("ZENARM_FLOOD_CHILD") {
+        return flood_child(&kind);
+    }
     let net = LoopbackNet::new()?;
     let config = Config::default();
     let shutdown = Shutdown::new();
@@ -190,20 +246,62 @@ fn main() -> anyhow::Result<()> {
         .wait()
         .map_err(err)?;
 
+    // In-process floods (the flooder thread shares the process, and Zenoh's runtime,
+    // with the sim: the harshest case) and floods from a process of their own (a client
+    // as a deployment has one).
     let phases = [
-        ("no flood", Flood::None, false),
-        ("garbage on cmd/reactive", Flood::Garbage, false),
-        ("valid updates on 500 obstacle ids", Flood::Obstacles, false),
+        ("no flood", Flood::None, false, None),
+        ("garbage on cmd/reactive", Flood::Garbage, false, None),
+        (
+            "valid updates on 500 obstacle ids",
+            Flood::Obstacles,
+            false,
+            None,
+        ),
         (
             "garbage on cmd/reactive, controller stops after 2 s",
             Flood::Garbage,
             true,
+            None,
+        ),
+        (
+            "another process: garbage on cmd/reactive",
+            Flood::None,
+            false,
+            Some("garbage"),
+        ),
+        (
+            "another process: valid updates on 500 obstacle ids",
+            Flood::None,
+            false,
+            Some("obstacles"),
+        ),
+        (
+            "another process: garbage, controller stops after 2 s",
+            Flood::None,
+            true,
+            Some("garbage"),
         ),
     ];
-    for (name, flood_mode, with_controller) in phases {
+    for (name, flood_mode, with_controller, child_kind) in phases {
         if let Ok(mut m) = mode.lock() {
             *m = flood_mode;
         }
+        let child = match child_kind {
+            Some(kind) => Some(
+                std::process::Command::new(std::env::current_exe()?)
+                    .env("ZENARM_FLOOD_CHILD", kind)
+                    .env("ZENARM_FLOOD_ENDPOINT", net.endpoint())
+                    .env(
+                        "ZENARM_FLOOD_SECONDS",
+                        (PHASE.as_secs_f64() + 0.6).to_string(),
+                    )
+                    .stdout(std::process::Stdio::piped())
+                    .stderr(std::process::Stdio::null())
+                    .spawn()?,
+            ),
+            None => None,
+        };
         controlling.store(with_controller, Ordering::Relaxed);
         std::thread::sleep(Duration::from_millis(500)); // settle
         while rx.try_recv().is_ok() {}
@@ -230,7 +328,18 @@ fn main() -> anyhow::Result<()> {
             .map(|w| (w[1] - w[0]).as_secs_f64() * 1e3)
             .collect();
         periods.sort_by(f64::total_cmp);
-        let rate = sent.load(Ordering::Relaxed) - sent_before;
+        let mut rate = sent.load(Ordering::Relaxed) - sent_before;
+        if let Some(child) = child {
+            let out = child.wait_with_output()?;
+            let text = String::from_utf8_lossy(&out.stdout);
+            rate = text
+                .trim()
+                .strip_prefix("sent ")
+                .and_then(|n| n.parse::<u64>().ok())
+                .map_or(0, |n| {
+                    (n as f64 * elapsed / (PHASE.as_secs_f64() + 0.6)) as u64
+                });
+        }
         let hold = holds
             .lock()
             .ok()

@@ -72,6 +72,18 @@ impl RejectionLimiter {
         }
     }
 
+    /// Counts `n` rejections on `key` at `tick` as not reported (they are in the next
+    /// `InputSuppressed` of the key).
+    fn count(&mut self, key: &str, tick: u64, n: u64) {
+        let key = if self.keys.contains_key(key) || self.keys.len() < MAX_LIMITED_KEYS {
+            key
+        } else {
+            "*"
+        };
+        let entry = self.keys.entry(key.to_owned()).or_insert((tick, 0));
+        entry.1 = entry.1.saturating_add(n);
+    }
+
     /// At `tick`: reports the counts of keys whose window is over, and forgets keys
     /// with nothing left to report.
     fn expire(&mut self, tick: u64, events: &mut Vec<SimEventKind>) {
@@ -273,6 +285,17 @@ impl SimCore {
                 self.answered_active = true;
             }
         }
+    }
+
+    /// `n` more undecodable payloads on `cmd/<source>` than were handed to
+    /// [`Self::handle_command`] (the node's inbox coalesces a flood of them): counted as
+    /// rejections on that key, reported with the others in `InputSuppressed`.
+    pub fn count_rejected_commands(&mut self, source: &str, n: u64) {
+        if n == 0 {
+            return;
+        }
+        self.gate.count_rejected(n);
+        self.limiter.count(&format!("cmd/{source}"), self.tick(), n);
     }
 
     /// A payload received on `status/<node>` from a lockstep participant

@@ -94,6 +94,12 @@ impl CommandGate {
         self.counters
     }
 
+    /// Counts `n` payloads refused as undecodable before they reached the gate (the
+    /// node's inbox keeps one per source and counts the others).
+    pub fn count_rejected(&mut self, n: u64) {
+        self.counters.rejected = self.counters.rejected.saturating_add(n);
+    }
+
     /// Whether the watchdog is holding the arm.
     pub fn is_holding(&self) -> bool {
         self.holding

@@ -35,7 +35,8 @@ use std::time::{Duration, Instant};
 
 use zenarm_config::{Config, TimeMode};
 use zenarm_messages::{
-    ControlReply, ControlRequest, NodeStatus, SimEventKind, decode, encode, encode_into, keys,
+    ControlReply, ControlRequest, JointTarget, NodeStatus, SimEventKind, decode, encode,
+    encode_into, keys,
 };
 use zenarm_model::Robot;
 use zenarm_runtime::Shutdown;
@@ -61,6 +62,17 @@ enum Inbound {
     LatestObstacle {
         id: String,
     },
+    /// Payloads on `cmd/<source>` that do not decode: the newest, handed to the core as
+    /// a command (for its event), and how many more arrived while it waited (counted).
+    Garbage {
+        source: String,
+        payload: Vec<u8>,
+        more: u64,
+    },
+    /// The place of `source`'s garbage in the fifo, kept in [`Queue::garbage`].
+    QueuedGarbage {
+        source: String,
+    },
     Control(Query),
     /// A query on the read-only `sim/snapshot`.
     Snapshot(Query),
@@ -80,7 +92,7 @@ impl Inbound {
     /// The queue name a dropped message is counted under.
     fn class(&self) -> usize {
         match self {
-            Inbound::Command { .. } => 0,
+            Inbound::Command { .. } | Inbound::Garbage { .. } | Inbound::QueuedGarbage { .. } => 0,
             Inbound::Obstacle { .. } | Inbound::LatestObstacle { .. } => 1,
             Inbound::Control(_) | Inbound::Snapshot(_) => 2,
             Inbound::Status { .. } | Inbound::Liveliness { .. } => 3,
@@ -100,6 +112,9 @@ struct Queue {
     /// Realtime: the newest payload of each obstacle with a [`Inbound::LatestObstacle`]
     /// in the fifo.
     latest: HashMap<String, Option<Vec<u8>>>,
+    /// The newest undecodable payload of each source with a
+    /// [`Inbound::QueuedGarbage`] in the fifo, and how many more came.
+    garbage: HashMap<String, (Vec<u8>, u64)>,
     dropped: [u64; 5],
 }
 
@@ -140,6 +155,22 @@ impl Inbox {
     fn push(&self, message: Inbound) {
         let mut q = self.lock();
         let message = match message {
+            // Undecodable commands (a flood of garbage on a controller's key) take one
+            // place per source however many arrive, so they never push the valid
+            // commands out of the queue.
+            Inbound::Garbage {
+                source,
+                payload,
+                more,
+            } => {
+                if let Some((queued, count)) = q.garbage.get_mut(&source) {
+                    *queued = payload;
+                    *count = count.saturating_add(more.saturating_add(1));
+                    return;
+                }
+                q.garbage.insert(source.clone(), (payload, more));
+                Inbound::QueuedGarbage { source }
+            }
             Inbound::Obstacle { id, payload } if self.coalesce_obstacles => {
                 if let Some(slot) = q.latest.get_mut(&id) {
                     *slot = payload;
@@ -154,8 +185,16 @@ impl Inbox {
             && let Some(old) = q.fifo.pop_front()
         {
             q.dropped[old.class()] += 1;
-            if let Inbound::LatestObstacle { id } = &old {
-                q.latest.remove(id);
+            match &old {
+                Inbound::LatestObstacle { id } => {
+                    q.latest.remove(id);
+                }
+                Inbound::QueuedGarbage { source } => {
+                    if let Some((_, more)) = q.garbage.remove(source) {
+                        q.dropped[0] = q.dropped[0].saturating_add(more);
+                    }
+                }
+                _ => {}
             }
         }
         q.fifo.push_back(message);
@@ -172,6 +211,14 @@ impl Inbox {
                     Inbound::LatestObstacle { id } => {
                         let payload = q.latest.remove(&id).flatten();
                         Inbound::Obstacle { id, payload }
+                    }
+                    Inbound::QueuedGarbage { source } => {
+                        let (payload, more) = q.garbage.remove(&source).unwrap_or_default();
+                        Inbound::Garbage {
+                            source,
+                            payload,
+                            more,
+                        }
                     }
                     other => other,
                 });
@@ -276,10 +323,20 @@ impl SimNode {
                 }
                 let key = sample.key_expr().as_str();
                 let source = keys::cmd_source(&cmd_robot, key).unwrap_or_else(|| keys_tail(key));
-                cmd_inbox.push(Inbound::Command {
-                    source: source.to_owned(),
-                    payload: sample.payload().to_bytes().into_owned(),
-                });
+                let payload = sample.payload().to_bytes().into_owned();
+                let message = if decode::<JointTarget>(&payload).is_ok() {
+                    Inbound::Command {
+                        source: source.to_owned(),
+                        payload,
+                    }
+                } else {
+                    Inbound::Garbage {
+                        source: source.to_owned(),
+                        payload,
+                        more: 0,
+                    }
+                };
+                cmd_inbox.push(message);
             })
             .wait()
             .map_err(NodeError::zenoh("declare the command subscriber"))?;
@@ -513,9 +570,17 @@ impl SimNode {
     fn handle(&mut self, message: Inbound, out: &mut Outputs) {
         match message {
             Inbound::Command { source, payload } => self.core.handle_command(&source, &payload),
+            Inbound::Garbage {
+                source,
+                payload,
+                more,
+            } => {
+                self.core.handle_command(&source, &payload);
+                self.core.count_rejected_commands(&source, more);
+            }
             Inbound::Obstacle { id, payload } => self.core.handle_obstacle(&id, payload.as_deref()),
-            // Turned back into `Obstacle` by the inbox.
-            Inbound::LatestObstacle { .. } => {}
+            // Turned back into `Obstacle` and `Garbage` by the inbox.
+            Inbound::LatestObstacle { .. } | Inbound::QueuedGarbage { .. } => {}
             Inbound::Status { node, payload } => self.core.handle_status(&node, &payload),
             Inbound::Liveliness { node, alive } => {
                 tracing::debug!(%node, alive, "liveliness");
@@ -725,6 +790,36 @@ mod tests {
         assert!(
             inbox.pop(Instant::now()).is_some(),
             "the rest waits for the next tick"
+        );
+    }
+
+    #[test]
+    fn a_garbage_flood_takes_one_place_and_never_pushes_valid_commands_out() {
+        let inbox = Inbox::new(true);
+        for i in 0..INBOX_CAPACITY * 3 {
+            inbox.push(Inbound::Garbage {
+                source: "reactive".into(),
+                payload: vec![i as u8],
+                more: 0,
+            });
+            if i % 100 == 0 {
+                inbox.push(command(i));
+            }
+        }
+        assert_eq!(inbox.dropped(), [0; 5], "nothing dropped");
+        let (mut commands, mut garbage) = (0, Vec::new());
+        while let Some(m) = inbox.pop(Instant::now()) {
+            match m {
+                Inbound::Command { .. } => commands += 1,
+                Inbound::Garbage { more, .. } => garbage.push(more),
+                other => panic!("only commands and garbage: {}", other.class()),
+            }
+        }
+        assert_eq!(commands, (INBOX_CAPACITY * 3).div_ceil(100));
+        assert_eq!(
+            garbage,
+            [INBOX_CAPACITY as u64 * 3 - 1],
+            "one entry, every one counted"
         );
     }
 
