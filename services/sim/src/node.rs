@@ -62,8 +62,8 @@ enum Inbound {
     LatestObstacle {
         id: String,
     },
-    /// Payloads on `cmd/<source>` that do not decode: the newest, handed to the core as
-    /// a command (for its event), and how many more arrived while it waited (counted).
+    /// Payloads on `cmd/<source>` that do not decode: the first, handed to the core as a
+    /// command (for its event), and how many more arrived while it waited (counted).
     Garbage {
         source: String,
         payload: Vec<u8>,
@@ -112,7 +112,7 @@ struct Queue {
     /// Realtime: the newest payload of each obstacle with a [`Inbound::LatestObstacle`]
     /// in the fifo.
     latest: HashMap<String, Option<Vec<u8>>>,
-    /// The newest undecodable payload of each source with a
+    /// The first undecodable payload of each source with a
     /// [`Inbound::QueuedGarbage`] in the fifo, and how many more came.
     garbage: HashMap<String, (Vec<u8>, u64)>,
     dropped: [u64; 5],
@@ -163,8 +163,9 @@ impl Inbox {
                 payload,
                 more,
             } => {
-                if let Some((queued, count)) = q.garbage.get_mut(&source) {
-                    *queued = payload;
+                // The first one queued stays (its rejection is the one reported, as the
+                // core reports the first of a key's rejections); the others are counted.
+                if let Some((_, count)) = q.garbage.get_mut(&source) {
                     *count = count.saturating_add(more.saturating_add(1));
                     return;
                 }
