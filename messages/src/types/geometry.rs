@@ -76,3 +76,13 @@ pub enum Shape {
     /// [`crate::MAX_COMPOUND_PARTS`]).
     Compound(Vec<ShapePart>),
 }
+
+impl Shape {
+    /// Its primitives: 1, or a compound's parts.
+    pub fn part_count(&self) -> usize {
+        match self {
+            Shape::Primitive(_) => 1,
+            Shape::Compound(parts) => parts.len(),
+        }
+    }
+}

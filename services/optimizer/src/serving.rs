@@ -31,8 +31,8 @@
 
 use zenarm_config::optimizer::OptimizerConfig;
 use zenarm_messages::{
-    JointState, JointTarget, NodeStatus, ObstacleState, PlanObstacles, PlanRequest, Shape,
-    SolveStatus, SolverStats, Trajectory, WorldSnapshot, decode,
+    JointState, JointTarget, NodeStatus, ObstacleState, PlanObstacles, PlanRequest, SolveStatus,
+    SolverStats, Trajectory, WorldSnapshot, decode,
 };
 use zenarm_model::Robot;
 
@@ -112,13 +112,7 @@ impl PlanLimits {
             (PlanObstacles::FromSim, Some(list)) => list,
             (PlanObstacles::FromSim, None) => return None,
         };
-        let parts: usize = obstacles
-            .iter()
-            .map(|o| match &o.shape {
-                Shape::Compound(parts) => parts.len(),
-                Shape::Primitive(_) => 1,
-            })
-            .sum();
+        let parts: usize = obstacles.iter().map(|o| o.shape.part_count()).sum();
         (parts > self.max_obstacle_parts as usize).then(|| {
             format!(
                 "refused: {} obstacles of {parts} parts in all, the server takes at most {} \

@@ -56,6 +56,45 @@ enum Flood {
     Obstacles,
 }
 
+/// The flooder's publishers on `session`: garbage on `cmd/reactive`, and one per flooded
+/// obstacle id.
+fn flood_publishers(
+    session: &zenoh::Session,
+) -> anyhow::Result<(
+    zenoh::pubsub::Publisher<'static>,
+    Vec<zenoh::pubsub::Publisher<'static>>,
+)> {
+    let garbage = session
+        .declare_publisher(keys::cmd("panda", "reactive")?)
+        .wait()
+        .map_err(err)?;
+    let obstacles = (0..IDS)
+        .map(|i| {
+            session
+                .declare_publisher(keys::obstacle("panda", &format!("f{i}"))?)
+                .wait()
+                .map_err(err)
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    Ok((garbage, obstacles))
+}
+
+/// The `i`-th update of the obstacle flood: which id, and a sphere on a plane 2 m behind
+/// the base, out of the arm's reach, jiggled so that updates differ.
+fn flood_update(i: usize) -> (usize, ObstacleUpdate) {
+    let k = i % IDS;
+    let y = -2.5 + 5.0 * (k as f64 / IDS as f64);
+    let jiggle = 0.01 * ((i / IDS) % 10) as f64;
+    let update = ObstacleUpdate {
+        apply_at_tick: None,
+        action: ObstacleAction::Set {
+            pose: Pose::at([-2.0, y, 0.5 + jiggle]),
+            shape: Some(Shape::Primitive(Primitive::Sphere { radius_m: 0.02 })),
+        },
+    };
+    (k, update)
+}
+
 /// The flooder in a process of its own (the bench re-runs itself with
 /// `ZENARM_FLOOD_CHILD` set): a client session connected to the loopback router, putting
 /// as fast as one thread can for `ZENARM_FLOOD_SECONDS`; prints how many it put.
@@ -67,18 +106,7 @@ fn flood_child(kind: &str) -> anyhow::Result<()> {
         &[],
         &[&endpoint],
     )?)?;
-    let garbage_pub = session
-        .declare_publisher(keys::cmd("panda", "reactive")?)
-        .wait()
-        .map_err(err)?;
-    let obstacle_pubs = (0..IDS)
-        .map(|i| {
-            session
-                .declare_publisher(keys::obstacle("panda", &format!("f{i}"))?)
-                .wait()
-                .map_err(err)
-        })
-        .collect::<anyhow::Result<Vec<_>>>()?;
+    let (garbage_pub, obstacle_pubs) = flood_publishers(&session)?;
     let garbage = vec![0xde_u8, 0xad, 0xbe, 0xef, 1, 2, 3, 4];
     let end = Instant::now() + Duration::from_secs_f64(seconds);
     let mut sent = 0u64;
@@ -88,16 +116,7 @@ fn flood_child(kind: &str) -> anyhow::Result<()> {
             let _ = garbage_pub.put(garbage.clone()).wait();
         } else {
             i += 1;
-            let k = i % IDS;
-            let y = -2.5 + 5.0 * (k as f64 / IDS as f64);
-            let jiggle = 0.01 * ((i / IDS) % 10) as f64;
-            let update = ObstacleUpdate {
-                apply_at_tick: None,
-                action: ObstacleAction::Set {
-                    pose: Pose::at([-2.0, y, 0.5 + jiggle]),
-                    shape: Some(Shape::Primitive(Primitive::Sphere { radius_m: 0.02 })),
-                },
-            };
+            let (k, update) = flood_update(i);
             let _ = obstacle_pubs[k].put(encode(&update)).wait();
         }
         sent += 1;
@@ -170,18 +189,7 @@ fn main() -> anyhow::Result<()> {
 
     // The flooder: one session, one thread, as fast as it can put.
     let flooder = net.session()?;
-    let garbage_pub = flooder
-        .declare_publisher(keys::cmd("panda", "reactive")?)
-        .wait()
-        .map_err(err)?;
-    let obstacle_pubs = (0..IDS)
-        .map(|i| {
-            flooder
-                .declare_publisher(keys::obstacle("panda", &format!("f{i}"))?)
-                .wait()
-                .map_err(err)
-        })
-        .collect::<anyhow::Result<Vec<_>>>()?;
+    let (garbage_pub, obstacle_pubs) = flood_publishers(&flooder)?;
     let mode = Arc::new(Mutex::new(Flood::None));
     let stop = Arc::new(AtomicBool::new(false));
     let sent = Arc::new(AtomicU64::new(0));
@@ -200,17 +208,7 @@ fn main() -> anyhow::Result<()> {
                     }
                     Flood::Obstacles => {
                         i += 1;
-                        let k = i % IDS;
-                        // Spheres on a plane 2 m behind the base, out of the arm's reach.
-                        let y = -2.5 + 5.0 * (k as f64 / IDS as f64);
-                        let jiggle = 0.01 * ((i / IDS) % 10) as f64;
-                        let update = ObstacleUpdate {
-                            apply_at_tick: None,
-                            action: ObstacleAction::Set {
-                                pose: Pose::at([-2.0, y, 0.5 + jiggle]),
-                                shape: Some(Shape::Primitive(Primitive::Sphere { radius_m: 0.02 })),
-                            },
-                        };
+                        let (k, update) = flood_update(i);
                         let _ = obstacle_pubs[k].put(encode(&update)).wait();
                         sent.fetch_add(1, Ordering::Relaxed);
                     }

@@ -48,12 +48,17 @@ impl RejectionLimiter {
 
     /// Whether to report a rejection on `key` at `tick`: `Some(suppressed since the
     /// last report)` when it is, `None` when it is only counted.
-    fn admit(&mut self, key: &str, tick: u64) -> Option<u64> {
-        let key = if self.keys.contains_key(key) || self.keys.len() < MAX_LIMITED_KEYS {
+    /// The key counted under: `key` itself while there is room for it, else `*`.
+    fn slot<'k>(&self, key: &'k str) -> &'k str {
+        if self.keys.contains_key(key) || self.keys.len() < MAX_LIMITED_KEYS {
             key
         } else {
             "*"
-        };
+        }
+    }
+
+    fn admit(&mut self, key: &str, tick: u64) -> Option<u64> {
+        let key = self.slot(key);
         match self.keys.get_mut(key) {
             Some((last, suppressed))
                 if tick < last.saturating_add(self.window) && tick >= *last =>
@@ -75,11 +80,7 @@ impl RejectionLimiter {
     /// Counts `n` rejections on `key` at `tick` as not reported (they are in the next
     /// `InputSuppressed` of the key).
     fn count(&mut self, key: &str, tick: u64, n: u64) {
-        let key = if self.keys.contains_key(key) || self.keys.len() < MAX_LIMITED_KEYS {
-            key
-        } else {
-            "*"
-        };
+        let key = self.slot(key);
         let entry = self.keys.entry(key.to_owned()).or_insert((tick, 0));
         entry.1 = entry.1.saturating_add(n);
     }
@@ -461,10 +462,7 @@ impl SimCore {
                 }
                 if let Some(shape) = &shape {
                     let budget = self.config.max_obstacle_parts;
-                    let parts = match shape {
-                        zenarm_messages::Shape::Compound(parts) => parts.len(),
-                        _ => 1,
-                    };
+                    let parts = shape.part_count();
                     let after = self.world.obstacle_parts() - self.world.parts_of(id) + parts;
                     if after > budget {
                         self.reject_obstacle(
