@@ -549,7 +549,7 @@ mod tests {
     fn peek_kind_reads_the_header() {
         assert_eq!(peek_kind(&encode(&target())), Ok(MessageKind::JointTarget));
         assert_eq!(
-            peek_kind(&[4, 0, 99, 0]),
+            peek_kind(&[5, 0, 99, 0]),
             Err(DecodeError::UnknownKind { got: 99 })
         );
         assert_eq!(
@@ -560,7 +560,7 @@ mod tests {
             peek_kind(&[1, 0, 4, 0]),
             Err(DecodeError::UnsupportedVersion {
                 got: 1,
-                expected: 4
+                expected: 5
             })
         );
     }
@@ -670,7 +670,7 @@ mod tests {
     #[test]
     fn too_large_frames_are_refused_before_decoding() {
         let mut bytes = vec![0u8; MAX_MESSAGE_BYTES + 1];
-        bytes[..4].copy_from_slice(&[4, 0, 5, 0]);
+        bytes[..4].copy_from_slice(&[5, 0, 5, 0]);
         assert_eq!(
             decode::<ObstacleUpdate>(&bytes),
             Err(DecodeError::TooLarge {

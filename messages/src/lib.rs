@@ -46,7 +46,10 @@ pub use validate::{
 ///   [`PlanRequest::obstacle_tracks`], [`PlanRequest::limit_scale`] and
 ///   [`PlanRequest::joint_margin_rad`] at its end; [`NodeCondition::Degraded`] (variant 3);
 ///   the new [`PlannedTrajectory`] (kind 12).
-pub const PROTOCOL_VERSION: u16 = 4;
+/// - 4: [`PlanRequest::max_solve_s`], `RejectReason::Stale`, five new `SimEventKind`s,
+///   `LockstepMiss.participant` as bounded text (`messages/README.md`).
+/// - 5: [`NodeStatus::wake_late_us`] (`Option<f64>`) at its end.
+pub const PROTOCOL_VERSION: u16 = 5;
 
 /// Most parts a [`Shape::Compound`] may have.
 pub const MAX_COMPOUND_PARTS: usize = 16;

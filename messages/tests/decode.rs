@@ -63,7 +63,7 @@ fn trailing_bytes_are_rejected() {
 
 #[test]
 fn other_versions_are_rejected() {
-    for version in [0u16, 1, 2, 3, 5, 0x0400, u16::MAX] {
+    for version in [0u16, 1, 2, 3, 4, 6, 0x0500, u16::MAX] {
         let mut bytes = encode(&joint_state());
         bytes[..2].copy_from_slice(&version.to_le_bytes());
         assert_eq!(

@@ -23,7 +23,7 @@ fn golden<M: Message + PartialEq + Debug>(msg: &M, expected: Bytes) {
 }
 
 /// The README's worked JointState example.
-const JOINT_STATE_HEX: &str = "04000100\
+const JOINT_STATE_HEX: &str = "05000100\
      f000000000000000\
      000000000000f03f\
      0200000000000000 000000000000e03f 000000000000f0bf\
@@ -34,7 +34,7 @@ const JOINT_STATE_HEX: &str = "04000100\
 
 /// The README's worked ObstacleUpdate example: a sphere of radius 0.1 m at
 /// (0.5, 0, 0.25), identity orientation.
-const OBSTACLE_UPDATE_HEX: &str = "04000500\
+const OBSTACLE_UPDATE_HEX: &str = "05000500\
      00\
      00000000\
      000000000000e03f 0000000000000000 000000000000d03f\
@@ -119,7 +119,7 @@ fn primitive_encodings() {
     assert_eq!(
         encode(&msg),
         [
-            &[4u8, 0, 4, 0][..],
+            &[5u8, 0, 4, 0][..],
             &1u64.to_le_bytes(),
             &1u64.to_le_bytes(),
             &2.0f64.to_le_bytes(),
@@ -486,7 +486,16 @@ fn flange_goal() {
 
 #[test]
 fn node_status_every_condition() {
-    let body = |b: Bytes| b.u32(8).u32(3).some().f64(0.125).u64(5).u64(2);
+    let body = |b: Bytes| {
+        b.u32(8)
+            .u32(3)
+            .some()
+            .f64(0.125)
+            .u64(5)
+            .u64(2)
+            .some()
+            .f64(37.5)
+    };
     golden(
         &node_status(NodeCondition::Nominal),
         body(Bytes::header(10).u64(42).f64(12.5).variant(0)),
@@ -540,7 +549,9 @@ fn node_status_every_condition() {
             .u32(3)
             .none()
             .u64(5)
-            .u64(2),
+            .u64(2)
+            .some()
+            .f64(37.5),
     );
 }
 

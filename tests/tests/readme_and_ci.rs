@@ -19,11 +19,15 @@ fn the_quick_start_has_two_commands_and_ci_runs_both() {
         ci_lines.contains(&test_command.as_str()),
         ".ci/run must run the README's test command `{test_command}` verbatim"
     );
-    // The main job runs in CI too (quietly, its output checked).
-    let main_args = main_job.trim_start_matches("cargo run -p zenarm-cli --");
+    // The main job runs in CI too, verbatim (its output checked), from the same build
+    // as the tests: one profile, so a cold CI builds the workspace once.
     assert!(
-        ci.contains(main_args.trim()),
-        ".ci/run must run the main job `{main_job}`"
+        ci.contains(main_job.as_str()),
+        ".ci/run must run the main job `{main_job}` verbatim"
+    );
+    assert!(
+        !main_job.contains("--release") && !test_command.contains("--release"),
+        "the main job and the tests share one profile"
     );
 }
 

@@ -57,6 +57,10 @@ pub struct NodeStatus {
     /// Ticks this node answered late since it started (cumulative): states passed over
     /// unanswered, and answers finished after the next state had already arrived.
     pub late_ticks: u64,
+    /// How late this tick started after its deadline, microseconds: the stepping
+    /// thread's wake-up latency (the sim in realtime mode). `None` for ticks that have no
+    /// deadline (lockstep, and nodes that answer states as they come).
+    pub wake_late_us: Option<f64>,
 }
 
 impl NodeStatus {
@@ -72,6 +76,7 @@ impl NodeStatus {
             min_distance_m: None,
             replans: 0,
             late_ticks: 0,
+            wake_late_us: None,
         }
     }
 
@@ -88,6 +93,7 @@ impl NodeStatus {
             min_distance_m: None,
             replans: 0,
             late_ticks: 0,
+            wake_late_us: None,
         }
     }
 }

@@ -18,6 +18,9 @@ impl NodeStatus {
         if let Some(d) = self.min_distance_m {
             finite(Path::root("min_distance_m"), d)?;
         }
+        if let Some(late) = self.wake_late_us {
+            non_negative(Path::root("wake_late_us"), late)?;
+        }
         Ok(())
     }
 }

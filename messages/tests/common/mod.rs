@@ -15,7 +15,7 @@ pub struct Bytes(pub Vec<u8>);
 impl Bytes {
     /// A frame header: protocol version 3, then `kind`.
     pub fn header(kind: u16) -> Self {
-        Self::default().u16(4).u16(kind)
+        Self::default().u16(5).u16(kind)
     }
     pub fn raw(mut self, bytes: &[u8]) -> Self {
         self.0.extend_from_slice(bytes);
@@ -247,6 +247,7 @@ pub fn node_status(condition: NodeCondition) -> NodeStatus {
         min_distance_m: Some(0.125),
         replans: 5,
         late_ticks: 2,
+        wake_late_us: Some(37.5),
     }
 }
 

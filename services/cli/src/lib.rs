@@ -82,6 +82,11 @@ pub enum Command {
         /// Override `sim.mode`.
         #[arg(long, value_parser = ["realtime", "lockstep"])]
         mode: Option<String>,
+        /// Comma-separated robot names: run the nodes for each (its own keys under
+        /// `zenarm/<robot>/`), all in this process on one Zenoh session (overrides
+        /// `robot.fleet`; default: the one robot `robot.name`).
+        #[arg(long, value_name = "NAMES")]
+        robots: Option<String>,
     },
     /// Add, move, remove or sweep obstacles in a running sim.
     #[command(subcommand)]
@@ -216,9 +221,12 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             print!("{}", demo::run(&config)?);
             Ok(ExitCode::SUCCESS)
         }
-        Command::Up { only, mode } => {
-            let config = load_config(&cli.common)?;
+        Command::Up { only, mode, robots } => {
+            let mut config = load_config(&cli.common)?;
             let nodes = up::select(only.as_deref())?;
+            if let Some(list) = robots {
+                config.robot.fleet = up::robots(&list)?;
+            }
             let mode = mode.map(|m| {
                 if m == "lockstep" {
                     TimeMode::Lockstep

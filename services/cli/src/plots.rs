@@ -495,3 +495,200 @@ fn optimizer(path: &Path, title: &str, plan: &zenarm_messages::SolverStats) -> a
     }
     root.present().map_err(err)
 }
+
+/// One configuration of the fleet bench (`services/cli/benches/fleet.rs`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FleetPoint {
+    /// Robots in the process.
+    pub robots: usize,
+    /// Realtime (else lockstep).
+    pub realtime: bool,
+    /// CPU of the whole process per robot, % of one core.
+    pub cpu_per_robot_percent: f64,
+    /// Tick period at a subscriber one hop away, p99, ms (realtime).
+    pub period_p99_ms: f64,
+    /// Tick period at that subscriber, max, ms (realtime).
+    pub period_max_ms: f64,
+    /// Ticks per second over all robots (lockstep: the throughput).
+    pub ticks_per_s_total: f64,
+}
+
+/// Draws the fleet curve into `path` (a PNG): realtime tick period (p99, max) and CPU
+/// per robot, and lockstep ticks per second in all, against the number of robots;
+/// `setting` (e.g. the sim's spin) is written above the panels.
+pub fn fleet_curve(path: &Path, setting: &str, points: &[FleetPoint]) -> anyhow::Result<()> {
+    register_fonts();
+    let root = BitMapBackend::new(path, (1500, 510)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let root = root
+        .titled(
+            &format!(
+                "robots in one zenarm up (sim + qp controller each, one shared session): {setting}"
+            ),
+            (FONT, 20),
+        )
+        .map_err(err)?;
+    let panels = root.split_evenly((1, 3));
+    let max_robots = points.iter().map(|p| p.robots).max().unwrap_or(1).max(2) as f64;
+    let realtime: Vec<&FleetPoint> = points.iter().filter(|p| p.realtime).collect();
+    let lockstep: Vec<&FleetPoint> = points.iter().filter(|p| !p.realtime).collect();
+    let x = |p: &FleetPoint| p.robots as f64;
+
+    // The realtime tick period.
+    let top = realtime
+        .iter()
+        .map(|p| p.period_max_ms)
+        .chain([10.0])
+        .filter(|v| v.is_finite())
+        .fold(0.0, f64::max)
+        * 1.1;
+    let mut chart = ChartBuilder::on(&panels[0])
+        .caption("realtime tick period at a subscriber", (FONT, 18))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(55)
+        .build_cartesian_2d((1.0..max_robots * 1.2).log_scale(), 0.0..top)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("robots in one process")
+        .x_labels(6)
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .light_line_style(WHITE)
+        .y_desc("period (ms)")
+        .label_style((FONT, 13))
+        .draw()
+        .map_err(err)?;
+    for (values, color, label) in [
+        (
+            realtime
+                .iter()
+                .map(|p| (x(p), p.period_max_ms))
+                .collect::<Vec<_>>(),
+            OBSTACLE,
+            "max",
+        ),
+        (
+            realtime.iter().map(|p| (x(p), p.period_p99_ms)).collect(),
+            FLANGE,
+            "p99",
+        ),
+    ] {
+        chart
+            .draw_series(LineSeries::new(values.clone(), color.stroke_width(2)))
+            .map_err(err)?
+            .label(label)
+            .legend(legend_line(color.stroke_width(2)));
+        chart
+            .draw_series(
+                values
+                    .into_iter()
+                    .map(|v| Circle::new(v, 4, color.filled())),
+            )
+            .map_err(err)?;
+    }
+    let period = 1e3 / 240.0;
+    chart
+        .draw_series(LineSeries::new(
+            [(1.0, period), (max_robots * 1.2, period)],
+            TARGET.stroke_width(1),
+        ))
+        .map_err(err)?
+        .label("1/240 s")
+        .legend(legend_line(TARGET.stroke_width(1)));
+    chart
+        .draw_series(LineSeries::new(
+            [(1.0, 5.0), (max_robots * 1.2, 5.0)],
+            SAFETY.stroke_width(1),
+        ))
+        .map_err(err)?
+        .label("5 ms (the issue's p99 bound)")
+        .legend(legend_line(SAFETY.stroke_width(1)));
+    chart
+        .configure_series_labels()
+        .border_style(BLACK.mix(0.3))
+        .background_style(WHITE.mix(0.8))
+        .label_font((FONT, 13))
+        .draw()
+        .map_err(err)?;
+
+    // CPU per robot.
+    let top = realtime
+        .iter()
+        .map(|p| p.cpu_per_robot_percent)
+        .filter(|v| v.is_finite())
+        .fold(1.0, f64::max)
+        * 1.2;
+    let mut chart = ChartBuilder::on(&panels[1])
+        .caption("realtime CPU per robot (sim + qp)", (FONT, 18))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(55)
+        .build_cartesian_2d((1.0..max_robots * 1.2).log_scale(), 0.0..top)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("robots in one process")
+        .x_labels(6)
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .light_line_style(WHITE)
+        .y_desc("% of one core")
+        .label_style((FONT, 13))
+        .draw()
+        .map_err(err)?;
+    let values: Vec<(f64, f64)> = realtime
+        .iter()
+        .map(|p| (x(p), p.cpu_per_robot_percent))
+        .collect();
+    chart
+        .draw_series(LineSeries::new(values.clone(), FLANGE.stroke_width(2)))
+        .map_err(err)?;
+    chart
+        .draw_series(
+            values
+                .into_iter()
+                .map(|v| Circle::new(v, 4, FLANGE.filled())),
+        )
+        .map_err(err)?;
+
+    // Lockstep throughput.
+    let top = lockstep
+        .iter()
+        .map(|p| p.ticks_per_s_total)
+        .filter(|v| v.is_finite())
+        .fold(100.0, f64::max)
+        * 1.2;
+    let mut chart = ChartBuilder::on(&panels[2])
+        .caption("lockstep ticks per second, all robots", (FONT, 18))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(65)
+        .build_cartesian_2d((1.0..max_robots * 1.2).log_scale(), 0.0..top)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("robots in one process")
+        .x_labels(6)
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .light_line_style(WHITE)
+        .y_desc("ticks / s")
+        .label_style((FONT, 13))
+        .draw()
+        .map_err(err)?;
+    let values: Vec<(f64, f64)> = lockstep
+        .iter()
+        .map(|p| (x(p), p.ticks_per_s_total))
+        .collect();
+    chart
+        .draw_series(LineSeries::new(values.clone(), FLANGE.stroke_width(2)))
+        .map_err(err)?;
+    chart
+        .draw_series(
+            values
+                .into_iter()
+                .map(|v| Circle::new(v, 4, FLANGE.filled())),
+        )
+        .map_err(err)?;
+    root.present().map_err(err)?;
+    Ok(())
+}

@@ -93,6 +93,10 @@ pub struct RobotConfig {
     /// moments to the least values that satisfy it, axes, mass and centre of mass kept.
     /// Default `false`: the model loader refuses the file and names the link.
     pub repair_inertia: bool,
+    /// The robots one `zenarm up` runs (each with its own keys under `zenarm/<name>/`,
+    /// its own liveliness and schedule, all on one shared Zenoh session); empty, the
+    /// default: the one robot `name`. `zenarm up --robots` overrides it.
+    pub fleet: Vec<String>,
 }
 
 impl Default for RobotConfig {
@@ -113,6 +117,7 @@ impl Default for RobotConfig {
                 FRAC_PI_4,
             ],
             repair_inertia: false,
+            fleet: Vec::new(),
         }
     }
 }
@@ -184,6 +189,19 @@ pub struct SimConfig {
     /// distance work stays inside the tick's period. Default 256 (BENCHMARKS.md, "Issue
     /// 16": the tick with 256 parts next to the arm).
     pub max_obstacle_parts: usize,
+    /// How long the stepping thread spins instead of sleeping, microseconds (0: never;
+    /// below one period). Realtime: it sleeps until this long before each tick's deadline,
+    /// then spins (handling inbound messages without blocking) to the deadline, so the
+    /// tick starts on time instead of when the scheduler wakes the thread. Lockstep: it
+    /// spins this long for the next answer before it blocks, so an answer that comes
+    /// within it costs no wake-up. Costs up to this much CPU per tick. Default 200
+    /// (BENCHMARKS.md, "Issue 17": the wake-up latency and the CPU against it).
+    pub spin_us: f64,
+    /// Realtime mode: run the stepping thread under the SCHED_FIFO policy at this
+    /// priority (1 to 99; 0, the default: the normal policy), so that no other thread of
+    /// the machine's normal ones delays a tick. Needs the privilege (root, CAP_SYS_NICE or
+    /// an `rtprio` limit); without it the node warns and runs at normal priority.
+    pub realtime_priority: u8,
     /// Lockstep mode settings.
     pub lockstep: LockstepConfig,
 }
@@ -201,6 +219,8 @@ impl Default for SimConfig {
             watchdog_s: 0.05,
             stale_command_ticks: 48,
             max_obstacle_parts: 256,
+            spin_us: 200.0,
+            realtime_priority: 0,
             lockstep: LockstepConfig::default(),
         }
     }
@@ -266,6 +286,9 @@ impl Default for LockstepConfig {
 
 const DEFAULTS: &str = "<defaults>";
 
+/// Most robots in `robot.fleet`.
+pub const MAX_FLEET: usize = 256;
+
 pub(crate) fn is_key_segment(s: &str) -> bool {
     !s.is_empty()
         && s.len() <= 64
@@ -322,6 +345,25 @@ impl Config {
                 ),
             ));
         }
+        for (i, robot) in self.robot.fleet.iter().enumerate() {
+            if !is_key_segment(robot) {
+                return Err(invalid(
+                    "robot.fleet",
+                    format!(
+                        "{robot:?} must be 1 to 64 characters of [A-Za-z0-9_.-] (it is a key segment)"
+                    ),
+                ));
+            }
+            if self.robot.fleet[..i].contains(robot) {
+                return Err(invalid("robot.fleet", format!("{robot:?} is named twice")));
+            }
+        }
+        if self.robot.fleet.len() > MAX_FLEET {
+            return Err(invalid(
+                "robot.fleet",
+                format!("{} robots; at most {MAX_FLEET}", self.robot.fleet.len()),
+            ));
+        }
         if self.robot.home.is_empty() || self.robot.home.iter().any(|v| !v.is_finite()) {
             return Err(invalid(
                 "robot.home",
@@ -352,6 +394,27 @@ impl Config {
             return Err(invalid(
                 "sim.rate_hz",
                 format!("{} is above 10 kHz", sim.rate_hz),
+            ));
+        }
+        non_negative(sim.spin_us).map_err(|m| invalid("sim.spin_us", m))?;
+        if sim.spin_us * 1e-6 >= 1.0 / sim.rate_hz {
+            return Err(invalid(
+                "sim.spin_us",
+                format!(
+                    "{} us is not below one period ({:.0} us at {} Hz)",
+                    sim.spin_us,
+                    1e6 / sim.rate_hz,
+                    sim.rate_hz
+                ),
+            ));
+        }
+        if sim.realtime_priority > 99 {
+            return Err(invalid(
+                "sim.realtime_priority",
+                format!(
+                    "{} is above 99 (SCHED_FIFO priorities are 1 to 99; 0: normal)",
+                    sim.realtime_priority
+                ),
             ));
         }
         if sim.max_obstacle_parts == 0 {

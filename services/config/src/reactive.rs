@@ -47,6 +47,12 @@ pub struct ReactiveConfig {
     /// Stop commanding when no JointState arrived for this long, s of wall time (the
     /// sim is gone); resume on the next state.
     pub state_timeout_s: f64,
+    /// Spin this long for the next input before blocking, microseconds (0: block at
+    /// once), but only while inputs come within twice this of each other: in lockstep the
+    /// next state follows an answer within the sim's step, and a state that comes within
+    /// the spin costs no thread wake-up; in realtime states are a period apart, and the
+    /// node blocks at once. Default 200.
+    pub spin_us: f64,
     /// The report's controller.
     pub seed: SeedConfig,
     /// The QP controller (also the hybrid's).
@@ -62,6 +68,7 @@ impl Default for ReactiveConfig {
             source: "reactive".into(),
             task: None,
             state_timeout_s: 0.5,
+            spin_us: 200.0,
             seed: SeedConfig::default(),
             qp: QpConfig::default(),
             hybrid: HybridConfig::default(),
@@ -280,6 +287,7 @@ impl ReactiveConfig {
             crate::positive(v).map_err(|m| (field(name), m))?;
         }
         let non_negative = [
+            ("spin_us", self.spin_us),
             ("seed.trigger_distance_m", s.trigger_distance_m),
             ("qp.position_gain_per_s", q.position_gain_per_s),
             ("qp.posture_weight", q.posture_weight),
@@ -295,6 +303,12 @@ impl ReactiveConfig {
         ];
         for (name, v) in non_negative {
             crate::non_negative(v).map_err(|m| (field(name), m))?;
+        }
+        if self.spin_us > 100_000.0 {
+            return Err((
+                field("spin_us"),
+                format!("{} us is above 0.1 s", self.spin_us),
+            ));
         }
         for (name, v) in [
             ("seed.beta", s.beta),

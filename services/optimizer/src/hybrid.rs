@@ -91,6 +91,10 @@ pub struct HybridOutput {
 
 /// What a state asks of the node.
 #[derive(Debug)]
+#[allow(
+    clippy::large_enum_variant,
+    reason = "returned once a tick and consumed at once, never stored: boxing would only add an allocation a tick"
+)]
 pub enum HybridAnswer {
     /// Publish this.
     Publish(HybridOutput),

@@ -241,10 +241,11 @@ impl OptimizerNode {
         Ok(())
     }
 
-    /// Runs the node on a thread of its own until `shutdown`, then closes `session`.
+    /// Runs the node on a thread of its own until `shutdown`, then closes `session` if it
+    /// is the node's own (a [`zenarm_runtime::NodeSession::Shared`] one stays open).
     pub fn spawn(
         self,
-        session: zenoh::Session,
+        session: impl Into<zenarm_runtime::NodeSession>,
         shutdown: Shutdown,
     ) -> std::io::Result<std::thread::JoinHandle<Result<(), NodeError>>> {
         let name: String = self.source.clone();

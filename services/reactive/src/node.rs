@@ -39,6 +39,8 @@ pub struct ReactiveNode {
     source: String,
     /// The hybrid planner's node name (followed in hybrid mode only).
     planner: String,
+    /// How long to spin for the next state before blocking (`reactive.spin_us`).
+    spin: Duration,
 }
 
 impl ReactiveNode {
@@ -52,6 +54,7 @@ impl ReactiveNode {
             robot: config.robot.name.clone(),
             source: config.reactive.source.clone(),
             planner: config.reactive.hybrid.planner.clone(),
+            spin: Duration::from_secs_f64(config.reactive.spin_us * 1e-6),
         })
     }
 
@@ -159,10 +162,13 @@ impl ReactiveNode {
                 tracing::warn!("cannot publish: {e}");
             }
         };
+        let mut receiver = zenarm_runtime::SpinReceiver::new(self.spin);
         // The core's clock: time since the node started listening.
         let origin = Instant::now();
         while !shutdown.is_triggered() {
-            let received = rx.recv_timeout(Duration::from_millis(50));
+            // Spins only in lockstep (where the next state follows an answer within the
+            // sim's step); in realtime states are a period apart and it blocks at once.
+            let received = receiver.recv(&rx, Duration::from_millis(50));
             let started = Instant::now();
             let now = started.duration_since(origin);
             let out = match received {
@@ -190,10 +196,10 @@ impl ReactiveNode {
     }
 
     /// Runs the node on a thread of its own (named after the source) until `shutdown`,
-    /// then closes `session`.
+    /// then closes `session` if it is the node's own (a shared one stays open).
     pub fn spawn(
         self,
-        session: zenoh::Session,
+        session: impl Into<zenarm_runtime::NodeSession>,
         shutdown: Shutdown,
     ) -> std::io::Result<std::thread::JoinHandle<Result<(), NodeError>>> {
         let name: String = self.source.clone();

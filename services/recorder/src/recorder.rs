@@ -123,7 +123,10 @@ const STATUS_SCHEMA: &str = r#"{
     "condition": {},
     "solver_iterations": {"type": "integer"},
     "active_constraints": {"type": "integer"},
-    "min_distance_m": {"type": ["number", "null"]}
+    "min_distance_m": {"type": ["number", "null"]},
+    "replans": {"type": "integer"},
+    "late_ticks": {"type": "integer"},
+    "wake_late_us": {"type": ["number", "null"]}
   }
 }"#;
 

@@ -419,23 +419,58 @@ impl NodeError {
     }
 }
 
+/// The Zenoh session a node runs on: its own (closed when the node ends), or one it
+/// shares with other nodes of the process (left open: several robots' nodes on one
+/// session deliver to each other in-process, without a network hop).
+#[derive(Debug, Clone)]
+pub enum NodeSession {
+    /// The node's own session, closed when the node ends.
+    Own(zenoh::Session),
+    /// A session shared with other nodes; the node only undeclares what it declared.
+    Shared(zenoh::Session),
+}
+
+impl NodeSession {
+    /// `session`, shared with other nodes (a clone of the handle).
+    pub fn shared(session: &zenoh::Session) -> Self {
+        Self::Shared(session.clone())
+    }
+
+    fn session(&self) -> &zenoh::Session {
+        match self {
+            Self::Own(s) | Self::Shared(s) => s,
+        }
+    }
+}
+
+impl From<zenoh::Session> for NodeSession {
+    fn from(session: zenoh::Session) -> Self {
+        Self::Own(session)
+    }
+}
+
 /// Runs a node on a thread of its own named `name`: `run(&session, &shutdown)` until the
-/// signal, then closes `session`; the thread returns what `run` returned, or else the
-/// close error. One lifecycle for every node (sim, reactive, optimizer).
+/// signal, then closes `session` if it is the node's own; the thread returns what `run`
+/// returned, or else the close error. One lifecycle for every node (sim, reactive,
+/// optimizer).
 pub fn spawn_node(
     name: &str,
-    session: zenoh::Session,
+    session: impl Into<NodeSession>,
     shutdown: Shutdown,
     run: impl FnOnce(&zenoh::Session, &Shutdown) -> Result<(), NodeError> + Send + 'static,
 ) -> std::io::Result<std::thread::JoinHandle<Result<(), NodeError>>> {
+    let session = session.into();
     std::thread::Builder::new()
         .name(name.to_owned())
         .spawn(move || {
-            let result = run(&session, &shutdown);
-            let closed = session
-                .close()
-                .wait()
-                .map_err(NodeError::zenoh("close the session"));
+            let result = run(session.session(), &shutdown);
+            let closed = match session {
+                NodeSession::Own(s) => s
+                    .close()
+                    .wait()
+                    .map_err(NodeError::zenoh("close the session")),
+                NodeSession::Shared(_) => Ok(()),
+            };
             result.and(closed)
         })
 }
@@ -481,6 +516,47 @@ pub fn init_logging() {
 
 #[cfg(test)]
 mod tests {
+    use super::SpinReceiver;
+    use std::sync::mpsc::channel;
+    use std::time::Duration;
+
+    #[test]
+    fn a_spin_receiver_stops_spinning_when_inputs_are_far_apart_and_queued_ones_change_nothing() {
+        let (tx, rx) = channel::<u32>();
+        let mut r = SpinReceiver::new(Duration::from_micros(100));
+        assert!(r.is_spinning());
+        // An input 20 ms away (realtime's period apart): no spin for the next one.
+        let sender = tx.clone();
+        let later = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(20));
+            sender.send(1).ok();
+        });
+        assert_eq!(r.recv(&rx, Duration::from_secs(10)), Ok(1));
+        later.join().ok();
+        assert!(!r.is_spinning());
+        // Inputs already queued (a state's distances right behind it) change nothing.
+        tx.send(2).ok();
+        assert_eq!(r.recv(&rx, Duration::from_secs(10)), Ok(2));
+        assert!(!r.is_spinning());
+        // An input that comes within twice the spin (here a spin of 1 s): spinning again.
+        let mut r = SpinReceiver::new(Duration::from_secs(1));
+        let sender = tx.clone();
+        let soon = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(1));
+            sender.send(3).ok();
+        });
+        assert_eq!(r.recv(&rx, Duration::from_secs(10)), Ok(3));
+        soon.join().ok();
+        assert!(r.is_spinning());
+        // No spin configured: never.
+        let mut r = SpinReceiver::new(Duration::ZERO);
+        tx.send(4).ok();
+        assert_eq!(r.recv(&rx, Duration::from_secs(10)), Ok(4));
+        assert!(!r.is_spinning());
+        drop(tx);
+        assert!(r.recv(&rx, Duration::from_millis(10)).is_err());
+    }
+
     use super::*;
 
     fn get(config: &zenoh::Config) -> anyhow::Result<String> {
@@ -505,5 +581,65 @@ mod tests {
         limit_message_size(&mut config)?;
         assert_eq!(get(&config)?.trim(), "100000");
         Ok(())
+    }
+}
+
+/// Takes a node's inputs from its channel, spinning up to `spin` for each before it
+/// blocks, but only while the inputs it had to wait for came within twice `spin`
+/// (lockstep, where the next input follows an answer within the other node's step): an
+/// input that comes within the spin costs no thread wake-up. When they come further apart
+/// (realtime, a period between states) it blocks at once, and spins again after a short
+/// wait. Inputs already queued (a state's distances right behind it) change nothing.
+#[derive(Debug, Clone)]
+pub struct SpinReceiver {
+    spin: Duration,
+    spinning: bool,
+}
+
+impl SpinReceiver {
+    /// Spinning up to `spin` (zero: never).
+    pub fn new(spin: Duration) -> Self {
+        Self {
+            spin,
+            spinning: !spin.is_zero(),
+        }
+    }
+
+    /// Whether the next wait starts with a spin.
+    pub fn is_spinning(&self) -> bool {
+        self.spinning
+    }
+
+    /// The next input, or the channel's timeout or disconnection after `timeout`.
+    pub fn recv<T>(
+        &mut self,
+        rx: &std::sync::mpsc::Receiver<T>,
+        timeout: Duration,
+    ) -> Result<T, std::sync::mpsc::RecvTimeoutError> {
+        use std::sync::mpsc::{RecvTimeoutError, TryRecvError};
+        match rx.try_recv() {
+            Ok(input) => return Ok(input),
+            Err(TryRecvError::Disconnected) => return Err(RecvTimeoutError::Disconnected),
+            Err(TryRecvError::Empty) => {}
+        }
+        let waiting = Instant::now();
+        let received = (|| {
+            if self.spinning {
+                let until = waiting + self.spin;
+                loop {
+                    match rx.try_recv() {
+                        Ok(input) => return Ok(input),
+                        Err(TryRecvError::Disconnected) => {
+                            return Err(RecvTimeoutError::Disconnected);
+                        }
+                        Err(TryRecvError::Empty) if Instant::now() >= until => break,
+                        Err(TryRecvError::Empty) => std::hint::spin_loop(),
+                    }
+                }
+            }
+            rx.recv_timeout(timeout.saturating_sub(waiting.elapsed()))
+        })();
+        self.spinning = !self.spin.is_zero() && waiting.elapsed() <= 2 * self.spin;
+        received
     }
 }

@@ -18,7 +18,12 @@
 //!
 //! ```text
 //! cargo bench -p zenarm-sim --bench flood
+//! ZENARM_FLOOD_PRIORITY=20 ZENARM_FLOOD_SHARED=1 cargo bench -p zenarm-sim --bench flood
 //! ```
+//!
+//! `ZENARM_FLOOD_PRIORITY=N` runs the sim's stepping thread under SCHED_FIFO `N`
+//! (`sim.realtime_priority`); `ZENARM_FLOOD_SHARED=1` puts the sim and the timing
+//! subscriber on the router's own session (a subscriber in the sim's process).
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::channel;
@@ -31,7 +36,7 @@ use zenarm_messages::{
     SimEventKind, decode, encode, keys,
 };
 use zenarm_model::PANDA_READY;
-use zenarm_runtime::{LoopbackNet, Shutdown};
+use zenarm_runtime::{LoopbackNet, NodeSession, Shutdown};
 use zenarm_sim::SimNode;
 use zenoh::Wait;
 
@@ -131,10 +136,28 @@ fn main() -> anyhow::Result<()> {
         return flood_child(&kind);
     }
     let net = LoopbackNet::new()?;
-    let config = Config::default();
+    let mut config = Config::default();
+    // ZENARM_FLOOD_PRIORITY=N: the stepping thread under SCHED_FIFO N
+    // (`sim.realtime_priority`).
+    if let Ok(p) = std::env::var("ZENARM_FLOOD_PRIORITY") {
+        config.sim.realtime_priority = p.parse()?;
+    }
+    // ZENARM_FLOOD_SHARED=1: the sim and the timing subscriber on the router's own
+    // session (a subscriber in the sim's process, as `zenarm up` runs its nodes), the
+    // flooder and the controller still clients of it.
+    let shared = std::env::var("ZENARM_FLOOD_SHARED").is_ok();
     let shutdown = Shutdown::new();
-    let sim = SimNode::new(&config)?.spawn(net.session()?, shutdown.clone())?;
-    let client = net.session()?;
+    let sim_session = if shared {
+        NodeSession::shared(net.hub())
+    } else {
+        NodeSession::Own(net.session()?)
+    };
+    let sim = SimNode::new(&config)?.spawn(sim_session, shutdown.clone())?;
+    let client = if shared {
+        net.hub().clone()
+    } else {
+        net.session()?
+    };
     zenarm_runtime::wait_alive(
         &client,
         &keys::alive("panda", "sim")?,

@@ -4,6 +4,10 @@
 //! run gets with one controller; and the sim free-running (lockstep with nothing to wait
 //! for), stepping and publishing as fast as it can, seen by a subscriber.
 //!
+//! The round trip four ways: the sim and the controller each on a session of its own
+//! through a loopback router, or both on one session; the sim blocking at once for the
+//! answer, or spinning 200 us (`sim.spin_us`) before it blocks.
+//!
 //! Run: `cargo bench -p zenarm-sim --bench lockstep`
 
 use std::time::Duration;
@@ -12,22 +16,23 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use zenarm_config::{Config, TimeMode};
 use zenarm_messages::{JointState, JointTarget, decode, encode, keys};
 use zenarm_model::PANDA_READY;
-use zenarm_runtime::{LoopbackNet, Shutdown};
+use zenarm_runtime::{LoopbackNet, NodeSession, Shutdown};
 use zenarm_sim::SimNode;
 use zenoh::Wait;
 
-fn bench(c: &mut Criterion) {
-    let net = LoopbackNet::new().expect("net");
-    let mut config = Config::default();
-    config.sim.lockstep.obstacles.clear();
-    config.sim.mode = TimeMode::Lockstep;
-    let node = SimNode::new(&config).expect("node");
-    let sim_session = net.session().expect("session");
+/// One tick's round trip, the controller on `client`, the sim on `sim_session`.
+fn round_trip(
+    c: &mut Criterion,
+    name: &str,
+    config: &Config,
+    sim_session: NodeSession,
+    client: &zenoh::Session,
+) {
+    let node = SimNode::new(config).expect("node");
     let shutdown = Shutdown::new();
     let sim = node
         .spawn(sim_session, shutdown.clone())
         .expect("sim thread");
-    let client = net.session().expect("session");
     let states = client
         .declare_subscriber(keys::state("panda").expect("key"))
         .wait()
@@ -50,7 +55,7 @@ fn bench(c: &mut Criterion) {
         }
     };
     let mut state = next_state(None);
-    c.bench_function("lockstep_round_trip_over_zenoh", |b| {
+    c.bench_function(name, |b| {
         b.iter(|| {
             let target = JointTarget {
                 tick: state.tick,
@@ -63,10 +68,54 @@ fn bench(c: &mut Criterion) {
     });
     shutdown.trigger();
     sim.join().expect("sim thread").expect("sim run");
+}
+
+fn bench(c: &mut Criterion) {
+    let net = LoopbackNet::new().expect("net");
+    let mut config = Config::default();
+    config.sim.lockstep.obstacles.clear();
+    config.sim.mode = TimeMode::Lockstep;
+    // Each on a session of its own, through the router (a deployment's nodes in
+    // processes of their own), the sim not spinning and spinning before it blocks.
+    let client = net.session().expect("session");
+    for (name, spin_us) in [
+        ("lockstep_round_trip_over_zenoh", 0.0),
+        ("lockstep_round_trip_over_zenoh_spin", 200.0),
+    ] {
+        config.sim.spin_us = spin_us;
+        let session = NodeSession::Own(net.session().expect("session"));
+        round_trip(c, name, &config, session, &client);
+    }
+    // Both on one session (`zenarm up`'s nodes, the scenario runner): delivered
+    // in-process.
+    for (name, spin_us) in [
+        ("lockstep_round_trip_shared_session", 0.0),
+        ("lockstep_round_trip_shared_session_spin", 200.0),
+    ] {
+        config.sim.spin_us = spin_us;
+        round_trip(c, name, &config, NodeSession::shared(net.hub()), net.hub());
+    }
+    config.sim.spin_us = 200.0;
 
     // Free running: lockstep with no participant to wait for, so the sim steps and
     // publishes as fast as it can; one iteration is one tick seen by a subscriber.
     config.sim.lockstep.wait_for_active_source = false;
+    let states = client
+        .declare_subscriber(keys::state("panda").expect("key"))
+        .wait()
+        .expect("subscriber");
+    let next_state = |after: Option<u64>| -> JointState {
+        loop {
+            let sample = states
+                .recv_timeout(Duration::from_secs(10))
+                .expect("receive")
+                .expect("a state within 10 s");
+            let state: JointState = decode(&sample.payload().to_bytes()).expect("decode");
+            if after.is_none_or(|t| state.tick > t) {
+                return state;
+            }
+        }
+    };
     let node = SimNode::new(&config).expect("node");
     let sim_session = net.session().expect("session");
     let shutdown = Shutdown::new();

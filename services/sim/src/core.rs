@@ -11,7 +11,7 @@ use zenarm_messages::{
     ObstacleState, ObstacleUpdate, Pose, SimEvent, SimEventKind, WorldSnapshot, decode,
     validate_id,
 };
-use zenarm_model::Robot;
+use zenarm_model::{JointLimits, Robot};
 
 use crate::gate::{CommandGate, GateCounters};
 use crate::world::{World, WorldError, WorldSettings};
@@ -139,6 +139,8 @@ pub struct SimCore {
     limiter: RejectionLimiter,
     /// The last joint positions that passed [`SimCore::step`]'s checks.
     last_valid_q: Vec<f64>,
+    /// The robot's joint limits, for the check after every step.
+    limits: Vec<JointLimits>,
     /// A state to inject after the next physics step (fault injection for tests).
     injected: Option<Vec<f64>>,
     contacts: BTreeSet<(String, u16)>,
@@ -163,7 +165,7 @@ impl SimCore {
         let mut core = Self {
             gate: CommandGate::new(
                 &config.default_source,
-                limits,
+                limits.clone(),
                 config.watchdog_s,
                 config.stale_command_ticks,
             ),
@@ -180,6 +182,7 @@ impl SimCore {
             gone_nodes: BTreeSet::new(),
             limiter: RejectionLimiter::new((config.rate_hz.round() as u64).max(1)),
             last_valid_q: Vec::new(),
+            limits,
             injected: None,
             contacts: BTreeSet::new(),
             events: Vec::new(),
@@ -687,8 +690,7 @@ impl SimCore {
                 return Some(format!("{name}[{i}] is {v}"));
             }
         }
-        let limits = w.robot().limits();
-        for (i, (q, l)) in w.q().iter().zip(&limits).enumerate() {
+        for (i, (q, l)) in w.q().iter().zip(&self.limits).enumerate() {
             if *q < l.lower - INVALID_BEYOND_LIMITS_RAD || *q > l.upper + INVALID_BEYOND_LIMITS_RAD
             {
                 return Some(format!(

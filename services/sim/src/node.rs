@@ -20,7 +20,10 @@
 //! of sim time (`SimCore`).
 //!
 //! Clocks: in realtime mode tick `k` is due at `t0 + k dt` (absolute deadlines, no
-//! drift); a tick that starts more than one period late is an overrun: counted, reported
+//! drift), the thread sleeping until `sim.spin_us` before the deadline and spinning to
+//! it (so the scheduler's wake-up latency is not the tick's), and the status carrying how
+//! late each tick started (`wake_late_us`); a tick that starts more than one period late
+//! is an overrun: counted, reported
 //! (at most one event a second, carrying the total) and the schedule moves on from now
 //! instead of bursting to catch up. In lockstep mode the next tick starts once every
 //! participant has answered the current one, or after the timeout (a miss); while it
@@ -207,22 +210,8 @@ impl Inbox {
     fn pop(&self, deadline: Instant) -> Option<Inbound> {
         let mut q = self.lock();
         loop {
-            if let Some(message) = q.fifo.pop_front() {
-                return Some(match message {
-                    Inbound::LatestObstacle { id } => {
-                        let payload = q.latest.remove(&id).flatten();
-                        Inbound::Obstacle { id, payload }
-                    }
-                    Inbound::QueuedGarbage { source } => {
-                        let (payload, more) = q.garbage.remove(&source).unwrap_or_default();
-                        Inbound::Garbage {
-                            source,
-                            payload,
-                            more,
-                        }
-                    }
-                    other => other,
-                });
+            if let Some(message) = Self::take(&mut q) {
+                return Some(message);
             }
             let wait = deadline.saturating_duration_since(Instant::now());
             if wait.is_zero() {
@@ -234,6 +223,30 @@ impl Inbox {
                 .unwrap_or_else(std::sync::PoisonError::into_inner)
                 .0;
         }
+    }
+
+    /// The oldest message if there is one, without waiting.
+    fn try_pop(&self) -> Option<Inbound> {
+        Self::take(&mut self.lock())
+    }
+
+    /// Takes the oldest message out of the queue, turning placeholders into messages.
+    fn take(q: &mut Queue) -> Option<Inbound> {
+        Some(match q.fifo.pop_front()? {
+            Inbound::LatestObstacle { id } => {
+                let payload = q.latest.remove(&id).flatten();
+                Inbound::Obstacle { id, payload }
+            }
+            Inbound::QueuedGarbage { source } => {
+                let (payload, more) = q.garbage.remove(&source).unwrap_or_default();
+                Inbound::Garbage {
+                    source,
+                    payload,
+                    more,
+                }
+            }
+            other => other,
+        })
     }
 
     /// Drop totals so far, per class.
@@ -254,6 +267,8 @@ pub struct SimNode {
     core: SimCore,
     robot: String,
     rate_hz: f64,
+    spin: Duration,
+    realtime_priority: u8,
     lockstep_timeout: Duration,
     participants: Vec<String>,
 }
@@ -272,6 +287,8 @@ impl SimNode {
             core,
             robot: config.robot.name.clone(),
             rate_hz: config.sim.rate_hz,
+            spin: Duration::from_secs_f64(config.sim.spin_us * 1e-6),
+            realtime_priority: config.sim.realtime_priority,
             lockstep_timeout: Duration::from_secs_f64(config.sim.lockstep.timeout_s),
             participants: config.sim.lockstep.participants.clone(),
         })
@@ -455,10 +472,11 @@ impl SimNode {
     }
 
     /// Runs the node on a thread of its own (named "sim") until `shutdown`, then closes
-    /// `session`; the thread returns what `run` and the close returned.
+    /// `session` if it is the node's own (a shared one stays open); the thread returns
+    /// what `run` and the close returned.
     pub fn spawn(
         self,
-        session: zenoh::Session,
+        session: impl Into<zenarm_runtime::NodeSession>,
         shutdown: Shutdown,
     ) -> std::io::Result<std::thread::JoinHandle<Result<(), NodeError>>> {
         let name: String = "sim".into();
@@ -469,6 +487,19 @@ impl SimNode {
 
     fn run_realtime(&mut self, rx: &mut Receiver, out: &mut Outputs, shutdown: &Shutdown) {
         let period = Duration::from_secs_f64(1.0 / self.rate_hz);
+        if self.realtime_priority > 0 {
+            match realtime_policy(self.realtime_priority) {
+                Ok(()) => tracing::info!(
+                    priority = self.realtime_priority,
+                    "the stepping thread runs under SCHED_FIFO"
+                ),
+                Err(e) => tracing::warn!(
+                    priority = self.realtime_priority,
+                    "cannot run the stepping thread under SCHED_FIFO ({e}; it needs root, \
+                     CAP_SYS_NICE or an rtprio limit): it runs at normal priority"
+                ),
+            }
+        }
         let mut origin = Instant::now();
         let mut ticks_since_origin: u32 = 0;
         let mut overruns: u64 = 0;
@@ -481,7 +512,10 @@ impl SimNode {
                 continue;
             }
             let deadline = origin + period * (ticks_since_origin + 1);
-            self.serve_until(rx, out, deadline);
+            // Sleep (handling messages) until shortly before the deadline, then spin to
+            // it: the scheduler's wake-up latency lands in the spin, not in the tick.
+            self.serve_until(rx, out, deadline.checked_sub(self.spin).unwrap_or(deadline));
+            self.spin_until(rx, out, deadline);
             if !self.core.may_step() {
                 continue; // paused while waiting
             }
@@ -508,7 +542,7 @@ impl SimNode {
             self.core.step();
             let compute_us = started.elapsed().as_secs_f64() * 1e6;
             out.publish_tick(&mut self.core);
-            out.publish_status(&self.core, compute_us);
+            out.publish_status(&self.core, compute_us, Some(late.as_secs_f64() * 1e6));
         }
     }
 
@@ -546,7 +580,7 @@ impl SimNode {
             self.core.step();
             let compute_us = started.elapsed().as_secs_f64() * 1e6;
             out.publish_tick(&mut self.core);
-            out.publish_status(&self.core, compute_us);
+            out.publish_status(&self.core, compute_us, None);
             waiting_since = Instant::now();
             last_publish = waiting_since;
         }
@@ -558,10 +592,33 @@ impl SimNode {
         drain_until(&rx.inbox, deadline, |message| self.handle(message, out));
     }
 
+    /// Handles inbound messages as they come without ever blocking, spinning between
+    /// them, until `deadline` (already close: `sim.spin_us`).
+    fn spin_until(&mut self, rx: &Receiver, out: &mut Outputs, deadline: Instant) {
+        while Instant::now() < deadline {
+            match rx.inbox.try_pop() {
+                Some(message) => self.handle(message, out),
+                None => std::hint::spin_loop(),
+            }
+        }
+    }
+
     /// Handles at most one inbound message, waiting until `deadline`; returns whether one
     /// was handled (false on timeout).
+    /// Spins up to `sim.spin_us` for it before blocking: a controller answering within
+    /// that is served without the thread's wake-up latency.
     fn serve_one(&mut self, rx: &Receiver, out: &mut Outputs, deadline: Instant) -> bool {
-        let Some(message) = rx.inbox.pop(deadline) else {
+        let spin_until = (Instant::now() + self.spin).min(deadline);
+        let message = loop {
+            if let Some(message) = rx.inbox.try_pop() {
+                break Some(message);
+            }
+            if Instant::now() >= spin_until {
+                break rx.inbox.pop(deadline);
+            }
+            std::hint::spin_loop();
+        };
+        let Some(message) = message else {
             return false;
         };
         self.handle(message, out);
@@ -631,6 +688,20 @@ impl SimNode {
         }
         out.flush_events(&mut self.core);
     }
+}
+
+/// Puts the calling thread under SCHED_FIFO at `priority` (1 to 99).
+fn realtime_policy(priority: u8) -> Result<(), String> {
+    use thread_priority::{
+        RealtimeThreadSchedulePolicy, ThreadPriority, ThreadPriorityValue, ThreadSchedulePolicy,
+    };
+    let value = ThreadPriorityValue::try_from(priority)?;
+    thread_priority::set_thread_priority_and_policy(
+        thread_priority::thread_native_id(),
+        ThreadPriority::Crossplatform(value),
+        ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
+    )
+    .map_err(|e| e.to_string())
 }
 
 /// Hands inbound messages to `handle` until `deadline`, never past it (a deadline
@@ -728,9 +799,10 @@ impl Outputs {
 
     /// The tick's [`NodeStatus`] on `status/sim`: what the step (physics and distance
     /// queries) cost, after the tick's state is out so it never delays a controller.
-    fn publish_status(&mut self, core: &SimCore, compute_us: f64) {
+    fn publish_status(&mut self, core: &SimCore, compute_us: f64, wake_late_us: Option<f64>) {
         let status = NodeStatus {
             compute_us,
+            wake_late_us,
             min_distance_m: core.distances().min_distance(),
             ..NodeStatus::nominal(core.tick())
         };

@@ -3,9 +3,12 @@
 //! the loop that hands each ready tick to the [`Driver`] and publishes its answer, and the
 //! teardown.
 //!
-//! The network is a loopback router (port chosen by the OS); every node and the runner
-//! have a session of their own on it. The runner publishes with blocking congestion
-//! control in lockstep, so that nothing it sends is lost, to the sim or to a recorder.
+//! The network is a loopback router (port chosen by the OS), and every node, the runner
+//! and the recorder share its one session, as `zenarm up` runs several nodes: what one
+//! publishes reaches the others in-process, without a network hop or a hand-off to
+//! Zenoh's threads (the lockstep round trip is most of a scenario's run time). The runner
+//! publishes with blocking congestion control in lockstep, so that nothing it sends is
+//! lost, to the sim or to a recorder.
 //!
 //! The nodes start before the sim, each waited for through its liveliness token: the
 //! reactive node (`seed`, `qp`), the optimizer node (`mpc`, `sqp`). For `sqp` the runner
@@ -23,7 +26,7 @@ use zenarm_messages::{PlanRequest, SolverStats, Trajectory, decode, encode, keys
 use zenarm_model::Robot;
 use zenarm_optimizer::OptimizerNode;
 use zenarm_reactive::ReactiveNode;
-use zenarm_runtime::{LoopbackNet, Shutdown};
+use zenarm_runtime::{LoopbackNet, NodeSession, Shutdown};
 use zenarm_sim::SimNode;
 use zenoh::Wait;
 use zenoh::pubsub::Publisher;
@@ -36,6 +39,10 @@ use super::strategy::Strategy;
 
 /// How long the runner waits for the sim before giving up.
 const STALL: Duration = Duration::from_secs(20);
+
+/// How long the runner spins for the next input before blocking, in lockstep
+/// ([`zenarm_runtime::SpinReceiver`]; the nodes' `spin_us` default).
+const RUNNER_SPIN: Duration = Duration::from_micros(200);
 
 /// How long the runner waits for the `sqp` plan (a debug build's SQP over a whole
 /// scenario can take minutes).
@@ -70,7 +77,8 @@ pub fn run(
     // Create the recording first: a path that cannot be written fails before the run.
     let recording = Recording::create(record)?;
     let net = LoopbackNet::new()?;
-    let session = net.session()?;
+    let session = net.hub().clone();
+    let node_session = || NodeSession::shared(net.hub());
     let (tx, rx) = channel::<Seen>();
     let forward = zenarm_runtime::forward_samples::<Seen>;
     let _states = forward(&session, keys::state(&robot_name)?, tx.clone(), |b| {
@@ -135,15 +143,14 @@ pub fn run(
     // so the later `wait_matched` calls return at once; that is safe because the driver
     // publishes nothing before it has received the sim's tick 0 (the sim's subscribers
     // are declared before its first state).
-    let recorder_session = net.session()?;
-    let tap = recording.tap(&recorder_session, &robot_name, robot, &cmd)?;
+    let tap = recording.tap(&session, &robot_name, robot, &cmd)?;
     let shutdown = Shutdown::new();
     let mut nodes = Nodes {
         handles: Vec::new(),
     };
     if strategy.reactive().is_some() {
         let stop = Shutdown::new();
-        let handle = ReactiveNode::new(config)?.spawn(net.session()?, stop.clone())?;
+        let handle = ReactiveNode::new(config)?.spawn(node_session(), stop.clone())?;
         nodes.handles.push(("controller", stop, handle));
         zenarm_runtime::wait_alive(
             &session,
@@ -154,7 +161,7 @@ pub fn run(
     let mut plan_stats = None;
     if let Some(planner) = strategy.planner() {
         let stop = Shutdown::new();
-        let handle = OptimizerNode::new(config)?.spawn(net.session()?, stop.clone())?;
+        let handle = OptimizerNode::new(config)?.spawn(node_session(), stop.clone())?;
         nodes.handles.push(("planner", stop, handle));
         zenarm_runtime::wait_alive(&session, &keys::alive(&robot_name, planner)?, STALL)?;
         if let Some(request) = plan {
@@ -162,7 +169,7 @@ pub fn run(
         }
     }
     let node = SimNode::new(config)?;
-    let sim = node.spawn(net.session()?, shutdown.clone())?;
+    let sim = node.spawn(node_session(), shutdown.clone())?;
     let result = (|| -> anyhow::Result<RunRecord> {
         if driver.commands() {
             zenarm_runtime::wait_matched(&cmd, STALL)?;
@@ -172,8 +179,15 @@ pub fn run(
         }
         let start = Instant::now();
         let mut collector = Collector::new(dt, last_tick, planner);
+        // In lockstep the sim waits for the runner's answers (its obstacles, a scripted
+        // strategy's targets): spin for the next state as the nodes do.
+        let mut receiver = zenarm_runtime::SpinReceiver::new(if realtime {
+            Duration::ZERO
+        } else {
+            RUNNER_SPIN
+        });
         while !collector.done() {
-            match rx.recv_timeout(STALL) {
+            match receiver.recv(&rx, STALL) {
                 Ok(seen) => collector.take(seen),
                 Err(RecvTimeoutError::Timeout) => anyhow::bail!(
                     "the sim published nothing for {STALL:?} (at tick {})",
@@ -224,7 +238,6 @@ pub fn run(
         .map_err(|_| anyhow::anyhow!("the sim thread panicked"))?;
     let node_results = nodes.join();
     let recorded = recording.finish(tap, &robot_name, last_tick, result.is_ok());
-    let _ = recorder_session.close().wait();
     let _ = session.close().wait();
     let record = result?;
     recorded?;
