@@ -20,6 +20,23 @@ use zenarm_runtime::{LoopbackNet, NodeSession, Shutdown};
 use zenarm_sim::SimNode;
 use zenoh::Wait;
 
+/// The next JointState from `states` (after tick `after`, if given), within 10 s.
+fn next_state(
+    states: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    after: Option<u64>,
+) -> JointState {
+    loop {
+        let sample = states
+            .recv_timeout(Duration::from_secs(10))
+            .expect("receive")
+            .expect("a state within 10 s");
+        let state: JointState = decode(&sample.payload().to_bytes()).expect("decode");
+        if after.is_none_or(|t| state.tick > t) {
+            return state;
+        }
+    }
+}
+
 /// One tick's round trip, the controller on `client`, the sim on `sim_session`.
 fn round_trip(
     c: &mut Criterion,
@@ -42,18 +59,7 @@ fn round_trip(
         .express(true)
         .wait()
         .expect("publisher");
-    let next_state = |after: Option<u64>| -> JointState {
-        loop {
-            let sample = states
-                .recv_timeout(Duration::from_secs(10))
-                .expect("receive")
-                .expect("a state within 10 s");
-            let state: JointState = decode(&sample.payload().to_bytes()).expect("decode");
-            if after.is_none_or(|t| state.tick > t) {
-                return state;
-            }
-        }
-    };
+    let next_state = |after: Option<u64>| next_state(&states, after);
     let mut state = next_state(None);
     c.bench_function(name, |b| {
         b.iter(|| {
@@ -104,18 +110,7 @@ fn bench(c: &mut Criterion) {
         .declare_subscriber(keys::state("panda").expect("key"))
         .wait()
         .expect("subscriber");
-    let next_state = |after: Option<u64>| -> JointState {
-        loop {
-            let sample = states
-                .recv_timeout(Duration::from_secs(10))
-                .expect("receive")
-                .expect("a state within 10 s");
-            let state: JointState = decode(&sample.payload().to_bytes()).expect("decode");
-            if after.is_none_or(|t| state.tick > t) {
-                return state;
-            }
-        }
-    };
+    let next_state = |after: Option<u64>| next_state(&states, after);
     let node = SimNode::new(&config).expect("node");
     let sim_session = net.session().expect("session");
     let shutdown = Shutdown::new();
