@@ -17,7 +17,7 @@ pub enum ModelError {
         source: std::io::Error,
     },
     /// The URDF is not well-formed XML or does not follow the URDF schema (this includes
-    /// joint types urdf-rs does not know).
+    /// joint types urdf-rs does not know, and names the XML Namespaces rules forbid).
     #[error("URDF parse error: {0}")]
     Parse(String),
     /// The URDF declares no link.

@@ -14,6 +14,7 @@ pub mod inertia;
 mod kinematics;
 mod robot;
 mod urdf;
+mod xml_names;
 
 pub use dynamics::DynamicsWorkspace;
 pub use error::{IkError, KinematicsError, ModelError};

@@ -174,7 +174,9 @@ impl Robot {
     /// Builds the robot from URDF text (no sidecar: acceleration and jerk unlimited
     /// unless the URDF's `<limit>` carries the non-standard `acceleration`/`jerk`).
     pub fn from_urdf_str(urdf: &str, spec: &ChainSpec) -> Result<Self, ModelError> {
-        // urdf-rs reports unknown joint types and malformed XML as parse errors.
+        // urdf-rs reports unknown joint types and malformed XML as parse errors; the
+        // names its XML printer would panic on are refused first.
+        crate::xml_names::check(urdf)?;
         let parsed =
             urdf_rs::read_from_string(urdf).map_err(|e| ModelError::Parse(e.to_string()))?;
         crate::urdf::build(&parsed, spec)

@@ -161,6 +161,21 @@ fn malformed_descriptions_give_typed_errors_that_name_the_element() {
             |e| matches!(e, ModelError::Parse(_)),
         ),
         (
+            // The urdf fuzz target's find: RustyXML's printer inside urdf-rs panicked on
+            // an empty-prefix attribute under a default namespace.
+            "attribute with an empty namespace prefix",
+            robot(&(two.clone() + &joint("j", "revolute", "base", "a").replace(
+                r#"<limit lower="-1""#,
+                r#"<limit xmlns="0.1" :elocity="0.5" lower="-1""#,
+            ))),
+            |e| matches!(e, ModelError::Parse(why) if why.contains(":elocity")),
+        ),
+        (
+            "declaration of the reserved prefix xmlns",
+            robot(&two).replace(r#"name="test""#, r#"name="test" xmlns:xmlns="x""#),
+            |e| matches!(e, ModelError::Parse(why) if why.contains("reserved prefix")),
+        ),
+        (
             "floating joint",
             robot(&(two.clone() + &joint("j", "floating", "base", "a"))),
             |e| matches!(e, ModelError::UnsupportedJoint { joint, .. } if joint == "j"),
