@@ -88,8 +88,10 @@ fn the_mpc_node_tracks_its_task_and_keeps_clear_of_a_sphere() -> anyhow::Result<
         // acceleration weights trade a quicker return for smoothness: in the lockstep
         // scenario with this sphere the error falls from 25 mm at 4.0 s to 2 mm at 4.25 s).
         let after = tracking_error(4.25, 5.0);
+        // (4.9 mm with 4 solver substeps every tick, 5.2 mm since free motion takes one:
+        // the sim's integrator, issue 17; BENCHMARKS.md, "The sim's tick".)
         assert!(
-            before < 0.005,
+            before < 0.006,
             "tracking error up to {before:.4} m before the sphere"
         );
         assert!(

@@ -107,14 +107,13 @@ fn the_reports_scenario_under_seed_and_qp() -> anyhow::Result<()> {
         number(qp.min_clearance_m, "min_clearance_m", &qp) >= s.safety_distance_m - 0.002,
         "{qp:?}"
     );
-    // The arm reaches the tree's margin moving faster than the dampers and the
+    // The arm reaches the tree's margin about as fast as the dampers and the
     // acceleration limits allow together (since panda_link4's inertia was repaired in
-    // issue 14): the hard QP is infeasible there, and before issue 15 the fallback braked
-    // for 70 ticks. Now the dampers are relaxed on those ticks (Degraded), never braked.
+    // issue 14): before issue 15 the hard QP was infeasible there and the fallback braked
+    // for 70 ticks; issue 15 relaxes the dampers on such ticks (Degraded) instead. That
+    // was one tick here with 4 solver substeps every tick, and none since free motion
+    // takes one (issue 17: the sim's integrator); the relaxation and its report are
+    // tested where it is forced, in services/reactive/tests/issue_15_dampers_infeasible.rs.
     no_limit_violated_and_no_fallback(&qp);
-    assert!(
-        qp.degraded_ticks.is_some_and(|d| d > 0),
-        "the relaxation is reported: {qp:?}"
-    );
     Ok(())
 }

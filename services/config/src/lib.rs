@@ -175,6 +175,16 @@ pub struct SimConfig {
     pub joint_damping: f64,
     /// The joint drives (PD towards the target).
     pub drive: DriveConfig,
+    /// rapier's solver iterations (substeps of the time step) in a tick where a
+    /// constraint may act: a joint within a tick's travel of its limit, or the arm in
+    /// contact reach of an obstacle. Default 4, rapier's own default. 1 to 64.
+    pub solver_iterations: usize,
+    /// rapier's solver iterations in every other tick (free motion, where the only
+    /// constraints are the joint limits no joint can reach this tick). Each iteration
+    /// recomputes the multibody's mass matrix, most of the tick's cost. Default 1; equal
+    /// to `solver_iterations`: every tick alike. 1 to `solver_iterations`
+    /// (BENCHMARKS.md, "Issue 17": the tick's profile).
+    pub free_motion_solver_iterations: usize,
     /// Command source followed at start (`cmd/<source>`). Default `"reactive"`.
     pub default_source: String,
     /// Hold the arm when the active source has been silent this long, s of sim time.
@@ -215,6 +225,8 @@ impl Default for SimConfig {
             start: Vec::new(),
             joint_damping: 0.1,
             drive: DriveConfig::default(),
+            solver_iterations: 4,
+            free_motion_solver_iterations: 1,
             default_source: "reactive".to_owned(),
             watchdog_s: 0.05,
             stale_command_ticks: 48,
@@ -417,6 +429,21 @@ impl Config {
                 ),
             ));
         }
+        if !(1..=64).contains(&sim.solver_iterations) {
+            return Err(invalid(
+                "sim.solver_iterations",
+                format!("{} is not in 1 to 64", sim.solver_iterations),
+            ));
+        }
+        if !(1..=sim.solver_iterations).contains(&sim.free_motion_solver_iterations) {
+            return Err(invalid(
+                "sim.free_motion_solver_iterations",
+                format!(
+                    "{} is not in 1 to sim.solver_iterations ({})",
+                    sim.free_motion_solver_iterations, sim.solver_iterations
+                ),
+            ));
+        }
         if sim.max_obstacle_parts == 0 {
             return Err(invalid("sim.max_obstacle_parts", "must be > 0".into()));
         }
@@ -570,6 +597,16 @@ mod tests {
             ("[robot]\nhome = []\n", "robot.home"),
             ("[sim]\nrate_hz = 0.0\n", "sim.rate_hz"),
             ("[sim]\njoint_damping = -0.1\n", "sim.joint_damping"),
+            ("[sim]\nsolver_iterations = 0\n", "sim.solver_iterations"),
+            ("[sim]\nsolver_iterations = 65\n", "sim.solver_iterations"),
+            (
+                "[sim]\nfree_motion_solver_iterations = 0\n",
+                "sim.free_motion_solver_iterations",
+            ),
+            (
+                "[sim]\nsolver_iterations = 2\nfree_motion_solver_iterations = 3\n",
+                "sim.free_motion_solver_iterations",
+            ),
             (
                 "[sim.drive]\nmax_torque = [1.0, -2.0]\n",
                 "sim.drive.max_torque",

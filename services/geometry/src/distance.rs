@@ -36,6 +36,30 @@ pub fn capsule_distance(
     };
     for part in parts {
         let world = *obstacle_pose * part.local;
+        // A sphere, the common obstacle, in closed form (the closest point of the axis
+        // segment to the centre, Ericson 5.1.2): what parry's capsule-ball contact
+        // computes, without its dispatch. The centre on the axis has no normal of its
+        // own; parry's query picks one.
+        if let Some(ball) = part.shape.as_ball() {
+            let centre = world.translation;
+            let (a, b) = (from_na(&capsule.a), from_na(&capsule.b));
+            let ab = b - a;
+            let s = ((centre - a).dot(ab) / ab.length_squared().max(1e-18)).clamp(0.0, 1.0);
+            let on_axis = a + ab * s;
+            let offset = centre - on_axis;
+            let length = offset.length();
+            if length > 1e-12 {
+                let dist = length - capsule.radius - ball.radius;
+                if dist <= FAR_M && dist < best.distance_m {
+                    let normal = offset / length;
+                    best.distance_m = dist;
+                    best.point_on_robot = (on_axis + normal * capsule.radius).into();
+                    best.point_on_obstacle = (centre - normal * ball.radius).into();
+                    best.normal = normal.into();
+                }
+                continue;
+            }
+        }
         // `contact` gives the signed distance (negative inside), both points and the
         // normal in one query, for separated and penetrating shapes alike.
         if let Ok(Some(c)) =
@@ -102,6 +126,69 @@ mod tests {
         assert!(close(d.point_on_robot, [0.4, 0.0, 0.1]) < 1e-12);
         assert!(close(d.point_on_obstacle, [0.4, 0.0, 0.3]) < 1e-12);
         assert!(close(d.normal, [0.0, 0.0, 1.0]) < 1e-12);
+    }
+
+    /// The closed form for spheres against parry's capsule-ball contact query, which it
+    /// replaces: separated, touching, penetrating, past either end, and a degenerate
+    /// (point) capsule; the centre on the axis goes to parry itself.
+    #[test]
+    fn the_closed_form_sphere_distance_is_parrys() {
+        let mut checked = 0;
+        let mut state: u64 = 0x9e37_79b9_7f4a_7c15;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for case in 0..2000 {
+            let a = [next(), next(), next()];
+            let b = if case % 50 == 0 {
+                a
+            } else {
+                [
+                    a[0] + next() * 0.4,
+                    a[1] + next() * 0.4,
+                    a[2] + next() * 0.4,
+                ]
+            };
+            let c = capsule(a, b, 0.02 + 0.1 * next().abs());
+            let centre = [next() * 0.8, next() * 0.8, next() * 0.8];
+            let radius = 0.01 + 0.2 * next().abs();
+            let fast = capsule_distance(&c, 0, &at(centre), &sphere(radius));
+            let shape = Capsule::new(from_na(&c.a), from_na(&c.b), c.radius);
+            let ball = parry3d_f64::shape::Ball::new(radius);
+            let parry = query::contact(&Pose::IDENTITY, &shape, &at(centre), &ball, FAR_M)
+                .expect("supported")
+                .expect("within FAR_M");
+            let close = |x: [f64; 3], y: parry3d_f64::math::Vector| {
+                (Vector3::from(x) - Vector3::new(y.x, y.y, y.z)).norm()
+            };
+            assert!(
+                (fast.distance_m - parry.dist).abs() < 1e-12,
+                "{case}: distance"
+            );
+            assert!(
+                close(fast.point_on_robot, parry.point1) < 1e-12,
+                "{case}: robot point"
+            );
+            assert!(
+                close(fast.point_on_obstacle, parry.point2) < 1e-12,
+                "{case}: obstacle point"
+            );
+            assert!(close(fast.normal, parry.normal1) < 1e-12, "{case}: normal");
+            checked += 1;
+        }
+        assert_eq!(checked, 2000);
+        // The centre on the axis: a distance of minus both radii, and a unit normal.
+        let c = capsule([0.0; 3], [1.0, 0.0, 0.0], 0.1);
+        let on_axis = capsule_distance(&c, 0, &at([0.5, 0.0, 0.0]), &sphere(0.2));
+        assert!(
+            (on_axis.distance_m + 0.3).abs() < 1e-12,
+            "{}",
+            on_axis.distance_m
+        );
+        assert!((Vector3::from(on_axis.normal).norm() - 1.0).abs() < 1e-12);
     }
 
     #[test]

@@ -1,35 +1,117 @@
 //! Rigid-body dynamics terms from the URDF inertials: gravity torques and the joint-space
-//! mass matrix, built from link Jacobians (Siciliano et al. 2009, eq. 7.32 and 7.39):
+//! mass matrix of the serial chain, from composite inertias (the composite-rigid-body
+//! algorithm, Featherstone 2008, ch. 6; Siciliano et al. 2009, eq. 7.32 and 7.39 give the
+//! same terms as sums over link Jacobians):
 //!
-//! - `M(q) = Σ_i m_i J_v,iᵀ J_v,i + J_ω,iᵀ R_i I_i R_iᵀ J_ω,i`, with `J_v,i` the Jacobian of
-//!   link i's centre of mass and `I_i` its inertia about the centre of mass in link axes;
-//! - `g(q) = −Σ_i J_v,iᵀ m_i g`: the joint torques that hold the arm still against gravity
-//!   `g` (a world vector, e.g. `(0, 0, −9.81)`).
+//! - every link's spatial inertia about the world origin (mass `m`, first moment `h = m c`,
+//!   rotational inertia `J = R I Rᵀ + m (|c|² 1 − c cᵀ)`) summed from the tip, so
+//!   composite `k` is everything joint `k` moves;
+//! - a joint's motion `S = (ω, v_O)`: `(a, p × a)` for a revolute joint with world axis `a`
+//!   through `p`, `(0, a)` for a prismatic one;
+//! - `M_ab = S_aᵀ I_b S_b` with `I_b` the composite of the outer joint b (a before b in
+//!   the chain), i.e. `ω_a · (J ω_b + h × v_b) + v_a · (m v_b + ω_b × h)`;
+//! - `g_a = −S_a · (gravity wrench of composite a)`: the joint torques that hold the arm
+//!   still against gravity `g` (a world vector, e.g. `(0, 0, −9.81)`).
 //!
 //! Pure and allocation-free once the workspace has grown.
 
-use nalgebra::{DMatrix, DVector, Matrix6xX, Vector3};
+use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 
 use crate::error::KinematicsError;
 use crate::kinematics::Frame;
-use crate::robot::Robot;
+use crate::robot::{JointKind, Robot};
+
+/// A spatial inertia about the world origin: mass, first moment `m c`, and rotational
+/// inertia about the origin.
+#[derive(Debug, Clone, Copy)]
+struct SpatialInertia {
+    mass: f64,
+    moment: Vector3<f64>,
+    rotational: Matrix3<f64>,
+}
+
+impl SpatialInertia {
+    const ZERO: Self = Self {
+        mass: 0.0,
+        moment: Vector3::new(0.0, 0.0, 0.0),
+        rotational: Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+    };
+
+    fn add(&mut self, other: &Self) {
+        self.mass += other.mass;
+        self.moment += other.moment;
+        self.rotational += other.rotational;
+    }
+}
+
+/// A joint's unit motion about the world origin: angular velocity and the velocity of
+/// the body point at the origin.
+fn joint_motion(robot: &Robot, frames: &[Frame], joint: usize) -> (Vector3<f64>, Vector3<f64>) {
+    let frame = &frames[joint + 1];
+    let axis = frame.rotation * robot.joints[joint].axis;
+    match robot.joints[joint].kind {
+        JointKind::Revolute => (axis, frame.translation.cross(&axis)),
+        JointKind::Prismatic => (Vector3::zeros(), axis),
+        JointKind::Fixed => (Vector3::zeros(), Vector3::zeros()),
+    }
+}
 
 /// Scratch space for the dynamics terms, reused across calls.
 #[derive(Debug, Clone)]
 pub struct DynamicsWorkspace {
-    jacobian: Matrix6xX<f64>,
+    /// `composites[l]`: the spatial inertia of links `l..` (what joint `l - 1` moves).
+    composites: Vec<SpatialInertia>,
+    /// Per degree of freedom: its joint's motion, and the momentum `I S` of its composite.
+    motions: Vec<(Vector3<f64>, Vector3<f64>)>,
+    momenta: Vec<(Vector3<f64>, Vector3<f64>)>,
 }
 
 impl DynamicsWorkspace {
     /// A workspace sized for `robot`.
     pub fn new(robot: &Robot) -> Self {
         Self {
-            jacobian: Matrix6xX::zeros(robot.dof()),
+            composites: vec![SpatialInertia::ZERO; robot.links().len() + 1],
+            motions: vec![(Vector3::zeros(), Vector3::zeros()); robot.dof()],
+            momenta: vec![(Vector3::zeros(), Vector3::zeros()); robot.dof()],
         }
     }
 }
 
 impl Robot {
+    /// Fills `workspace.composites` for the configuration whose link frames are `frames`.
+    fn composite_inertias(
+        &self,
+        frames: &[Frame],
+        workspace: &mut DynamicsWorkspace,
+    ) -> Result<(), KinematicsError> {
+        if frames.len() != self.links.len() {
+            return Err(KinematicsError::NoSuchLink {
+                index: frames.len(),
+                links: self.links.len(),
+            });
+        }
+        let composites = &mut workspace.composites;
+        composites.resize(self.links.len() + 1, SpatialInertia::ZERO);
+        composites[self.links.len()] = SpatialInertia::ZERO;
+        for (index, link) in self.links.iter().enumerate().rev() {
+            let mut composite = composites[index + 1];
+            if let Some(inertial) = &link.inertial {
+                let frame = &frames[index];
+                let com = frame.transform_point(&inertial.com);
+                let about_com = frame.rotation * inertial.inertia * frame.rotation.transpose();
+                let parallel =
+                    Matrix3::from_diagonal_element(com.norm_squared()) - com * com.transpose();
+                composite.add(&SpatialInertia {
+                    mass: inertial.mass,
+                    moment: com * inertial.mass,
+                    rotational: about_com + parallel * inertial.mass,
+                });
+            }
+            composites[index] = composite;
+        }
+        Ok(())
+    }
+
     /// Joint torques that balance gravity at the configuration whose link frames are
     /// `frames`, written into `tau` (length `dof`).
     pub fn gravity_torques_into(
@@ -42,15 +124,14 @@ impl Robot {
         if tau.len() != self.dof() {
             *tau = DVector::zeros(self.dof());
         }
-        tau.fill(0.0);
-        for (index, link) in self.links.iter().enumerate() {
-            let Some(inertial) = &link.inertial else {
-                continue;
-            };
-            self.jacobian_into(frames, index, &inertial.com, &mut workspace.jacobian)?;
-            let weight = gravity * inertial.mass;
-            // tau -= J_vᵀ (m g)
-            tau.gemv_tr(-1.0, &workspace.jacobian.fixed_rows::<3>(0), &weight, 1.0);
+        self.composite_inertias(frames, workspace)?;
+        for (column, &joint) in self.dof_joints.iter().enumerate() {
+            let composite = &workspace.composites[joint + 1];
+            let (angular, linear) = joint_motion(self, frames, joint);
+            // The gravity wrench about the origin: force m g, moment h × g.
+            let force = gravity * composite.mass;
+            let moment = composite.moment.cross(gravity);
+            tau[column] = -(angular.dot(&moment) + linear.dot(&force));
         }
         Ok(())
     }
@@ -67,19 +148,31 @@ impl Robot {
         if mass.shape() != (n, n) {
             *mass = DMatrix::zeros(n, n);
         }
-        mass.fill(0.0);
-        for (index, link) in self.links.iter().enumerate() {
-            let Some(inertial) = &link.inertial else {
-                continue;
-            };
-            self.jacobian_into(frames, index, &inertial.com, &mut workspace.jacobian)?;
-            let jv = workspace.jacobian.fixed_rows::<3>(0);
-            let jw = workspace.jacobian.fixed_rows::<3>(3);
-            let rotation = &frames[index].rotation;
-            let inertia_world = rotation * inertial.inertia * rotation.transpose();
-            mass.gemm_tr(inertial.mass, &jv, &jv, 1.0);
-            let ijw = inertia_world * jw;
-            mass.gemm_tr(1.0, &jw, &ijw, 1.0);
+        self.composite_inertias(frames, workspace)?;
+        workspace
+            .motions
+            .resize(n, (Vector3::zeros(), Vector3::zeros()));
+        workspace
+            .momenta
+            .resize(n, (Vector3::zeros(), Vector3::zeros()));
+        for (column, &joint) in self.dof_joints.iter().enumerate() {
+            let c = &workspace.composites[joint + 1];
+            let (angular, linear) = joint_motion(self, frames, joint);
+            workspace.motions[column] = (angular, linear);
+            workspace.momenta[column] = (
+                c.rotational * angular + c.moment.cross(&linear),
+                linear * c.mass + angular.cross(&c.moment),
+            );
+        }
+        // dof_joints run from the base out: for a <= b, composite b is inside a's.
+        for b in 0..n {
+            let (momentum_angular, momentum_linear) = &workspace.momenta[b];
+            for a in 0..=b {
+                let (angular, linear) = &workspace.motions[a];
+                let value = angular.dot(momentum_angular) + linear.dot(momentum_linear);
+                mass[(a, b)] = value;
+                mass[(b, a)] = value;
+            }
         }
         Ok(())
     }

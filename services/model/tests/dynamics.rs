@@ -95,3 +95,81 @@ fn the_mass_matrix_gives_the_kinetic_energy() {
         );
     }
 }
+
+/// The composite-inertia terms against the sums over link Jacobians they replace
+/// (Siciliano et al. 2009, eq. 7.32 and 7.39), on the Panda and on a chain with a
+/// prismatic joint between revolute ones, an offset centre of mass and a fixed joint.
+#[test]
+fn the_composite_terms_equal_the_sums_over_link_jacobians() {
+    let link = |name: &str, com: &str| {
+        format!(
+            r#"<link name="{name}"><inertial><origin xyz="{com}" rpy="0.3 -0.2 0.1"/><mass value="1.3"/><inertia ixx="0.02" ixy="0.001" ixz="0" iyy="0.03" iyz="0.002" izz="0.015"/></inertial></link>"#
+        )
+    };
+    let joint = |name: &str, kind: &str, parent: &str, child: &str, axis: &str| {
+        format!(
+            r#"<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/><origin xyz="0.05 0 0.1" rpy="0.2 0 0.4"/><axis xyz="{axis}"/><limit lower="-1" upper="1" velocity="1" effort="10"/></joint>"#
+        )
+    };
+    let urdf = format!(
+        r#"<?xml version="1.0"?><robot name="mixed">{}{}{}{}{}{}{}{}{}</robot>"#,
+        link("base", "0 0 0"),
+        link("a", "0.1 0 0.05"),
+        link("b", "0 0.2 0"),
+        link("c", "0.03 -0.04 0.1"),
+        link("tool", "0 0 0.02"),
+        joint("turn1", "revolute", "base", "a", "0 0 1"),
+        joint("slide", "prismatic", "a", "b", "0.6 0.8 0"),
+        joint("turn2", "revolute", "b", "c", "1 0 0"),
+        joint("mount", "fixed", "c", "tool", "1 0 0"),
+    );
+    let mixed = Robot::from_urdf_str(&urdf, &zenarm_model::ChainSpec::default()).expect("loads");
+    let cases = [
+        (Robot::panda(), configs()),
+        (mixed, vec![vec![0.4, 0.2, -0.7], vec![-1.0, -0.5, 0.9]]),
+    ];
+    for (robot, qs) in cases {
+        let n = robot.dof();
+        let mut ws = DynamicsWorkspace::new(&robot);
+        let mut jacobian = nalgebra::Matrix6xX::zeros(n);
+        for q in qs {
+            let frames = robot.forward_kinematics(&q).expect("fk");
+            let mut mass = DMatrix::zeros(n, n);
+            let mut tau = DVector::zeros(n);
+            robot
+                .mass_matrix_into(&frames, &mut ws, &mut mass)
+                .expect("M");
+            robot
+                .gravity_torques_into(&frames, &G, &mut ws, &mut tau)
+                .expect("g");
+            let mut reference_mass = DMatrix::zeros(n, n);
+            let mut reference_tau = DVector::zeros(n);
+            for (index, link) in robot.links().iter().enumerate() {
+                let Some(inertial) = &link.inertial else {
+                    continue;
+                };
+                robot
+                    .jacobian_into(&frames, index, &inertial.com, &mut jacobian)
+                    .expect("jacobian");
+                let jv = jacobian.fixed_rows::<3>(0);
+                let jw = jacobian.fixed_rows::<3>(3);
+                let rotation = &frames[index].rotation;
+                let inertia = rotation * inertial.inertia * rotation.transpose();
+                reference_mass +=
+                    inertial.mass * jv.transpose() * jv + jw.transpose() * inertia * jw;
+                reference_tau -= jv.transpose() * (G * inertial.mass);
+            }
+            let scale = reference_mass.amax().max(1.0);
+            assert!(
+                (&mass - &reference_mass).amax() < 1e-12 * scale,
+                "{}: mass matrix {mass} against {reference_mass}",
+                robot.name()
+            );
+            assert!(
+                (&tau - &reference_tau).amax() < 1e-12 * reference_tau.amax().max(1.0),
+                "{}: gravity torques {tau} against {reference_tau}",
+                robot.name()
+            );
+        }
+    }
+}

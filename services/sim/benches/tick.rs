@@ -1,5 +1,6 @@
 //! Criterion benches of one sim tick: the physics step plus all capsule-obstacle
-//! distances, with 1 and with 3 obstacles near the arm, and with 16 to 1024 obstacle
+//! distances, with 1 and with 3 obstacles near the arm (and the same at the full solver
+//! iterations every tick, the baseline of issue 17), and with 16 to 1024 obstacle
 //! parts around it (the part budget); and the node's whole per-tick
 //! work without the network (SimCore step, events, encoding JointState and Distances).
 //!
@@ -18,9 +19,10 @@ use zenarm_sim::{SimCore, World, WorldSettings};
 
 const SPHERES: [[f64; 3]; 3] = [[0.5, 0.0, 0.5], [0.3, 0.3, 0.4], [0.2, -0.3, 0.7]];
 
-fn world(obstacles: usize) -> World {
+/// The world of `config` with the first `obstacles` spheres of [`SPHERES`].
+fn world_with(obstacles: usize, config: &SimConfig) -> World {
     let robot = Robot::panda();
-    let settings = WorldSettings::from_config(&SimConfig::default(), &robot).expect("settings");
+    let settings = WorldSettings::from_config(config, &robot).expect("settings");
     let mut world = World::new(robot, settings, &PANDA_READY).expect("world");
     for (i, p) in SPHERES.iter().take(obstacles).enumerate() {
         let shape = Shape::Primitive(Primitive::Sphere { radius_m: 0.08 });
@@ -32,24 +34,38 @@ fn world(obstacles: usize) -> World {
 }
 
 fn bench(c: &mut Criterion) {
-    for n in [1, 3] {
-        let mut w = world(n);
+    // The baseline in the same run: every tick at the full solver iterations, as every
+    // tick was before free motion took fewer (issue 17).
+    let every_tick_full = SimConfig {
+        free_motion_solver_iterations: SimConfig::default().solver_iterations,
+        ..SimConfig::default()
+    };
+    for (n, config, suffix) in [
+        (1, SimConfig::default(), ""),
+        (3, SimConfig::default(), ""),
+        (1, every_tick_full.clone(), "_every_tick_full_iterations"),
+        (3, every_tick_full, "_every_tick_full_iterations"),
+    ] {
+        let mut w = world_with(n, &config);
         let mut out = Distances {
             tick: 0,
             sim_time_s: 0.0,
             obstacles: Vec::new(),
         };
         let mut target = PANDA_READY;
-        c.bench_function(&format!("tick_physics_plus_distances_{n}_obstacle"), |b| {
-            b.iter(|| {
-                // A moving target keeps the drives and the solver busy.
-                target[0] = 0.3 * (w.tick() as f64 / 240.0).sin();
-                w.set_target(&target, None);
-                w.step();
-                w.distances_into(0.0, &mut out);
-                black_box(&out);
-            })
-        });
+        c.bench_function(
+            &format!("tick_physics_plus_distances_{n}_obstacle{suffix}"),
+            |b| {
+                b.iter(|| {
+                    // A moving target keeps the drives and the solver busy.
+                    target[0] = 0.3 * (w.tick() as f64 / 240.0).sin();
+                    w.set_target(&target, None);
+                    w.step();
+                    w.distances_into(0.0, &mut out);
+                    black_box(&out);
+                })
+            },
+        );
     }
     // The part budget (`sim.max_obstacle_parts`): N single-sphere obstacles on a shell
     // 0.25 to 0.45 m beyond the arm's reach of the ready pose (every one in the distance

@@ -73,6 +73,10 @@ pub struct WorldSettings {
     pub gravity_compensation: bool,
     /// Torque cap per joint, N m.
     pub max_torque: Vec<f64>,
+    /// rapier's solver iterations in a tick where a joint limit or a contact may act.
+    pub solver_iterations: usize,
+    /// rapier's solver iterations in a tick of free motion.
+    pub free_motion_solver_iterations: usize,
 }
 
 impl WorldSettings {
@@ -97,6 +101,10 @@ impl WorldSettings {
             damping_ratio: sim.drive.damping_ratio,
             gravity_compensation: sim.drive.gravity_compensation,
             max_torque,
+            solver_iterations: sim.solver_iterations.max(1),
+            free_motion_solver_iterations: sim
+                .free_motion_solver_iterations
+                .clamp(1, sim.solver_iterations.max(1)),
         })
     }
 }
@@ -110,6 +118,12 @@ struct Obstacle {
     geometry: PosedObstacle,
     body: RigidBodyHandle,
 }
+
+/// The joint acceleration, rad/s^2 (m/s^2 for a prismatic joint), assumed possible
+/// within one step when judging whether a joint can reach its limit in it: above what
+/// the drives command (at most 2 z w times twice the speed limit, about 160 here) and
+/// what gravity gives the Panda's wrist with the drives off.
+const LIMIT_REACH_ACCEL: f64 = 1000.0;
 
 const ARM_GROUP: Group = Group::GROUP_1;
 const OBSTACLE_GROUP: Group = Group::GROUP_2;
@@ -138,6 +152,8 @@ pub struct World {
     gravity_torque: DVector<f64>,
     bias_torque: DVector<f64>,
     velocity_limit: Vec<f64>,
+    position_limits: Vec<[f64; 2]>,
+    solver_iterations: usize,
     accel: DVector<f64>,
     drive_torque: DVector<f64>,
 }
@@ -178,6 +194,8 @@ impl World {
             gravity_torque: DVector::zeros(n),
             bias_torque: DVector::zeros(n),
             velocity_limit: robot.limits().iter().map(|l| l.velocity).collect(),
+            position_limits: robot.limits().iter().map(|l| [l.lower, l.upper]).collect(),
+            solver_iterations: settings.solver_iterations,
             accel: DVector::zeros(n),
             drive_torque: DVector::zeros(n),
             robot,
@@ -247,13 +265,65 @@ impl World {
 
     /// Advances the world by one time step: drive torques from the current state and
     /// target, one physics step, then the new joint state, frames and capsules.
+    ///
+    /// The step takes `solver_iterations` substeps when a constraint may act in it (a
+    /// joint within reach of a limit, or a contact) and `free_motion_solver_iterations`
+    /// otherwise; a joint's limit constraint is set up only when it is within reach.
     pub fn step(&mut self) {
         self.compute_drive_torques();
         self.apply_torques();
+        let near_a_limit = self.limits_within_reach();
+        self.set_limit_constraints(|k| near_a_limit & (1 << k.min(63)) != 0);
+        self.solver_iterations = if near_a_limit != 0 || self.in_contact() {
+            self.settings.solver_iterations
+        } else {
+            self.settings.free_motion_solver_iterations
+        };
+        self.physics.params.num_solver_iterations = self.solver_iterations;
         self.physics.step();
         self.tick = self.tick.saturating_add(1);
         self.read_joint_state();
         self.update_kinematics();
+    }
+
+    /// Which joints can reach a limit in the next step, as a bit mask (bit k: the k-th
+    /// degree of freedom): their travel in two steps at their current speed plus what
+    /// [`LIMIT_REACH_ACCEL`] adds in one. rapier enforces a limit only once it is
+    /// crossed, so a crossing in a single long substep goes further past it: such a step
+    /// takes the full solver iterations.
+    fn limits_within_reach(&self) -> u64 {
+        let dt = self.settings.dt;
+        let accel_reach = 0.5 * LIMIT_REACH_ACCEL * dt * dt;
+        let mut mask = 0;
+        for (k, ((q, qd), [lower, upper])) in self
+            .q
+            .iter()
+            .zip(&self.qd)
+            .zip(&self.position_limits)
+            .enumerate()
+        {
+            let reach = 2.0 * qd.abs() * dt + accel_reach;
+            if q - lower < reach || upper - q < reach {
+                mask |= 1 << k.min(63);
+            }
+        }
+        mask
+    }
+
+    /// Whether the last step found a contact between the arm and an obstacle (within
+    /// rapier's prediction distance, 2 cm): the next step takes the full solver
+    /// iterations. An obstacle that comes more than that close in one tick is met with
+    /// the free-motion iterations for that one tick.
+    fn in_contact(&self) -> bool {
+        self.physics
+            .narrow_phase
+            .contact_pairs()
+            .any(|pair| pair.has_any_active_contact())
+    }
+
+    /// The solver iterations the last step took (see [`World::step`]).
+    pub fn last_solver_iterations(&self) -> usize {
+        self.solver_iterations
     }
 
     /// Sets the drive target (`qd` defaults to zero), clamped into the joint limits.

@@ -220,3 +220,124 @@ fn two_runs_of_the_same_inputs_are_bit_identical() {
     };
     assert_eq!(run(), run());
 }
+
+/// A world whose every tick takes the full solver iterations: the physics as it was
+/// before free-motion ticks took fewer (issue 17).
+fn world_every_tick_full(start: &[f64]) -> World {
+    let config = SimConfig {
+        free_motion_solver_iterations: SimConfig::default().solver_iterations,
+        ..SimConfig::default()
+    };
+    world_with(&config, start)
+}
+
+#[test]
+fn free_motion_takes_the_free_iterations_and_a_limit_or_a_contact_the_full_ones() {
+    let defaults = SimConfig::default();
+    assert!(defaults.free_motion_solver_iterations < defaults.solver_iterations);
+    // Holding the ready pose, nothing near: free motion.
+    let mut w = world();
+    for _ in 0..24 {
+        w.step();
+        assert_eq!(
+            w.last_solver_iterations(),
+            defaults.free_motion_solver_iterations
+        );
+    }
+    // Driven to a limit: the full iterations from when the joint comes within reach.
+    let limits = Robot::panda().limits();
+    let mut target = PANDA_READY;
+    target[3] = limits[3].upper;
+    w.set_target(&target, None);
+    let mut full_at = None;
+    for tick in 0..480 {
+        w.step();
+        if w.last_solver_iterations() == defaults.solver_iterations && full_at.is_none() {
+            full_at = Some(tick);
+            assert!(
+                limits[3].upper - w.q()[3] < 0.05,
+                "full iterations while {} rad from the limit",
+                limits[3].upper - w.q()[3]
+            );
+        }
+    }
+    assert!(
+        full_at.is_some(),
+        "never took the full iterations at the limit"
+    );
+    assert_eq!(w.last_solver_iterations(), defaults.solver_iterations);
+    // An obstacle on the arm: the full iterations from the step after rapier found it.
+    let mut w = world();
+    w.step();
+    let elbow = w.capsules()[4].a;
+    w.set_obstacle(
+        "s",
+        zenarm_messages::Pose::at([elbow.x, elbow.y, elbow.z + 0.07]),
+        Some(zenarm_messages::Shape::Primitive(
+            zenarm_messages::Primitive::Sphere { radius_m: 0.02 },
+        )),
+    )
+    .expect("obstacle");
+    w.step();
+    w.step();
+    assert_eq!(w.last_solver_iterations(), defaults.solver_iterations);
+    // Every tick alike when both settings are equal.
+    let mut w = world_every_tick_full(&PANDA_READY);
+    w.step();
+    assert_eq!(w.last_solver_iterations(), defaults.solver_iterations);
+}
+
+/// The price of the free-motion iterations: the 0.3 rad step on every joint against a
+/// reference of 16 iterations every tick. The error is the integrator's, first order in
+/// the substep (measured: 1 iteration 2-3 mrad on joints 1-6 and 16.6 mrad on the light
+/// wrist, joint 7, at the peak of the transient; rapier's 4: 0.4-0.6 and 3.6 mrad);
+/// PyBullet's and MuJoCo's default of one integration step per tick has the same order.
+/// Both settle to the same place.
+#[test]
+fn the_free_motion_iterations_keep_the_step_response_within_the_integrators_error() {
+    let robot = Robot::panda();
+    let limits = robot.limits();
+    let reference_config = SimConfig {
+        solver_iterations: 16,
+        free_motion_solver_iterations: 16,
+        ..SimConfig::default()
+    };
+    for joint in 0..7 {
+        let mut target = PANDA_READY;
+        let direction = if PANDA_READY[joint] + 0.3 <= limits[joint].upper {
+            1.0
+        } else {
+            -1.0
+        };
+        target[joint] += 0.3 * direction;
+        let mut fast = world();
+        let mut reference = world_with(&reference_config, &PANDA_READY);
+        fast.set_target(&target, None);
+        reference.set_target(&target, None);
+        let mut worst: f64 = 0.0;
+        for _ in 0..(2.0 * RATE) as usize {
+            fast.step();
+            reference.step();
+            for (a, b) in fast.q().iter().zip(reference.q()) {
+                worst = worst.max((a - b).abs());
+            }
+        }
+        let settled: f64 = fast
+            .q()
+            .iter()
+            .zip(reference.q())
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        eprintln!(
+            "joint {}: transient {worst:e} rad, settled {settled:e} rad off the reference",
+            joint + 1
+        );
+        let bound = if joint == 6 { 0.02 } else { 0.004 };
+        assert!(worst < bound, "joint {}: {worst} rad off", joint + 1);
+        assert!(
+            settled < 1e-4,
+            "joint {}: settled {settled} rad off",
+            joint + 1
+        );
+    }
+}

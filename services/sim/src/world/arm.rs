@@ -38,6 +38,7 @@ impl Physics {
             gravity: from_na(&settings.gravity),
             params: IntegrationParameters {
                 dt: settings.dt,
+                num_solver_iterations: settings.solver_iterations,
                 ..IntegrationParameters::default()
             },
             pipeline: PhysicsPipeline::new(),
@@ -86,6 +87,9 @@ pub(super) struct Dof {
     pub(super) axis: Vector3<f64>,
     /// Multibody link id of the child body.
     pub(super) multibody_link: usize,
+    /// The joint's limited axis in rapier, if it has finite limits; the world switches
+    /// the limit constraint on only in ticks where the joint can reach a limit.
+    pub(super) limit_axis: Option<JointAxesMask>,
 }
 
 impl World {
@@ -171,11 +175,13 @@ impl World {
                 .local_frame1(frame * align)
                 .local_frame2(align)
                 .contacts_enabled(false);
+            let mut limit_axis = None;
             if let Some(limits) = joint.limits
                 && limits.lower.is_finite()
                 && limits.upper.is_finite()
             {
                 builder = builder.limits(free_axis, [limits.lower, limits.upper]);
+                limit_axis = Some(JointAxesMask::from(free_axis));
             }
             let handle = physics
                 .multibody_joints
@@ -191,6 +197,7 @@ impl World {
                 child_link: j + 1,
                 axis: joint.axis,
                 multibody_link: 0,
+                limit_axis,
             });
         }
         self.arm_bodies = handles;
@@ -222,6 +229,23 @@ impl World {
         }
         self.dofs = dofs;
         Ok(())
+    }
+
+    /// Switches each joint's limit constraint on or off (`within_reach[k]` for the k-th
+    /// degree of freedom). Off changes nothing a step computes: rapier's limit constraint
+    /// is bounded to a zero impulse until the joint has crossed its limit, so it only
+    /// costs its set-up (a mass-matrix solve per joint) in the ticks it cannot act.
+    pub(super) fn set_limit_constraints(&mut self, within_reach: impl Fn(usize) -> bool) {
+        let Some((multibody, _)) = self.physics.multibody_joints.get_mut(self.root_joint) else {
+            return;
+        };
+        for (k, dof) in self.dofs.iter().enumerate() {
+            if let (Some(axis), Some(link)) =
+                (dof.limit_axis, multibody.link_mut(dof.multibody_link))
+            {
+                link.joint.data.limit_axes.set(axis, within_reach(k));
+            }
+        }
     }
 
     pub(super) fn read_joint_state(&mut self) {
