@@ -1,6 +1,6 @@
 //! The `zenarm` command line: argument definitions and the commands behind them.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -179,17 +179,24 @@ pub enum Command {
 /// Scenario commands.
 #[derive(Debug, Subcommand)]
 pub enum ScenarioCommand {
-    /// Run a scenario file over Zenoh (lockstep unless --realtime) and print its metrics
-    /// as one JSON object.
+    /// Run scenario files over Zenoh (lockstep unless --realtime) and print the metrics:
+    /// one JSON object for one file; for several (a suite), a JSON array of
+    /// `{"file", "metrics"}` or `{"file", "error"}`, in the order given, each scenario on
+    /// its own robot name on one in-process hub, up to --jobs at a time.
     Run {
-        /// The scenario (TOML, see config/scenarios/README.md).
-        file: PathBuf,
+        /// The scenarios (TOML, see config/scenarios/README.md).
+        #[arg(required = true, num_args = 1..)]
+        files: Vec<PathBuf>,
         /// The strategy that drives the arm: script, seed, qp, sqp, mpc or hybrid.
         #[arg(long, default_value = "script")]
         strategy: String,
-        /// Also write the metrics to this file.
+        /// Also write the metrics to this file; with several scenarios, to this folder
+        /// (created if missing), one `<file stem>.<strategy>.json` each.
         #[arg(long, value_name = "OUT")]
         json: Option<PathBuf>,
+        /// With several scenarios: how many run at once (1 to 64; default 1).
+        #[arg(long, default_value_t = 1)]
+        jobs: usize,
         /// Run against the wall clock at the sim's rate instead of in lockstep.
         #[arg(long)]
         realtime: bool,
@@ -209,6 +216,111 @@ fn load_config(common: &CommonArgs) -> anyhow::Result<Config> {
         config.validate()?;
     }
     Ok(config)
+}
+
+/// `zenarm scenario run` of one file: its metrics as one JSON object.
+fn run_one_scenario(
+    config: &Config,
+    file: &Path,
+    strategy: &str,
+    json: Option<PathBuf>,
+    realtime: bool,
+    record: Option<PathBuf>,
+    plots: Option<PathBuf>,
+) -> anyhow::Result<ExitCode> {
+    let scenario = zenarm_config::scenario::Scenario::load(file)?;
+    let strategy: scenario::Strategy = strategy.parse()?;
+    let options = scenario::RunOptions {
+        realtime,
+        record,
+        ..scenario::RunOptions::default()
+    };
+    let (metrics, run) = scenario::run_with(config, &scenario, strategy, &options)?;
+    // The metrics first: a plot that cannot be drawn must not lose a long run.
+    let text = serde_json::to_string_pretty(&metrics)?;
+    if let Some(path) = json {
+        write_text(&path, &text)?;
+    }
+    println!("{text}");
+    if let Some(dir) = plots {
+        let robot = zenarm_model::Robot::from_config_unchecked(config)?;
+        for path in plots::write_all(&dir, &scenario, strategy.name(), &robot, &run)? {
+            eprintln!("wrote {}", path.display());
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `zenarm scenario run` of several files: every file is loaded (and the output names
+/// checked) before any runs; a run that fails is reported in its place and the others
+/// go on; the exit code is 1 when any failed.
+fn run_scenario_suite(
+    config: &Config,
+    files: &[PathBuf],
+    strategy: scenario::Strategy,
+    json: Option<PathBuf>,
+    jobs: usize,
+    realtime: bool,
+) -> anyhow::Result<ExitCode> {
+    let scenarios = files
+        .iter()
+        .map(|f| zenarm_config::scenario::Scenario::load(f))
+        .collect::<Result<Vec<_>, _>>()?;
+    if let Some(dir) = &json {
+        let mut names = std::collections::BTreeMap::new();
+        for file in files {
+            let name = suite_output_name(file, strategy);
+            if let Some(first) = names.insert(name.clone(), file) {
+                return Err(UsageError(format!(
+                    "{} and {} would both write {}",
+                    first.display(),
+                    file.display(),
+                    dir.join(&name).display()
+                ))
+                .into());
+            }
+        }
+        std::fs::create_dir_all(dir)
+            .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
+    }
+    let results = scenario::run_suite(config, &scenarios, strategy, jobs, realtime)?;
+    let mut failed = false;
+    let mut report = Vec::with_capacity(files.len());
+    for (file, result) in files.iter().zip(results) {
+        let shown = file.display().to_string();
+        match result {
+            Ok(metrics) => {
+                if let Some(dir) = &json {
+                    let path = dir.join(suite_output_name(file, strategy));
+                    write_text(&path, &serde_json::to_string_pretty(&metrics)?)?;
+                }
+                report.push(serde_json::json!({ "file": shown, "metrics": metrics }));
+            }
+            Err(e) => {
+                failed = true;
+                eprintln!("{shown}: {e:#}");
+                report.push(serde_json::json!({ "file": shown, "error": format!("{e:#}") }));
+            }
+        }
+    }
+    println!("{}", serde_json::to_string_pretty(&report)?);
+    Ok(if failed {
+        ExitCode::FAILURE
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
+/// A suite run's metrics file in the --json folder: `<file stem>.<strategy>.json`.
+fn suite_output_name(file: &Path, strategy: scenario::Strategy) -> String {
+    let stem = file.file_stem().unwrap_or_default().to_string_lossy();
+    format!("{stem}.{}.json", strategy.name())
+}
+
+/// Writes `text` and a newline to `path`, naming the path on failure.
+fn write_text(path: &Path, text: &str) -> anyhow::Result<()> {
+    std::fs::write(path, format!("{text}\n"))
+        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))
 }
 
 /// Runs a parsed command line.
@@ -247,37 +359,31 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Scenario(ScenarioCommand::Run {
-            file,
+            files,
             strategy,
             json,
+            jobs,
             realtime,
             record,
             plots,
         }) => {
             own_network_only(&cli.zenoh, "scenario run")?;
+            if !(1..=64).contains(&jobs) {
+                return Err(UsageError(format!("--jobs {jobs} is not in 1 to 64")).into());
+            }
             let config = load_config(&cli.common)?;
-            let scenario = zenarm_config::scenario::Scenario::load(&file)?;
+            if let [file] = files.as_slice() {
+                let file = file.clone();
+                return run_one_scenario(&config, &file, &strategy, json, realtime, record, plots);
+            }
+            if record.is_some() || plots.is_some() {
+                return Err(UsageError(
+                    "--record and --plots take one scenario file at a time".into(),
+                )
+                .into());
+            }
             let strategy: scenario::Strategy = strategy.parse()?;
-            let options = scenario::RunOptions {
-                realtime,
-                record,
-                ..scenario::RunOptions::default()
-            };
-            let (metrics, run) = scenario::run_with(&config, &scenario, strategy, &options)?;
-            // The metrics first: a plot that cannot be drawn must not lose a long run.
-            let text = serde_json::to_string_pretty(&metrics)?;
-            if let Some(path) = json {
-                std::fs::write(&path, format!("{text}\n"))
-                    .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
-            }
-            println!("{text}");
-            if let Some(dir) = plots {
-                let robot = zenarm_model::Robot::from_config_unchecked(&config)?;
-                for path in plots::write_all(&dir, &scenario, strategy.name(), &robot, &run)? {
-                    eprintln!("wrote {}", path.display());
-                }
-            }
-            Ok(ExitCode::SUCCESS)
+            run_scenario_suite(&config, &files, strategy, json, jobs, realtime)
         }
         Command::Plan {
             report_problem,

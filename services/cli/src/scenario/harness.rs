@@ -52,11 +52,14 @@ const PLAN_WAIT: Duration = Duration::from_secs(900);
 /// called incomplete.
 const RECORDER_LAG: Duration = Duration::from_secs(10);
 
-/// Runs the nodes of `strategy` under `config` (already set up for the run), answers
+/// Runs the nodes of `strategy` under `config` (already set up for the run) on `net`'s
+/// hub session (which the caller closes; several runs may share it, each on its own
+/// robot name), answers
 /// every tick with `driver`, and returns what was received; records the run when
 /// `options` say so, and stops the planner node mid-run when they say so. `plan` is the
 /// `sqp` strategy's request, sent to the optimizer node before the sim starts.
 pub fn run(
+    net: &LoopbackNet,
     config: &Config,
     strategy: Strategy,
     robot: &Robot,
@@ -76,7 +79,6 @@ pub fn run(
 
     // Create the recording first: a path that cannot be written fails before the run.
     let recording = Recording::create(record)?;
-    let net = LoopbackNet::new()?;
     let session = net.hub().clone();
     let node_session = || NodeSession::shared(net.hub());
     let (tx, rx) = channel::<Seen>();
@@ -238,7 +240,6 @@ pub fn run(
         .map_err(|_| anyhow::anyhow!("the sim thread panicked"))?;
     let node_results = nodes.join();
     let recorded = recording.finish(tap, &robot_name, last_tick, result.is_ok());
-    let _ = session.close().wait();
     let record = result?;
     recorded?;
     sim_result?;

@@ -36,6 +36,7 @@ use anyhow::Context;
 use zenarm_config::Config;
 use zenarm_config::scenario::Scenario;
 use zenarm_model::Robot;
+use zenarm_runtime::LoopbackNet;
 
 pub use metrics::{Metrics, RunRecord};
 pub use strategy::Strategy;
@@ -72,8 +73,80 @@ pub fn run(
     run_with(config, scenario, strategy, &options)
 }
 
-/// Runs `scenario` under `strategy` with `options`.
+/// Runs `scenario` under `strategy` with `options`, on a loopback network of its own.
 pub fn run_with(
+    config: &Config,
+    scenario: &Scenario,
+    strategy: Strategy,
+    options: &RunOptions,
+) -> anyhow::Result<(Metrics, RunRecord)> {
+    let net = LoopbackNet::new()?;
+    let result = run_on(&net, config, scenario, strategy, options);
+    let _ = zenoh::Wait::wait(net.hub().close());
+    result
+}
+
+/// Runs the scenarios of a suite under `strategy`, up to `jobs` at a time, all on one
+/// in-process Zenoh hub, scenario `k` (from 1) on robot `<robot.name>-<k>`; returns each
+/// one's metrics, or why it failed, in the order given. A lockstep run's metrics do not
+/// depend on what runs beside it (tested: the same as when run alone, timings aside).
+pub fn run_suite(
+    config: &Config,
+    scenarios: &[Scenario],
+    strategy: Strategy,
+    jobs: usize,
+    realtime: bool,
+) -> anyhow::Result<Vec<anyhow::Result<Metrics>>> {
+    let net = LoopbackNet::new()?;
+    let options = RunOptions {
+        realtime,
+        ..RunOptions::default()
+    };
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results: Vec<std::sync::Mutex<Option<anyhow::Result<Metrics>>>> = scenarios
+        .iter()
+        .map(|_| std::sync::Mutex::new(None))
+        .collect();
+    std::thread::scope(|scope| {
+        for _ in 0..jobs.clamp(1, scenarios.len().max(1)) {
+            scope.spawn(|| {
+                loop {
+                    let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some(scenario) = scenarios.get(k) else {
+                        return;
+                    };
+                    let mut own = config.clone();
+                    own.robot.name = format!("{}-{}", config.robot.name, k + 1);
+                    // A run that panics fails alone; the others go on.
+                    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                        own.validate()
+                            .map_err(anyhow::Error::from)
+                            .and_then(|()| run_on(&net, &own, scenario, strategy, &options))
+                            .map(|(metrics, _)| metrics)
+                    }))
+                    .unwrap_or_else(|_| Err(anyhow::anyhow!("the run panicked")));
+                    if let Ok(mut slot) = results[k].lock() {
+                        *slot = Some(result);
+                    }
+                }
+            });
+        }
+    });
+    let _ = zenoh::Wait::wait(net.hub().close());
+    Ok(results
+        .into_iter()
+        .map(|slot| {
+            slot.into_inner()
+                .ok()
+                .flatten()
+                .unwrap_or_else(|| Err(anyhow::anyhow!("the run was not started")))
+        })
+        .collect())
+}
+
+/// Runs `scenario` under `strategy` with `options` on `net`.
+fn run_on(
+    net: &LoopbackNet,
     config: &Config,
     scenario: &Scenario,
     strategy: Strategy,
@@ -105,7 +178,15 @@ pub fn run_with(
     config.validate()?;
     let dt = 1.0 / config.sim.rate_hz;
     let driver = Driver::new(scenario, dt, !realtime, commands);
-    let record = harness::run(&config, strategy, &robot, driver, plan.as_ref(), options)?;
+    let record = harness::run(
+        net,
+        &config,
+        strategy,
+        &robot,
+        driver,
+        plan.as_ref(),
+        options,
+    )?;
     let metrics = metrics::compute(scenario, strategy.name(), &robot, &record);
     Ok((metrics, record))
 }
