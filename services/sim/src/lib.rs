@@ -8,10 +8,12 @@
 //!   targets, the watchdog.
 //! - [`SimCore`]: the node's logic without Zenoh (inputs in, messages of each tick out).
 //! - [`SimNode`]: the Zenoh node: publishers, subscribers, control queryable,
-//!   liveliness, and the realtime or lockstep clock.
+//!   liveliness, and the realtime or lockstep clock (the default feature `node`; without
+//!   it the crate builds without Zenoh, as the fuzz targets use it).
 
 mod core;
 mod gate;
+#[cfg(feature = "node")]
 mod node;
 mod world;
 
@@ -20,5 +22,6 @@ pub use core::{
     MAX_TRACKED_NODES, SimCore,
 };
 pub use gate::{AcceptedTarget, CommandGate, GateCounters, MAX_WARNED_SOURCES};
+#[cfg(feature = "node")]
 pub use node::{INBOX_CAPACITY, MAX_WAITING_STEPS, NodeError, SimNode};
 pub use world::{World, WorldError, WorldSettings};
