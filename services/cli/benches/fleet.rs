@@ -44,7 +44,6 @@ use std::time::{Duration, Instant};
 
 use zenarm_cli::plots::FleetPoint;
 use zenarm_cli::up;
-use zenarm_config::scenario::Task;
 use zenarm_config::{Config, ReactiveStrategy, TimeMode};
 use zenarm_messages::{
     JointState, JointTarget, NodeStatus, ObstacleAction, ObstacleUpdate, Pose, Primitive, Shape,
@@ -122,18 +121,19 @@ struct Seen {
     wake_late_us: Vec<f64>,
 }
 
+/// The front circle's task, as the shipped scenario defines it.
+fn front_circle() -> anyhow::Result<zenarm_config::scenario::Task> {
+    let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../config/scenarios/front-circle-free.toml");
+    Ok(zenarm_config::scenario::Scenario::load(&file)?.task)
+}
+
 fn robot_config(spin_us: f64, priority: u8) -> anyhow::Result<Config> {
     let mut config = Config::default();
     config.sim.spin_us = spin_us;
     config.sim.realtime_priority = priority;
     config.reactive.strategy = ReactiveStrategy::Qp;
-    config.reactive.task = Some(Task::Circle {
-        center: [0.45, 0.0, 0.5],
-        radius_m: 0.15,
-        omega_rad_s: 1.0,
-        normal: [0.0, 0.0, 1.0],
-        phase_rad: std::f64::consts::PI,
-    });
+    config.reactive.task = Some(front_circle()?);
     config.validate()?;
     Ok(config)
 }

@@ -10,7 +10,6 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use zenarm_cli::up;
-use zenarm_config::scenario::Task;
 use zenarm_config::{Config, TimeMode};
 use zenarm_messages::{JointState, SimEvent, SimEventKind, decode, keys};
 use zenarm_runtime::{Shutdown, ZenohArgs};
@@ -25,13 +24,14 @@ fn err(e: zenoh::Error) -> anyhow::Error {
 fn fleet_config(robots: &[&str]) -> Config {
     let mut config = Config::default();
     config.robot.fleet = robots.iter().map(|r| (*r).to_owned()).collect();
-    config.reactive.task = Some(Task::Circle {
-        center: [0.45, 0.0, 0.5],
-        radius_m: 0.15,
-        omega_rad_s: 1.0,
-        normal: [0.0, 0.0, 1.0],
-        phase_rad: std::f64::consts::PI,
-    });
+    // The front circle, as the shipped scenario defines it.
+    let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../config/scenarios/front-circle-free.toml");
+    config.reactive.task = Some(
+        zenarm_config::scenario::Scenario::load(&file)
+            .expect("the front circle's scenario")
+            .task,
+    );
     config
 }
 
