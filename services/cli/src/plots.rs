@@ -15,6 +15,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Once;
 
 use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use zenarm_config::scenario::{PrimitiveSpec, Scenario, ShapeSpec};
 use zenarm_model::Robot;
@@ -513,6 +514,63 @@ pub struct FleetPoint {
     pub ticks_per_s_total: f64,
 }
 
+/// A panel of the fleet curve: robots across (log scale), `y_desc` from 0 to `top` up.
+type RobotsChart<'a, 'b> =
+    ChartContext<'a, BitMapBackend<'b>, Cartesian2d<LogCoord<f64>, RangedCoordf64>>;
+
+/// Builds one panel of the fleet curve on `area`, its mesh drawn.
+fn robots_panel<'a, 'b>(
+    area: &'a DrawingArea<BitMapBackend<'b>, Shift>,
+    caption: &str,
+    y_label_area: u32,
+    max_robots: f64,
+    top: f64,
+    y_desc: &str,
+) -> anyhow::Result<RobotsChart<'a, 'b>> {
+    let mut chart = ChartBuilder::on(area)
+        .caption(caption, (FONT, 18))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(y_label_area)
+        .build_cartesian_2d((1.0..max_robots * 1.2).log_scale(), 0.0..top)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("robots in one process")
+        .x_labels(6)
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .light_line_style(WHITE)
+        .y_desc(y_desc)
+        .label_style((FONT, 13))
+        .draw()
+        .map_err(err)?;
+    Ok(chart)
+}
+
+/// A line through `values` in `color`, labelled in the legend when `label` is given,
+/// with a dot on each value.
+fn line_with_dots(
+    chart: &mut RobotsChart<'_, '_>,
+    values: Vec<(f64, f64)>,
+    color: RGBColor,
+    label: Option<&str>,
+) -> anyhow::Result<()> {
+    let line = chart
+        .draw_series(LineSeries::new(values.clone(), color.stroke_width(2)))
+        .map_err(err)?;
+    if let Some(label) = label {
+        line.label(label).legend(legend_line(color.stroke_width(2)));
+    }
+    chart
+        .draw_series(
+            values
+                .into_iter()
+                .map(|v| Circle::new(v, 4, color.filled())),
+        )
+        .map_err(err)?;
+    Ok(())
+}
+
 /// Draws the fleet curve into `path` (a PNG): realtime tick period (p99, max) and CPU
 /// per robot, and lockstep ticks per second in all, against the number of robots;
 /// `setting` (e.g. the sim's spin) is written above the panels.
@@ -532,78 +590,46 @@ pub fn fleet_curve(path: &Path, setting: &str, points: &[FleetPoint]) -> anyhow:
     let max_robots = points.iter().map(|p| p.robots).max().unwrap_or(1).max(2) as f64;
     let realtime: Vec<&FleetPoint> = points.iter().filter(|p| p.realtime).collect();
     let lockstep: Vec<&FleetPoint> = points.iter().filter(|p| !p.realtime).collect();
-    let x = |p: &FleetPoint| p.robots as f64;
+    let series = |points: &[&FleetPoint], value: fn(&FleetPoint) -> f64| -> Vec<(f64, f64)> {
+        points.iter().map(|p| (p.robots as f64, value(p))).collect()
+    };
+    // The largest finite value of `value` (and `floor`), for a panel's top.
+    let largest = |points: &[&FleetPoint], value: fn(&FleetPoint) -> f64, floor: f64| {
+        points
+            .iter()
+            .map(|p| value(p))
+            .chain([floor])
+            .filter(|v| v.is_finite())
+            .fold(0.0, f64::max)
+    };
 
     // The realtime tick period.
-    let top = realtime
-        .iter()
-        .map(|p| p.period_max_ms)
-        .chain([10.0])
-        .filter(|v| v.is_finite())
-        .fold(0.0, f64::max)
-        * 1.1;
-    let mut chart = ChartBuilder::on(&panels[0])
-        .caption("realtime tick period at a subscriber", (FONT, 18))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(55)
-        .build_cartesian_2d((1.0..max_robots * 1.2).log_scale(), 0.0..top)
-        .map_err(err)?;
-    chart
-        .configure_mesh()
-        .x_desc("robots in one process")
-        .x_labels(6)
-        .x_label_formatter(&|x| format!("{x:.0}"))
-        .light_line_style(WHITE)
-        .y_desc("period (ms)")
-        .label_style((FONT, 13))
-        .draw()
-        .map_err(err)?;
-    for (values, color, label) in [
-        (
-            realtime
-                .iter()
-                .map(|p| (x(p), p.period_max_ms))
-                .collect::<Vec<_>>(),
-            OBSTACLE,
-            "max",
-        ),
-        (
-            realtime.iter().map(|p| (x(p), p.period_p99_ms)).collect(),
-            FLANGE,
-            "p99",
-        ),
+    let top = largest(&realtime, |p| p.period_max_ms, 10.0) * 1.1;
+    let mut chart = robots_panel(
+        &panels[0],
+        "realtime tick period at a subscriber",
+        55,
+        max_robots,
+        top,
+        "period (ms)",
+    )?;
+    let max = series(&realtime, |p| p.period_max_ms);
+    line_with_dots(&mut chart, max, OBSTACLE, Some("max"))?;
+    let p99 = series(&realtime, |p| p.period_p99_ms);
+    line_with_dots(&mut chart, p99, FLANGE, Some("p99"))?;
+    for (level, color, label) in [
+        (1e3 / 240.0, TARGET, "1/240 s"),
+        (5.0, SAFETY, "5 ms (the issue's p99 bound)"),
     ] {
         chart
-            .draw_series(LineSeries::new(values.clone(), color.stroke_width(2)))
+            .draw_series(LineSeries::new(
+                [(1.0, level), (max_robots * 1.2, level)],
+                color.stroke_width(1),
+            ))
             .map_err(err)?
             .label(label)
-            .legend(legend_line(color.stroke_width(2)));
-        chart
-            .draw_series(
-                values
-                    .into_iter()
-                    .map(|v| Circle::new(v, 4, color.filled())),
-            )
-            .map_err(err)?;
+            .legend(legend_line(color.stroke_width(1)));
     }
-    let period = 1e3 / 240.0;
-    chart
-        .draw_series(LineSeries::new(
-            [(1.0, period), (max_robots * 1.2, period)],
-            TARGET.stroke_width(1),
-        ))
-        .map_err(err)?
-        .label("1/240 s")
-        .legend(legend_line(TARGET.stroke_width(1)));
-    chart
-        .draw_series(LineSeries::new(
-            [(1.0, 5.0), (max_robots * 1.2, 5.0)],
-            SAFETY.stroke_width(1),
-        ))
-        .map_err(err)?
-        .label("5 ms (the issue's p99 bound)")
-        .legend(legend_line(SAFETY.stroke_width(1)));
     chart
         .configure_series_labels()
         .border_style(BLACK.mix(0.3))
@@ -612,83 +638,33 @@ pub fn fleet_curve(path: &Path, setting: &str, points: &[FleetPoint]) -> anyhow:
         .draw()
         .map_err(err)?;
 
-    // CPU per robot.
-    let top = realtime
-        .iter()
-        .map(|p| p.cpu_per_robot_percent)
-        .filter(|v| v.is_finite())
-        .fold(1.0, f64::max)
-        * 1.2;
-    let mut chart = ChartBuilder::on(&panels[1])
-        .caption("realtime CPU per robot (sim + qp)", (FONT, 18))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(55)
-        .build_cartesian_2d((1.0..max_robots * 1.2).log_scale(), 0.0..top)
-        .map_err(err)?;
-    chart
-        .configure_mesh()
-        .x_desc("robots in one process")
-        .x_labels(6)
-        .x_label_formatter(&|x| format!("{x:.0}"))
-        .light_line_style(WHITE)
-        .y_desc("% of one core")
-        .label_style((FONT, 13))
-        .draw()
-        .map_err(err)?;
-    let values: Vec<(f64, f64)> = realtime
-        .iter()
-        .map(|p| (x(p), p.cpu_per_robot_percent))
-        .collect();
-    chart
-        .draw_series(LineSeries::new(values.clone(), FLANGE.stroke_width(2)))
-        .map_err(err)?;
-    chart
-        .draw_series(
-            values
-                .into_iter()
-                .map(|v| Circle::new(v, 4, FLANGE.filled())),
-        )
-        .map_err(err)?;
-
-    // Lockstep throughput.
-    let top = lockstep
-        .iter()
-        .map(|p| p.ticks_per_s_total)
-        .filter(|v| v.is_finite())
-        .fold(100.0, f64::max)
-        * 1.2;
-    let mut chart = ChartBuilder::on(&panels[2])
-        .caption("lockstep ticks per second, all robots", (FONT, 18))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(65)
-        .build_cartesian_2d((1.0..max_robots * 1.2).log_scale(), 0.0..top)
-        .map_err(err)?;
-    chart
-        .configure_mesh()
-        .x_desc("robots in one process")
-        .x_labels(6)
-        .x_label_formatter(&|x| format!("{x:.0}"))
-        .light_line_style(WHITE)
-        .y_desc("ticks / s")
-        .label_style((FONT, 13))
-        .draw()
-        .map_err(err)?;
-    let values: Vec<(f64, f64)> = lockstep
-        .iter()
-        .map(|p| (x(p), p.ticks_per_s_total))
-        .collect();
-    chart
-        .draw_series(LineSeries::new(values.clone(), FLANGE.stroke_width(2)))
-        .map_err(err)?;
-    chart
-        .draw_series(
-            values
-                .into_iter()
-                .map(|v| Circle::new(v, 4, FLANGE.filled())),
-        )
-        .map_err(err)?;
+    // CPU per robot (realtime) and the lockstep throughput: a line each.
+    let cpu: fn(&FleetPoint) -> f64 = |p| p.cpu_per_robot_percent;
+    let throughput: fn(&FleetPoint) -> f64 = |p| p.ticks_per_s_total;
+    for (panel, caption, y_label_area, points, value, floor, y_desc) in [
+        (
+            &panels[1],
+            "realtime CPU per robot (sim + qp)",
+            55,
+            &realtime,
+            cpu,
+            1.0,
+            "% of one core",
+        ),
+        (
+            &panels[2],
+            "lockstep ticks per second, all robots",
+            65,
+            &lockstep,
+            throughput,
+            100.0,
+            "ticks / s",
+        ),
+    ] {
+        let top = largest(points, value, floor) * 1.2;
+        let mut chart = robots_panel(panel, caption, y_label_area, max_robots, top, y_desc)?;
+        line_with_dots(&mut chart, series(points, value), FLANGE, None)?;
+    }
     root.present().map_err(err)?;
     Ok(())
 }
