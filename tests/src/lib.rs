@@ -101,6 +101,13 @@ pub fn start_sim(net: &LoopbackNet, config: &Config) -> anyhow::Result<RunningNo
     Ok(running)
 }
 
+/// An outside client's session on the hub of a running `zenarm up` (its
+/// `hub_endpoint()`; `None` when it has none).
+pub fn client_of(hub_endpoint: Option<&str>) -> anyhow::Result<zenoh::Session> {
+    let endpoint = hub_endpoint.ok_or_else(|| anyhow::anyhow!("no hub endpoint"))?;
+    zenarm_runtime::open(zenarm_runtime::loopback_config("client", &[], &[endpoint])?)
+}
+
 /// Waits until the liveliness token of `node` is visible from `session`.
 pub fn wait_alive(
     session: &zenoh::Session,

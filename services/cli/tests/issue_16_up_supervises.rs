@@ -49,16 +49,8 @@ fn a_node_that_panics_stops_every_node_and_is_named() -> anyhow::Result<()> {
         Some(TimeMode::Realtime),
         &shutdown,
     )?;
-    let endpoint = running
-        .hub_endpoint()
-        .ok_or_else(|| anyhow::anyhow!("no hub endpoint"))?
-        .to_owned();
     // The other nodes are up and the sim ticks before the faulty one goes down.
-    let client = zenarm_runtime::open(zenarm_runtime::loopback_config(
-        "client",
-        &[],
-        &[&endpoint],
-    )?)?;
+    let client = zenarm_tests::client_of(running.hub_endpoint())?;
     for node in ["sim", "reactive", "optimizer"] {
         zenarm_runtime::wait_alive(
             &client,

@@ -126,15 +126,7 @@ fn every_robot_is_its_own_node_and_a_fault_stays_with_its_robot() -> anyhow::Res
         Some(TimeMode::Realtime),
         &shutdown,
     )?;
-    let endpoint = running
-        .hub_endpoint()
-        .ok_or_else(|| anyhow::anyhow!("no hub endpoint"))?
-        .to_owned();
-    let client = zenarm_runtime::open(zenarm_runtime::loopback_config(
-        "client",
-        &[],
-        &[&endpoint],
-    )?)?;
+    let client = zenarm_tests::client_of(running.hub_endpoint())?;
     for robot in robots {
         for node in ["sim", "reactive"] {
             zenarm_runtime::wait_alive(&client, &keys::alive(robot, node)?, WITHIN)?;

@@ -33,6 +33,26 @@ fn world_with(obstacles: usize, config: &SimConfig) -> World {
     world
 }
 
+/// Benches one tick of `w` as `name`: a moving target (it keeps the drives and the
+/// solver busy), the step, and every distance.
+fn bench_tick(c: &mut Criterion, name: &str, mut w: World) {
+    let mut out = Distances {
+        tick: 0,
+        sim_time_s: 0.0,
+        obstacles: Vec::new(),
+    };
+    let mut target = PANDA_READY;
+    c.bench_function(name, |b| {
+        b.iter(|| {
+            target[0] = 0.3 * (w.tick() as f64 / 240.0).sin();
+            w.set_target(&target, None);
+            w.step();
+            w.distances_into(0.0, &mut out);
+            black_box(&out);
+        })
+    });
+}
+
 fn bench(c: &mut Criterion) {
     // The baseline in the same run: every tick at the full solver iterations, as every
     // tick was before free motion took fewer (issue 17).
@@ -46,34 +66,17 @@ fn bench(c: &mut Criterion) {
         (1, every_tick_full.clone(), "_every_tick_full_iterations"),
         (3, every_tick_full, "_every_tick_full_iterations"),
     ] {
-        let mut w = world_with(n, &config);
-        let mut out = Distances {
-            tick: 0,
-            sim_time_s: 0.0,
-            obstacles: Vec::new(),
-        };
-        let mut target = PANDA_READY;
-        c.bench_function(
+        bench_tick(
+            c,
             &format!("tick_physics_plus_distances_{n}_obstacle{suffix}"),
-            |b| {
-                b.iter(|| {
-                    // A moving target keeps the drives and the solver busy.
-                    target[0] = 0.3 * (w.tick() as f64 / 240.0).sin();
-                    w.set_target(&target, None);
-                    w.step();
-                    w.distances_into(0.0, &mut out);
-                    black_box(&out);
-                })
-            },
+            world_with(n, &config),
         );
     }
     // The part budget (`sim.max_obstacle_parts`): N single-sphere obstacles on a shell
     // 0.25 to 0.45 m beyond the arm's reach of the ready pose (every one in the distance
     // work, none touching), against the tick's period (4.17 ms at 240 Hz).
     for n in [16, 64, 256, 1024] {
-        let robot = Robot::panda();
-        let settings = WorldSettings::from_config(&SimConfig::default(), &robot).expect("settings");
-        let mut w = World::new(robot, settings, &PANDA_READY).expect("world");
+        let mut w = world_with(0, &SimConfig::default());
         for i in 0..n {
             let a = i as f64 * 2.399_963; // golden angle: spread over the shell
             let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
@@ -84,23 +87,10 @@ fn bench(c: &mut Criterion) {
             w.set_obstacle(&format!("s{i}"), Pose::at(p), Some(shape))
                 .expect("obstacle");
         }
-        let mut out = Distances {
-            tick: 0,
-            sim_time_s: 0.0,
-            obstacles: Vec::new(),
-        };
-        let mut target = PANDA_READY;
-        c.bench_function(
+        bench_tick(
+            c,
             &format!("tick_physics_plus_distances_{n}_obstacle_parts"),
-            |b| {
-                b.iter(|| {
-                    target[0] = 0.3 * (w.tick() as f64 / 240.0).sin();
-                    w.set_target(&target, None);
-                    w.step();
-                    w.distances_into(0.0, &mut out);
-                    black_box(&out);
-                })
-            },
+            w,
         );
     }
     let robot = Robot::panda();

@@ -17,7 +17,7 @@ use zenarm_config::SimConfig;
 use zenarm_geometry::PosedObstacle;
 use zenarm_geometry::shape::to_na;
 use zenarm_messages::{CapsuleDistance, Distances, ObstacleDistances, Shape};
-use zenarm_model::{DynamicsWorkspace, Frame, PosedCapsule, Robot};
+use zenarm_model::{DynamicsWorkspace, Frame, JointLimits, PosedCapsule, Robot};
 
 use arm::{Dof, Physics};
 
@@ -151,8 +151,8 @@ pub struct World {
     mass: DMatrix<f64>,
     gravity_torque: DVector<f64>,
     bias_torque: DVector<f64>,
-    velocity_limit: Vec<f64>,
-    position_limits: Vec<[f64; 2]>,
+    /// The robot's joint limits (per degree of freedom), held so no tick allocates them.
+    limits: Vec<JointLimits>,
     solver_iterations: usize,
     accel: DVector<f64>,
     drive_torque: DVector<f64>,
@@ -193,8 +193,7 @@ impl World {
             mass: DMatrix::zeros(n, n),
             gravity_torque: DVector::zeros(n),
             bias_torque: DVector::zeros(n),
-            velocity_limit: robot.limits().iter().map(|l| l.velocity).collect(),
-            position_limits: robot.limits().iter().map(|l| [l.lower, l.upper]).collect(),
+            limits: robot.limits(),
             solver_iterations: settings.solver_iterations,
             accel: DVector::zeros(n),
             drive_torque: DVector::zeros(n),
@@ -272,9 +271,8 @@ impl World {
     pub fn step(&mut self) {
         self.compute_drive_torques();
         self.apply_torques();
-        let near_a_limit = self.limits_within_reach();
-        self.set_limit_constraints(|k| near_a_limit & (1 << k.min(63)) != 0);
-        self.solver_iterations = if near_a_limit != 0 || self.in_contact() {
+        let near_a_limit = self.set_limit_constraints();
+        self.solver_iterations = if near_a_limit || self.in_contact() {
             self.settings.solver_iterations
         } else {
             self.settings.free_motion_solver_iterations
@@ -286,28 +284,15 @@ impl World {
         self.update_kinematics();
     }
 
-    /// Which joints can reach a limit in the next step, as a bit mask (bit k: the k-th
-    /// degree of freedom): their travel in two steps at their current speed plus what
-    /// [`LIMIT_REACH_ACCEL`] adds in one. rapier enforces a limit only once it is
-    /// crossed, so a crossing in a single long substep goes further past it: such a step
-    /// takes the full solver iterations.
-    fn limits_within_reach(&self) -> u64 {
+    /// Whether joint `k` can reach a limit in the next step: its travel in two steps at
+    /// its current speed plus what [`LIMIT_REACH_ACCEL`] adds in one. rapier enforces a
+    /// limit only once it is crossed, so a crossing in a single long substep goes further
+    /// past it: such a step takes the full solver iterations.
+    fn limit_within_reach(&self, k: usize) -> bool {
         let dt = self.settings.dt;
-        let accel_reach = 0.5 * LIMIT_REACH_ACCEL * dt * dt;
-        let mut mask = 0;
-        for (k, ((q, qd), [lower, upper])) in self
-            .q
-            .iter()
-            .zip(&self.qd)
-            .zip(&self.position_limits)
-            .enumerate()
-        {
-            let reach = 2.0 * qd.abs() * dt + accel_reach;
-            if q - lower < reach || upper - q < reach {
-                mask |= 1 << k.min(63);
-            }
-        }
-        mask
+        let reach = 2.0 * self.qd[k].abs() * dt + 0.5 * LIMIT_REACH_ACCEL * dt * dt;
+        let (q, limits) = (self.q[k], &self.limits[k]);
+        q - limits.lower < reach || limits.upper - q < reach
     }
 
     /// Whether the last step found a contact between the arm and an obstacle (within

@@ -56,20 +56,26 @@ fn the_ready_pose_is_held_under_gravity() {
     assert!(worst < 1e-3, "steady-state error {worst} rad");
 }
 
+/// The ready pose with `joint` stepped 0.3 rad away from its nearer limit.
+fn step_target(joint: usize) -> [f64; 7] {
+    let limits = Robot::panda().limits();
+    let mut target = PANDA_READY;
+    let direction = if PANDA_READY[joint] + 0.3 <= limits[joint].upper {
+        1.0
+    } else {
+        -1.0
+    };
+    target[joint] += 0.3 * direction;
+    target
+}
+
 #[test]
 fn a_step_of_0_3_rad_on_any_joint_settles_within_a_second_inside_the_velocity_limit() {
     let robot = Robot::panda();
     let limits = robot.limits();
     for joint in 0..7 {
         let mut w = world();
-        let mut target = PANDA_READY;
-        // Step away from the nearer limit.
-        let direction = if PANDA_READY[joint] + 0.3 <= limits[joint].upper {
-            1.0
-        } else {
-            -1.0
-        };
-        target[joint] += 0.3 * direction;
+        let target = step_target(joint);
         w.set_target(&target, None);
         let mut peak_speed: f64 = 0.0;
         let mut last_outside = 0.0;
@@ -295,21 +301,13 @@ fn free_motion_takes_the_free_iterations_and_a_limit_or_a_contact_the_full_ones(
 /// Both settle to the same place.
 #[test]
 fn the_free_motion_iterations_keep_the_step_response_within_the_integrators_error() {
-    let robot = Robot::panda();
-    let limits = robot.limits();
     let reference_config = SimConfig {
         solver_iterations: 16,
         free_motion_solver_iterations: 16,
         ..SimConfig::default()
     };
     for joint in 0..7 {
-        let mut target = PANDA_READY;
-        let direction = if PANDA_READY[joint] + 0.3 <= limits[joint].upper {
-            1.0
-        } else {
-            -1.0
-        };
-        target[joint] += 0.3 * direction;
+        let target = step_target(joint);
         let mut fast = world();
         let mut reference = world_with(&reference_config, &PANDA_READY);
         fast.set_target(&target, None);

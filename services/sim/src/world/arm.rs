@@ -231,21 +231,27 @@ impl World {
         Ok(())
     }
 
-    /// Switches each joint's limit constraint on or off (`within_reach[k]` for the k-th
-    /// degree of freedom). Off changes nothing a step computes: rapier's limit constraint
-    /// is bounded to a zero impulse until the joint has crossed its limit, so it only
-    /// costs its set-up (a mass-matrix solve per joint) in the ticks it cannot act.
-    pub(super) fn set_limit_constraints(&mut self, within_reach: impl Fn(usize) -> bool) {
-        let Some((multibody, _)) = self.physics.multibody_joints.get_mut(self.root_joint) else {
-            return;
-        };
-        for (k, dof) in self.dofs.iter().enumerate() {
-            if let (Some(axis), Some(link)) =
-                (dof.limit_axis, multibody.link_mut(dof.multibody_link))
+    /// Switches each joint's limit constraint on in a tick where the joint can reach its
+    /// limit ([`World::limit_within_reach`]) and off otherwise; returns whether any is
+    /// on. Off changes nothing a step computes: rapier's limit constraint is bounded to
+    /// a zero impulse until the joint has crossed its limit, so it only costs its set-up
+    /// (a mass-matrix solve per joint) in the ticks it cannot act.
+    pub(super) fn set_limit_constraints(&mut self) -> bool {
+        let mut any = false;
+        for k in 0..self.dofs.len() {
+            let on = self.limit_within_reach(k);
+            any |= on;
+            let (Some(axis), link_id) = (self.dofs[k].limit_axis, self.dofs[k].multibody_link)
+            else {
+                continue;
+            };
+            if let Some((multibody, _)) = self.physics.multibody_joints.get_mut(self.root_joint)
+                && let Some(link) = multibody.link_mut(link_id)
             {
-                link.joint.data.limit_axes.set(axis, within_reach(k));
+                link.joint.data.limit_axes.set(axis, on);
             }
         }
+        any
     }
 
     pub(super) fn read_joint_state(&mut self) {

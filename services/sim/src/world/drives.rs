@@ -50,8 +50,9 @@ impl World {
         for k in 0..self.q.len() {
             let v = w / (2.0 * z) * (self.target_q[k] - self.q[k]) + self.target_qd[k];
             self.accel[k] = v;
-            if v.abs() > self.velocity_limit[k] {
-                velocity_scale = velocity_scale.min(self.velocity_limit[k] / v.abs());
+            let limit = self.limits[k].velocity;
+            if v.abs() > limit {
+                velocity_scale = velocity_scale.min(limit / v.abs());
             }
         }
         for k in 0..self.q.len() {
