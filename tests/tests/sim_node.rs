@@ -486,3 +486,105 @@ fn lockstep_holds_at_once_while_the_active_source_is_gone() -> anyhow::Result<()
     sim.stop()?;
     Ok(())
 }
+
+#[test]
+fn sims_on_one_stepping_thread_tick_and_end_each_on_its_own() -> anyhow::Result<()> {
+    use zenarm_messages::JointState;
+    use zenarm_runtime::{NodeSession, Shutdown};
+    use zenarm_sim::SimNode;
+
+    let node = |robot: &str, config: &Config| -> anyhow::Result<SimNode> {
+        let mut config = config.clone();
+        config.robot.name = robot.to_owned();
+        Ok(SimNode::new(&config)?)
+    };
+    let net = LoopbackNet::new()?;
+
+    // Only realtime sims of one schedule share a thread: nothing starts otherwise, and
+    // the error names the robot that differs.
+    let mut slow = Config::default();
+    slow.sim.rate_hz = 100.0;
+    for (odd, why) in [
+        (node("b", &lockstep_config(&[]))?, "realtime"),
+        (node("b", &slow)?, "rate_hz"),
+    ] {
+        let members = vec![
+            (
+                node("a", &Config::default())?,
+                NodeSession::Own(net.session()?),
+                Shutdown::new(),
+            ),
+            (odd, NodeSession::Own(net.session()?), Shutdown::new()),
+        ];
+        let error = match SimNode::spawn_shared(members) {
+            Ok(_) => anyhow::bail!("sims of two schedules shared a thread"),
+            Err(e) => format!("{:#}", anyhow::Error::from(e)),
+        };
+        assert!(error.contains("robot b") && error.contains(why), "{error}");
+    }
+
+    // Two realtime sims on one thread, each on its own session: both tick at the rate;
+    // the first's shutdown ends it alone (its handle returns Ok, its token goes) and the
+    // second ticks on until its own.
+    let client = net.session()?;
+    let a_states: Inbox<JointState> = Inbox::new(&client, &keys::state("a")?)?;
+    let b_states: Inbox<JointState> = Inbox::new(&client, &keys::state("b")?)?;
+    let (stop_a, stop_b) = (Shutdown::new(), Shutdown::new());
+    let mut handles = SimNode::spawn_shared(vec![
+        (
+            node("a", &Config::default())?,
+            NodeSession::Own(net.session()?),
+            stop_a.clone(),
+        ),
+        (
+            node("b", &Config::default())?,
+            NodeSession::Own(net.session()?),
+            stop_b.clone(),
+        ),
+    ])?;
+    for robot in ["a", "b"] {
+        zenarm_tests::wait_alive(&client, robot, "sim", WAIT)?;
+    }
+    std::thread::sleep(Duration::from_millis(1000));
+    let (_, _) = (a_states.drain(), b_states.drain());
+    let (_, a) = a_states.next(WAIT)?;
+    let (_, b) = b_states.next(WAIT)?;
+    assert!(
+        a.tick > 120 && b.tick > 120,
+        "both tick: {} and {} after 1 s",
+        a.tick,
+        b.tick
+    );
+    stop_a.trigger();
+    let a_end = handles.remove(0);
+    a_end
+        .join()
+        .map_err(|_| anyhow::anyhow!("a's handle panicked"))??;
+    let gone = client
+        .liveliness()
+        .get(keys::alive("a", "sim")?)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("{e}"))?
+        .recv_timeout(Duration::from_secs(2))
+        .ok()
+        .flatten()
+        .is_none();
+    assert!(gone, "a's token went with it");
+    let _ = b_states.drain();
+    let (_, before) = b_states.next(WAIT)?;
+    std::thread::sleep(Duration::from_millis(500));
+    let _ = b_states.drain();
+    let (_, after) = b_states.next(WAIT)?;
+    assert!(
+        after.tick - before.tick > 60,
+        "b ticks on alone: {} ticks in 0.5 s",
+        after.tick - before.tick
+    );
+    assert!(!handles[0].is_finished(), "b runs until its own shutdown");
+    stop_b.trigger();
+    handles
+        .remove(0)
+        .join()
+        .map_err(|_| anyhow::anyhow!("b's handle panicked"))??;
+    Ok(())
+}

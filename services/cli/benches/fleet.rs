@@ -3,21 +3,24 @@
 //! timing as the fleet grows, in realtime and in lockstep.
 //!
 //! Layouts: `shared` is `zenarm up --robots r1,...,rN --only sim,reactive` itself
-//! (`zenarm_cli::up::start`: every node on the router's one session); `own` puts every
-//! node on a Zenoh session of its own (a deployment's nodes in processes of their own,
-//! what `zenarm up` did before), for comparison in the same run.
+//! (`zenarm_cli::up::start`: every node on the router's one session, the sims on one
+//! stepping thread); `session` is the same with a stepping thread per sim
+//! (`sim.shared_thread = false`, what `zenarm up` did before); `own` puts every node on a
+//! Zenoh session of its own (a deployment's nodes in processes of their own, what `zenarm
+//! up` did before that), for comparison in the same run.
 //!
 //! Realtime: two Rust subscribers time the states, one on the router's session (`hub`:
-//! in the nodes' process; with layout `shared` it gets each state from the sim's thread,
-//! with `own` one network hop away) and one on a client session of its own (`client`: one
-//! hop further). For each configuration (layout, the sim's `spin_us`, its
+//! in the nodes' process; with layouts `shared` and `session` it gets each state from the
+//! sim's thread, with `own` one network hop away) and one on a client session of its own
+//! (`client`: one hop further). For each configuration (layout, the sim's `spin_us`, its
 //! `realtime_priority`, the number of robots) the bench runs the robots for a phase and
 //! prints, per robot (up to 4) and in all: states received per second (the slowest
 //! robot), the tick period at each subscriber (p50, p99, max, and the period error
 //! |period - 1/240 s| at p99), tick gaps (a period above 1.5 ticks), the sim's own wake-up
 //! latency (its status's `wake_late_us`), controller late ticks (states for which the
 //! controller's target reached the hub subscriber after the next state, or never) and the
-//! process's CPU (user + system from `/proc/self/stat`, in cores) with the sim threads'.
+//! process's CPU (user + system from `/proc/self/stat`, in cores) with the sim threads'
+//! (named `sim`, or `sims` for the shared one).
 //!
 //! Lockstep (`ZENARM_BENCH_MODE=lockstep`): ticks per second per robot and in all.
 //!
@@ -29,7 +32,7 @@
 //!     cargo bench -p zenarm-cli --bench fleet
 //! ```
 //!
-//! Defaults: 1 robot; layouts `own,shared`; spin 0 and 200 us; priority 0 (normal) and
+//! Defaults: 1 robot; layouts `own,session,shared`; spin 0 and 200 us; priority 0 (normal) and
 //! 20 (SCHED_FIFO, when the process may); mode realtime; 15 s phases. With
 //! `ZENARM_BENCH_CSV` every configuration's figures go to that file too, and with
 //! `ZENARM_BENCH_PLOT` (layout `shared`, both modes) the curve is drawn there;
@@ -261,7 +264,7 @@ fn gather(rx: &Receiver<Sighting>, names: &[String]) -> HashMap<String, Seen> {
 
 struct Setup {
     mode: TimeMode,
-    shared: bool,
+    layout: &'static str,
     spin_us: f64,
     priority: u8,
     robots: usize,
@@ -323,7 +326,8 @@ impl Nodes {
 fn start(setup: &Setup, config: &Config, names: &[String]) -> anyhow::Result<Nodes> {
     let mut config = config.clone();
     config.sim.mode = setup.mode;
-    if setup.shared {
+    config.sim.shared_thread = setup.layout == "shared";
+    if setup.layout != "own" {
         config.robot.fleet = names.to_vec();
         let shutdown = Shutdown::new();
         let zenoh = ZenohArgs {
@@ -383,13 +387,14 @@ fn run(setup: &Setup) -> anyhow::Result<Row> {
     let _client_subscribers = subscribe(&client, &client_tx, &recording, true)?;
     drop((hub_tx, client_tx));
     std::thread::sleep(Duration::from_secs(2)); // the arms onto the circle, caches warm
-    let (cpu0, sim_cpu0) = (cpu_s(None), cpu_s(Some("sim")));
+    let sims_cpu = || cpu_s(Some("sim")) + cpu_s(Some("sims"));
+    let (cpu0, sim_cpu0) = (cpu_s(None), sims_cpu());
     let start = Instant::now();
     recording.store(true, Ordering::Relaxed);
     std::thread::sleep(setup.phase);
     recording.store(false, Ordering::Relaxed);
     let elapsed = start.elapsed().as_secs_f64();
-    let (cpu, sim_cpu) = (cpu_s(None) - cpu0, cpu_s(Some("sim")) - sim_cpu0);
+    let (cpu, sim_cpu) = (cpu_s(None) - cpu0, sims_cpu() - sim_cpu0);
     drop(_hub_subscribers);
     drop(_client_subscribers);
     let _ = client.close().wait();
@@ -430,7 +435,7 @@ fn run(setup: &Setup) -> anyhow::Result<Row> {
         timing(&hub_all, dt_ms, elapsed),
         timing(&far_all, dt_ms, elapsed),
     );
-    let layout = if setup.shared { "shared" } else { "own" };
+    let layout = setup.layout;
     let total_ticks: usize = hub_all.iter().map(|s| s.len()).sum();
     let row = Row {
         mode: setup.mode,
@@ -516,7 +521,11 @@ fn read_csv(text: &str) -> anyhow::Result<Vec<Row>> {
             } else {
                 TimeMode::Realtime
             },
-            layout: if f[1] == "own" { "own" } else { "shared" },
+            layout: match f[1] {
+                "own" => "own",
+                "session" => "session",
+                _ => "shared",
+            },
             spin_us: num(2)?,
             priority: num(3)? as u8,
             robots: num(4)? as usize,
@@ -567,7 +576,7 @@ fn main() -> anyhow::Result<()> {
     let robots: Vec<usize> = list("ZENARM_BENCH_ROBOTS", "1")?;
     let spins: Vec<f64> = list("ZENARM_BENCH_SPIN_US", "0,200")?;
     let priorities: Vec<u8> = list("ZENARM_BENCH_PRIORITY", "0,20")?;
-    let layouts: Vec<String> = list("ZENARM_BENCH_LAYOUT", "own,shared")?;
+    let layouts: Vec<String> = list("ZENARM_BENCH_LAYOUT", "own,session,shared")?;
     let modes: Vec<String> = list("ZENARM_BENCH_MODE", "realtime")?;
     let seconds: f64 = list::<f64>("ZENARM_BENCH_SECONDS", "15")?
         .first()
@@ -590,10 +599,14 @@ fn main() -> anyhow::Result<()> {
         };
         for &n in &robots {
             for layout in &layouts {
-                anyhow::ensure!(
-                    layout == "own" || layout == "shared",
-                    "ZENARM_BENCH_LAYOUT: {layout:?} is neither own nor shared"
-                );
+                let layout: &'static str = match layout.as_str() {
+                    "own" => "own",
+                    "session" => "session",
+                    "shared" => "shared",
+                    other => anyhow::bail!(
+                        "ZENARM_BENCH_LAYOUT: {other:?} is none of own, session and shared"
+                    ),
+                };
                 // Lockstep has no deadline: the priority does not apply.
                 let priorities = match mode {
                     TimeMode::Realtime => priorities.clone(),
@@ -603,7 +616,7 @@ fn main() -> anyhow::Result<()> {
                     for &spin_us in &spins {
                         rows.push(run(&Setup {
                             mode,
-                            shared: layout == "shared",
+                            layout,
                             spin_us,
                             priority,
                             robots: n,

@@ -19,9 +19,12 @@
 //! Zenoh's between them. Each robot's nodes are still their own to the outside: their
 //! keys under `zenarm/<robot>/`, their liveliness, their schedule. With `--zenoh-config
 //! FILE`, every node opens its own session from that file instead (its own credentials
-//! for an ACL router).
+//! for an ACL router). In realtime the robots' sims tick on one stepping thread, one
+//! wake-up per period for all (`sim.shared_thread`, default true).
 
 use std::time::Duration;
+
+use anyhow::Context;
 
 use zenarm_config::{Config, TimeMode};
 use zenarm_reactive::ReactiveNode;
@@ -145,7 +148,8 @@ pub fn fleet(config: &Config) -> Vec<String> {
 }
 
 /// Starts `nodes` for every robot of `config` ([`fleet`]), each node on a thread of its
-/// own, all stopped by `shutdown` (through [`Running::supervise`]). When one cannot be
+/// own (the realtime sims of several robots on one: `sim.shared_thread`), all stopped by
+/// `shutdown` (through [`Running::supervise`]). When one cannot be
 /// started, the ones already running are stopped and joined before the error returns.
 pub fn start(
     config: &Config,
@@ -176,11 +180,24 @@ pub fn start(
         hub,
         hub_endpoint,
     };
+    // Realtime sims of several robots tick on one stepping thread (`sim.shared_thread`).
+    let shared_sims = nodes.contains(&"sim")
+        && robots.len() > 1
+        && config.sim.mode == TimeMode::Realtime
+        && config.sim.shared_thread;
+    if shared_sims && let Err(e) = running.start_shared_sims(&config, zenoh) {
+        shutdown.trigger();
+        let _ = running.join_all(&[]);
+        return Err(e.context("cannot start the robots' sims"));
+    }
     for (r, robot) in robots.iter().enumerate() {
         let mut config = config.clone();
         config.robot.name = robot.clone();
         let robot_shutdown = running.robots[r].1.clone();
         for &name in nodes {
+            if shared_sims && name == "sim" {
+                continue;
+            }
             match running.start_one(&config, zenoh, name, &robot_shutdown) {
                 Ok(thread) => running.threads.push(Supervised {
                     robot: Some(r),
@@ -205,6 +222,36 @@ pub fn start(
 }
 
 impl Running {
+    /// A session for one node: the hub's, or one of its own.
+    fn session(&self, zenoh: &ZenohArgs) -> anyhow::Result<NodeSession> {
+        Ok(match &self.hub {
+            Some(hub) => NodeSession::shared(hub),
+            None => NodeSession::Own(zenarm_runtime::open(zenoh.to_config(Role::Node)?)?),
+        })
+    }
+
+    /// Starts every robot's sim on one stepping thread ([`SimNode::spawn_shared`]), each
+    /// supervised as its robot's sim node.
+    fn start_shared_sims(&mut self, config: &Config, zenoh: &ZenohArgs) -> anyhow::Result<()> {
+        let mut members = Vec::new();
+        for (robot, robot_shutdown) in &self.robots {
+            let mut config = config.clone();
+            config.robot.name = robot.clone();
+            let node = SimNode::new(&config)
+                .map_err(anyhow::Error::from)
+                .with_context(|| format!("robot {robot}'s sim"))?;
+            members.push((node, self.session(zenoh)?, robot_shutdown.clone()));
+        }
+        for (r, handle) in SimNode::spawn_shared(members)?.into_iter().enumerate() {
+            self.threads.push(Supervised {
+                robot: Some(r),
+                name: "sim".to_owned(),
+                thread: handle.join_result(),
+            });
+        }
+        Ok(())
+    }
+
     fn start_one(
         &self,
         config: &Config,
@@ -212,12 +259,7 @@ impl Running {
         name: &str,
         shutdown: &Shutdown,
     ) -> anyhow::Result<NodeThread> {
-        let session = || -> anyhow::Result<NodeSession> {
-            Ok(match &self.hub {
-                Some(hub) => NodeSession::shared(hub),
-                None => NodeSession::Own(zenarm_runtime::open(zenoh.to_config(Role::Node)?)?),
-            })
-        };
+        let session = || self.session(zenoh);
         Ok(match name {
             "sim" => SimNode::new(config)?
                 .spawn(session()?, shutdown.clone())?

@@ -2,8 +2,9 @@
 //! `robot.fleet`, which the flag sets) runs a sim and a `qp` controller per robot, all on
 //! the one in-process session; each robot is still its own node to the outside (its keys,
 //! its liveliness), and a robot's fault stays with that robot: a rejected input is
-//! reported on its events only, and a node of it that ends stops its nodes and no other
-//! robot's.
+//! reported on its events only, a pause holds its sim only, and a node of it that ends
+//! stops its nodes and no other robot's. In realtime their sims tick on one stepping
+//! thread.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -11,7 +12,9 @@ use std::time::{Duration, Instant};
 
 use zenarm_cli::up;
 use zenarm_config::{Config, TimeMode};
-use zenarm_messages::{JointState, SimEvent, SimEventKind, decode, keys};
+use zenarm_messages::{
+    ControlReply, ControlRequest, JointState, SimEvent, SimEventKind, decode, keys,
+};
 use zenarm_runtime::{Shutdown, ZenohArgs};
 use zenoh::Wait;
 
@@ -96,6 +99,18 @@ fn watch(client: &zenoh::Session, robots: &[&str]) -> anyhow::Result<Watch> {
     Ok(w)
 }
 
+/// How many threads of this process have the name `name` (Linux: `/proc/self/task`).
+fn threads_named(name: &str) -> anyhow::Result<usize> {
+    let mut n = 0;
+    for task in std::fs::read_dir("/proc/self/task")? {
+        let comm = std::fs::read_to_string(task?.path().join("comm")).unwrap_or_default();
+        if comm.trim_end() == name {
+            n += 1;
+        }
+    }
+    Ok(n)
+}
+
 /// Waits until `robot`'s liveliness token on `alive/<node>` is gone.
 fn wait_gone(client: &zenoh::Session, robot: &str, node: &str) -> anyhow::Result<()> {
     let key = keys::alive(robot, node)?;
@@ -173,6 +188,39 @@ fn every_robot_is_its_own_node_and_a_fault_stays_with_its_robot() -> anyhow::Res
     };
     assert!(rejected(1), "r2 reports the rejected target");
     assert!(!rejected(0) && !rejected(2), "r1 and r3 saw nothing of it");
+
+    // The three sims tick on one stepping thread (`sim.shared_thread`, the default)...
+    assert_eq!(
+        threads_named("sims")?,
+        1,
+        "one stepping thread for the robots' sims"
+    );
+    // ...and each pauses on its own: r3 paused holds still, r1 and r2 tick on; resumed,
+    // it ticks again.
+    let counts = || -> Vec<u64> { w.states.iter().map(|c| c.load(Ordering::Relaxed)).collect() };
+    assert!(matches!(
+        zenarm_tests::control(&client, "r3", &ControlRequest::Pause)?,
+        ControlReply::Done { .. }
+    ));
+    std::thread::sleep(Duration::from_millis(100));
+    let before = counts();
+    std::thread::sleep(Duration::from_millis(500));
+    let paused = counts();
+    assert_eq!(paused[2], before[2], "r3 paused: no ticks");
+    for i in [0, 1] {
+        assert!(
+            paused[i] - before[i] > 50,
+            "{} ticks on while r3 is paused: {} states in 0.5 s",
+            robots[i],
+            paused[i] - before[i]
+        );
+    }
+    assert!(matches!(
+        zenarm_tests::control(&client, "r3", &ControlRequest::Resume)?,
+        ControlReply::Done { .. }
+    ));
+    std::thread::sleep(Duration::from_millis(500));
+    assert!(counts()[2] - paused[2] > 50, "r3 ticks again once resumed");
 
     // A node of r1's ends unasked: r1's sim and controller stop, r2 and r3 tick on.
     running.add_to(

@@ -212,6 +212,13 @@ pub struct SimConfig {
     /// the machine's normal ones delays a tick. Needs the privilege (root, CAP_SYS_NICE or
     /// an `rtprio` limit); without it the node warns and runs at normal priority.
     pub realtime_priority: u8,
+    /// Realtime mode, several robots in one process (`robot.fleet`, `zenarm up
+    /// --robots`): their sims tick on one stepping thread, one wake-up per period for
+    /// all, one after the other (each still its own node: keys, liveliness, inbox,
+    /// status; a sim that fails ends alone). False: a stepping thread per robot. Default
+    /// true (BENCHMARKS.md, "Issue 17": the fleet with one stepping thread and with one
+    /// per robot).
+    pub shared_thread: bool,
     /// Lockstep mode settings.
     pub lockstep: LockstepConfig,
 }
@@ -233,6 +240,7 @@ impl Default for SimConfig {
             max_obstacle_parts: 256,
             spin_us: 200.0,
             realtime_priority: 0,
+            shared_thread: true,
             lockstep: LockstepConfig::default(),
         }
     }

@@ -121,19 +121,67 @@ struct Queue {
     dropped: [u64; 5],
 }
 
+/// Wakes the thread serving one or more inboxes when any of them gets a message: one
+/// sim's inbox has a bell of its own; the sims that tick on one thread share one.
+#[derive(Default)]
+struct Bell {
+    rung: Mutex<bool>,
+    ready: Condvar,
+}
+
+impl Bell {
+    fn ring(&self) {
+        *self
+            .rung
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner) = true;
+        self.ready.notify_one();
+    }
+
+    /// Waits until the bell rang (since the last wait returned) or until `deadline`;
+    /// false on timeout.
+    fn wait(&self, deadline: Instant) -> bool {
+        let mut rung = self
+            .rung
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        loop {
+            if *rung {
+                *rung = false;
+                return true;
+            }
+            let wait = deadline.saturating_duration_since(Instant::now());
+            if wait.is_zero() {
+                return false;
+            }
+            rung = self
+                .ready
+                .wait_timeout(rung, wait)
+                .unwrap_or_else(std::sync::PoisonError::into_inner)
+                .0;
+        }
+    }
+}
+
 /// The bounded queue between Zenoh's callbacks and the sim's loop.
 struct Inbox {
     queue: Mutex<Queue>,
-    ready: Condvar,
+    /// Rung after every push.
+    bell: Arc<Bell>,
     /// Realtime: coalesce obstacle updates by id.
     coalesce_obstacles: bool,
 }
 
 impl Inbox {
+    #[cfg(test)]
     fn new(coalesce_obstacles: bool) -> Arc<Self> {
+        Self::with_bell(coalesce_obstacles, Arc::default())
+    }
+
+    fn with_bell(coalesce_obstacles: bool, bell: Arc<Bell>) -> Arc<Self> {
         Arc::new(Self {
             queue: Mutex::new(Queue::default()),
-            ready: Condvar::new(),
+            bell,
             coalesce_obstacles,
         })
     }
@@ -203,25 +251,18 @@ impl Inbox {
         }
         q.fifo.push_back(message);
         drop(q);
-        self.ready.notify_one();
+        self.bell.ring();
     }
 
-    /// The oldest message, waiting for one until `deadline`.
+    /// The oldest message, waiting for one until `deadline` (the inbox's bell its own).
     fn pop(&self, deadline: Instant) -> Option<Inbound> {
-        let mut q = self.lock();
         loop {
-            if let Some(message) = Self::take(&mut q) {
+            if let Some(message) = self.try_pop() {
                 return Some(message);
             }
-            let wait = deadline.saturating_duration_since(Instant::now());
-            if wait.is_zero() {
-                return None;
+            if !self.bell.wait(deadline) {
+                return self.try_pop();
             }
-            q = self
-                .ready
-                .wait_timeout(q, wait)
-                .unwrap_or_else(std::sync::PoisonError::into_inner)
-                .0;
         }
     }
 
@@ -273,6 +314,23 @@ pub struct SimNode {
     participants: Vec<String>,
 }
 
+/// What a sim node declared on its session, held while it runs (dropping it
+/// undeclares everything).
+struct Declarations {
+    _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
+    _queryables: Vec<zenoh::query::Queryable<()>>,
+    _alive: zenoh::liveliness::LivelinessToken,
+}
+
+/// A sim node attached to its session: its core, its inbox, its publishers and its
+/// declarations.
+struct Attached {
+    node: SimNode,
+    rx: Receiver,
+    out: Outputs,
+    _declarations: Declarations,
+}
+
 impl SimNode {
     /// Builds the node from the config (loads the robot and builds the world; no I/O
     /// besides reading the robot's files).
@@ -294,10 +352,150 @@ impl SimNode {
         })
     }
 
+    /// The robot the node simulates.
+    pub fn robot(&self) -> &str {
+        &self.robot
+    }
+
     /// Runs on `session` until `shutdown` is triggered.
-    pub fn run(mut self, session: &zenoh::Session, shutdown: &Shutdown) -> Result<(), NodeError> {
+    pub fn run(self, session: &zenoh::Session, shutdown: &Shutdown) -> Result<(), NodeError> {
+        let mut sim = self.attach(session, Arc::default())?;
+        match sim.node.core.mode() {
+            TimeMode::Realtime => {
+                let schedule = Schedule::of(&sim.node);
+                let bell = sim.rx.inbox.bell.clone();
+                let mut members = vec![Member {
+                    sim,
+                    shutdown: shutdown.clone(),
+                    session: None,
+                    end: None,
+                    failed: None,
+                }];
+                run_realtime(&schedule, &mut members, &bell);
+                // One sim alone: a panic in its tick is its thread's panic.
+                if let Some(Failure::Panic(panic)) = members.pop().and_then(|m| m.failed) {
+                    std::panic::resume_unwind(panic);
+                }
+            }
+            TimeMode::Lockstep => {
+                sim.run_lockstep(shutdown);
+                tracing::info!(tick = sim.node.core.tick(), "sim node stopping");
+            }
+        }
+        Ok(())
+    }
+
+    /// Runs the node on a thread of its own (named "sim") until `shutdown`, then closes
+    /// `session` if it is the node's own (a shared one stays open); the thread returns
+    /// what `run` and the close returned.
+    pub fn spawn(
+        self,
+        session: impl Into<zenarm_runtime::NodeSession>,
+        shutdown: Shutdown,
+    ) -> std::io::Result<std::thread::JoinHandle<Result<(), NodeError>>> {
+        let name: String = "sim".into();
+        zenarm_runtime::spawn_node(&name, session, shutdown, move |session, shutdown| {
+            self.run(session, shutdown)
+        })
+    }
+
+    /// Runs several realtime sims (a fleet's, in one process: `sim.shared_thread`) on
+    /// one stepping thread, named "sims", on one schedule: one wake-up per period ticks
+    /// them all, one after the other. Each stays its own node to the outside (its keys,
+    /// its liveliness, its inbox, its status, pausing on its own), stops when its
+    /// `shutdown` is triggered, and ends alone: a panic in one sim's tick or message
+    /// handling ends that sim (its declarations go, its session closes if its own) and
+    /// the others tick on. Returns one handle per sim, in order, that finishes when that
+    /// sim has ended, with what its `run` would have returned (a panic resumed).
+    ///
+    /// Every sim must be in realtime mode with the same `rate_hz`, `spin_us` and
+    /// `realtime_priority` (the schedule's), else nothing starts and the error says which
+    /// differs.
+    pub fn spawn_shared(
+        members: Vec<(SimNode, zenarm_runtime::NodeSession, Shutdown)>,
+    ) -> Result<Vec<std::thread::JoinHandle<Result<(), NodeError>>>, NodeError> {
+        let Some((first, _, _)) = members.first() else {
+            return Ok(Vec::new());
+        };
+        let schedule = Schedule::of(first);
+        for (node, _, _) in &members {
+            let differs = if node.core.mode() != TimeMode::Realtime {
+                Some("is not in realtime mode")
+            } else if Schedule::of(node) != schedule {
+                Some("has another rate_hz, spin_us or realtime_priority than the first")
+            } else {
+                None
+            };
+            if let Some(why) = differs {
+                return Err(NodeError::Build {
+                    node: "sim",
+                    source: format!(
+                        "robot {}'s sim {why}: it cannot share a stepping thread",
+                        node.robot
+                    )
+                    .into(),
+                });
+            }
+        }
+        let bell = Arc::new(Bell::default());
+        let mut handles = Vec::new();
+        let mut pending = Vec::new();
+        for (node, session, shutdown) in members {
+            let (end, ended) = std::sync::mpsc::channel::<Failure>();
+            let robot = node.robot.clone();
+            handles.push(
+                std::thread::Builder::new()
+                    .name(format!("sim-{robot}"))
+                    .spawn(move || match ended.recv() {
+                        Ok(Failure::Error(e)) => Err(e),
+                        Ok(Failure::Panic(panic)) => std::panic::resume_unwind(panic),
+                        // The sender dropped without a word: the sim ended cleanly.
+                        Err(_) => Ok(()),
+                    })
+                    .map_err(|e| NodeError::Build {
+                        node: "sim",
+                        source: Box::new(e),
+                    })?,
+            );
+            pending.push((node, session, shutdown, end));
+        }
+        std::thread::Builder::new()
+            .name("sims".into())
+            .spawn(move || {
+                let mut members = Vec::new();
+                for (node, session, shutdown, end) in pending {
+                    let robot = node.robot.clone();
+                    match node.attach(session_of(&session), bell.clone()) {
+                        Ok(sim) => members.push(Member {
+                            sim,
+                            shutdown,
+                            session: Some(session),
+                            end: Some(end),
+                            failed: None,
+                        }),
+                        Err(e) => {
+                            tracing::error!(%robot, "the sim cannot start: {e}");
+                            let _ = end.send(Failure::Error(close(session).err().unwrap_or(e)));
+                        }
+                    }
+                }
+                run_realtime(&schedule, &mut members, &bell);
+                for member in members {
+                    member.finish();
+                }
+            })
+            .map_err(|e| NodeError::Build {
+                node: "sim",
+                source: Box::new(e),
+            })?;
+        Ok(handles)
+    }
+
+    /// Declares the node's publishers, subscribers, queryables and liveliness token on
+    /// `session`, its inbox ringing `bell`, and publishes the first state.
+    fn attach(self, session: &zenoh::Session, bell: Arc<Bell>) -> Result<Attached, NodeError> {
         let robot = self.robot.clone();
-        let inbox = Inbox::new(self.core.mode() == TimeMode::Realtime);
+        let inbox = Inbox::with_bell(self.core.mode() == TimeMode::Realtime, bell);
 
         // In lockstep every subscriber gets every tick (the run waits for its participants
         // anyway, so a slow recorder or viewer may hold it up rather than lose a tick); in
@@ -331,58 +529,63 @@ impl SimNode {
             .wait()
             .map_err(NodeError::zenoh("declare the status publisher"))?;
 
+        let mut subscribers = Vec::new();
         let cmd_inbox = inbox.clone();
         let cmd_robot = robot.clone();
-        let _cmd_sub = session
-            .declare_subscriber(keys::cmd_all(&robot)?)
-            .callback(move |sample| {
-                if !cmd_inbox.fits(sample.payload().len()) {
-                    return;
-                }
-                let key = sample.key_expr().as_str();
-                let source = keys::cmd_source(&cmd_robot, key).unwrap_or_else(|| keys_tail(key));
-                let payload = sample.payload().to_bytes().into_owned();
-                let message = if decode::<JointTarget>(&payload).is_ok() {
-                    Inbound::Command {
-                        source: source.to_owned(),
-                        payload,
+        subscribers.push(
+            session
+                .declare_subscriber(keys::cmd_all(&robot)?)
+                .callback(move |sample| {
+                    if !cmd_inbox.fits(sample.payload().len()) {
+                        return;
                     }
-                } else {
-                    Inbound::Garbage {
-                        source: source.to_owned(),
-                        payload,
-                        more: 0,
-                    }
-                };
-                cmd_inbox.push(message);
-            })
-            .wait()
-            .map_err(NodeError::zenoh("declare the command subscriber"))?;
+                    let key = sample.key_expr().as_str();
+                    let source =
+                        keys::cmd_source(&cmd_robot, key).unwrap_or_else(|| keys_tail(key));
+                    let payload = sample.payload().to_bytes().into_owned();
+                    let message = if decode::<JointTarget>(&payload).is_ok() {
+                        Inbound::Command {
+                            source: source.to_owned(),
+                            payload,
+                        }
+                    } else {
+                        Inbound::Garbage {
+                            source: source.to_owned(),
+                            payload,
+                            more: 0,
+                        }
+                    };
+                    cmd_inbox.push(message);
+                })
+                .wait()
+                .map_err(NodeError::zenoh("declare the command subscriber"))?,
+        );
         let obstacle_inbox = inbox.clone();
-        let _obstacle_sub = session
-            .declare_subscriber(keys::obstacles_all(&robot)?)
-            .callback(move |sample| {
-                if !obstacle_inbox.fits(sample.payload().len()) {
-                    return;
-                }
-                let payload = match sample.kind() {
-                    SampleKind::Put => Some(sample.payload().to_bytes().into_owned()),
-                    SampleKind::Delete => None,
-                };
-                obstacle_inbox.push(Inbound::Obstacle {
-                    id: keys_tail(sample.key_expr().as_str()).to_owned(),
-                    payload,
-                });
-            })
-            .wait()
-            .map_err(NodeError::zenoh("declare the obstacle subscriber"))?;
+        subscribers.push(
+            session
+                .declare_subscriber(keys::obstacles_all(&robot)?)
+                .callback(move |sample| {
+                    if !obstacle_inbox.fits(sample.payload().len()) {
+                        return;
+                    }
+                    let payload = match sample.kind() {
+                        SampleKind::Put => Some(sample.payload().to_bytes().into_owned()),
+                        SampleKind::Delete => None,
+                    };
+                    obstacle_inbox.push(Inbound::Obstacle {
+                        id: keys_tail(sample.key_expr().as_str()).to_owned(),
+                        payload,
+                    });
+                })
+                .wait()
+                .map_err(NodeError::zenoh("declare the obstacle subscriber"))?,
+        );
         // Lockstep participants' statuses: their answer to each tick.
-        let mut _participant_subs = Vec::new();
         if self.core.mode() == TimeMode::Lockstep {
             for node in &self.participants {
                 let status_inbox = inbox.clone();
                 let name = node.clone();
-                _participant_subs.push(
+                subscribers.push(
                     session
                         .declare_subscriber(keys::status(&robot, node)?)
                         .callback(move |sample| {
@@ -405,42 +608,47 @@ impl SimNode {
         // (whichever it is now or becomes), with the tokens already present.
         let alive_inbox = inbox.clone();
         let alive_robot = robot.clone();
-        let _liveliness = session
-            .liveliness()
-            .declare_subscriber(keys::alive_all(&robot)?)
-            .history(true)
-            .callback(move |sample| {
-                let Some(node) = keys::alive_node(&alive_robot, sample.key_expr().as_str()) else {
-                    return;
-                };
-                alive_inbox.push(Inbound::Liveliness {
-                    node: node.to_owned(),
-                    alive: sample.kind() == SampleKind::Put,
-                });
-            })
-            .wait()
-            .map_err(NodeError::zenoh("declare the liveliness subscriber"))?;
+        subscribers.push(
+            session
+                .liveliness()
+                .declare_subscriber(keys::alive_all(&robot)?)
+                .history(true)
+                .callback(move |sample| {
+                    let Some(node) = keys::alive_node(&alive_robot, sample.key_expr().as_str())
+                    else {
+                        return;
+                    };
+                    alive_inbox.push(Inbound::Liveliness {
+                        node: node.to_owned(),
+                        alive: sample.kind() == SampleKind::Put,
+                    });
+                })
+                .wait()
+                .map_err(NodeError::zenoh("declare the liveliness subscriber"))?,
+        );
         let control_inbox = inbox.clone();
-        let _control = session
-            .declare_queryable(keys::control(&robot)?)
-            .callback(move |query| {
-                if query
-                    .payload()
-                    .is_some_and(|p| !control_inbox.fits(p.len()))
-                {
-                    return;
-                }
-                control_inbox.push(Inbound::Control(query));
-            })
-            .wait()
-            .map_err(NodeError::zenoh("declare the control queryable"))?;
         let snapshot_inbox = inbox.clone();
-        let _snapshot = session
-            .declare_queryable(keys::snapshot(&robot)?)
-            .callback(move |query| snapshot_inbox.push(Inbound::Snapshot(query)))
-            .wait()
-            .map_err(NodeError::zenoh("declare the snapshot queryable"))?;
-        let _alive = session
+        let queryables = vec![
+            session
+                .declare_queryable(keys::control(&robot)?)
+                .callback(move |query| {
+                    if query
+                        .payload()
+                        .is_some_and(|p| !control_inbox.fits(p.len()))
+                    {
+                        return;
+                    }
+                    control_inbox.push(Inbound::Control(query));
+                })
+                .wait()
+                .map_err(NodeError::zenoh("declare the control queryable"))?,
+            session
+                .declare_queryable(keys::snapshot(&robot)?)
+                .callback(move |query| snapshot_inbox.push(Inbound::Snapshot(query)))
+                .wait()
+                .map_err(NodeError::zenoh("declare the snapshot queryable"))?,
+        ];
+        let alive = session
             .liveliness()
             .declare_token(keys::alive(&robot, "sim")?)
             .wait()
@@ -457,149 +665,331 @@ impl SimNode {
             snapshot_key: keys::snapshot(&robot)?,
             waiting_steps: Vec::new(),
         };
-        out.publish_tick(&mut self.core);
-        let mut rx = Receiver {
-            inbox,
-            reported: [0; 5],
-            last_report: None,
-        };
-        match self.core.mode() {
-            TimeMode::Realtime => self.run_realtime(&mut rx, &mut out, shutdown),
-            TimeMode::Lockstep => self.run_lockstep(&mut rx, &mut out, shutdown),
-        }
-        tracing::info!(tick = self.core.tick(), "sim node stopping");
-        Ok(())
-    }
-
-    /// Runs the node on a thread of its own (named "sim") until `shutdown`, then closes
-    /// `session` if it is the node's own (a shared one stays open); the thread returns
-    /// what `run` and the close returned.
-    pub fn spawn(
-        self,
-        session: impl Into<zenarm_runtime::NodeSession>,
-        shutdown: Shutdown,
-    ) -> std::io::Result<std::thread::JoinHandle<Result<(), NodeError>>> {
-        let name: String = "sim".into();
-        zenarm_runtime::spawn_node(&name, session, shutdown, move |session, shutdown| {
-            self.run(session, shutdown)
+        let mut node = self;
+        out.publish_tick(&mut node.core);
+        Ok(Attached {
+            node,
+            rx: Receiver {
+                inbox,
+                reported: [0; 5],
+                last_report: None,
+            },
+            out,
+            _declarations: Declarations {
+                _subscribers: subscribers,
+                _queryables: queryables,
+                _alive: alive,
+            },
         })
     }
+}
 
-    fn run_realtime(&mut self, rx: &mut Receiver, out: &mut Outputs, shutdown: &Shutdown) {
-        let period = Duration::from_secs_f64(1.0 / self.rate_hz);
-        if self.realtime_priority > 0 {
-            match realtime_policy(self.realtime_priority) {
-                Ok(()) => tracing::info!(
-                    priority = self.realtime_priority,
-                    "the stepping thread runs under SCHED_FIFO"
-                ),
-                Err(e) => tracing::warn!(
-                    priority = self.realtime_priority,
-                    "cannot run the stepping thread under SCHED_FIFO ({e}; it needs root, \
-                     CAP_SYS_NICE or an rtprio limit): it runs at normal priority"
-                ),
+/// The session behind a [`zenarm_runtime::NodeSession`].
+fn session_of(session: &zenarm_runtime::NodeSession) -> &zenoh::Session {
+    match session {
+        zenarm_runtime::NodeSession::Own(s) | zenarm_runtime::NodeSession::Shared(s) => s,
+    }
+}
+
+/// Closes `session` if it is a node's own (a shared one stays open).
+fn close(session: zenarm_runtime::NodeSession) -> Result<(), NodeError> {
+    match session {
+        zenarm_runtime::NodeSession::Own(s) => s
+            .close()
+            .wait()
+            .map_err(NodeError::zenoh("close the session")),
+        zenarm_runtime::NodeSession::Shared(_) => Ok(()),
+    }
+}
+
+/// The realtime schedule of a stepping thread: its period, the spin before each
+/// deadline and its priority.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Schedule {
+    period: Duration,
+    spin: Duration,
+    priority: u8,
+}
+
+impl Schedule {
+    fn of(node: &SimNode) -> Self {
+        Self {
+            period: Duration::from_secs_f64(1.0 / node.rate_hz),
+            spin: node.spin,
+            priority: node.realtime_priority,
+        }
+    }
+}
+
+/// Why a sim on a shared stepping thread ended before its shutdown.
+enum Failure {
+    Error(NodeError),
+    Panic(Box<dyn std::any::Any + Send>),
+}
+
+/// One sim on a realtime stepping thread.
+struct Member {
+    sim: Attached,
+    shutdown: Shutdown,
+    /// A shared thread's sim: its session (closed at its end if its own)...
+    session: Option<zenarm_runtime::NodeSession>,
+    /// ...and where its end is told (dropped without a word: a clean end).
+    end: Option<std::sync::mpsc::Sender<Failure>>,
+    /// Set when its tick or a message's handling panicked: it leaves the thread.
+    failed: Option<Failure>,
+}
+
+impl Member {
+    /// Runs `work` on the sim unless it already failed; a panic fails it.
+    fn guarded(&mut self, work: impl FnOnce(&mut Attached)) {
+        let Member { sim, failed, .. } = self;
+        let robot = sim.node.robot.clone();
+        guarded(failed, &robot, || work(sim));
+    }
+
+    /// Ends the sim: undeclares everything, closes its own session, tells its handle.
+    fn finish(self) {
+        let Member {
+            sim,
+            session,
+            end,
+            failed,
+            ..
+        } = self;
+        tracing::info!(robot = %sim.node.robot, tick = sim.node.core.tick(), "sim node stopping");
+        drop(sim);
+        let closed = session.map(close).unwrap_or(Ok(()));
+        if let Some(end) = end {
+            let failure = match (failed, closed) {
+                (Some(f), _) => Some(f),
+                (None, Err(e)) => Some(Failure::Error(e)),
+                (None, Ok(())) => None,
+            };
+            if let Some(failure) = failure {
+                let _ = end.send(failure);
             }
         }
-        let mut origin = Instant::now();
-        let mut ticks_since_origin: u32 = 0;
-        let mut overruns: u64 = 0;
-        let mut last_overrun_report: Option<Instant> = None;
-        while !shutdown.is_triggered() {
-            if !self.core.may_step() {
-                self.serve_until(rx, out, Instant::now() + Duration::from_millis(20));
-                origin = Instant::now();
-                ticks_since_origin = 0;
-                continue;
+    }
+}
+
+/// Runs `work` unless `failed` is set; a panic in it sets `failed` (`robot`: for the
+/// log). What a sim on a stepping thread does goes through here, so that its panic ends
+/// it alone.
+fn guarded(failed: &mut Option<Failure>, robot: &str, work: impl FnOnce()) {
+    if failed.is_some() {
+        return;
+    }
+    if let Err(panic) = std::panic::catch_unwind(std::panic::AssertUnwindSafe(work)) {
+        tracing::error!(%robot, "the sim panicked: it stops (the other sims of its thread tick on)");
+        *failed = Some(Failure::Panic(panic));
+    }
+}
+
+/// Ends and removes the members whose shutdown was triggered or that failed.
+fn retire(members: &mut Vec<Member>) {
+    let mut i = 0;
+    while i < members.len() {
+        if members[i].failed.is_some() || members[i].shutdown.is_triggered() {
+            let member = members.remove(i);
+            if member.end.is_none() && member.failed.is_some() {
+                // A sim alone: its caller takes the failure.
+                members.insert(i, member);
+                return;
             }
-            let deadline = origin + period * (ticks_since_origin + 1);
-            // Sleep (handling messages) until shortly before the deadline, then spin to
-            // it: the scheduler's wake-up latency lands in the spin, not in the tick.
-            self.serve_until(rx, out, deadline.checked_sub(self.spin).unwrap_or(deadline));
-            self.spin_until(rx, out, deadline);
-            if !self.core.may_step() {
-                continue; // paused while waiting
+            member.finish();
+        } else {
+            i += 1;
+        }
+    }
+}
+
+/// Ticks `members` on `schedule` until every one has ended: tick `k` of the thread is
+/// due at `t0 + k dt` (absolute deadlines); until `spin` before each deadline the thread
+/// sleeps, serving the members' inbound messages, then spins to it, then steps and
+/// publishes each member that may step, one after the other. A tick that starts more
+/// than one period late is an overrun of every member: counted, reported (at most one
+/// event a second), and the schedule moves on from now. While no member may step
+/// (all paused), the thread only serves messages.
+fn run_realtime(schedule: &Schedule, members: &mut Vec<Member>, bell: &Bell) {
+    let period = schedule.period;
+    if schedule.priority > 0 {
+        match realtime_policy(schedule.priority) {
+            Ok(()) => tracing::info!(
+                priority = schedule.priority,
+                "the stepping thread runs under SCHED_FIFO"
+            ),
+            Err(e) => tracing::warn!(
+                priority = schedule.priority,
+                "cannot run the stepping thread under SCHED_FIFO ({e}; it needs root, \
+                 CAP_SYS_NICE or an rtprio limit): it runs at normal priority"
+            ),
+        }
+    }
+    let mut origin = Instant::now();
+    let mut ticks_since_origin: u32 = 0;
+    let mut overruns: u64 = 0;
+    let mut last_overrun_report: Option<Instant> = None;
+    loop {
+        retire(members);
+        if members.iter().all(|m| m.failed.is_some()) {
+            return; // none left (or a sim alone that failed)
+        }
+        if !members.iter().any(|m| m.sim.node.core.may_step()) {
+            serve_until(members, bell, Instant::now() + Duration::from_millis(20));
+            origin = Instant::now();
+            ticks_since_origin = 0;
+            continue;
+        }
+        let deadline = origin + period * (ticks_since_origin + 1);
+        // Sleep (handling messages) until shortly before the deadline, then spin to it:
+        // the scheduler's wake-up latency lands in the spin, not in the tick.
+        serve_until(
+            members,
+            bell,
+            deadline.checked_sub(schedule.spin).unwrap_or(deadline),
+        );
+        spin_until(members, deadline);
+        let now = Instant::now();
+        let late = now.saturating_duration_since(deadline);
+        let overrun = late > period;
+        if overrun {
+            overruns += 1;
+            origin = now;
+            ticks_since_origin = 0;
+        } else {
+            ticks_since_origin += 1;
+        }
+        let report_overrun = overrun
+            && last_overrun_report.is_none_or(|t| now.duration_since(t) >= Duration::from_secs(1));
+        if report_overrun {
+            last_overrun_report = Some(now);
+        }
+        for member in members.iter_mut() {
+            if !member.sim.node.core.may_step() || member.shutdown.is_triggered() {
+                continue; // paused, or stopping
             }
-            let now = Instant::now();
-            let late = now.saturating_duration_since(deadline);
-            if late > period {
-                overruns += 1;
-                if last_overrun_report
-                    .is_none_or(|t| now.duration_since(t) >= Duration::from_secs(1))
-                {
-                    last_overrun_report = Some(now);
-                    self.core.push_event(SimEventKind::Overrun {
+            member.guarded(|sim| {
+                if report_overrun {
+                    sim.node.core.push_event(SimEventKind::Overrun {
                         total: overruns,
                         late_s: late.as_secs_f64(),
                     });
                 }
-                origin = now;
-                ticks_since_origin = 0;
-            } else {
-                ticks_since_origin += 1;
-            }
-            rx.report_drops(&mut self.core);
-            let started = Instant::now();
-            self.core.step();
-            let compute_us = started.elapsed().as_secs_f64() * 1e6;
-            out.publish_tick(&mut self.core);
-            out.publish_status(&self.core, compute_us, Some(late.as_secs_f64() * 1e6));
+                // How late this sim's tick starts: the thread's wake-up, and the ticks of
+                // the sims before it on the thread.
+                let started_late = Instant::now().saturating_duration_since(deadline);
+                sim.tick(Some(started_late.as_secs_f64() * 1e6));
+            });
         }
     }
+}
 
-    fn run_lockstep(&mut self, rx: &mut Receiver, out: &mut Outputs, shutdown: &Shutdown) {
+/// What [`serve_until`] and [`spin_until`] serve: an inbox and what handles its
+/// messages.
+trait Served {
+    fn inbox(&self) -> &Inbox;
+    fn serve(&mut self, message: Inbound);
+}
+
+impl Served for Member {
+    fn inbox(&self) -> &Inbox {
+        &self.sim.rx.inbox
+    }
+
+    fn serve(&mut self, message: Inbound) {
+        self.guarded(|sim| sim.handle(message));
+    }
+}
+
+/// Hands the members' inbound messages to them until `deadline`, never past it (a
+/// deadline already passed handles none, however many are queued), one message of each
+/// member in turn, sleeping on `bell` (rung by every member's inbox) while none waits;
+/// returns how many it handled.
+fn serve_until(members: &mut [impl Served], bell: &Bell, deadline: Instant) -> usize {
+    let mut handled = 0;
+    while Instant::now() < deadline {
+        let mut any = false;
+        for member in members.iter_mut() {
+            if Instant::now() >= deadline {
+                return handled;
+            }
+            if let Some(message) = member.inbox().try_pop() {
+                any = true;
+                handled += 1;
+                member.serve(message);
+            }
+        }
+        if !any && !bell.wait(deadline) {
+            break;
+        }
+    }
+    handled
+}
+
+/// Hands the members' inbound messages to them as they come without ever blocking,
+/// spinning between them, until `deadline` (already close: `sim.spin_us`).
+fn spin_until(members: &mut [impl Served], deadline: Instant) {
+    while Instant::now() < deadline {
+        let mut any = false;
+        for member in members.iter_mut() {
+            if let Some(message) = member.inbox().try_pop() {
+                any = true;
+                member.serve(message);
+            }
+        }
+        if !any {
+            std::hint::spin_loop();
+        }
+    }
+}
+
+impl Attached {
+    /// Steps the core and publishes the tick's state, distances and status
+    /// (`wake_late_us`: how late the tick started, realtime).
+    fn tick(&mut self, wake_late_us: Option<f64>) {
+        self.rx.report_drops(&mut self.node.core);
+        let started = Instant::now();
+        self.node.core.step();
+        let compute_us = started.elapsed().as_secs_f64() * 1e6;
+        self.out.publish_tick(&mut self.node.core);
+        self.out
+            .publish_status(&self.node.core, compute_us, wake_late_us);
+    }
+
+    fn run_lockstep(&mut self, shutdown: &Shutdown) {
         let mut waiting_since = Instant::now();
         let mut last_publish = Instant::now();
         while !shutdown.is_triggered() {
-            if !self.core.may_step() {
-                self.serve_until(rx, out, Instant::now() + Duration::from_millis(20));
+            if !self.node.core.may_step() {
+                let until = Instant::now() + Duration::from_millis(20);
+                while self.serve_one(until) {}
                 waiting_since = Instant::now();
                 continue;
             }
-            if !self.core.lockstep_answered() {
+            if !self.node.core.lockstep_answered() {
                 let now = Instant::now();
                 // While the active source's token is gone, time holds: no timeout, no
                 // miss, until it is back and answers.
-                if self.core.active_source_gone() {
+                if self.node.core.active_source_gone() {
                     waiting_since = now;
                 }
-                if now.duration_since(waiting_since) < self.lockstep_timeout {
+                if now.duration_since(waiting_since) < self.node.lockstep_timeout {
                     let until =
-                        (last_publish + REPUBLISH).min(waiting_since + self.lockstep_timeout);
-                    self.serve_one(rx, out, until);
-                    if Instant::now() >= last_publish + REPUBLISH && !self.core.lockstep_answered()
+                        (last_publish + REPUBLISH).min(waiting_since + self.node.lockstep_timeout);
+                    self.serve_one(until);
+                    if Instant::now() >= last_publish + REPUBLISH
+                        && !self.node.core.lockstep_answered()
                     {
-                        out.publish_state_only(&self.core);
+                        self.out.publish_state_only(&self.node.core);
                         last_publish = Instant::now();
                     }
                     continue;
                 }
-                self.core.record_lockstep_miss();
+                self.node.core.record_lockstep_miss();
             }
-            rx.report_drops(&mut self.core);
-            let started = Instant::now();
-            self.core.step();
-            let compute_us = started.elapsed().as_secs_f64() * 1e6;
-            out.publish_tick(&mut self.core);
-            out.publish_status(&self.core, compute_us, None);
+            self.tick(None);
             waiting_since = Instant::now();
             last_publish = waiting_since;
-        }
-    }
-
-    /// Handles inbound messages until `deadline`, never past it: however fast they
-    /// arrive, the tick due then comes first.
-    fn serve_until(&mut self, rx: &Receiver, out: &mut Outputs, deadline: Instant) {
-        drain_until(&rx.inbox, deadline, |message| self.handle(message, out));
-    }
-
-    /// Handles inbound messages as they come without ever blocking, spinning between
-    /// them, until `deadline` (already close: `sim.spin_us`).
-    fn spin_until(&mut self, rx: &Receiver, out: &mut Outputs, deadline: Instant) {
-        while Instant::now() < deadline {
-            match rx.inbox.try_pop() {
-                Some(message) => self.handle(message, out),
-                None => std::hint::spin_loop(),
-            }
         }
     }
 
@@ -607,45 +997,46 @@ impl SimNode {
     /// was handled (false on timeout).
     /// Spins up to `sim.spin_us` for it before blocking: a controller answering within
     /// that is served without the thread's wake-up latency.
-    fn serve_one(&mut self, rx: &Receiver, out: &mut Outputs, deadline: Instant) -> bool {
-        let spin_until = (Instant::now() + self.spin).min(deadline);
+    fn serve_one(&mut self, deadline: Instant) -> bool {
+        let spin_until = (Instant::now() + self.node.spin).min(deadline);
         let message = loop {
-            if let Some(message) = rx.inbox.try_pop() {
+            if let Some(message) = self.rx.inbox.try_pop() {
                 break Some(message);
             }
             if Instant::now() >= spin_until {
-                break rx.inbox.pop(deadline);
+                break self.rx.inbox.pop(deadline);
             }
             std::hint::spin_loop();
         };
         let Some(message) = message else {
             return false;
         };
-        self.handle(message, out);
+        self.handle(message);
         true
     }
 
-    fn handle(&mut self, message: Inbound, out: &mut Outputs) {
+    fn handle(&mut self, message: Inbound) {
+        let (core, out) = (&mut self.node.core, &mut self.out);
         match message {
-            Inbound::Command { source, payload } => self.core.handle_command(&source, &payload),
+            Inbound::Command { source, payload } => core.handle_command(&source, &payload),
             Inbound::Garbage {
                 source,
                 payload,
                 more,
             } => {
-                self.core.handle_command(&source, &payload);
-                self.core.count_rejected_commands(&source, more);
+                core.handle_command(&source, &payload);
+                core.count_rejected_commands(&source, more);
             }
-            Inbound::Obstacle { id, payload } => self.core.handle_obstacle(&id, payload.as_deref()),
+            Inbound::Obstacle { id, payload } => core.handle_obstacle(&id, payload.as_deref()),
             // Turned back into `Obstacle` and `Garbage` by the inbox.
             Inbound::LatestObstacle { .. } | Inbound::QueuedGarbage { .. } => {}
-            Inbound::Status { node, payload } => self.core.handle_status(&node, &payload),
+            Inbound::Status { node, payload } => core.handle_status(&node, &payload),
             Inbound::Liveliness { node, alive } => {
                 tracing::debug!(%node, alive, "liveliness");
-                self.core.liveliness(&node, alive);
+                core.liveliness(&node, alive);
             }
             Inbound::Snapshot(query) => {
-                let reply = ControlReply::Snapshot(self.core.snapshot());
+                let reply = ControlReply::Snapshot(core.snapshot());
                 if let Err(e) = query
                     .reply(out.snapshot_key.as_str(), encode(&reply))
                     .wait()
@@ -670,9 +1061,9 @@ impl SimNode {
                     }
                     Ok(request) => {
                         let is_reset = matches!(request, ControlRequest::Reset { .. });
-                        let outcome = self.core.handle_control(request);
+                        let outcome = core.handle_control(request);
                         if is_reset {
-                            out.publish_tick(&mut self.core);
+                            out.publish_tick(core);
                         }
                         outcome
                     }
@@ -686,7 +1077,7 @@ impl SimNode {
                 }
             }
         }
-        out.flush_events(&mut self.core);
+        out.flush_events(core);
     }
 }
 
@@ -702,20 +1093,6 @@ fn realtime_policy(priority: u8) -> Result<(), String> {
         ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
     )
     .map_err(|e| e.to_string())
-}
-
-/// Hands inbound messages to `handle` until `deadline`, never past it (a deadline
-/// already passed handles none, however many are queued); returns how many it handled.
-fn drain_until(inbox: &Inbox, deadline: Instant, mut handle: impl FnMut(Inbound)) -> usize {
-    let mut handled = 0;
-    while Instant::now() < deadline {
-        let Some(message) = inbox.pop(deadline) else {
-            break;
-        };
-        handle(message);
-        handled += 1;
-    }
-    handled
 }
 
 /// The loop's end of the inbox, and what of its drops has been reported.
@@ -846,24 +1223,139 @@ mod tests {
         }
     }
 
+    /// An inbox whose messages are counted, each costing `cost` to handle.
+    struct Counted {
+        inbox: Arc<Inbox>,
+        handled: usize,
+        cost: Duration,
+        last_at: Option<Instant>,
+        /// Handling a command whose payload is `[b]` panics.
+        panics_on: Option<u8>,
+        failed: Option<Failure>,
+    }
+
+    impl Counted {
+        fn on(bell: &Arc<Bell>, cost: Duration) -> Self {
+            Self {
+                inbox: Inbox::with_bell(false, bell.clone()),
+                handled: 0,
+                cost,
+                last_at: None,
+                panics_on: None,
+                failed: None,
+            }
+        }
+    }
+
+    impl Served for Counted {
+        fn inbox(&self) -> &Inbox {
+            &self.inbox
+        }
+
+        fn serve(&mut self, message: Inbound) {
+            let Counted {
+                handled,
+                last_at,
+                cost,
+                failed,
+                panics_on,
+                ..
+            } = self;
+            guarded(failed, "test", || {
+                if matches!(&message, Inbound::Command { payload, .. } if Some(payload[0]) == *panics_on)
+                {
+                    panic!("injected");
+                }
+                *handled += 1;
+                *last_at = Some(Instant::now());
+                std::thread::sleep(*cost);
+            });
+        }
+    }
+
     #[test]
     fn the_tick_comes_first_however_many_messages_wait() {
-        let inbox = Inbox::new(false);
+        let bell = Arc::new(Bell::default());
+        let mut sims = [Counted::on(&bell, Duration::from_micros(10))];
         for i in 0..10_000 {
-            inbox.push(command(i));
+            sims[0].inbox.push(command(i));
         }
         // A tick already due: nothing is handled before it.
-        assert_eq!(drain_until(&inbox, Instant::now(), |_| {}), 0);
+        assert_eq!(serve_until(&mut sims, &bell, Instant::now()), 0);
         // A deadline a few ms ahead with every message costing 10 us: it stops at the
         // deadline with messages left, instead of draining the queue.
-        let handled = drain_until(&inbox, Instant::now() + Duration::from_millis(5), |_| {
-            std::thread::sleep(Duration::from_micros(10));
-        });
+        let handled = serve_until(&mut sims, &bell, Instant::now() + Duration::from_millis(5));
         assert!(handled < 10_000, "handled {handled}");
         assert!(
-            inbox.pop(Instant::now()).is_some(),
+            sims[0].inbox.pop(Instant::now()).is_some(),
             "the rest waits for the next tick"
         );
+    }
+
+    #[test]
+    fn sims_on_one_thread_are_served_in_turn_and_any_inbox_wakes_the_thread() {
+        let bell = Arc::new(Bell::default());
+        let mut sims = [
+            Counted::on(&bell, Duration::from_micros(10)),
+            Counted::on(&bell, Duration::from_micros(10)),
+        ];
+        // A flood on the first sim's inbox does not starve the second's few messages.
+        for i in 0..10_000 {
+            sims[0].inbox.push(command(i));
+        }
+        for i in 0..20 {
+            sims[1].inbox.push(command(i));
+        }
+        serve_until(&mut sims, &bell, Instant::now() + Duration::from_millis(5));
+        assert_eq!(
+            sims[1].handled, 20,
+            "every message of the quiet sim handled"
+        );
+        assert!(sims[0].handled < 10_000);
+        // Nothing waiting: a message to the second sim wakes the sleeping thread, which
+        // handles it long before the deadline (at the deadline it would be left queued).
+        let bell = Arc::new(Bell::default());
+        let mut sims = [
+            Counted::on(&bell, Duration::ZERO),
+            Counted::on(&bell, Duration::ZERO),
+        ];
+        let second = sims[1].inbox.clone();
+        let sender = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(20));
+            second.push(command(0));
+        });
+        let started = Instant::now();
+        serve_until(&mut sims, &bell, started + Duration::from_secs(3));
+        sender.join().expect("sender");
+        assert_eq!((sims[0].handled, sims[1].handled), (0, 1));
+        let handled_after = sims[1].last_at.expect("handled") - started;
+        assert!(
+            handled_after < Duration::from_secs(2),
+            "handled {handled_after:?} after the start, the deadline 3 s"
+        );
+    }
+
+    #[test]
+    fn a_panic_ends_its_sim_alone() {
+        let bell = Arc::new(Bell::default());
+        let mut sims = [
+            Counted::on(&bell, Duration::ZERO),
+            Counted::on(&bell, Duration::ZERO),
+        ];
+        sims[0].panics_on = Some(13);
+        for i in 0..6 {
+            sims[0].inbox.push(command(10 + i));
+            sims[1].inbox.push(command(i));
+        }
+        // Long enough for the panic's backtrace to be printed.
+        serve_until(&mut sims, &bell, Instant::now() + Duration::from_secs(2));
+        assert!(
+            matches!(&sims[0].failed, Some(Failure::Panic(p)) if p.downcast_ref::<&str>() == Some(&"injected")),
+            "the first sim failed with its panic"
+        );
+        assert_eq!(sims[0].handled, 3, "and handled nothing after it");
+        assert!(sims[1].failed.is_none(), "the other sim runs on");
+        assert_eq!(sims[1].handled, 6, "and is served to the end");
     }
 
     #[test]
