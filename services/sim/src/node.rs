@@ -805,8 +805,8 @@ fn retire(members: &mut Vec<Member>) {
 
 /// Ticks `members` on `schedule` until every one has ended: tick `k` of the thread is
 /// due at `t0 + k dt` (absolute deadlines); until `spin` before each deadline the thread
-/// sleeps, serving the members' inbound messages, then spins to it, then steps and
-/// publishes each member that may step, one after the other. A tick that starts more
+/// sleeps, serving the members' inbound messages, then spins to it, then steps each
+/// member that may step, one after the other, then publishes each one's tick. A tick that starts more
 /// than one period late is an overrun of every member: counted, reported (at most one
 /// event a second), and the schedule moves on from now. While no member may step
 /// (all paused), the thread only serves messages.
@@ -829,6 +829,8 @@ fn run_realtime(schedule: &Schedule, members: &mut Vec<Member>, bell: &Bell) {
     let mut ticks_since_origin: u32 = 0;
     let mut overruns: u64 = 0;
     let mut last_overrun_report: Option<Instant> = None;
+    // Each member's step this period: (compute_us, wake_late_us), None if it did not step.
+    let mut stepped: Vec<Option<(f64, f64)>> = Vec::with_capacity(members.len());
     loop {
         retire(members);
         if members.iter().all(|m| m.failed.is_some()) {
@@ -864,10 +866,16 @@ fn run_realtime(schedule: &Schedule, members: &mut Vec<Member>, bell: &Bell) {
         if report_overrun {
             last_overrun_report = Some(now);
         }
+        // Every sim steps, then every sim publishes: the steps (compute only) are not
+        // held up by what a publication wakes (the controllers' threads), and each sim's
+        // state goes out at the same offset from the deadline tick after tick.
+        stepped.clear();
         for member in members.iter_mut() {
             if !member.sim.node.core.may_step() || member.shutdown.is_triggered() {
-                continue; // paused, or stopping
+                stepped.push(None); // paused, or stopping
+                continue;
             }
+            let mut figures = None;
             member.guarded(|sim| {
                 if report_overrun {
                     sim.node.core.push_event(SimEventKind::Overrun {
@@ -875,11 +883,17 @@ fn run_realtime(schedule: &Schedule, members: &mut Vec<Member>, bell: &Bell) {
                         late_s: late.as_secs_f64(),
                     });
                 }
-                // How late this sim's tick starts: the thread's wake-up, and the ticks of
+                // How late this sim's tick starts: the thread's wake-up, and the steps of
                 // the sims before it on the thread.
                 let started_late = Instant::now().saturating_duration_since(deadline);
-                sim.tick(Some(started_late.as_secs_f64() * 1e6));
+                figures = Some((sim.step(), started_late.as_secs_f64() * 1e6));
             });
+            stepped.push(figures);
+        }
+        for (member, figures) in members.iter_mut().zip(&stepped) {
+            if let Some((compute_us, wake_late_us)) = *figures {
+                member.guarded(|sim| sim.publish(compute_us, Some(wake_late_us)));
+            }
         }
     }
 }
@@ -947,10 +961,20 @@ impl Attached {
     /// Steps the core and publishes the tick's state, distances and status
     /// (`wake_late_us`: how late the tick started, realtime).
     fn tick(&mut self, wake_late_us: Option<f64>) {
+        let stepped = self.step();
+        self.publish(stepped, wake_late_us);
+    }
+
+    /// Steps the core; returns what the step cost, us.
+    fn step(&mut self) -> f64 {
         self.rx.report_drops(&mut self.node.core);
         let started = Instant::now();
         self.node.core.step();
-        let compute_us = started.elapsed().as_secs_f64() * 1e6;
+        started.elapsed().as_secs_f64() * 1e6
+    }
+
+    /// Publishes the tick's state, distances and status (the step's `compute_us`).
+    fn publish(&mut self, compute_us: f64, wake_late_us: Option<f64>) {
         self.out.publish_tick(&mut self.node.core);
         self.out
             .publish_status(&self.node.core, compute_us, wake_late_us);
