@@ -81,3 +81,20 @@ fn mpc_runs_twice_in_lockstep_are_bit_identical() -> anyhow::Result<()> {
     assert_eq!(a.without_timings(), b.without_timings());
     Ok(())
 }
+
+#[test]
+fn mpc_changing_course_for_a_falling_sphere_keeps_the_acceleration_limits() -> anyhow::Result<()>
+{
+    // The shipped dropping sphere, to 5 s (it falls at 0.8 m/s from t = 2.6 s onto the
+    // elbow and rises from 3.8 s). The re-plans that first see it falling move the next
+    // waypoint further than the drive can take the arm within the acceleration limits in
+    // one tick (5 ticks over a limit before the target was kept within the drive's reach).
+    let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../config/scenarios/front-circle-dropping-sphere.toml");
+    let mut s = zenarm_config::scenario::Scenario::load(&file)?;
+    s.duration_s = 5.0;
+    let (m, _) = scenario::run(&Config::default(), &s, Strategy::Mpc, false)?;
+    safe_within_limits(&s, &m);
+    assert_eq!(m.fallback_ticks, Some(0), "{m:?}");
+    Ok(())
+}

@@ -24,6 +24,7 @@
 
 use std::collections::VecDeque;
 
+use crate::drive::DriveModel;
 use zenarm_config::{Config, TimeMode};
 use zenarm_messages::{JointState, NodeStatus, Trajectory, WorldSnapshot};
 use zenarm_model::Robot;
@@ -118,6 +119,7 @@ impl<Q> OptimizerCore<Q> {
                 },
             );
             TrackingCore::new(mpc, task, o.mpc_replan_ticks, dt)
+                .with_drive(DriveModel::new(config, &robot))
         });
         let hybrid = o.hybrid_task.clone().map(|task| {
             HybridCore::new(

@@ -20,6 +20,7 @@
 mod banded;
 pub mod core;
 mod cost;
+pub mod drive;
 mod evaluate;
 pub mod hybrid;
 pub mod hybrid_plan;

@@ -45,6 +45,7 @@ use zenarm_messages::{
     JointState, JointTarget, NodeCondition, NodeStatus, SolveStatus, WorldSnapshot,
 };
 
+use crate::drive::DriveModel;
 use crate::mpc::Mpc;
 use crate::sensed::{Change, SensedObstacles};
 
@@ -111,6 +112,8 @@ pub struct TrackingCore {
     stale: Option<String>,
     /// The state whose answer waits for a snapshot.
     waiting: Option<JointState>,
+    /// The sim's drive: a target is kept within what it may ask of the arm.
+    drive: Option<DriveModel>,
 }
 
 impl TrackingCore {
@@ -136,7 +139,16 @@ impl TrackingCore {
             seen_s: None,
             stale: None,
             waiting: None,
+            drive: None,
         }
+    }
+
+    /// Keeps every target within what `drive` (the sim's, `sim.drive`) may ask of the
+    /// arm: a waypoint further than the acceleration limits allow in one tick is moved
+    /// towards the measured state ([`DriveModel::limit`]).
+    pub fn with_drive(mut self, drive: DriveModel) -> Self {
+        self.drive = Some(drive);
+        self
     }
 
     /// The obstacles as sensed from the sim's snapshots, with their velocities.
@@ -307,7 +319,14 @@ impl TrackingCore {
             }
         }
         let (q, qd) = match self.mpc.sample(state.sim_time_s + self.dt) {
-            Some(plan) => plan,
+            Some((mut q, mut qd)) => {
+                // A re-plan that changes course may put the next waypoint further than
+                // the drive can take the arm in one tick within the acceleration limits.
+                if let Some(drive) = &self.drive {
+                    drive.limit(&state.q, &state.qd, &mut q, &mut qd);
+                }
+                (q, qd)
+            }
             None => {
                 status.condition = NodeCondition::Fallback {
                     detail: format!(
