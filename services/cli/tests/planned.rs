@@ -83,8 +83,7 @@ fn mpc_runs_twice_in_lockstep_are_bit_identical() -> anyhow::Result<()> {
 }
 
 #[test]
-fn mpc_changing_course_for_a_falling_sphere_keeps_the_acceleration_limits() -> anyhow::Result<()>
-{
+fn mpc_changing_course_for_a_falling_sphere_keeps_the_acceleration_limits() -> anyhow::Result<()> {
     // The shipped dropping sphere, to 5 s (it falls at 0.8 m/s from t = 2.6 s onto the
     // elbow and rises from 3.8 s). The re-plans that first see it falling move the next
     // waypoint further than the drive can take the arm within the acceleration limits in
