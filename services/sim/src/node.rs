@@ -866,9 +866,10 @@ fn run_realtime(schedule: &Schedule, members: &mut Vec<Member>, bell: &Bell) {
         if report_overrun {
             last_overrun_report = Some(now);
         }
-        // Every sim steps, then every sim publishes: the steps (compute only) are not
-        // held up by what a publication wakes (the controllers' threads), and each sim's
-        // state goes out at the same offset from the deadline tick after tick.
+        // Every sim steps, then every sim publishes its state, then the rest: the steps
+        // (compute only) are not held up by what a publication wakes (the controllers'
+        // threads), and each sim's state goes out at the same offset from the deadline
+        // tick after tick.
         stepped.clear();
         for member in members.iter_mut() {
             if !member.sim.node.core.may_step() || member.shutdown.is_triggered() {
@@ -890,9 +891,20 @@ fn run_realtime(schedule: &Schedule, members: &mut Vec<Member>, bell: &Bell) {
             });
             stepped.push(figures);
         }
+        // The states and distances first (what the controllers wait for), then the
+        // rest: a controller woken by its state does not hold up the next sim's.
+        for (member, figures) in members.iter_mut().zip(&stepped) {
+            if figures.is_some() {
+                member.guarded(|sim| sim.out.publish_state_only(&sim.node.core));
+            }
+        }
         for (member, figures) in members.iter_mut().zip(&stepped) {
             if let Some((compute_us, wake_late_us)) = *figures {
-                member.guarded(|sim| sim.publish(compute_us, Some(wake_late_us)));
+                member.guarded(|sim| {
+                    sim.out.publish_after_state(&mut sim.node.core);
+                    sim.out
+                        .publish_status(&sim.node.core, compute_us, Some(wake_late_us));
+                });
             }
         }
     }
@@ -1174,6 +1186,12 @@ struct Outputs {
 impl Outputs {
     fn publish_tick(&mut self, core: &mut SimCore) {
         self.publish_state_only(core);
+        self.publish_after_state(core);
+    }
+
+    /// What a tick publishes after its state and distances: the events, and the answers
+    /// to `Step` requests waiting for it.
+    fn publish_after_state(&mut self, core: &mut SimCore) {
         self.flush_events(core);
         let tick = core.tick();
         let mut i = 0;
