@@ -436,9 +436,22 @@ impl NodeSession {
         Self::Shared(session.clone())
     }
 
-    fn session(&self) -> &zenoh::Session {
+    /// The session the node runs on.
+    pub fn session(&self) -> &zenoh::Session {
         match self {
             Self::Own(s) | Self::Shared(s) => s,
+        }
+    }
+
+    /// Ends the node's hold on the session: closes it if it is the node's own (a shared
+    /// one stays open).
+    pub fn close(self) -> Result<(), NodeError> {
+        match self {
+            Self::Own(s) => s
+                .close()
+                .wait()
+                .map_err(NodeError::zenoh("close the session")),
+            Self::Shared(_) => Ok(()),
         }
     }
 }
@@ -464,14 +477,7 @@ pub fn spawn_node(
         .name(name.to_owned())
         .spawn(move || {
             let result = run(session.session(), &shutdown);
-            let closed = match session {
-                NodeSession::Own(s) => s
-                    .close()
-                    .wait()
-                    .map_err(NodeError::zenoh("close the session")),
-                NodeSession::Shared(_) => Ok(()),
-            };
-            result.and(closed)
+            result.and(session.close())
         })
 }
 

@@ -364,17 +364,18 @@ impl SimNode {
             TimeMode::Realtime => {
                 let schedule = Schedule::of(&sim.node);
                 let bell = sim.rx.inbox.bell.clone();
-                let mut members = vec![Member {
+                let member = Member {
                     sim,
                     shutdown: shutdown.clone(),
                     session: None,
                     end: None,
                     failed: None,
-                }];
-                run_realtime(&schedule, &mut members, &bell);
+                };
                 // One sim alone: a panic in its tick is its thread's panic.
-                if let Some(Failure::Panic(panic)) = members.pop().and_then(|m| m.failed) {
-                    std::panic::resume_unwind(panic);
+                match run_realtime(&schedule, vec![member], &bell) {
+                    Some(Failure::Panic(panic)) => std::panic::resume_unwind(panic),
+                    Some(Failure::Error(e)) => return Err(e),
+                    None => {}
                 }
             }
             TimeMode::Lockstep => {
@@ -465,7 +466,7 @@ impl SimNode {
                 let mut members = Vec::new();
                 for (node, session, shutdown, end) in pending {
                     let robot = node.robot.clone();
-                    match node.attach(session_of(&session), bell.clone()) {
+                    match node.attach(session.session(), bell.clone()) {
                         Ok(sim) => members.push(Member {
                             sim,
                             shutdown,
@@ -475,14 +476,14 @@ impl SimNode {
                         }),
                         Err(e) => {
                             tracing::error!(%robot, "the sim cannot start: {e}");
-                            let _ = end.send(Failure::Error(close(session).err().unwrap_or(e)));
+                            // As a lone node's thread returns: its error, not the close's.
+                            let _ = session.close();
+                            let _ = end.send(Failure::Error(e));
                         }
                     }
                 }
-                run_realtime(&schedule, &mut members, &bell);
-                for member in members {
-                    member.finish();
-                }
+                // Every member has a handle: nothing comes back.
+                let _ = run_realtime(&schedule, members, &bell);
             })
             .map_err(|e| NodeError::Build {
                 node: "sim",
@@ -684,24 +685,6 @@ impl SimNode {
     }
 }
 
-/// The session behind a [`zenarm_runtime::NodeSession`].
-fn session_of(session: &zenarm_runtime::NodeSession) -> &zenoh::Session {
-    match session {
-        zenarm_runtime::NodeSession::Own(s) | zenarm_runtime::NodeSession::Shared(s) => s,
-    }
-}
-
-/// Closes `session` if it is a node's own (a shared one stays open).
-fn close(session: zenarm_runtime::NodeSession) -> Result<(), NodeError> {
-    match session {
-        zenarm_runtime::NodeSession::Own(s) => s
-            .close()
-            .wait()
-            .map_err(NodeError::zenoh("close the session")),
-        zenarm_runtime::NodeSession::Shared(_) => Ok(()),
-    }
-}
-
 /// The realtime schedule of a stepping thread: its period, the spin before each
 /// deadline and its priority.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -743,12 +726,15 @@ impl Member {
     /// Runs `work` on the sim unless it already failed; a panic fails it.
     fn guarded(&mut self, work: impl FnOnce(&mut Attached)) {
         let Member { sim, failed, .. } = self;
-        let robot = sim.node.robot.clone();
-        guarded(failed, &robot, || work(sim));
+        if guarded(failed, || work(sim)) {
+            tracing::error!(robot = %self.sim.node.robot, "the sim panicked: it stops (the other sims of its thread tick on)");
+        }
     }
 
-    /// Ends the sim: undeclares everything, closes its own session, tells its handle.
-    fn finish(self) {
+    /// Ends the sim: undeclares everything and closes its own session. Its failure, if
+    /// any (a panic, or the close's error), goes to its handle; a sim without one (alone
+    /// on its thread) returns it.
+    fn finish(self) -> Option<Failure> {
         let Member {
             sim,
             session,
@@ -758,59 +744,57 @@ impl Member {
         } = self;
         tracing::info!(robot = %sim.node.robot, tick = sim.node.core.tick(), "sim node stopping");
         drop(sim);
-        let closed = session.map(close).unwrap_or(Ok(()));
-        if let Some(end) = end {
-            let failure = match (failed, closed) {
-                (Some(f), _) => Some(f),
-                (None, Err(e)) => Some(Failure::Error(e)),
-                (None, Ok(())) => None,
-            };
-            if let Some(failure) = failure {
+        let closed = session.map_or(Ok(()), zenarm_runtime::NodeSession::close);
+        let failure = failed.or(closed.err().map(Failure::Error));
+        match (end, failure) {
+            (Some(end), Some(failure)) => {
                 let _ = end.send(failure);
+                None
             }
+            (_, failure) => failure,
         }
     }
 }
 
-/// Runs `work` unless `failed` is set; a panic in it sets `failed` (`robot`: for the
-/// log). What a sim on a stepping thread does goes through here, so that its panic ends
-/// it alone.
-fn guarded(failed: &mut Option<Failure>, robot: &str, work: impl FnOnce()) {
+/// Runs `work` unless `failed` is set; a panic in it sets `failed` and returns true. What
+/// a sim on a stepping thread does goes through here, so that its panic ends it alone.
+fn guarded(failed: &mut Option<Failure>, work: impl FnOnce()) -> bool {
     if failed.is_some() {
-        return;
+        return false;
     }
-    if let Err(panic) = std::panic::catch_unwind(std::panic::AssertUnwindSafe(work)) {
-        tracing::error!(%robot, "the sim panicked: it stops (the other sims of its thread tick on)");
-        *failed = Some(Failure::Panic(panic));
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(work)) {
+        Ok(()) => false,
+        Err(panic) => {
+            *failed = Some(Failure::Panic(panic));
+            true
+        }
     }
 }
 
-/// Ends and removes the members whose shutdown was triggered or that failed.
-fn retire(members: &mut Vec<Member>) {
+/// Ends and removes the members whose shutdown was triggered or that failed; returns
+/// the failure of one without a handle (a sim alone on its thread), if any.
+fn retire(members: &mut Vec<Member>) -> Option<Failure> {
+    let mut unhandled = None;
     let mut i = 0;
     while i < members.len() {
         if members[i].failed.is_some() || members[i].shutdown.is_triggered() {
-            let member = members.remove(i);
-            if member.end.is_none() && member.failed.is_some() {
-                // A sim alone: its caller takes the failure.
-                members.insert(i, member);
-                return;
-            }
-            member.finish();
+            unhandled = unhandled.or(members.remove(i).finish());
         } else {
             i += 1;
         }
     }
+    unhandled
 }
 
 /// Ticks `members` on `schedule` until every one has ended: tick `k` of the thread is
 /// due at `t0 + k dt` (absolute deadlines); until `spin` before each deadline the thread
 /// sleeps, serving the members' inbound messages, then spins to it, then steps each
-/// member that may step, one after the other, then publishes each one's tick. A tick that starts more
-/// than one period late is an overrun of every member: counted, reported (at most one
-/// event a second), and the schedule moves on from now. While no member may step
-/// (all paused), the thread only serves messages.
-fn run_realtime(schedule: &Schedule, members: &mut Vec<Member>, bell: &Bell) {
+/// member that may step, one after the other, then publishes each one's tick. A tick
+/// that starts more than one period late is an overrun of every member: counted,
+/// reported (at most one event a second), and the schedule moves on from now. While no
+/// member may step (all paused), the thread only serves messages. Returns the failure of
+/// a member without a handle (a sim alone on its thread), for its caller.
+fn run_realtime(schedule: &Schedule, mut members: Vec<Member>, bell: &Bell) -> Option<Failure> {
     let period = schedule.period;
     if schedule.priority > 0 {
         match realtime_policy(schedule.priority) {
@@ -831,13 +815,18 @@ fn run_realtime(schedule: &Schedule, members: &mut Vec<Member>, bell: &Bell) {
     let mut last_overrun_report: Option<Instant> = None;
     // Each member's step this period: (compute_us, wake_late_us), None if it did not step.
     let mut stepped: Vec<Option<(f64, f64)>> = Vec::with_capacity(members.len());
+    let mut unhandled = None;
     loop {
-        retire(members);
-        if members.iter().all(|m| m.failed.is_some()) {
-            return; // none left (or a sim alone that failed)
+        unhandled = unhandled.or(retire(&mut members));
+        if members.is_empty() {
+            return unhandled;
         }
         if !members.iter().any(|m| m.sim.node.core.may_step()) {
-            serve_until(members, bell, Instant::now() + Duration::from_millis(20));
+            serve_until(
+                &mut members,
+                bell,
+                Instant::now() + Duration::from_millis(20),
+            );
             origin = Instant::now();
             ticks_since_origin = 0;
             continue;
@@ -846,11 +835,11 @@ fn run_realtime(schedule: &Schedule, members: &mut Vec<Member>, bell: &Bell) {
         // Sleep (handling messages) until shortly before the deadline, then spin to it:
         // the scheduler's wake-up latency lands in the spin, not in the tick.
         serve_until(
-            members,
+            &mut members,
             bell,
             deadline.checked_sub(schedule.spin).unwrap_or(deadline),
         );
-        spin_until(members, deadline);
+        spin_until(&mut members, deadline);
         let now = Instant::now();
         let late = now.saturating_duration_since(deadline);
         let overrun = late > period;
@@ -1303,7 +1292,7 @@ mod tests {
                 panics_on,
                 ..
             } = self;
-            guarded(failed, "test", || {
+            guarded(failed, || {
                 if matches!(&message, Inbound::Command { payload, .. } if Some(payload[0]) == *panics_on)
                 {
                     panic!("injected");
