@@ -7,21 +7,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use serde_json::Value;
-
-/// Wall-clock figures, different in any two runs.
-const TIMINGS: [&str; 11] = [
-    "controller_tick_us_p50",
-    "controller_tick_us_p99",
-    "controller_tick_us_max",
-    "sim_tick_us_p50",
-    "sim_tick_us_p99",
-    "sim_tick_us_max",
-    "planner_compute_us_p50",
-    "planner_compute_us_p99",
-    "plan_solve_s",
-    "wall_time_s",
-    "realtime_factor",
-];
+use zenarm_cli::scenario::Metrics;
 
 /// A scratch folder of this test process, removed when dropped.
 struct Scratch(PathBuf);
@@ -62,13 +48,9 @@ fn zenarm(args: &[&str], files: &[PathBuf]) -> anyhow::Result<Output> {
         .output()?)
 }
 
-fn without_timings(mut metrics: Value) -> Value {
-    if let Some(object) = metrics.as_object_mut() {
-        for key in TIMINGS {
-            object.remove(key);
-        }
-    }
-    metrics
+/// The metrics of `value` without the wall-clock figures, which differ in any two runs.
+fn without_timings(value: Value) -> anyhow::Result<Metrics> {
+    Ok(serde_json::from_value::<Metrics>(value)?.without_timings())
 }
 
 #[test]
@@ -112,8 +94,8 @@ fn a_suite_gives_each_file_the_metrics_of_its_own_run() -> anyhow::Result<()> {
         let alone: Value = serde_json::from_slice(&alone.stdout)?;
         assert_eq!(alone["scenario"], Value::from(stem.as_ref()));
         assert_eq!(
-            without_timings(entry["metrics"].clone()),
-            without_timings(alone),
+            without_timings(entry["metrics"].clone())?,
+            without_timings(alone)?,
             "{stem}: the suite's metrics differ from the file's own run"
         );
     }

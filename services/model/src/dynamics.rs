@@ -177,3 +177,45 @@ impl Robot {
         Ok(())
     }
 }
+
+/// The sim's joint drive law (`sim.drive`), as the sim applies it and a controller
+/// predicts it: a PD towards the target `(q*, qd*)` written as a velocity loop, `v* = w/(2z)
+/// (q* - q) + qd*` (scaled down as a whole to stay inside the joint velocity limits, so a
+/// far target is approached at the limit speed instead of with an unbounded PD push) and
+/// the commanded acceleration `a = 2 z w (v* - qd)`, which is exactly `w^2 (q* - q) + 2 z
+/// w (qd* - qd)` inside the limits.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DriveLaw {
+    /// Natural frequency `w` of the closed loop, rad/s.
+    pub natural_frequency: f64,
+    /// Damping ratio `z` of the closed loop.
+    pub damping_ratio: f64,
+}
+
+impl DriveLaw {
+    /// The acceleration the drive commands for the target `(q_target, qd_target)` with
+    /// the arm at `(q, qd)` and the joints' `limits`, into `a` (all of one length).
+    pub fn acceleration(
+        &self,
+        limits: &[crate::robot::JointLimits],
+        q: &[f64],
+        qd: &[f64],
+        q_target: &[f64],
+        qd_target: &[f64],
+        a: &mut [f64],
+    ) {
+        let (w, z) = (self.natural_frequency, self.damping_ratio);
+        let mut velocity_scale: f64 = 1.0;
+        for k in 0..a.len() {
+            let v = w / (2.0 * z) * (q_target[k] - q[k]) + qd_target[k];
+            a[k] = v;
+            let limit = limits[k].velocity;
+            if v.abs() > limit {
+                velocity_scale = velocity_scale.min(limit / v.abs());
+            }
+        }
+        for k in 0..a.len() {
+            a[k] = 2.0 * z * w * (velocity_scale * a[k] - qd[k]);
+        }
+    }
+}

@@ -16,7 +16,7 @@ mod robot;
 mod urdf;
 mod xml_names;
 
-pub use dynamics::DynamicsWorkspace;
+pub use dynamics::{DriveLaw, DynamicsWorkspace};
 pub use error::{IkError, KinematicsError, ModelError};
 pub use kinematics::{Frame, IkOptions, IkSolution, PosedCapsule};
 pub use robot::{

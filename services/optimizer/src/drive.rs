@@ -2,9 +2,10 @@
 //! the arm for more acceleration than the joints' limits.
 //!
 //! The sim drives each joint towards a target `(q*, qd*)` with the PD law of
-//! `sim.drive` (`services/sim/src/world/drives.rs`): `v* = w/(2z) (q* - q) + qd*`, scaled
-//! down as a whole to stay inside the velocity limits, and the commanded acceleration
-//! `a = 2 z w (v* - qd)` (computed torque: the arm follows it, up to the torque caps).
+//! `sim.drive`, [`zenarm_model::DriveLaw`] (the same code): `v* = w/(2z) (q* - q) + qd*`,
+//! scaled down as a whole to stay inside the velocity limits, and the commanded
+//! acceleration `a = 2 z w (v* - qd)` (the torques make the arm follow it, up to the
+//! torque caps).
 //! A planner's next waypoint can be far enough from where the arm is (a re-plan that
 //! changes course when an obstacle is first seen moving) for `a` to exceed a joint's
 //! acceleration limit on that tick. [`DriveModel::limit`] moves the target towards the
@@ -19,7 +20,7 @@
 //! to 144 ticks over a limit, measured).
 
 use zenarm_config::Config;
-use zenarm_model::Robot;
+use zenarm_model::{DriveLaw, JointLimits, Robot};
 
 /// The fraction of each joint's acceleration limit a target may ask for: the physics
 /// adds what the drive does not cancel (Coriolis terms, the integrator) on top.
@@ -28,38 +29,26 @@ pub const ACCELERATION_FRACTION: f64 = 0.9;
 /// The sim's drive law and the joint limits it is bounded by.
 #[derive(Debug, Clone)]
 pub struct DriveModel {
-    natural_frequency: f64,
-    damping_ratio: f64,
-    velocity: Vec<f64>,
-    acceleration: Vec<f64>,
+    law: DriveLaw,
+    limits: Vec<JointLimits>,
 }
 
 impl DriveModel {
     /// The drive of `config.sim.drive` on `robot`'s joints.
     pub fn new(config: &Config, robot: &Robot) -> Self {
-        let limits = robot.limits();
         Self {
-            natural_frequency: config.sim.drive.natural_frequency_rad_s,
-            damping_ratio: config.sim.drive.damping_ratio,
-            velocity: limits.iter().map(|l| l.velocity).collect(),
-            acceleration: limits.iter().map(|l| l.acceleration).collect(),
+            law: DriveLaw {
+                natural_frequency: config.sim.drive.natural_frequency_rad_s,
+                damping_ratio: config.sim.drive.damping_ratio,
+            },
+            limits: robot.limits(),
         }
     }
 
     /// The acceleration the drive commands for target `(q_t, qd_t)` with the arm at
     /// `(q, qd)`, into `a`.
     pub fn acceleration(&self, q: &[f64], qd: &[f64], q_t: &[f64], qd_t: &[f64], a: &mut [f64]) {
-        let (w, z) = (self.natural_frequency, self.damping_ratio);
-        let mut scale: f64 = 1.0;
-        for k in 0..a.len() {
-            a[k] = w / (2.0 * z) * (q_t[k] - q[k]) + qd_t[k];
-            if a[k].abs() > self.velocity[k] {
-                scale = scale.min(self.velocity[k] / a[k].abs());
-            }
-        }
-        for k in 0..a.len() {
-            a[k] = 2.0 * z * w * (scale * a[k] - qd[k]);
-        }
+        self.law.acceleration(&self.limits, q, qd, q_t, qd_t, a);
     }
 
     /// Moves the target `(q_t, qd_t)` towards the measured `(q, qd)` (the whole error by
@@ -68,7 +57,7 @@ impl DriveModel {
     /// left as it is, bit for bit.
     pub fn limit(&self, q: &[f64], qd: &[f64], q_t: &mut [f64], qd_t: &mut [f64]) -> bool {
         let n = q.len();
-        if [qd.len(), q_t.len(), qd_t.len(), self.acceleration.len()]
+        if [qd.len(), q_t.len(), qd_t.len(), self.limits.len()]
             .iter()
             .any(|&m| m != n)
         {
@@ -81,9 +70,9 @@ impl DriveModel {
             self.acceleration(q, qd, q_t, qd_t, &mut a);
             let factor = a
                 .iter()
-                .zip(&self.acceleration)
+                .zip(&self.limits)
                 .map(|(a, limit)| {
-                    let bound = ACCELERATION_FRACTION * limit;
+                    let bound = ACCELERATION_FRACTION * limit.acceleration;
                     if a.abs() > bound {
                         bound / a.abs()
                     } else {
@@ -111,7 +100,7 @@ mod tests {
     fn panda() -> (DriveModel, Vec<f64>) {
         let robot = Robot::from_config(&Config::default()).expect("the Panda");
         let drive = DriveModel::new(&Config::default(), &robot);
-        let limits = drive.acceleration.clone();
+        let limits = drive.limits.iter().map(|l| l.acceleration).collect();
         (drive, limits)
     }
 

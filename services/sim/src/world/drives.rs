@@ -23,7 +23,7 @@
 //! so a target beyond a limit brings the joint to the limit, not through it.
 
 use zenarm_geometry::shape::from_na;
-use zenarm_model::JointKind;
+use zenarm_model::{DriveLaw, JointKind};
 
 use super::World;
 
@@ -40,24 +40,19 @@ impl World {
             self.torque.fill(0.0);
             return;
         }
-        let w = self.settings.natural_frequency;
-        let z = self.settings.damping_ratio;
-        // PD as a velocity loop: v* = w/(2z) (q* - q) + qd*, a = 2zw (v* - qd), which is
-        // exactly w^2 (q* - q) + 2zw (qd* - qd); v* is scaled down as a whole to stay
-        // inside the joint velocity limits, so a far target is approached at the
-        // limit speed instead of with an unbounded PD push.
-        let mut velocity_scale: f64 = 1.0;
-        for k in 0..self.q.len() {
-            let v = w / (2.0 * z) * (self.target_q[k] - self.q[k]) + self.target_qd[k];
-            self.accel[k] = v;
-            let limit = self.limits[k].velocity;
-            if v.abs() > limit {
-                velocity_scale = velocity_scale.min(limit / v.abs());
-            }
+        // The PD acceleration (as a velocity loop, inside the velocity limits).
+        DriveLaw {
+            natural_frequency: self.settings.natural_frequency,
+            damping_ratio: self.settings.damping_ratio,
         }
-        for k in 0..self.q.len() {
-            self.accel[k] = 2.0 * z * w * (velocity_scale * self.accel[k] - self.qd[k]);
-        }
+        .acceleration(
+            &self.limits,
+            &self.q,
+            &self.qd,
+            &self.target_q,
+            &self.target_qd,
+            self.accel.as_mut_slice(),
+        );
         if self
             .robot
             .mass_matrix_into(&self.frames, &mut self.workspace, &mut self.mass)
