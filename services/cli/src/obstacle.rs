@@ -13,7 +13,8 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use zenarm_messages::{
-    Message, ObstacleAction, ObstacleUpdate, Pose, Primitive, Shape, encode, keys, validate_id,
+    Message, ObstacleAction, ObstacleState, ObstacleUpdate, Pose, Primitive, Shape, SimEvent,
+    SimEventKind, decode, encode, keys, validate_id,
 };
 use zenarm_runtime::Shutdown;
 use zenoh::Wait;
@@ -126,14 +127,24 @@ fn point(v: &[f64]) -> [f64; 3] {
 
 /// How long a one-shot command waits for a sim to be listening.
 const WAIT_FOR_SIM: Duration = Duration::from_secs(5);
+/// How long a one-shot command waits for the sim's world to show its update.
+const WAIT_FOR_APPLIED: Duration = Duration::from_secs(5);
+/// How often an update the sim's world does not show yet is sent again (an update is
+/// the whole state of its obstacle, so sending it twice is harmless).
+const RESEND_EVERY: Duration = Duration::from_millis(500);
+/// How long each look at the sim's world (a snapshot query) may take.
+const SNAPSHOT_WAIT: Duration = Duration::from_millis(500);
 
 /// A publisher on `obstacles/<id>` that has seen the sim's subscriber.
-struct ObstaclePublisher {
+struct ObstaclePublisher<'s> {
+    session: &'s zenoh::Session,
+    robot: String,
+    id: String,
     publisher: zenoh::pubsub::Publisher<'static>,
 }
 
-impl ObstaclePublisher {
-    fn new(session: &zenoh::Session, robot: &str, id: &str) -> anyhow::Result<Self> {
+impl<'s> ObstaclePublisher<'s> {
+    fn new(session: &'s zenoh::Session, robot: &str, id: &str) -> anyhow::Result<Self> {
         validate_id(id).map_err(|e| UsageError(format!("obstacle id {id:?}: {e}")))?;
         let key = keys::obstacle(robot, id)?;
         let publisher = session
@@ -147,7 +158,12 @@ impl ObstaclePublisher {
                 "no sim subscribes to {key} (waited {WAIT_FOR_SIM:?}): is a sim for robot {robot:?} running and reachable?"
             )
         })?;
-        Ok(Self { publisher })
+        Ok(Self {
+            session,
+            robot: robot.to_owned(),
+            id: id.to_owned(),
+            publisher,
+        })
     }
 
     fn send(&self, update: &ObstacleUpdate) -> anyhow::Result<()> {
@@ -158,6 +174,93 @@ impl ObstaclePublisher {
             .put(encode(update))
             .wait()
             .map_err(|e| anyhow::anyhow!("cannot publish the obstacle update: {e}"))
+    }
+
+    /// Sends `update` and returns once the sim's world shows it (its snapshot, which
+    /// every role may query), sending it again while it does not: a published sample is
+    /// not acknowledged, and one lost on the way (a router's hiccup, a link's) would
+    /// otherwise be reported as done. Fails with the sim's reason if it refuses the
+    /// update (its `ObstacleRejected` event), or when the world still does not show it
+    /// after [`WAIT_FOR_APPLIED`] (another client changing the same obstacle meanwhile
+    /// is one way: the error says what the world holds).
+    fn send_applied(&self, update: &ObstacleUpdate) -> anyhow::Result<()> {
+        let (refusals, refused) = std::sync::mpsc::channel::<String>();
+        let id = self.id.clone();
+        let _events = self
+            .session
+            .declare_subscriber(keys::events(&self.robot)?)
+            .callback(move |sample| {
+                if let Ok(SimEvent {
+                    kind:
+                        SimEventKind::ObstacleRejected {
+                            obstacle_id,
+                            detail,
+                        },
+                    ..
+                }) = decode::<SimEvent>(&sample.payload().to_bytes())
+                    && obstacle_id == id
+                {
+                    let _ = refusals.send(detail);
+                }
+            })
+            .wait()
+            .map_err(|e| anyhow::anyhow!("cannot subscribe to the sim's events: {e}"))?;
+        let deadline = Instant::now() + WAIT_FOR_APPLIED;
+        let mut last_seen = None;
+        loop {
+            self.send(update)?;
+            let resend_at = Instant::now() + RESEND_EVERY;
+            loop {
+                let world =
+                    zenarm_runtime::world_snapshot(self.session, &self.robot, SNAPSHOT_WAIT);
+                if let Ok(detail) = refused.try_recv() {
+                    anyhow::bail!(
+                        "the sim refused the update of obstacle {:?}: {detail}",
+                        self.id
+                    );
+                }
+                if let Some(world) = world {
+                    let now = world.obstacles.into_iter().find(|o| o.id == self.id);
+                    if shows(now.as_ref(), &update.action) {
+                        return Ok(());
+                    }
+                    last_seen = Some(now);
+                }
+                let now = Instant::now();
+                if now >= deadline {
+                    let seen = match last_seen {
+                        None => "no sim answered a snapshot query".to_owned(),
+                        Some(None) => "its world has no such obstacle".to_owned(),
+                        Some(Some(o)) => {
+                            format!("its world has it at {:?} ({:?})", o.pose.position, o.shape)
+                        }
+                    };
+                    anyhow::bail!(
+                        "the sim did not apply the update of obstacle {:?} within \
+                         {WAIT_FOR_APPLIED:?}: {seen}",
+                        self.id
+                    );
+                }
+                if now >= resend_at {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(20).min(resend_at - now));
+            }
+        }
+    }
+}
+
+/// Whether an obstacle as the sim's world holds it (`None`: absent) shows `action`.
+fn shows(now: Option<&ObstacleState>, action: &ObstacleAction) -> bool {
+    match (action, now) {
+        (ObstacleAction::Remove, now) => now.is_none(),
+        (ObstacleAction::Set { .. }, None) => false,
+        (ObstacleAction::Set { pose, shape }, Some(o)) => {
+            let close = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(a, b)| (a - b).abs() <= 1e-9);
+            close(&o.pose.position, &pose.position)
+                && close(&o.pose.orientation_xyzw, &pose.orientation_xyzw)
+                && shape.as_ref().is_none_or(|s| *s == o.shape)
+        }
     }
 }
 
@@ -185,21 +288,20 @@ pub fn run(session: &zenoh::Session, robot: &str, command: ObstacleCommand) -> a
             update
                 .validate()
                 .map_err(|e| UsageError(format!("invalid obstacle: {e}")))?;
-            ObstaclePublisher::new(session, robot, &id)?.send(&update)
+            ObstaclePublisher::new(session, robot, &id)?.send_applied(&update)
         }
         ObstacleCommand::Move { id, position } => {
             let update = set(point(&position), None);
             update
                 .validate()
                 .map_err(|e| UsageError(format!("invalid position: {e}")))?;
-            ObstaclePublisher::new(session, robot, &id)?.send(&update)
+            ObstaclePublisher::new(session, robot, &id)?.send_applied(&update)
         }
-        ObstacleCommand::Remove { id } => {
-            ObstaclePublisher::new(session, robot, &id)?.send(&ObstacleUpdate {
+        ObstacleCommand::Remove { id } => ObstaclePublisher::new(session, robot, &id)?
+            .send_applied(&ObstacleUpdate {
                 apply_at_tick: None,
                 action: ObstacleAction::Remove,
-            })
-        }
+            }),
         ObstacleCommand::Sweep {
             id,
             shape,
@@ -228,7 +330,9 @@ pub fn run(session: &zenoh::Session, robot: &str, command: ObstacleCommand) -> a
                 .map_err(|e| UsageError(format!("invalid sweep: {e}")))?;
             let publisher = ObstaclePublisher::new(session, robot, &id)?;
             let shutdown = Shutdown::on_signals()?;
-            publisher.send(&first)?;
+            // The first pose (and the shape) surely arrives; the stream of poses after
+            // it is a stream: a lost one is replaced by the next.
+            publisher.send_applied(&first)?;
             let period = Duration::from_secs_f64(1.0 / rate);
             let start = Instant::now();
             let mut k: u32 = 1;

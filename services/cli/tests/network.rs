@@ -60,6 +60,8 @@ fn ok(out: &Output) {
     );
 }
 
+/// A one-shot command returns once the sim's world shows its update (it asks the sim's
+/// snapshot, sending again until then): the world is checked at once, never waited for.
 #[test]
 fn add_move_and_remove_an_obstacle() -> anyhow::Result<()> {
     let (net, sim, client) = setup()?;
@@ -69,19 +71,23 @@ fn add_move_and_remove_an_obstacle() -> anyhow::Result<()> {
             "obstacle", "add", "ball", "--sphere", "0.05", "--at", "0.5", "0", "0.5",
         ],
     ));
-    eventually(&client, |o| {
+    let o = obstacles(&client)?;
+    assert!(
         o.len() == 1
             && o[0].id == "ball"
             && o[0].pose.position == [0.5, 0.0, 0.5]
-            && o[0].shape == Shape::Primitive(Primitive::Sphere { radius_m: 0.05 })
-    })?;
+            && o[0].shape == Shape::Primitive(Primitive::Sphere { radius_m: 0.05 }),
+        "after the add: {o:?}"
+    );
     ok(&zenarm(
         &net,
         &["obstacle", "move", "ball", "0.4", "-0.1", "0.6"],
     ));
-    eventually(&client, |o| {
-        o.len() == 1 && o[0].pose.position == [0.4, -0.1, 0.6]
-    })?;
+    let o = obstacles(&client)?;
+    assert!(
+        o.len() == 1 && o[0].pose.position == [0.4, -0.1, 0.6],
+        "after the move: {o:?}"
+    );
     ok(&zenarm(
         &net,
         &[
@@ -118,11 +124,27 @@ fn add_move_and_remove_an_obstacle() -> anyhow::Result<()> {
             "0.4",
         ],
     ));
-    eventually(&client, |o| o.len() == 4)?;
+    assert_eq!(obstacles(&client)?.len(), 4);
     ok(&zenarm(&net, &["obstacle", "remove", "ball"]));
-    eventually(&client, |o| {
-        o.len() == 3 && o.iter().all(|x| x.id != "ball")
-    })?;
+    let o = obstacles(&client)?;
+    assert!(
+        o.len() == 3 && o.iter().all(|x| x.id != "ball"),
+        "after the remove: {o:?}"
+    );
+    // An update the sim refuses (moving an obstacle it does not have) fails with the
+    // sim's reason (not the wait's end, whose error says "did not apply").
+    let out = zenarm(&net, &["obstacle", "move", "ghost", "0.5", "0", "0.5"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("the sim refused the update of obstacle \"ghost\""),
+        "{stderr}"
+    );
+    assert_eq!(
+        obstacles(&client)?.len(),
+        3,
+        "a refused update changes nothing"
+    );
     sim.stop()?;
     Ok(())
 }
