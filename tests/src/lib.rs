@@ -23,6 +23,38 @@ pub fn repo_root() -> PathBuf {
         .unwrap_or_else(|| PathBuf::from(".."))
 }
 
+/// A scratch folder of this test process, `<temp>/zenarm-<label>-<pid>`: emptied when
+/// made, removed when dropped, kept when the test is panicking (for a look).
+pub struct ScratchDir(PathBuf);
+
+impl ScratchDir {
+    /// Makes the (empty) folder for `label`.
+    pub fn new(label: &str) -> std::io::Result<Self> {
+        let path = std::env::temp_dir().join(format!("zenarm-{label}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&path);
+        std::fs::create_dir_all(&path)?;
+        Ok(Self(path))
+    }
+
+    /// The folder.
+    pub fn path(&self) -> &Path {
+        &self.0
+    }
+
+    /// A path in the folder.
+    pub fn join(&self, name: &str) -> PathBuf {
+        self.0.join(name)
+    }
+}
+
+impl Drop for ScratchDir {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
 /// A file of the repository as text.
 pub fn read_repo_file(relative: &str) -> std::io::Result<String> {
     std::fs::read_to_string(repo_root().join(relative))

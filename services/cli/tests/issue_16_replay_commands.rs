@@ -10,7 +10,7 @@
 //! subscriber on `zenarm/<robot>/**`.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -22,18 +22,11 @@ use zenarm_messages::{
 use zenarm_model::Robot;
 use zenarm_recorder::{LogClock, Recorder};
 use zenarm_runtime::LoopbackNet;
+use zenarm_tests::ScratchDir;
 use zenoh::Wait;
 
 /// Samples received per key.
 type Received = Arc<Mutex<BTreeMap<String, u64>>>;
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("zenarm-issue-16-replay-{}", std::process::id()));
-    let _ = std::fs::create_dir_all(&dir);
-    let path = dir.join(name);
-    let _ = std::fs::remove_file(&path);
-    path
-}
 
 fn joint_state(tick: u64) -> JointState {
     JointState {
@@ -155,7 +148,8 @@ fn acting(key: &str) -> bool {
 
 #[test]
 fn replay_holds_back_commands_unless_asked_or_renamed() -> anyhow::Result<()> {
-    let file = scratch("commands.mcap");
+    let scratch = ScratchDir::new("issue-16-replay")?;
+    let file = scratch.join("commands.mcap");
     let recorded = record(&file)?;
     assert_eq!(recorded.len(), 5, "{recorded:?}");
     let passive: u64 = recorded

@@ -8,31 +8,7 @@ use std::process::{Command, Output};
 
 use serde_json::Value;
 use zenarm_cli::scenario::Metrics;
-
-/// A scratch folder of this test process, removed when dropped.
-struct Scratch(PathBuf);
-
-impl Scratch {
-    fn new(name: &str) -> anyhow::Result<Self> {
-        let path = std::env::temp_dir().join(format!(
-            "zenarm-issue-17-suite-{name}-{}",
-            std::process::id()
-        ));
-        let _ = std::fs::remove_dir_all(&path);
-        std::fs::create_dir_all(&path)?;
-        Ok(Self(path))
-    }
-
-    fn path(&self) -> &Path {
-        &self.0
-    }
-}
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
+use zenarm_tests::ScratchDir;
 
 fn scenario(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -55,7 +31,7 @@ fn without_timings(value: Value) -> anyhow::Result<Metrics> {
 
 #[test]
 fn a_suite_gives_each_file_the_metrics_of_its_own_run() -> anyhow::Result<()> {
-    let dir = Scratch::new("metrics")?;
+    let dir = ScratchDir::new("issue-17-suite-metrics")?;
     let files = [
         scenario("front-circle-free"),
         scenario("front-circle-static-sphere"),
@@ -104,7 +80,7 @@ fn a_suite_gives_each_file_the_metrics_of_its_own_run() -> anyhow::Result<()> {
 
 #[test]
 fn a_failing_file_is_reported_in_its_place_and_the_others_finish() -> anyhow::Result<()> {
-    let dir = Scratch::new("failing")?;
+    let dir = ScratchDir::new("issue-17-suite-failing")?;
     // The free circle without its [script] (its last section): the script strategy
     // cannot run it.
     let bad = dir.path().join("no-script.toml");
@@ -132,7 +108,7 @@ fn a_failing_file_is_reported_in_its_place_and_the_others_finish() -> anyhow::Re
 
 #[test]
 fn the_suite_refuses_what_takes_one_file_and_bad_job_counts() -> anyhow::Result<()> {
-    let dir = Scratch::new("refused")?;
+    let dir = ScratchDir::new("issue-17-suite-refused")?;
     let two = [
         scenario("front-circle-free"),
         scenario("front-circle-pinch"),

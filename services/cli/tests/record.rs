@@ -21,6 +21,7 @@ use zenarm_recorder::foxglove::Decode;
 use zenarm_recorder::foxglove::messages::{FrameTransforms, JointStates, SceneUpdate};
 use zenarm_recorder::{RAW_ENCODING, topics};
 use zenarm_runtime::LoopbackNet;
+use zenarm_tests::ScratchDir;
 use zenoh::Wait;
 
 fn zenarm() -> Command {
@@ -31,28 +32,6 @@ fn scenario_path(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../config/scenarios")
         .join(name)
-}
-
-/// A file or folder path of this test's own, removed when the test passes (kept for a
-/// look when it fails).
-struct Scratch(PathBuf);
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        if !std::thread::panicking()
-            && let Some(dir) = self.0.parent()
-        {
-            let _ = std::fs::remove_dir_all(dir);
-        }
-    }
-}
-
-fn scratch(name: &str) -> Scratch {
-    let dir =
-        std::env::temp_dir().join(format!("zenarm-record-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let _ = std::fs::create_dir_all(&dir);
-    Scratch(dir.join(name))
 }
 
 /// One message of a recording: topic, schema name, message encoding, log time, bytes.
@@ -98,8 +77,8 @@ fn a_recorded_scenario_opens_with_foxglove_schemas_and_its_raw_channel_is_the_si
 -> anyhow::Result<()> {
     let config = Config::default();
     let scenario = Scenario::load(&scenario_path("front-circle-sweeping-sphere.toml"))?;
-    let scratch_file = scratch("sweep.mcap");
-    let path = scratch_file.0.clone();
+    let scratch = ScratchDir::new("record-test-sweep")?;
+    let path = scratch.join("sweep.mcap");
     let options = RunOptions {
         record: Some(path.clone()),
         ..RunOptions::default()
@@ -415,8 +394,8 @@ fn realtime_sim(net: &LoopbackNet) -> anyhow::Result<zenarm_tests::RunningNode> 
 fn zenarm_record_writes_every_tick_of_a_live_sim() -> anyhow::Result<()> {
     let net = LoopbackNet::new()?;
     let sim = realtime_sim(&net)?;
-    let scratch_file = scratch("live.mcap");
-    let path = scratch_file.0.clone();
+    let scratch = ScratchDir::new("record-test-live")?;
+    let path = scratch.join("live.mcap");
     let output = zenarm()
         .args([
             "record",
@@ -606,8 +585,8 @@ fn png_size(bytes: &[u8]) -> Option<(u32, u32)> {
 
 #[test]
 fn scenario_run_plots_writes_png_figures_of_the_documented_sizes() -> anyhow::Result<()> {
-    let scratch_dir = scratch("plots");
-    let dir = scratch_dir.0.clone();
+    let scratch = ScratchDir::new("record-test-plots")?;
+    let dir = scratch.join("plots");
     let output = zenarm()
         .args(["scenario", "run", "--strategy", "sqp", "--plots"])
         .arg(&dir)

@@ -31,6 +31,8 @@ pub const ACCELERATION_FRACTION: f64 = 0.9;
 pub struct DriveModel {
     law: DriveLaw,
     limits: Vec<JointLimits>,
+    /// [`DriveModel::limit`]'s accelerations (kept: no allocation per tick).
+    scratch: Vec<f64>,
 }
 
 impl DriveModel {
@@ -42,6 +44,7 @@ impl DriveModel {
                 damping_ratio: config.sim.drive.damping_ratio,
             },
             limits: robot.limits(),
+            scratch: Vec::new(),
         }
     }
 
@@ -55,7 +58,7 @@ impl DriveModel {
     /// one factor) until the drive's acceleration is within [`ACCELERATION_FRACTION`] of
     /// every joint's limit; returns whether it moved it. A target the arm can follow is
     /// left as it is, bit for bit.
-    pub fn limit(&self, q: &[f64], qd: &[f64], q_t: &mut [f64], qd_t: &mut [f64]) -> bool {
+    pub fn limit(&mut self, q: &[f64], qd: &[f64], q_t: &mut [f64], qd_t: &mut [f64]) -> bool {
         let n = q.len();
         if [qd.len(), q_t.len(), qd_t.len(), self.limits.len()]
             .iter()
@@ -63,7 +66,9 @@ impl DriveModel {
         {
             return false;
         }
-        let mut a = vec![0.0; n];
+        let mut a = std::mem::take(&mut self.scratch);
+        a.clear();
+        a.resize(n, 0.0);
         let mut moved = false;
         // The velocity scaling makes `a` not quite linear in the factor: a few rounds.
         for _ in 0..8 {
@@ -89,6 +94,7 @@ impl DriveModel {
             }
             moved = true;
         }
+        self.scratch = a;
         moved
     }
 }
@@ -106,7 +112,7 @@ mod tests {
 
     #[test]
     fn a_target_the_arm_can_follow_is_left_bit_for_bit() {
-        let (drive, _) = panda();
+        let (mut drive, _) = panda();
         let q = zenarm_model::PANDA_READY.to_vec();
         let qd = vec![0.1; 7];
         let mut q_t: Vec<f64> = q.iter().map(|q| q + 0.001).collect();
@@ -118,7 +124,7 @@ mod tests {
 
     #[test]
     fn a_jump_in_the_target_is_cut_to_the_acceleration_limits_along_its_direction() {
-        let (drive, limits) = panda();
+        let (mut drive, limits) = panda();
         let q = zenarm_model::PANDA_READY.to_vec();
         let qd = vec![0.0; 7];
         // A re-plan moving the next waypoint by 9 mrad and 0.3 rad/s on joint 2, less

@@ -322,7 +322,7 @@ impl TrackingCore {
             Some((mut q, mut qd)) => {
                 // A re-plan that changes course may put the next waypoint further than
                 // the drive can take the arm in one tick within the acceleration limits.
-                if let Some(drive) = &self.drive {
+                if let Some(drive) = &mut self.drive {
                     drive.limit(&state.q, &state.qd, &mut q, &mut qd);
                 }
                 (q, qd)
