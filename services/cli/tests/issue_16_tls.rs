@@ -18,6 +18,8 @@
 //! - the TLS router keeps acl-router.json5's rules and policies, word for word;
 //! - the certificates `config/zenoh/make-certs.sh` makes with openssl (the README's way
 //!   to make real ones) work with the shipped configs.
+//! - two clients flooding each other both ways through the TLS router lose nothing and
+//!   keep their sessions (Zenoh's TLS link, patched in `services/vendor/zenoh-link-tls`).
 
 #[path = "common/tls.rs"]
 mod tls;
@@ -588,5 +590,130 @@ fn the_certificates_of_make_certs_sh_work() -> anyhow::Result<()> {
         zenarm_runtime::open(stranger).is_err(),
         "a viewer certificate of another CA connected"
     );
+    Ok(())
+}
+
+/// Zenoh 1.10.2's TLS link let its reading and its writing task use one rustls
+/// connection at once (eclipse-zenoh/zenoh#2557, patched in `services/vendor/zenoh-link-tls`):
+/// while a read decrypts, rustls holds the connection's state taken out, so a write at
+/// that moment failed ("handshake not complete") and Zenoh closed the link, or read the
+/// state torn and crashed the process (SIGILL in `tx-0`, seen in `issue_16_netns`).
+/// Here two clients of the TLS router, the sim's role and the controller's, flood each
+/// other both ways at once (`Block`: nothing is dropped while the links hold): every
+/// message arrives, and neither client's liveliness token ever goes (its session is
+/// never replaced).
+#[test]
+fn a_two_way_flood_over_tls_loses_nothing() -> anyhow::Result<()> {
+    use std::sync::atomic::AtomicU64;
+    use zenoh::qos::CongestionControl;
+    use zenoh::sample::SampleKind;
+
+    const MESSAGES: u64 = 20_000;
+    const PAYLOAD: usize = 1_000;
+    let certs = CertDir::new("flood", &["sim", "reactive"])?;
+    let router_file = certs.config(&root(), "tls-router.json5")?;
+    let (_router, endpoint) = start_router(&router_file, "tls/127.0.0.1:0")?;
+    let sim = login(&certs, "sim", &endpoint)?;
+    let controller = login(&certs, "reactive", &endpoint)?;
+    let counted = |session: &zenoh::Session, key: String| -> anyhow::Result<_> {
+        let count = Arc::new(AtomicU64::new(0));
+        let seen = count.clone();
+        let subscriber = session
+            .declare_subscriber(key)
+            .callback(move |_| {
+                seen.fetch_add(1, Ordering::Relaxed);
+            })
+            .wait()
+            .map_err(|e| anyhow::anyhow!("subscribe: {e}"))?;
+        Ok((subscriber, count))
+    };
+    // Each side's token, and how often the other side saw one go.
+    let gone = Arc::new(AtomicU64::new(0));
+    let mut watchers = Vec::new();
+    let mut tokens = Vec::new();
+    for (session, mine, theirs) in [(&sim, "sim", "reactive"), (&controller, "reactive", "sim")] {
+        tokens.push(
+            session
+                .liveliness()
+                .declare_token(keys::alive(ROBOT, mine)?)
+                .wait()
+                .map_err(|e| anyhow::anyhow!("token: {e}"))?,
+        );
+        let gone = gone.clone();
+        watchers.push(
+            session
+                .liveliness()
+                .declare_subscriber(keys::alive(ROBOT, theirs)?)
+                .callback(move |s| {
+                    if s.kind() == SampleKind::Delete {
+                        gone.fetch_add(1, Ordering::Relaxed);
+                    }
+                })
+                .wait()
+                .map_err(|e| anyhow::anyhow!("liveliness: {e}"))?,
+        );
+    }
+    let (_to_sim, at_sim) = counted(&sim, keys::cmd(ROBOT, "reactive")?)?;
+    let (_to_controller, at_controller) = counted(&controller, keys::state(ROBOT)?)?;
+    let states = sim
+        .declare_publisher(keys::state(ROBOT)?)
+        .congestion_control(CongestionControl::Block)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("publisher: {e}"))?;
+    let commands = controller
+        .declare_publisher(keys::cmd(ROBOT, "reactive")?)
+        .congestion_control(CongestionControl::Block)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("publisher: {e}"))?;
+    zenarm_runtime::wait_matched(&states, Duration::from_secs(10))?;
+    zenarm_runtime::wait_matched(&commands, Duration::from_secs(10))?;
+
+    // Both floods at once, each on a thread of its own; a flood stuck in a put (a link
+    // that broke under it) fails the test at the deadline instead of holding it.
+    let (done, finished) = std::sync::mpsc::channel::<anyhow::Result<()>>();
+    for publisher in [states, commands] {
+        let done = done.clone();
+        std::thread::spawn(move || {
+            let sent = (0..MESSAGES).try_for_each(|i| {
+                let mut payload = vec![0u8; PAYLOAD];
+                payload[..8].copy_from_slice(&i.to_le_bytes());
+                publisher
+                    .put(payload)
+                    .wait()
+                    .map_err(|e| anyhow::anyhow!("put {i}: {e}"))
+            });
+            let _ = done.send(sent);
+        });
+    }
+    let deadline = Instant::now() + Duration::from_secs(60);
+    for _ in 0..2 {
+        finished
+            .recv_timeout(deadline.saturating_duration_since(Instant::now()))
+            .map_err(|_| {
+                anyhow::anyhow!(
+                    "a flood was still putting after 60 s ({} and {} of {MESSAGES} arrived)",
+                    at_sim.load(Ordering::Relaxed),
+                    at_controller.load(Ordering::Relaxed)
+                )
+            })??;
+    }
+    // Everything sent is on its way: wait (bounded) until it has all arrived.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while (at_sim.load(Ordering::Relaxed) < MESSAGES
+        || at_controller.load(Ordering::Relaxed) < MESSAGES)
+        && Instant::now() < deadline
+    {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let (to_sim, to_controller) = (
+        at_sim.load(Ordering::Relaxed),
+        at_controller.load(Ordering::Relaxed),
+    );
+    assert_eq!(
+        (to_sim, to_controller, gone.load(Ordering::Relaxed)),
+        (MESSAGES, MESSAGES, 0),
+        "messages that arrived each way (of {MESSAGES}), and tokens seen going"
+    );
+    drop(tokens);
     Ok(())
 }
