@@ -17,7 +17,10 @@
 //! before it is copied, and in realtime a newer update of an obstacle replaces one still
 //! queued (only the newest pose of an obstacle matters then; lockstep keeps every update,
 //! each tagged for its tick). Rejected input is reported at most once per key per second
-//! of sim time (`SimCore`).
+//! of sim time (`SimCore`). In realtime the replies to queries leave from a thread of
+//! their own ([`Replier`]): Zenoh sends a reply with its query's congestion control,
+//! `Block` for a plain `get`, so a reply into a backed-up link would otherwise hold the
+//! tick.
 //!
 //! Clocks: in realtime mode tick `k` is due at `t0 + k dt` (absolute deadlines, no
 //! drift), the thread sleeping until `sim.spin_us` before the deadline and spinning to
@@ -656,6 +659,13 @@ impl SimNode {
             .map_err(NodeError::zenoh("declare the liveliness token"))?;
         tracing::info!(robot = %robot, mode = ?self.core.mode(), rate_hz = self.rate_hz, "sim node running");
 
+        let replier = match self.core.mode() {
+            TimeMode::Realtime => Some(Replier::spawn().map_err(|e| NodeError::Build {
+                node: "sim",
+                source: Box::new(e),
+            })?),
+            TimeMode::Lockstep => None,
+        };
         let mut out = Outputs {
             state: state_pub,
             distances: distances_pub,
@@ -665,6 +675,7 @@ impl SimNode {
             control_key: keys::control(&robot)?,
             snapshot_key: keys::snapshot(&robot)?,
             waiting_steps: Vec::new(),
+            replier,
         };
         let mut node = self;
         out.publish_tick(&mut node.core);
@@ -1062,12 +1073,8 @@ impl Attached {
             }
             Inbound::Snapshot(query) => {
                 let reply = ControlReply::Snapshot(core.snapshot());
-                if let Err(e) = query
-                    .reply(out.snapshot_key.as_str(), encode(&reply))
-                    .wait()
-                {
-                    tracing::warn!("cannot answer a snapshot query: {e}");
-                }
+                let key = out.snapshot_key.clone();
+                out.answer(query, key, encode(&reply));
             }
             Inbound::Control(query) => {
                 let payload = query
@@ -1097,7 +1104,7 @@ impl Attached {
                     }),
                 };
                 match outcome {
-                    ControlOutcome::Reply(reply) => out.reply(&query, &reply),
+                    ControlOutcome::Reply(reply) => out.reply(query, &reply),
                     ControlOutcome::ReplyAtTick(tick) => out.waiting_steps.push((query, tick)),
                 }
             }
@@ -1161,6 +1168,41 @@ fn keys_tail(key: &str) -> &str {
     key.rsplit('/').next().unwrap_or(key)
 }
 
+/// A reply to send: the query, the key to answer on, the reply's bytes.
+type Answer = (Query, String, Vec<u8>);
+
+/// Sends a realtime sim's replies on a thread of its own. Zenoh sends a reply, and the
+/// end of its query when the query is dropped, with the query's congestion control
+/// (`Block` for a plain `get`; the replier cannot choose it), so on the stepping thread
+/// a reply into a backed-up link would hold every tick of the thread until the link
+/// drained or Zenoh closed it. A reply still leaves after what the tick published
+/// before it (the same session, handed over in order).
+struct Replier {
+    answers: std::sync::mpsc::Sender<Answer>,
+}
+
+impl Replier {
+    fn spawn() -> std::io::Result<Self> {
+        let (answers, queue) = std::sync::mpsc::channel::<Answer>();
+        std::thread::Builder::new()
+            .name("sim-replies".into())
+            .spawn(move || {
+                // Ends when the sim's outputs are dropped.
+                for (query, key, bytes) in queue {
+                    send_answer(&query, &key, bytes);
+                }
+            })?;
+        Ok(Self { answers })
+    }
+}
+
+/// Replies `bytes` to `query` on `key`; a failure is logged.
+fn send_answer(query: &Query, key: &str, bytes: Vec<u8>) {
+    if let Err(e) = query.reply(key, bytes).wait() {
+        tracing::warn!("cannot answer a query on {key}: {e}");
+    }
+}
+
 struct Outputs {
     state: zenoh::pubsub::Publisher<'static>,
     distances: zenoh::pubsub::Publisher<'static>,
@@ -1170,6 +1212,8 @@ struct Outputs {
     control_key: String,
     snapshot_key: String,
     waiting_steps: Vec<(Query, u64)>,
+    /// Realtime: where replies go (lockstep replies at once: its run waits anyway).
+    replier: Option<Replier>,
 }
 
 impl Outputs {
@@ -1187,7 +1231,7 @@ impl Outputs {
         while i < self.waiting_steps.len() {
             if self.waiting_steps[i].1 <= tick {
                 let (query, _) = self.waiting_steps.swap_remove(i);
-                self.reply(&query, &ControlReply::Done { tick });
+                self.reply(query, &ControlReply::Done { tick });
             } else {
                 i += 1;
             }
@@ -1229,10 +1273,23 @@ impl Outputs {
         }
     }
 
-    fn reply(&self, query: &Query, reply: &ControlReply) {
-        if let Err(e) = query.reply(self.control_key.as_str(), encode(reply)).wait() {
-            tracing::warn!("cannot answer a control request: {e}");
-        }
+    fn reply(&self, query: Query, reply: &ControlReply) {
+        self.answer(query, self.control_key.clone(), encode(reply));
+    }
+
+    /// Replies `bytes` to `query` on `key`: through the replier in realtime, at once in
+    /// lockstep.
+    fn answer(&self, query: Query, key: String, bytes: Vec<u8>) {
+        let answer = match &self.replier {
+            Some(replier) => match replier.answers.send((query, key, bytes)) {
+                Ok(()) => return,
+                // The replier's thread is gone (it cannot panic but for Zenoh): at once.
+                Err(std::sync::mpsc::SendError(answer)) => answer,
+            },
+            None => (query, key, bytes),
+        };
+        let (query, key, bytes) = answer;
+        send_answer(&query, &key, bytes);
     }
 }
 
