@@ -206,46 +206,42 @@ impl<'s> ObstaclePublisher<'s> {
             .wait()
             .map_err(|e| anyhow::anyhow!("cannot subscribe to the sim's events: {e}"))?;
         let deadline = Instant::now() + WAIT_FOR_APPLIED;
+        let mut resend_at = Instant::now();
         let mut last_seen = None;
         loop {
-            self.send(update)?;
-            let resend_at = Instant::now() + RESEND_EVERY;
-            loop {
-                let world =
-                    zenarm_runtime::world_snapshot(self.session, &self.robot, SNAPSHOT_WAIT);
-                if let Ok(detail) = refused.try_recv() {
-                    anyhow::bail!(
-                        "the sim refused the update of obstacle {:?}: {detail}",
-                        self.id
-                    );
-                }
-                if let Some(world) = world {
-                    let now = world.obstacles.into_iter().find(|o| o.id == self.id);
-                    if shows(now.as_ref(), &update.action) {
-                        return Ok(());
-                    }
-                    last_seen = Some(now);
-                }
-                let now = Instant::now();
-                if now >= deadline {
-                    let seen = match last_seen {
-                        None => "no sim answered a snapshot query".to_owned(),
-                        Some(None) => "its world has no such obstacle".to_owned(),
-                        Some(Some(o)) => {
-                            format!("its world has it at {:?} ({:?})", o.pose.position, o.shape)
-                        }
-                    };
-                    anyhow::bail!(
-                        "the sim did not apply the update of obstacle {:?} within \
-                         {WAIT_FOR_APPLIED:?}: {seen}",
-                        self.id
-                    );
-                }
-                if now >= resend_at {
-                    break;
-                }
-                std::thread::sleep(Duration::from_millis(20).min(resend_at - now));
+            if Instant::now() >= resend_at {
+                self.send(update)?;
+                resend_at = Instant::now() + RESEND_EVERY;
             }
+            let world = zenarm_runtime::world_snapshot(self.session, &self.robot, SNAPSHOT_WAIT);
+            if let Ok(detail) = refused.try_recv() {
+                anyhow::bail!(
+                    "the sim refused the update of obstacle {:?}: {detail}",
+                    self.id
+                );
+            }
+            if let Some(world) = world {
+                let now = world.obstacles.into_iter().find(|o| o.id == self.id);
+                if shows(now.as_ref(), &update.action) {
+                    return Ok(());
+                }
+                last_seen = Some(now);
+            }
+            if Instant::now() >= deadline {
+                let seen = match last_seen {
+                    None => "no sim answered a snapshot query".to_owned(),
+                    Some(None) => "its world has no such obstacle".to_owned(),
+                    Some(Some(o)) => {
+                        format!("its world has it at {:?} ({:?})", o.pose.position, o.shape)
+                    }
+                };
+                anyhow::bail!(
+                    "the sim did not apply the update of obstacle {:?} within \
+                     {WAIT_FOR_APPLIED:?}: {seen}",
+                    self.id
+                );
+            }
+            std::thread::sleep(Duration::from_millis(20));
         }
     }
 }
