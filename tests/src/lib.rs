@@ -7,7 +7,9 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use zenarm_config::Config;
-use zenarm_messages::{Message, decode};
+use zenarm_messages::{
+    Message, ObstacleAction, ObstacleUpdate, Pose, Primitive, Shape, decode, encode,
+};
 use zenarm_runtime::{LoopbackNet, Shutdown};
 use zenarm_sim::SimNode;
 use zenoh::Wait;
@@ -21,6 +23,22 @@ pub fn repo_root() -> PathBuf {
         .parent()
         .map(Path::to_path_buf)
         .unwrap_or_else(|| PathBuf::from(".."))
+}
+
+/// The wire bytes of an obstacle update putting a sphere at `position` (its shape set
+/// to `radius` m, or kept with `None`), tagged for tick `apply_at_tick` (`None`: at once).
+pub fn sphere_update(
+    position: [f64; 3],
+    apply_at_tick: Option<u64>,
+    radius: Option<f64>,
+) -> Vec<u8> {
+    encode(&ObstacleUpdate {
+        apply_at_tick,
+        action: ObstacleAction::Set {
+            pose: Pose::at(position),
+            shape: radius.map(|r| Shape::Primitive(Primitive::Sphere { radius_m: r })),
+        },
+    })
 }
 
 /// A scratch folder of this test process, `<temp>/zenarm-<label>-<pid>`: emptied when

@@ -16,8 +16,8 @@ use std::time::Duration;
 use zenarm_config::scenario::{PrimitiveSpec, Scenario, ShapeSpec};
 use zenarm_config::{Config, ReactiveStrategy, TimeMode};
 use zenarm_messages::{
-    Distances, JointState, NodeCondition, NodeStatus, ObstacleAction, ObstacleUpdate,
-    PlannedTrajectory, Pose, Primitive, Shape, SimEvent, SimEventKind, encode, keys,
+    Distances, JointState, NodeCondition, NodeStatus, PlannedTrajectory, SimEvent, SimEventKind,
+    keys,
 };
 use zenarm_model::Robot;
 use zenarm_optimizer::OptimizerNode;
@@ -111,14 +111,8 @@ fn the_hybrid_tracks_the_task_alone_when_its_planner_is_killed_and_stays_safe() 
         ShapeSpec::Primitive(PrimitiveSpec::Sphere { radius_m }) => radius_m,
         _ => anyhow::bail!("the static-sphere scenario's obstacle is a sphere"),
     };
-    let ball = ObstacleUpdate {
-        apply_at_tick: None,
-        action: ObstacleAction::Set {
-            pose: Pose::at(o.motion.position(0.0)),
-            shape: Some(Shape::Primitive(Primitive::Sphere { radius_m })),
-        },
-    };
-    zenarm_tests::put(&watcher, &keys::obstacle("panda", &o.id)?, encode(&ball))?;
+    let ball = zenarm_tests::sphere_update(o.motion.position(0.0), None, Some(radius_m));
+    zenarm_tests::put(&watcher, &keys::obstacle("panda", &o.id)?, ball)?;
     let kill_tick = 240; // 1 s: before the sphere
     let last_tick = 5 * 240; // past the sphere
     let result = (|| -> anyhow::Result<()> {

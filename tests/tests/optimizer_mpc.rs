@@ -7,10 +7,7 @@ use std::time::Duration;
 
 use zenarm_config::Config;
 use zenarm_config::scenario::Scenario;
-use zenarm_messages::{
-    Distances, JointState, NodeCondition, NodeStatus, ObstacleAction, ObstacleUpdate, Pose,
-    Primitive, Shape, encode, keys,
-};
+use zenarm_messages::{Distances, JointState, NodeCondition, NodeStatus, keys};
 use zenarm_optimizer::OptimizerNode;
 use zenarm_runtime::{LoopbackNet, Shutdown};
 use zenarm_tests::{Inbox, start_sim, wait_alive};
@@ -35,14 +32,8 @@ fn the_mpc_node_tracks_its_task_and_keeps_clear_of_a_sphere() -> anyhow::Result<
     let status: Inbox<NodeStatus> = Inbox::new(&watcher, &keys::status("panda", "optimizer")?)?;
     let sim = start_sim(&net, &config)?;
     // The sphere sits on the circle at phase 0, reached after pi seconds.
-    let ball = ObstacleUpdate {
-        apply_at_tick: None,
-        action: ObstacleAction::Set {
-            pose: Pose::at([0.6, 0.0, 0.5]),
-            shape: Some(Shape::Primitive(Primitive::Sphere { radius_m: 0.05 })),
-        },
-    };
-    zenarm_tests::put(&watcher, &keys::obstacle("panda", "ball")?, encode(&ball))?;
+    let ball = zenarm_tests::sphere_update([0.6, 0.0, 0.5], None, Some(0.05));
+    zenarm_tests::put(&watcher, &keys::obstacle("panda", "ball")?, ball)?;
     let shutdown = Shutdown::new();
     let optimizer = OptimizerNode::new(&config)?.spawn(net.session()?, shutdown.clone())?;
     let result = (|| -> anyhow::Result<()> {

@@ -6,12 +6,12 @@ use std::time::Duration;
 
 use zenarm_config::{Config, TimeMode};
 use zenarm_messages::{
-    ControlReply, ControlRequest, Distances, JointState, JointTarget, ObstacleAction,
-    ObstacleUpdate, Pose, Primitive, RejectReason, Shape, SimEvent, SimEventKind, encode, keys,
+    ControlReply, ControlRequest, Distances, JointState, JointTarget, RejectReason, SimEvent,
+    SimEventKind, encode, keys,
 };
 use zenarm_model::PANDA_READY;
 use zenarm_runtime::LoopbackNet;
-use zenarm_tests::{Inbox, control, control_bytes, put, start_sim};
+use zenarm_tests::{Inbox, control, control_bytes, put, sphere_update, start_sim};
 use zenoh::Wait;
 
 const ROBOT: &str = "panda";
@@ -23,16 +23,6 @@ fn lockstep_config(obstacles: &[&str]) -> Config {
     config.sim.lockstep.obstacles = obstacles.iter().map(|s| s.to_string()).collect();
     config.sim.lockstep.timeout_s = 5.0;
     config
-}
-
-fn sphere_at(position: [f64; 3], tick: Option<u64>, radius: Option<f64>) -> Vec<u8> {
-    encode(&ObstacleUpdate {
-        apply_at_tick: tick,
-        action: ObstacleAction::Set {
-            pose: Pose::at(position),
-            shape: radius.map(|r| Shape::Primitive(Primitive::Sphere { radius_m: r })),
-        },
-    })
 }
 
 fn target(tick: u64, q: &[f64]) -> Vec<u8> {
@@ -69,7 +59,7 @@ fn a_moved_sphere_shows_in_the_distances_of_the_very_next_tick() -> anyhow::Resu
         put(
             &client,
             &ball_key,
-            sphere_at([x, 0.0, 0.5], Some(tick + 1), radius),
+            sphere_update([x, 0.0, 0.5], Some(tick + 1), radius),
         )?;
         put(&client, &cmd_key, target(tick, &PANDA_READY))?;
         let next = states.next_matching(WAIT, |s| s.tick == tick + 1)?;
@@ -120,22 +110,22 @@ fn garbage_on_every_key_gives_events_and_no_crash() -> anyhow::Result<()> {
     put(
         &client,
         &obstacle_key,
-        sphere_at([0.5, 0.0, 0.5], None, Some(-1.0)),
+        sphere_update([0.5, 0.0, 0.5], None, Some(-1.0)),
     )?;
     put(
         &client,
         &obstacle_key,
-        sphere_at([f64::NAN, 0.0, 0.5], None, Some(0.1)),
+        sphere_update([f64::NAN, 0.0, 0.5], None, Some(0.1)),
     )?;
     put(
         &client,
         &obstacle_key,
-        sphere_at([0.5, 0.0, 0.5], None, None),
+        sphere_update([0.5, 0.0, 0.5], None, None),
     )?; // new id without a shape
     put(
         &client,
         "zenarm/panda/obstacles/bad%id",
-        sphere_at([0.5, 0.0, 0.5], None, Some(0.1)),
+        sphere_update([0.5, 0.0, 0.5], None, Some(0.1)),
     )?;
     // Garbage control requests are refused, not fatal.
     let reply = control_bytes(&client, ROBOT, vec![9u8, 9, 9])?;
@@ -308,7 +298,7 @@ fn lockstep_run() -> anyhow::Result<Vec<Vec<u8>>> {
         put(
             &client,
             &ball,
-            sphere_at(
+            sphere_update(
                 [0.6 - 0.3 * t, 0.1 * t.sin(), 0.45],
                 Some(state.tick + 1),
                 (state.tick == 0).then_some(0.08),

@@ -22,8 +22,7 @@ use std::time::Duration;
 
 use zenarm_config::Config;
 use zenarm_messages::{
-    ControlRequest, Distances, JointState, ObstacleAction, ObstacleUpdate, Pose, Primitive, Shape,
-    SimEvent, SimEventKind, encode, keys,
+    ControlRequest, Distances, JointState, SimEvent, SimEventKind, encode, keys,
 };
 use zenarm_runtime::{LoopbackNet, Shutdown};
 use zenarm_sim::SimNode;
@@ -98,13 +97,7 @@ fn a_reply_into_a_backed_up_link_does_not_hold_the_realtime_tick() -> anyhow::Re
         zenarm_tests::put(
             net.hub(),
             &keys::obstacle("panda", &format!("far-{i}"))?,
-            encode(&ObstacleUpdate {
-                apply_at_tick: None,
-                action: ObstacleAction::Set {
-                    pose: Pose::at([-1.0, -1.0 + 0.12 * f64::from(i), 1.5]),
-                    shape: Some(Shape::Primitive(Primitive::Sphere { radius_m: 0.05 })),
-                },
-            }),
+            zenarm_tests::sphere_update([-1.0, -1.0 + 0.12 * f64::from(i), 1.5], None, Some(0.05)),
         )?;
     }
     std::thread::sleep(Duration::from_millis(500));
