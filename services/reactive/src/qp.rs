@@ -31,7 +31,10 @@
 //!   so its normal component is the obstacle's own normal velocity.
 //!   `J` is the Jacobian of the witness point on the robot at the measured joints.
 //!   Pairs on links whose Jacobian is zero along `n` (the fixed base) are skipped: no
-//!   joint velocity can move them.
+//!   joint velocity can move them. An obstacle closing at `c > xi` is taken in from
+//!   `d_s + b c / xi`, where its bound `xi (d - d_s) / b - c` is zero, rather than from
+//!   `d_s + b`, where the bound would step at once to a retreat at `c - xi` that the
+//!   acceleration band cannot follow.
 //! - Hybrid, with a plan (a controller built by [`QpController::hybrid`], stepped with
 //!   [`QpController::step_with_plan`]): the primary term is joint tracking,
 //!   `w_j |x - x_plan|^2` with `x_plan = qd_p + K (q_p - q_r - qd_p dt)`, where
@@ -381,14 +384,31 @@ impl QpController {
                 .find(|w| w.id == obstacle.obstacle_id)
                 .map(|w| w.points.as_slice());
             for (k, pair) in obstacle.capsules.iter().enumerate() {
-                if pair.distance_m >= influence {
+                let normal = Vector3::from(pair.normal);
+                let obstacle_normal_speed = previous
+                    .and_then(|points| points.get(k))
+                    .map(|p| {
+                        let moved = Vector3::from(pair.point_on_obstacle) - Vector3::from(*p);
+                        (normal.dot(&moved) / dt)
+                            .clamp(-c.max_obstacle_speed_m_s, c.max_obstacle_speed_m_s)
+                    })
+                    .unwrap_or(0.0);
+                // An obstacle closing faster than the damper allows at the band's edge is
+                // taken in from where the damper's bound is zero, so the bound tightens
+                // continuously from there instead of stepping to a retreat at the edge.
+                let closing = (-obstacle_normal_speed).max(0.0);
+                let reach = if closing > c.damper_gain_m_s {
+                    safety + band * closing / c.damper_gain_m_s
+                } else {
+                    influence
+                };
+                if pair.distance_m >= reach {
                     continue;
                 }
                 let link = usize::from(pair.link_index);
                 if link >= links {
                     return Err(StepError::UnknownLink { link, links });
                 }
-                let normal = Vector3::from(pair.normal);
                 let frame = &self.frames_measured[link];
                 let point_world = Vector3::from(pair.point_on_robot);
                 let point_in_link = frame.rotation.transpose() * (point_world - frame.translation);
@@ -406,14 +426,6 @@ impl QpController {
                 if normal_jacobian.iter().map(|v| v * v).sum::<f64>() < 1e-12 {
                     continue; // no joint moves this point along the normal (the base)
                 }
-                let obstacle_normal_speed = previous
-                    .and_then(|points| points.get(k))
-                    .map(|p| {
-                        let moved = Vector3::from(pair.point_on_obstacle) - Vector3::from(*p);
-                        (normal.dot(&moved) / dt)
-                            .clamp(-c.max_obstacle_speed_m_s, c.max_obstacle_speed_m_s)
-                    })
-                    .unwrap_or(0.0);
                 let mut rhs =
                     c.damper_gain_m_s * (pair.distance_m - safety) / band + obstacle_normal_speed;
                 let depth = inner - pair.distance_m;

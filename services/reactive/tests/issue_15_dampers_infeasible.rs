@@ -244,6 +244,55 @@ fn inside_the_safety_distance_a_damper_adds_the_escape_speed() {
     }
 }
 
+/// A pair enters the dampers where its bound would otherwise step: a sphere 0.30 m from
+/// the hand (outside the influence distance, 0.203 m) gets no row while it is still or
+/// closing at 0.4 m/s (below the damper's gain, 0.5 m/s), and gets one when closing at
+/// 1 m/s, whose bound `xi (d - d_s) / b - c` is zero at `d_s + b c / xi` = 0.353 m. Its
+/// demand is that bound: the arm must already be moving away.
+#[test]
+fn a_fast_obstacle_enters_the_dampers_where_its_bound_is_zero() {
+    let robot = Robot::panda();
+    let q0 = ready();
+    let frames = robot.forward_kinematics(&q0).expect("fk");
+    let hand = frames[robot.end_effector()].translation;
+    let c = scenario_config();
+    let up = Vector3::new(0.0, 0.3, 1.0).normalize();
+    let distance = 0.30;
+    let centre = sphere_at_distance(&robot, &q0, hand, up, 0.05, distance);
+    let still = [0.0; 7];
+    for speed in [0.0, 0.4, 1.0] {
+        let mut qp = QpController::new(robot.clone(), c.clone(), &q0, DT);
+        let hold = Task::Hold { p: hand.into() };
+        // Tick 0 from a step further out (no history yet: no speed), tick 1 at `distance`.
+        let before = centre + up * speed * DT;
+        for (tick, at) in [(0, before), (1, centre)] {
+            let s = common::state(&robot, tick, &q0, &still);
+            let d = common::sphere_distances(&robot, tick, &q0, &[("ball", at, 0.05)]);
+            qp.step(&s, &d, &target(&hold, tick)).expect("step");
+        }
+        let closest = qp
+            .last_problem()
+            .dampers
+            .iter()
+            .min_by(|a, b| a.distance_m.total_cmp(&b.distance_m))
+            .cloned();
+        if speed <= c.damper_gain_m_s {
+            assert!(closest.is_none(), "{speed} m/s: {closest:?}");
+            continue;
+        }
+        let row = closest.expect("a fast obstacle's row");
+        assert!((row.distance_m - distance).abs() < 1e-6, "{row:?}");
+        // The witness moves with the sphere along `up`; its normal speed is the part of
+        // the sphere's velocity along the pair's normal.
+        assert!(row.rhs < 0.0, "{speed} m/s: the arm must retreat: {row:?}");
+        let damper = c.damper_gain_m_s * (distance - c.safety_distance_m) / c.influence_band_m;
+        assert!(
+            row.rhs > damper - speed - 1e-6,
+            "{speed} m/s: at most the whole closing speed: {row:?}"
+        );
+    }
+}
+
 /// The relaxation on a feasible problem is the hard problem: no violation found, the
 /// same joint velocities to 1e-9 (both at a 1e-10 solver tolerance). The problem has an
 /// active damper (its multiplier well above 0), an inactive one and active joint bounds,
