@@ -283,3 +283,67 @@ fn mat3(m: &nalgebra::Matrix3<f64>) -> Matrix {
         Vector::new(m[(0, 2)], m[(1, 2)], m[(2, 2)]),
     )
 }
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::DMatrix;
+    use zenarm_config::SimConfig;
+    use zenarm_model::{DynamicsWorkspace, PANDA_READY, Robot};
+
+    use crate::{World, WorldSettings};
+
+    /// rapier's own multibody mass matrix (read as `diag(M⁻¹)` through
+    /// `Multibody::dof_inverse_inertia`, which builds it with `update_mass_matrix`, the
+    /// function zenarm's patched rapier changes) equals the model's composite-rigid-body
+    /// one, at the ready pose and at poses across the joint ranges: a patch that left
+    /// out a column some link's Jacobian needs would not.
+    #[test]
+    fn rapiers_multibody_mass_matrix_is_the_models() {
+        let robot = Robot::panda();
+        let settings = WorldSettings::from_config(&SimConfig::default(), &robot).expect("settings");
+        let mut world = World::new(robot.clone(), settings, &PANDA_READY).expect("world");
+        let mut workspace = DynamicsWorkspace::new(&robot);
+        let mut mass = DMatrix::zeros(0, 0);
+        let limits = robot.limits();
+        let mut poses = vec![PANDA_READY.to_vec()];
+        for k in 1..=6 {
+            // Spread over each joint's range, every joint at a different fraction.
+            let pose = limits
+                .iter()
+                .enumerate()
+                .map(|(j, l)| {
+                    let s = ((k * (j + 3)) % 7) as f64 / 7.0 + 0.05;
+                    l.lower + s * (l.upper - l.lower)
+                })
+                .collect();
+            poses.push(pose);
+        }
+        for pose in &poses {
+            world.reset(pose).expect("reset");
+            // One step: rapier sets the bodies' world mass properties in its pipeline.
+            world.step();
+            let q = world.q().to_vec();
+            let physics = &mut world.physics;
+            let (multibody, _) = physics
+                .multibody_joints
+                .get_mut(world.root_joint)
+                .expect("the arm's multibody");
+            let rapier = multibody.dof_inverse_inertia(&physics.bodies);
+            let frames = robot.forward_kinematics(&q).expect("fk");
+            robot
+                .mass_matrix_into(&frames, &mut workspace, &mut mass)
+                .expect("M");
+            let inverse = mass.clone().try_inverse().expect("M is invertible");
+            assert_eq!(rapier.len(), 7);
+            for i in 0..7 {
+                let model = inverse[(i, i)];
+                assert!(
+                    (rapier[i] - model).abs() <= 1e-9 * model.abs(),
+                    "at {q:?}, joint {}: rapier {} against the model's {model}",
+                    i + 1,
+                    rapier[i]
+                );
+            }
+        }
+    }
+}
