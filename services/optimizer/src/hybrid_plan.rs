@@ -148,9 +148,15 @@ pub struct Plan {
     trajectory: PlannedTrajectory,
     playback: Playback,
     stats: SolverStats,
-    /// Obstacle ids and their positions at the knots as the plan predicted them.
-    predicted: Vec<(String, Vec<[f64; 3]>)>,
+    /// Obstacle ids and where the plan predicted them: (sim time, position) samples in
+    /// time order, from the sighting it was planned from (and, for a fast obstacle, where
+    /// its prediction stops moving, when that is before the first knot) through every
+    /// knot; linear between samples.
+    predicted: Vec<(String, Vec<TimedPosition>)>,
 }
+
+/// A sim time, s, and a position there, m.
+type TimedPosition = (f64, [f64; 3]);
 
 impl Plan {
     /// The plan as published (its `sequence` is the core's to set).
@@ -198,33 +204,26 @@ impl Plan {
         self.predicted.iter().map(|(id, _)| id.as_str())
     }
 
-    /// Where the plan predicted obstacle `id` at sim time `t`: linear between its knots,
-    /// extended along the first step before its start and held after its end (`None`:
-    /// the plan does not know the obstacle).
+    /// Where the plan predicted obstacle `id` at sim time `t`: from the sighting it was
+    /// planned from through its knots, linear between them (between the sighting and the
+    /// first knot too: the lead, which the plan covers), held before the sighting and
+    /// after the last knot (`None`: the plan does not know the obstacle).
     pub fn predicted_position(&self, id: &str, t: f64) -> Option<[f64; 3]> {
-        let (_, knots) = self.predicted.iter().find(|(i, _)| i == id)?;
-        let first = *knots.first()?;
-        let Some(second) = knots.get(1) else {
-            return Some(first);
-        };
-        let dt = self.trajectory.dt_s;
-        let s = (t - self.start_s()) / dt;
-        let last = knots.len() - 1;
-        if !s.is_finite() {
+        let (_, samples) = self.predicted.iter().find(|(i, _)| i == id)?;
+        let (t_first, first) = *samples.first()?;
+        if t.is_nan() || t <= t_first {
+            // Before the sighting (or a non-finite time): the sighting.
             return Some(first);
         }
-        let (k, u) = if s < 0.0 {
-            (0, s)
-        } else if s >= last as f64 {
-            (last - 1, 1.0)
-        } else {
-            let k = (s.floor() as usize).min(last - 1);
-            (k, s - k as f64)
+        let next = samples.partition_point(|(ts, _)| *ts <= t);
+        let Some(&(t_b, b)) = samples.get(next) else {
+            return samples.last().map(|(_, p)| *p);
         };
-        let (a, b) = if k == 0 {
-            (&first, second)
+        let (t_a, a) = samples[next - 1];
+        let u = if t_b > t_a {
+            (t - t_a) / (t_b - t_a)
         } else {
-            (&knots[k], &knots[k + 1])
+            1.0
         };
         Some(std::array::from_fn(|i| a[i] + (b[i] - a[i]) * u))
     }
@@ -247,6 +246,9 @@ pub struct PlanJob {
     initial: Vec<Vec<f64>>,
     sqp: SqpSettings,
     ids: Vec<String>,
+    /// Per obstacle (as `ids`), where it is predicted before the first knot: at the
+    /// sighting and, for a fast one, where its prediction stops moving.
+    lead_in: Vec<Vec<TimedPosition>>,
 }
 
 /// A re-plan's outcome.
@@ -274,6 +276,50 @@ pub struct Sensing<'a> {
 }
 
 impl Sensing<'_> {
+    /// Per obstacle (in the order of [`path`](Self::path)'s poses), the prediction
+    /// before `t0` as (sim time, position) samples: the last sighting, and for one
+    /// faster than `slow_m_s` the point where it has travelled `travel_m`, when that is
+    /// before `t0`. With the poses of `path` after them, the prediction at any time from
+    /// the sighting on.
+    pub fn lead_in(&self, t0: f64, slow_m_s: f64, travel_m: f64) -> Vec<Vec<TimedPosition>> {
+        let at = |t: f64| {
+            self.obstacles
+                .path(t, 0.0, 0)
+                .into_iter()
+                .next()
+                .unwrap_or_default()
+        };
+        let seen = at(self.seen_s);
+        self.obstacles
+            .obstacles()
+            .into_iter()
+            .enumerate()
+            .map(|(o, obstacle)| {
+                let position = |poses: &[zenarm_geometry::Pose]| {
+                    poses
+                        .get(o)
+                        .map(|p| [p.translation.x, p.translation.y, p.translation.z])
+                };
+                let mut samples = Vec::with_capacity(2);
+                if self.seen_s < t0
+                    && let Some(p) = position(&seen)
+                {
+                    samples.push((self.seen_s, p));
+                    let v = self.obstacles.velocity(&obstacle.id).unwrap_or([0.0; 3]);
+                    let speed = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+                    let stop = self.seen_s + travel_m / speed;
+                    if speed > slow_m_s
+                        && stop < t0
+                        && let Some(p) = position(&at(stop))
+                    {
+                        samples.push((stop, p));
+                    }
+                }
+                samples
+            })
+            .collect()
+    }
+
     /// The obstacles' predicted poses at `t0 + k dt`, `k = 0..=steps`: each at its
     /// estimated constant velocity from the last sighting; one faster than `slow_m_s`
     /// only until it has travelled `travel_m`, held there after (orientation held
@@ -425,6 +471,7 @@ impl PlanJob {
         let ids: Vec<String> = obstacles.iter().map(|o| o.id.clone()).collect();
         let obstacle_path = (!obstacles.is_empty())
             .then(|| sensed.path(t0, s.dt_s, h, s.slow_obstacle_m_s, s.fast_obstacle_travel_m));
+        let lead_in = sensed.lead_in(t0, s.slow_obstacle_m_s, s.fast_obstacle_travel_m);
         let cold = previous.is_none();
         let problem = Problem {
             start: start.q.clone(),
@@ -483,6 +530,7 @@ impl PlanJob {
             initial,
             sqp,
             ids,
+            lead_in,
         }
     }
 
@@ -544,13 +592,12 @@ impl PlanJob {
             .iter()
             .enumerate()
             .map(|(o, id)| {
-                let knots = (0..=h)
-                    .map(|k| {
-                        let p = self.problem.obstacle_pose(o, k).translation;
-                        [p.x, p.y, p.z]
-                    })
-                    .collect();
-                (id.clone(), knots)
+                let lead_in = self.lead_in.get(o).map_or(&[][..], |l| l.as_slice());
+                let knots = (0..=h).map(|k| {
+                    let p = self.problem.obstacle_pose(o, k).translation;
+                    (self.start.time_s + k as f64 * dt, [p.x, p.y, p.z])
+                });
+                (id.clone(), lead_in.iter().copied().chain(knots).collect())
             })
             .collect();
         Plan {

@@ -244,6 +244,37 @@ fn an_obstacle_off_its_prediction_replans_once() {
     }
 }
 
+/// A fast obstacle (1 m/s; faster than `slow_obstacle_m_s`, so predicted to travel
+/// `fast_obstacle_travel_m` = 0.1 m and be held there) re-plans when it has gone more than
+/// 2 cm past that prediction, not at every state: between the sighting and the plan's
+/// first knot (the lead) the prediction runs from the sighting itself. (It used to be the
+/// first knot's position extended backwards: the held point, 10 cm from the sighting, so
+/// the obstacle "deviated" at once and every state re-planned, 0.1 s of plans thrown away
+/// a state at a time.)
+#[test]
+fn a_fast_obstacle_replans_when_it_leaves_its_prediction_not_every_state() {
+    let mut core = HybridCore::new(Robot::panda(), hold(), settings(100.0), true);
+    let dashing = |tick: u64| vec![ball("ball", [0.0, 1.2 - 1.0 * time(tick), 0.3])];
+    let replans = run_at_rest(&mut core, 0..144, dashing);
+    let deviated: Vec<u64> = replans
+        .iter()
+        .filter(|(_, t)| *t == Trigger::ObstacleDeviated)
+        .map(|(tick, _)| *tick)
+        .collect();
+    assert!(!deviated.is_empty(), "{replans:?}");
+    // Each plan's prediction holds the ball 0.1 m on; it is 2 cm past that 0.12 s after
+    // the sighting, shown by the first snapshot after (every 12 ticks): at most one
+    // re-plan per 0.1 s.
+    for pair in deviated.windows(2) {
+        assert!(pair[1] - pair[0] >= 24, "re-planned at ticks {deviated:?}");
+    }
+    assert!(
+        deviated.len() <= 6,
+        "{} re-plans: {deviated:?}",
+        deviated.len()
+    );
+}
+
 /// An obstacle appearing re-plans at the snapshot that shows it; one going, too.
 #[test]
 fn an_obstacle_appearing_or_going_replans() {
