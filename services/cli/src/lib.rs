@@ -330,6 +330,10 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Demo => {
             own_network_only(&cli.zenoh, "demo")?;
             let config = load_config(&cli.common)?;
+            // Errors on stderr, the table on stdout (each run's teardown stops its nodes
+            // together, which a controller may warn of); `RUST_LOG=warn` or more for the
+            // nodes' warnings.
+            zenarm_runtime::init_logging_with("error");
             print!("{}", demo::run(&config)?);
             Ok(ExitCode::SUCCESS)
         }
@@ -372,6 +376,9 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 return Err(UsageError(format!("--jobs {jobs} is not in 1 to 64")).into());
             }
             let config = load_config(&cli.common)?;
+            // The nodes' warnings (a failed re-plan, a rejected input) on stderr, the
+            // metrics on stdout; `RUST_LOG` for more.
+            zenarm_runtime::init_logging_with("warn");
             if let [file] = files.as_slice() {
                 let file = file.clone();
                 return run_one_scenario(&config, &file, &strategy, json, realtime, record, plots);
