@@ -305,11 +305,8 @@ impl Sensing<'_> {
                     && let Some(p) = position(&seen)
                 {
                     samples.push((self.seen_s, p));
-                    let v = self.obstacles.velocity(&obstacle.id).unwrap_or([0.0; 3]);
-                    let speed = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-                    let stop = self.seen_s + travel_m / speed;
-                    if speed > slow_m_s
-                        && stop < t0
+                    let stop = self.seen_s + self.moving_for(&obstacle.id, slow_m_s, travel_m);
+                    if stop < t0
                         && let Some(p) = position(&at(stop))
                     {
                         samples.push((stop, p));
@@ -318,6 +315,18 @@ impl Sensing<'_> {
                 samples
             })
             .collect()
+    }
+
+    /// How long after its sighting obstacle `id`'s prediction moves on, s: for ever at
+    /// up to `slow_m_s`; faster, until it has travelled `travel_m`.
+    fn moving_for(&self, id: &str, slow_m_s: f64, travel_m: f64) -> f64 {
+        let v = self.obstacles.velocity(id).unwrap_or([0.0; 3]);
+        let speed = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        if speed > slow_m_s {
+            travel_m / speed
+        } else {
+            f64::INFINITY
+        }
     }
 
     /// The obstacles' predicted poses at `t0 + k dt`, `k = 0..=steps`: each at its
@@ -341,15 +350,7 @@ impl Sensing<'_> {
         // How long each obstacle's prediction moves on, s.
         let reach: Vec<f64> = ids
             .iter()
-            .map(|id| {
-                let v = self.obstacles.velocity(id).unwrap_or([0.0; 3]);
-                let speed = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-                if speed > slow_m_s {
-                    travel_m / speed
-                } else {
-                    f64::INFINITY
-                }
-            })
+            .map(|id| self.moving_for(id, slow_m_s, travel_m))
             .collect();
         (0..=steps)
             .map(|k| {
