@@ -139,6 +139,15 @@ fn run_at_rest(
     replans
 }
 
+/// The ticks of the re-plans in `replans` that `trigger` set off.
+fn ticks_of(replans: &[(u64, Trigger)], trigger: Trigger) -> Vec<u64> {
+    replans
+        .iter()
+        .filter(|(_, t)| *t == trigger)
+        .map(|(tick, _)| *tick)
+        .collect()
+}
+
 fn far_ball(_: u64) -> Vec<ObstacleState> {
     vec![ball("ball", [0.0, 0.8, 0.3])]
 }
@@ -221,11 +230,7 @@ fn an_obstacle_off_its_prediction_replans_once() {
         vec![ball("ball", [0.0, y, 0.3])]
     };
     let replans = run_at_rest(&mut core, 0..180, moving);
-    let deviated: Vec<u64> = replans
-        .iter()
-        .filter(|(_, t)| *t == Trigger::ObstacleDeviated)
-        .map(|(tick, _)| *tick)
-        .collect();
+    let deviated = ticks_of(&replans, Trigger::ObstacleDeviated);
     assert_eq!(deviated.len(), 1, "{replans:?}");
     let t = time(deviated[0]);
     assert!((0.6..=0.66).contains(&t), "re-planned at {t} s");
@@ -256,11 +261,7 @@ fn a_fast_obstacle_replans_when_it_leaves_its_prediction_not_every_state() {
     let mut core = HybridCore::new(Robot::panda(), hold(), settings(100.0), true);
     let dashing = |tick: u64| vec![ball("ball", [0.0, 1.2 - 1.0 * time(tick), 0.3])];
     let replans = run_at_rest(&mut core, 0..144, dashing);
-    let deviated: Vec<u64> = replans
-        .iter()
-        .filter(|(_, t)| *t == Trigger::ObstacleDeviated)
-        .map(|(tick, _)| *tick)
-        .collect();
+    let deviated = ticks_of(&replans, Trigger::ObstacleDeviated);
     assert!(!deviated.is_empty(), "{replans:?}");
     // Each plan's prediction holds the ball 0.1 m on; it is 2 cm past that 0.12 s after
     // the sighting, shown by the first snapshot after (every 12 ticks): at most one

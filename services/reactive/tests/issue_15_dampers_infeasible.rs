@@ -66,6 +66,15 @@ fn sphere_at_distance(
     anchor + direction.normalize() * hi
 }
 
+/// The damper row of the closest pair in the controller's last problem.
+fn closest_row(qp: &QpController) -> Option<DamperRow> {
+    qp.last_problem()
+        .dampers
+        .iter()
+        .min_by(|a, b| a.distance_m.total_cmp(&b.distance_m))
+        .cloned()
+}
+
 /// The reactive controllers the relaxation must hold in: `qp`, and the hybrid's
 /// following a plan that holds the arm where it starts (made without the obstacle, as
 /// an unannounced one would find it).
@@ -224,13 +233,7 @@ fn inside_the_safety_distance_a_damper_adds_the_escape_speed() {
         let d = common::sphere_distances(&robot, 0, &q0, &[("ball", centre, 0.05)]);
         qp.step(&s, &d, &target(&Task::Hold { p: hand.into() }, 0))
             .expect("step");
-        let row = qp
-            .last_problem()
-            .dampers
-            .iter()
-            .min_by(|a, b| a.distance_m.total_cmp(&b.distance_m))
-            .expect("a damper row")
-            .clone();
+        let row = closest_row(&qp).expect("a damper row");
         assert!((row.distance_m - distance).abs() < 1e-9);
         let damper = c.damper_gain_m_s * (distance - c.safety_distance_m) / c.influence_band_m;
         let depth = (SAFETY - distance).max(0.0);
@@ -270,12 +273,7 @@ fn a_fast_obstacle_enters_the_dampers_where_its_bound_is_zero() {
             let d = common::sphere_distances(&robot, tick, &q0, &[("ball", at, 0.05)]);
             qp.step(&s, &d, &target(&hold, tick)).expect("step");
         }
-        let closest = qp
-            .last_problem()
-            .dampers
-            .iter()
-            .min_by(|a, b| a.distance_m.total_cmp(&b.distance_m))
-            .cloned();
+        let closest = closest_row(&qp);
         if speed <= c.damper_gain_m_s {
             assert!(closest.is_none(), "{speed} m/s: {closest:?}");
             continue;
