@@ -204,6 +204,11 @@ pub struct QpConfig {
     pub max_constraints: u32,
     /// Stay this far inside every joint position limit, rad.
     pub joint_margin_rad: f64,
+    /// A joint nears its position limit (less the margin) at most this many times its
+    /// room per second, 1/s: an exponential approach with time constant one over it,
+    /// instead of arriving at the braking speed `sqrt(2 a room)` and stopping at the full
+    /// acceleration limit, which is a step in acceleration. 0: the braking bound alone.
+    pub joint_limit_gain_per_s: f64,
     /// Fraction of the model's joint velocity limits the controller may command (the
     /// drive overshoots a command by a few percent in fast manoeuvres).
     pub velocity_scale: f64,
@@ -216,6 +221,9 @@ pub struct QpConfig {
     /// Solver tolerance (Clarabel's absolute and relative gap and feasibility).
     pub tolerance: f64,
 }
+
+/// Default of [`QpConfig::joint_limit_gain_per_s`].
+pub const JOINT_LIMIT_GAIN_PER_S: f64 = 8.0;
 
 impl Default for QpConfig {
     fn default() -> Self {
@@ -236,6 +244,7 @@ impl Default for QpConfig {
             max_obstacle_speed_m_s: 2.0,
             max_constraints: 24,
             joint_margin_rad: 0.05,
+            joint_limit_gain_per_s: JOINT_LIMIT_GAIN_PER_S,
             velocity_scale: 0.8,
             acceleration_scale: 0.5,
             max_lead_rad: 0.01,
@@ -298,6 +307,7 @@ impl ReactiveConfig {
             ("qp.safety_margin_m", q.safety_margin_m),
             ("qp.max_obstacle_speed_m_s", q.max_obstacle_speed_m_s),
             ("qp.joint_margin_rad", q.joint_margin_rad),
+            ("qp.joint_limit_gain_per_s", q.joint_limit_gain_per_s),
             ("hybrid.position_gain_per_s", h.position_gain_per_s),
             ("hybrid.task_weight", h.task_weight),
         ];

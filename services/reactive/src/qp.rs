@@ -53,7 +53,11 @@
 //! - Joint bounds, per joint: the velocity limit, the acceleration limit around the
 //!   previous command (`|x - x_prev| <= a dt`), and the position limits less a margin,
 //!   both as the one-tick bound `(q_max - q_r) / dt` and the braking bound
-//!   `sqrt(2 a (q_max - q_r))` so that the joint can always stop in time. When the
+//!   `sqrt(2 a (q_max - q_r))` so that the joint can always stop in time, and (gain
+//!   `k` = `joint_limit_gain_per_s` > 0) `k (q_max - q_r)`, an exponential approach with
+//!   time constant `1/k`: a joint meeting it at speed `v` decelerates at `k v`, falling
+//!   with the speed, where the braking bound alone would stop it at the full
+//!   acceleration limit, a step in acceleration that shows as jitter. When the
 //!   acceleration band and the position band do not overlap (a start outside the
 //!   limits), the acceleration band wins at its end nearest the position band.
 //! - Escape: deeper than `d_s - safety_margin_m` (in a scenario run: inside the
@@ -523,13 +527,23 @@ fn joint_bounds(limit: &JointLimits, c: &QpConfig, q: f64, qd_prev: f64, dt: f64
     let a_max = limit.acceleration * c.acceleration_scale;
     let upper_room = (limit.upper - c.joint_margin_rad) - q;
     let lower_room = q - (limit.lower + c.joint_margin_rad);
+    // Towards a limit: no further than the room in one tick, slow enough to brake at the
+    // acceleration limit, and (with a gain) no faster than the gain times the room.
+    let towards = |room: f64| {
+        let speed = (room / dt).min((2.0 * a_max * room).sqrt());
+        if c.joint_limit_gain_per_s > 0.0 {
+            speed.min(c.joint_limit_gain_per_s * room)
+        } else {
+            speed
+        }
+    };
     let position_hi = if upper_room > 0.0 {
-        (upper_room / dt).min((2.0 * a_max * upper_room).sqrt())
+        towards(upper_room)
     } else {
         upper_room / dt
     };
     let position_lo = if lower_room > 0.0 {
-        -(lower_room / dt).min((2.0 * a_max * lower_room).sqrt())
+        -towards(lower_room)
     } else {
         -lower_room / dt
     };
@@ -579,10 +593,61 @@ mod tests {
         let dt = 1.0 / 240.0;
         let l = panda_limit(0);
         let a_max = l.acceleration * c.acceleration_scale;
-        // 1 cm from the margin: the braking bound sqrt(2 a d) caps the velocity.
+        // 1 cm from the margin: the gain times the room caps the velocity; without the
+        // gain, the braking bound sqrt(2 a d).
         let q = l.upper - c.joint_margin_rad - 0.01;
-        let (_, hi) = joint_bounds(&l, &c, q, 0.38, dt);
+        let gain_bound = c.joint_limit_gain_per_s * 0.01;
+        let (_, hi) = joint_bounds(&l, &c, q, gain_bound, dt);
+        assert!((hi - gain_bound).abs() < 1e-12, "{hi}");
+        let braking = QpConfig {
+            joint_limit_gain_per_s: 0.0,
+            ..c
+        };
+        let (_, hi) = joint_bounds(&l, &braking, q, 0.38, dt);
         assert!((hi - (2.0 * a_max * 0.01).sqrt()).abs() < 1e-12, "{hi}");
+    }
+
+    /// A joint driven at 0.5 rad/s towards its upper limit, taking the most of its band
+    /// each tick: the largest deceleration, the position it stops at.
+    fn approach(c: &QpConfig, l: &JointLimits) -> (f64, f64) {
+        let dt = 1.0 / 240.0;
+        let speed = 0.5;
+        let (mut q, mut v) = (l.upper - c.joint_margin_rad - 1.0, speed);
+        let mut deceleration: f64 = 0.0;
+        for _ in 0..2400 {
+            let (_, hi) = joint_bounds(l, c, q, v, dt);
+            let x = hi.min(speed);
+            deceleration = deceleration.max((v - x) / dt);
+            v = x;
+            q += v * dt;
+        }
+        (deceleration, q)
+    }
+
+    #[test]
+    fn a_joint_nears_its_limit_exponentially_not_at_the_braking_limit() {
+        let c = QpConfig::default();
+        let l = panda_limit(5); // joint 6, the pinch's: 10 rad/s^2 at the default scale
+        let a_max = l.acceleration * c.acceleration_scale;
+        let limit = l.upper - c.joint_margin_rad;
+        let k = c.joint_limit_gain_per_s;
+        assert!(k > 0.0 && k * 0.5 < a_max / 2.0, "{k}");
+        // The approach meets `v = k room` at 0.5 rad/s: a deceleration of k v = 4 rad/s^2
+        // then, falling with the speed; the limit is approached, never crossed.
+        let (deceleration, q) = approach(&c, &l);
+        assert!(deceleration <= k * 0.5 + 1e-9, "{deceleration}");
+        assert!(q <= limit && limit - q < 1e-6, "{q} against {limit}");
+        // The braking bound alone stops at the full acceleration limit.
+        let braking = QpConfig {
+            joint_limit_gain_per_s: 0.0,
+            ..c
+        };
+        let (deceleration, q) = approach(&braking, &l);
+        assert!(
+            (deceleration - a_max).abs() < 0.05 * a_max,
+            "{deceleration}"
+        );
+        assert!(q <= limit, "{q} against {limit}");
     }
 
     #[test]
