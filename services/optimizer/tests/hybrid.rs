@@ -13,8 +13,11 @@ use zenarm_messages::{
     Shape, WorldSnapshot,
 };
 use zenarm_model::{PANDA_READY, Robot};
+use zenarm_optimizer::hybrid_plan::{Measured, Sensing};
+use zenarm_optimizer::sensed::SensedObstacles;
 use zenarm_optimizer::{
-    HybridAnswer, HybridCore, HybridOutput, HybridSettings, Inbound, OptimizerCore, Output, Trigger,
+    HybridAnswer, HybridCore, HybridOutput, HybridSettings, Inbound, OptimizerCore, Output,
+    PlanJob, Trigger,
 };
 
 const RATE_HZ: f64 = 240.0;
@@ -739,4 +742,65 @@ fn an_infeasible_plan_is_published_and_reported_degraded() {
         status.condition
     );
     assert_eq!(status.min_distance_m, Some(plan.min_clearance_m));
+}
+
+/// The arm as the reactive layer leaves it after a dodge, off the plan it followed by
+/// 0.3 rad on joints 2 and 4 and still moving away: a warm re-plan from there joins the
+/// old plan from where the arm will be, instead of failing (the previous plan at knot 1
+/// was out of the trust region's reach of every knot 1 the start's acceleration rows
+/// allow, so every subproblem was infeasible and the re-plan gave nothing).
+#[test]
+fn a_replan_from_an_arm_pushed_off_its_plan_is_solved() {
+    let robot = Robot::panda();
+    let s = HybridSettings::from_config(&HybridConfig::default());
+    let mut core = HybridCore::new(robot.clone(), hold(), s.clone(), true);
+    step(&mut core, &rest(0), &[]);
+    let previous = core.plan().expect("a first plan").clone();
+    let mut q = PANDA_READY.to_vec();
+    let mut qd = vec![0.0; 7];
+    (q[1], qd[1]) = (q[1] + 0.3, 0.5);
+    (q[3], qd[3]) = (q[3] - 0.3, -0.5);
+    let sensed = SensedObstacles::new();
+    let job = PlanJob::new(
+        &robot,
+        &s,
+        &hold(),
+        Sensing {
+            obstacles: &sensed,
+            seen_s: 1.0,
+        },
+        Measured {
+            now_s: 1.0,
+            q: &q,
+            qd: &qd,
+        },
+        Some(&previous),
+        1,
+        240,
+    );
+    let result = job.run(&robot);
+    assert!(!result.start.from_plan, "{:?}", result.start);
+    assert_ne!(
+        result.stats.status,
+        zenarm_messages::SolveStatus::Failed,
+        "{:?}",
+        result.stats
+    );
+    let plan = result.plan.expect("a plan");
+    // It starts where the arm will be (the measured state over the lead) at its speed.
+    let (q0, qd0) = plan.sample(result.start.time_s);
+    for j in 0..7 {
+        let expected = q[j] + qd[j] * s.lead_s;
+        assert!(
+            (q0[j] - expected).abs() < 1e-9,
+            "joint {j}: {} vs {expected}",
+            q0[j]
+        );
+        assert!(
+            (qd0[j] - qd[j]).abs() < 1e-9,
+            "joint {j}: {} vs {}",
+            qd0[j],
+            qd[j]
+        );
+    }
 }
