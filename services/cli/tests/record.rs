@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 use zenarm_cli::scenario::{self, RunOptions};
 use zenarm_config::Config;
 use zenarm_config::scenario::Scenario;
-use zenarm_messages::{JointState, decode, keys};
+use zenarm_messages::{JointState, SimEvent, SimEventKind, decode, keys};
 use zenarm_recorder::foxglove::Decode;
 use zenarm_recorder::foxglove::messages::{FrameTransforms, JointStates, SceneUpdate};
 use zenarm_recorder::{RAW_ENCODING, topics};
@@ -130,9 +130,9 @@ fn a_recorded_scenario_opens_with_foxglove_schemas_and_its_raw_channel_is_the_si
     );
 
     // The raw channel holds every state the sim published, byte for byte: the run's
-    // ticks, any repeat of a tick the lockstep sim re-sent while waiting, and the sim's
-    // last ticks after the run. Its distinct ticks are exactly the run's states, in
-    // order, then tick after tick.
+    // ticks, any repeat of a tick the lockstep sim re-sent while waiting, and a tick the
+    // sim published after the run's last before the recording ended. Its distinct
+    // ticks are exactly the run's states, in order, then tick after tick.
     let state_key = keys::state("panda")?;
     let raw_states = on(&messages, &format!("/raw/{state_key}"));
     assert!(raw_states.iter().all(|m| m.encoding == RAW_ENCODING
@@ -148,6 +148,17 @@ fn a_recorded_scenario_opens_with_foxglove_schemas_and_its_raw_channel_is_the_si
     assert_eq!(decoded[..ticks], run.states[..]);
     for pair in decoded.windows(2) {
         assert_eq!(pair[1].tick, pair[0].tick + 1);
+    }
+    // The recording ends with the run, before any node stops: none is reported gone
+    // (the nodes stopped first with the sim still running, the sim reported the
+    // controller gone at tick 2880 in one of three runs).
+    let events_key = keys::events("panda")?;
+    for m in on(&messages, &format!("/raw/{events_key}")) {
+        let event: SimEvent = decode(&m.data)?;
+        assert!(
+            !matches!(event.kind, SimEventKind::ParticipantGone { .. }),
+            "{event:?}"
+        );
     }
     // One JointState per tick on the Foxglove channels.
     let joint_states = on(&messages, topics::JOINT_STATES);

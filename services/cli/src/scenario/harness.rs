@@ -233,13 +233,30 @@ pub fn run(
         record.plan = plan_stats;
         Ok(record)
     })();
+    // The recording is the run: it ends with the run's last tick (the sim's, and the
+    // statuses of the nodes that answer it), before anything stops.
+    let mut nodes_answering = Vec::new();
+    if strategy.has_controller_node() {
+        nodes_answering.push(strategy.name());
+    }
+    if let Some(planner) = strategy.planner().filter(|p| *p != strategy.name()) {
+        nodes_answering.push(planner);
+    }
+    let recorded = recording.finish(
+        tap,
+        &robot_name,
+        &nodes_answering,
+        last_tick,
+        result.is_ok(),
+    );
+    // Then the controller, the planner and the sim, in that order: each goes while what
+    // it watches is still there, so none of them reports another gone (the controller
+    // would warn that the sim or the planner went away, the planner that the sim did).
+    let node_results = nodes.join();
     shutdown.trigger();
-    nodes.stop_all();
     let sim_result = sim
         .join()
         .map_err(|_| anyhow::anyhow!("the sim thread panicked"))?;
-    let node_results = nodes.join();
-    let recorded = recording.finish(tap, &robot_name, last_tick, result.is_ok());
     let record = result?;
     recorded?;
     sim_result?;
@@ -275,11 +292,12 @@ impl Nodes {
         }
     }
 
-    /// Stops the nodes and returns the first one's error.
+    /// Stops the nodes one after the other, in the order they were started (each joined
+    /// before the next is signalled), and returns the first one's error.
     fn join(mut self) -> anyhow::Result<()> {
-        self.stop_all();
         let mut first = Ok(());
-        for (what, _, handle) in self.handles.drain(..) {
+        for (what, stop, handle) in self.handles.drain(..) {
+            stop.trigger();
             let r = match handle.join() {
                 Ok(r) => r.map_err(anyhow::Error::from),
                 Err(_) => Err(anyhow::anyhow!("the {what} thread panicked")),
@@ -425,25 +443,30 @@ impl Recording {
 
     /// Stops the recorder once it has the last tick (unless the run failed) and closes
     /// the file; keeps it if it holds a state or the run succeeded. An error when the
-    /// recorder did not see the last tick in time.
+    /// recorder did not see the last tick in time. `nodes` are the nodes whose status
+    /// of the last tick the recording waits for too.
     fn finish(
         mut self,
         tap: Option<zenarm_recorder::live::Tap>,
         robot_name: &str,
+        nodes: &[&str],
         last_tick: u64,
         run_ok: bool,
     ) -> anyhow::Result<()> {
         let (Some(tap), Some((_ctx, writer))) = (tap, self.file.take()) else {
             return Ok(());
         };
-        // Wait for the last tick's state, distances and sim status: they are sent in
-        // that order, so the tick's events are in by then too.
-        let sim_keys = [
+        // Wait for the last tick's state, distances and sim status (sent in that order,
+        // so the tick's events are in by then too) and each answering node's status.
+        let mut last_keys = vec![
             keys::state(robot_name)?,
             keys::distances(robot_name)?,
             keys::status(robot_name, "sim")?,
         ];
-        let complete = !run_ok || tap.wait_for_tick(&sim_keys, last_tick, RECORDER_LAG);
+        for node in nodes {
+            last_keys.push(keys::status(robot_name, node)?);
+        }
+        let complete = !run_ok || tap.wait_for_tick(&last_keys, last_tick, RECORDER_LAG);
         let recorder = tap.stop()?;
         let recorded_states = recorder.stats().joint_states;
         if recorder.stats().missed_ticks > 0 {
