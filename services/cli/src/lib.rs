@@ -330,8 +330,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Demo => {
             own_network_only(&cli.zenoh, "demo")?;
             let config = load_config(&cli.common)?;
-            // Errors on stderr, the table on stdout (each run's teardown stops its nodes
-            // together, which a controller may warn of); `RUST_LOG=warn` or more for the
+            // Errors on stderr, the table on stdout; `RUST_LOG=warn` or more for the
             // nodes' warnings.
             zenarm_runtime::init_logging_with("error");
             print!("{}", demo::run(&config)?);

@@ -511,10 +511,10 @@ impl PlanJob {
         };
         // Warm start: the previous plan at the new knots' times (held past its end),
         // moved by where the start is off it, the offset fading to nothing over
-        // `FADE_KNOTS` knots: a start from the measured arm, pushed off the plan by the reactive
-        // layer, is then joined to the old plan instead of jumping to it at knot 1,
-        // which the fixed start's acceleration rows and the trust region around the
-        // warm start could not both allow (every subproblem infeasible, the re-plan
+        // `FADE_KNOTS` knots: a start from the measured arm, pushed off the plan by the
+        // reactive layer, is then joined to the old plan instead of jumping to it at
+        // knot 1, which the fixed start's acceleration rows and the trust region around
+        // the warm start could not both allow (every subproblem infeasible, the re-plan
         // failed). A start on the previous plan (its knot) is not moved. Cold: the
         // start held.
         let offset: Option<Vec<f64>> = previous.filter(|_| !start.from_plan).map(|p| {

@@ -239,8 +239,8 @@ pub fn run(
     if strategy.has_controller_node() {
         nodes_answering.push(strategy.name());
     }
-    if let Some(planner) = strategy.planner().filter(|p| *p != strategy.name()) {
-        nodes_answering.push(planner);
+    if planner == Planner::Separate {
+        nodes_answering.extend(strategy.planner());
     }
     let recorded = recording.finish(
         tap,
