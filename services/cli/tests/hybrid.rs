@@ -3,13 +3,17 @@
 //! node tracking its plans, on a short run with a sphere sweeping through the arm's
 //! workspace. The safety figures and the planner's own figures; and with the planner
 //! stopped mid-run, the reactive node goes on tracking the task alone (as `qp` does,
-//! `Degraded` in its statuses) and keeps every safety figure.
+//! `Degraded` in its statuses) and keeps every safety figure. And the way back to the
+//! task after an unannounced sphere left the path, on the two shipped scenarios.
 
 mod common;
 
 use common::{number, safe_within_limits, short_sweep};
+use std::path::Path;
+
 use zenarm_cli::scenario::{self, RunOptions, Strategy};
 use zenarm_config::Config;
+use zenarm_config::scenario::Scenario;
 
 #[test]
 fn hybrid_plans_in_the_optimizer_node_and_tracks_in_the_reactive_one() -> anyhow::Result<()> {
@@ -68,5 +72,32 @@ fn hybrid_runs_twice_in_lockstep_are_bit_identical() -> anyhow::Result<()> {
         "the streams are bit-identical"
     );
     assert_eq!(a.without_timings(), b.without_timings());
+    Ok(())
+}
+
+/// After an unannounced sphere leaves the path, the hybrid is back within 2 mm of the
+/// task in at least 1 s (`recovery_s`, from `path_clear_from_s`), safely, on both
+/// shipped unannounced scenarios: the sphere mid-circle and where the circle passes
+/// nearest the base. Before the plans' posture pull and tracking weight (session 14)
+/// the first took 2.23 s: the plans' own error near the base, 1.5 to 2 mm, never
+/// settled under the tolerance.
+#[test]
+fn hybrid_is_back_on_the_task_within_a_second_of_an_unannounced_sphere_leaving()
+-> anyhow::Result<()> {
+    for name in [
+        "front-circle-unannounced-sphere",
+        "front-circle-unannounced-near-base",
+    ] {
+        let file = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../config/scenarios")
+            .join(format!("{name}.toml"));
+        let s = Scenario::load(&file)?;
+        let (m, _) = scenario::run(&Config::default(), &s, Strategy::Hybrid, false)?;
+        safe_within_limits(&s, &m);
+        assert_eq!(m.fallback_ticks, Some(0), "{name}: {m:?}");
+        assert!(m.path_clear_from_s.is_some(), "{name}: {m:?}");
+        let recovery = number(m.recovery_s, "recovery_s", &m);
+        assert!(recovery <= 1.0, "{name}: back in {recovery} s: {m:?}");
+    }
     Ok(())
 }

@@ -106,6 +106,11 @@ pub struct HybridConfig {
     /// within this of it, rad; from the measured state, extrapolated over the lead, when
     /// not. Default 0.02.
     pub follow_plan_within_rad: f64,
+    /// Weight of the plan's pull towards `robot.home`, per knot and joint, 1/rad^2 (the
+    /// tracking term's is 1000 per m^2): the self-motion a detour took returns to the
+    /// home posture over a second or so instead of staying, near joint limits, after
+    /// it. 0: no pull. Default 0.1.
+    pub posture_weight: f64,
 }
 
 impl Default for HybridConfig {
@@ -123,6 +128,7 @@ impl Default for HybridConfig {
             fast_obstacle_travel_m: 0.05,
             safety_distance_m: 0.06,
             follow_plan_within_rad: 0.02,
+            posture_weight: 0.1,
         }
     }
 }
@@ -146,6 +152,7 @@ impl HybridConfig {
             ("slow_obstacle_m_s", self.slow_obstacle_m_s),
             ("fast_obstacle_travel_m", self.fast_obstacle_travel_m),
             ("safety_distance_m", self.safety_distance_m),
+            ("posture_weight", self.posture_weight),
         ] {
             crate::non_negative(value).map_err(|m| (field(name), m))?;
         }

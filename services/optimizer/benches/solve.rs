@@ -260,7 +260,7 @@ mod hybrid {
         let mut core = HybridCore::new(
             robot.clone(),
             scenario.task.clone(),
-            HybridSettings::from_config(&config),
+            HybridSettings::from_config(&config, &zenarm_config::RobotConfig::default().home),
             false,
         );
         let flange = |q: &[f64]| {

@@ -125,7 +125,7 @@ impl<Q> OptimizerCore<Q> {
             HybridCore::new(
                 robot.clone(),
                 task,
-                HybridSettings::from_config(&o.hybrid),
+                HybridSettings::from_config(&o.hybrid, &config.robot.home),
                 config.sim.mode == TimeMode::Lockstep,
             )
         });

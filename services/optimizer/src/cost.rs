@@ -15,7 +15,7 @@ use crate::report;
 pub struct CostTerms {
     /// Tracking.
     pub tracking: f64,
-    /// Smoothness terms together.
+    /// Smoothness terms together (and the posture term, when the problem has one).
     pub smoothness: f64,
     /// The report's obstacle penalty (0 for the constrained objective).
     pub clearance: f64,
@@ -28,11 +28,26 @@ impl CostTerms {
     }
 }
 
-/// A finite-difference smoothness term: `weight * sum_j (sum_(k, c) c q_k[j])^2`.
-/// Indices below 0 are the fixed start's past ([`start_history`]), constants.
+/// A finite-difference smoothness term, `weight * sum_j (sum_(k, c) c q_k[j] -
+/// offset[j])^2` (no offset: 0). Indices below 0 are the fixed start's past
+/// ([`start_history`]), constants. The posture term is one too: one waypoint, the
+/// posture as its offset.
 pub(crate) struct Stencil {
     pub(crate) terms: Vec<(isize, f64)>,
     pub(crate) weight: f64,
+    pub(crate) offset: Option<Vec<f64>>,
+}
+
+impl Stencil {
+    /// The term's residual for joint `j` of `x` (before squaring and weighting).
+    pub(crate) fn residual(&self, x: &[Vec<f64>], history: &[Vec<f64>; 2], j: usize) -> f64 {
+        let value: f64 = self
+            .terms
+            .iter()
+            .map(|&(k, c)| c * point(x, history, k, j))
+            .sum();
+        value - self.offset.as_ref().map_or(0.0, |o| o[j])
+    }
 }
 
 /// `q_-1` and `q_-2` before a fixed start, from its velocity and acceleration (zero
@@ -68,7 +83,13 @@ pub(crate) fn smoothness_stencils(problem: &Problem) -> Vec<Stencil> {
     let t = problem.steps() as isize;
     let dt = problem.dt;
     let mut out = Vec::new();
-    let mut push = |terms: Vec<(isize, f64)>, weight: f64| out.push(Stencil { terms, weight });
+    let mut push = |terms: Vec<(isize, f64)>, weight: f64| {
+        out.push(Stencil {
+            terms,
+            weight,
+            offset: None,
+        })
+    };
     match problem.objective {
         PlanObjective::Report => {
             for k in 1..=t {
@@ -109,6 +130,15 @@ pub(crate) fn smoothness_stencils(problem: &Problem) -> Vec<Stencil> {
             }
         }
     }
+    if let Some(posture) = problem.posture.as_ref().filter(|p| p.weight > 0.0) {
+        for k in problem.first_free()..=problem.steps() {
+            out.push(Stencil {
+                terms: vec![(k as isize, 1.0)],
+                weight: posture.weight,
+                offset: Some(posture.reference.clone()),
+            });
+        }
+    }
     out
 }
 
@@ -134,11 +164,7 @@ pub fn cost_terms(robot: &Robot, problem: &Problem, waypoints: &[Vec<f64>]) -> C
     let history = start_history(problem);
     for stencil in smoothness_stencils(problem) {
         for j in 0..robot.dof() {
-            let v: f64 = stencil
-                .terms
-                .iter()
-                .map(|&(k, c)| c * point(waypoints, &history, k, j))
-                .sum();
+            let v = stencil.residual(waypoints, &history, j);
             terms.smoothness += stencil.weight * v * v;
         }
     }

@@ -31,10 +31,16 @@ use zenarm_messages::{PlanObjective, PlanWeights, PlannedTrajectory, SolveStatus
 use zenarm_model::Robot;
 
 use crate::playback::{Playback, no_further_out};
-use crate::problem::Problem;
+use crate::problem::{Posture, Problem};
 use crate::sensed::SensedObstacles;
 use crate::sqp::{QpSolver, SqpSettings, solve};
 use zenarm_geometry::Pose;
+
+/// Weight of the plans' tracking term, 1/m^2 per knot: three times the MPC's (1000).
+/// The reactive layer follows a plan as it is, so the plan's own bias (its smoothness
+/// terms against the task) is the task error: at 1000 it was 1.5 to 2 mm where the
+/// circle passes nearest the base, at 3000 about 0.7 mm (BENCHMARKS.md, session 14).
+pub const TRACKING_WEIGHT: f64 = 3000.0;
 
 /// The hybrid planner's parameters: `[optimizer.hybrid]` and the formulation's
 /// constants (units in the names).
@@ -67,9 +73,10 @@ pub struct HybridSettings {
     /// A re-plan starts from the previous plan while the arm is within this of it on
     /// every joint, rad.
     pub follow_plan_within_rad: f64,
-    /// Cost weights (the MPC's: the velocity term holds the self-motion, the
-    /// acceleration and jerk terms, reaching back to the start's velocity and
-    /// acceleration, keep successive plans from changing the acceleration in steps).
+    /// Cost weights: the MPC's smoothness terms (the velocity term holds the
+    /// self-motion, the acceleration and jerk terms, reaching back to the start's
+    /// velocity and acceleration, keep successive plans from changing the acceleration
+    /// in steps) and a tracking weight three times the MPC's ([`TRACKING_WEIGHT`]).
     pub weights: PlanWeights,
     /// Fraction of the joint velocity and acceleration limits the plan uses (the rest is
     /// the reactive layer's, to move away from obstacles as they are now).
@@ -82,11 +89,14 @@ pub struct HybridSettings {
     pub cold_trust_radius_rad: f64,
     /// The subproblems' solver.
     pub qp_solver: QpSolver,
+    /// The pull towards the home posture (`None`: `posture_weight` 0).
+    pub posture: Option<Posture>,
 }
 
 impl HybridSettings {
-    /// The settings of `[optimizer.hybrid]`, the formulation's constants beside them.
-    pub fn from_config(config: &HybridConfig) -> Self {
+    /// The settings of `[optimizer.hybrid]`, the formulation's constants beside them;
+    /// `home` (`robot.home`) is the posture the plans pull towards.
+    pub fn from_config(config: &HybridConfig, home: &[f64]) -> Self {
         Self {
             horizon_steps: ((config.horizon_s / config.knot_dt_s).round() as usize).max(2),
             dt_s: config.knot_dt_s,
@@ -101,7 +111,7 @@ impl HybridSettings {
             safety_distance_m: config.safety_distance_m,
             follow_plan_within_rad: config.follow_plan_within_rad,
             weights: PlanWeights {
-                tracking: 1000.0,
+                tracking: TRACKING_WEIGHT,
                 velocity: 0.1,
                 acceleration: 0.05,
                 jerk: 1e-3,
@@ -111,6 +121,10 @@ impl HybridSettings {
             trust_radius_rad: 0.2,
             cold_trust_radius_rad: 0.5,
             qp_solver: QpSolver::Banded,
+            posture: (config.posture_weight > 0.0).then(|| Posture {
+                reference: home.to_vec(),
+                weight: config.posture_weight,
+            }),
         }
     }
 
@@ -122,7 +136,10 @@ impl HybridSettings {
 
 impl Default for HybridSettings {
     fn default() -> Self {
-        Self::from_config(&HybridConfig::default())
+        Self::from_config(
+            &HybridConfig::default(),
+            &zenarm_config::RobotConfig::default().home,
+        )
     }
 }
 
@@ -508,6 +525,7 @@ impl PlanJob {
             obstacle_path,
             start_velocity: Some(start.qd.clone()),
             start_acceleration: start.qdd.clone(),
+            posture: s.posture.clone(),
         };
         // Warm start: the previous plan at the new knots' times (held past its end),
         // moved by where the start is off it, the offset fading to nothing over

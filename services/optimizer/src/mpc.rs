@@ -269,6 +269,7 @@ impl Mpc {
             obstacle_path: path(t, s.dt_s, h),
             start_velocity: Some(velocity.clone()),
             start_acceleration: start_acceleration.clone(),
+            posture: None,
         };
         // Warm start: the previous plan shifted to now; cold: hold the current pose.
         let initial: Vec<Vec<f64>> = (0..=h)

@@ -114,6 +114,22 @@ pub struct Problem {
     /// Joint acceleration at a fixed start, rad/s^2 (`None`: zero): what the jerk of
     /// the first step is measured from (used with [`Problem::start_velocity`]).
     pub start_acceleration: Option<Vec<f64>>,
+    /// A pull of the free waypoints towards a rest posture (`None`: none): the hybrid
+    /// planner's, so that a detour's self-motion does not stay after it.
+    pub posture: Option<Posture>,
+}
+
+/// The cost term `weight * sum_k sum_j (q_k[j] - reference[j])^2` over the free
+/// waypoints: it pulls the arm's self-motion (which the flange does not see) back to a
+/// rest posture. In task directions it is a bias of about `weight |q - reference| /
+/// (tracking weight |J|)`: under 0.1 mm per radian away from it at the hybrid's weights
+/// (0.1 against 3000 per m^2, `|J|` about 0.5 m).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Posture {
+    /// The rest posture, rad (one per joint).
+    pub reference: Vec<f64>,
+    /// Weight, 1/rad^2 (as the tracking weight's 1/m^2, per waypoint).
+    pub weight: f64,
 }
 
 impl Problem {
@@ -167,6 +183,7 @@ impl Problem {
             obstacle_path,
             start_velocity: None,
             start_acceleration: None,
+            posture: None,
         })
     }
 

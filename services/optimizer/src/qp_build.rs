@@ -8,7 +8,7 @@ use nalgebra::{DMatrix, Matrix6xX, SymmetricEigen, Vector3};
 use zenarm_messages::PlanObjective;
 use zenarm_model::Robot;
 
-use crate::cost::{point, smoothness_stencils, start_history};
+use crate::cost::{smoothness_stencils, start_history};
 use crate::evaluate::Evaluator;
 use crate::problem::Problem;
 use crate::report;
@@ -161,11 +161,7 @@ pub(crate) fn build_qp_with_rows(
     for stencil in smoothness_stencils(problem) {
         let w = stencil.weight;
         for j in 0..n {
-            let value: f64 = stencil
-                .terms
-                .iter()
-                .map(|&(k, coef)| coef * point(x, &history, k, j))
-                .sum();
+            let value = stencil.residual(x, &history, j);
             let free_terms: Vec<(usize, f64)> = stencil
                 .terms
                 .iter()

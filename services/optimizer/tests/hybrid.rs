@@ -7,7 +7,7 @@
 
 use zenarm_config::optimizer::HybridConfig;
 use zenarm_config::scenario::Task;
-use zenarm_config::{Config, TimeMode};
+use zenarm_config::{Config, RobotConfig, TimeMode};
 use zenarm_messages::{
     JointState, NodeCondition, NodeStatus, ObstacleState, PlannedTrajectory, Pose, Primitive,
     Shape, WorldSnapshot,
@@ -75,20 +75,24 @@ fn world(tick: u64, obstacles: Vec<ObstacleState>) -> WorldSnapshot {
 /// A short, cheap plan: 1.2 s in knots 0.1 s apart, one warm iteration, five cold ones;
 /// the period as given.
 fn settings(replan_period_s: f64) -> HybridSettings {
-    HybridSettings::from_config(&HybridConfig {
-        horizon_s: 1.2,
-        knot_dt_s: 0.1,
-        iterations: 1,
-        cold_iterations: 5,
-        lead_s: 0.1,
-        replan_period_s,
-        min_remaining_s: 0.5,
-        deviation_threshold_m: 0.02,
-        slow_obstacle_m_s: 0.1,
-        fast_obstacle_travel_m: 0.1,
-        safety_distance_m: 0.05,
-        follow_plan_within_rad: 0.02,
-    })
+    HybridSettings::from_config(
+        &HybridConfig {
+            horizon_s: 1.2,
+            knot_dt_s: 0.1,
+            iterations: 1,
+            cold_iterations: 5,
+            lead_s: 0.1,
+            replan_period_s,
+            min_remaining_s: 0.5,
+            deviation_threshold_m: 0.02,
+            slow_obstacle_m_s: 0.1,
+            fast_obstacle_travel_m: 0.1,
+            safety_distance_m: 0.05,
+            follow_plan_within_rad: 0.02,
+            posture_weight: HybridConfig::default().posture_weight,
+        },
+        &RobotConfig::default().home,
+    )
 }
 
 fn hold() -> Task {
@@ -752,7 +756,7 @@ fn an_infeasible_plan_is_published_and_reported_degraded() {
 #[test]
 fn a_replan_from_an_arm_pushed_off_its_plan_is_solved() {
     let robot = Robot::panda();
-    let s = HybridSettings::from_config(&HybridConfig::default());
+    let s = HybridSettings::from_config(&HybridConfig::default(), &RobotConfig::default().home);
     let mut core = HybridCore::new(robot.clone(), hold(), s.clone(), true);
     step(&mut core, &rest(0), &[]);
     let previous = core.plan().expect("a first plan").clone();
@@ -803,4 +807,58 @@ fn a_replan_from_an_arm_pushed_off_its_plan_is_solved() {
             qd[j]
         );
     }
+}
+
+/// The plans pull the arm's self-motion back towards `robot.home`
+/// (`posture_weight`): held at a flange position from a posture off home (joints 1
+/// and 3 turned 0.3 rad against each other, the kind of self-motion a detour leaves),
+/// the plan moves the joints most of the way home over its 3 s while the flange stays
+/// within a millimetre of the target. Without the pull nothing moves the self-motion:
+/// it stays where the detour left it, near joint limits as often as not (BENCHMARKS.md,
+/// session 14: the unannounced sphere's way back took 2.2 s, 0.55 s with it).
+#[test]
+fn a_plan_pulls_the_self_motion_back_towards_home() {
+    let robot = Robot::panda();
+    let home = RobotConfig::default().home;
+    let mut q_off = home.clone();
+    q_off[0] += 0.3;
+    q_off[2] -= 0.3;
+    let at = |q: &[f64]| {
+        let p = robot.forward_kinematics(q).expect("fk")[robot.end_effector()].translation;
+        nalgebra::Vector3::new(p.x, p.y, p.z)
+    };
+    let target = at(&q_off);
+    let distance = |q: &[f64]| {
+        q.iter()
+            .zip(&home)
+            .map(|(a, b)| (a - b).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    };
+    let last_knot = |posture_weight: f64| {
+        let config = HybridConfig {
+            posture_weight,
+            ..HybridConfig::default()
+        };
+        let settings = HybridSettings::from_config(&config, &home);
+        let task = Task::Hold {
+            p: [target.x, target.y, target.z],
+        };
+        let mut core = HybridCore::new(robot.clone(), task, settings, true);
+        step(&mut core, &state_at(0, q_off.clone(), vec![0.0; 7]), &[]);
+        let plan = core.plan().expect("a plan").trajectory().clone();
+        for (k, q) in plan.positions.iter().enumerate() {
+            let e = (at(q) - target).norm();
+            assert!(e < 1e-3, "weight {posture_weight}: knot {k} {e} m off");
+        }
+        plan.positions.last().expect("knots").clone()
+    };
+    let start = distance(&q_off);
+    let pulled = distance(&last_knot(HybridConfig::default().posture_weight));
+    let left = distance(&last_knot(0.0));
+    assert!(pulled < 0.5 * start, "{pulled} rad from home, from {start}");
+    assert!(
+        left > 0.9 * start,
+        "without the pull: {left} rad, from {start}"
+    );
 }

@@ -5,6 +5,7 @@
 //! `Nominal` again. Driven through the cores with a stepped sim clock (tick `k` at
 //! `k / 240` s), a failed query handed in as `None` as the node does.
 
+use zenarm_config::RobotConfig;
 use zenarm_config::optimizer::HybridConfig;
 use zenarm_config::scenario::Task;
 use zenarm_messages::{
@@ -103,20 +104,24 @@ fn the_mpc_reports_a_failed_snapshot_as_degraded_until_one_answers() {
 }
 
 fn settings() -> HybridSettings {
-    HybridSettings::from_config(&HybridConfig {
-        horizon_s: 1.2,
-        knot_dt_s: 0.1,
-        iterations: 1,
-        cold_iterations: 5,
-        lead_s: 0.1,
-        replan_period_s: 0.25,
-        min_remaining_s: 0.5,
-        deviation_threshold_m: 0.02,
-        slow_obstacle_m_s: 0.1,
-        fast_obstacle_travel_m: 0.1,
-        safety_distance_m: 0.05,
-        follow_plan_within_rad: 0.02,
-    })
+    HybridSettings::from_config(
+        &HybridConfig {
+            horizon_s: 1.2,
+            knot_dt_s: 0.1,
+            iterations: 1,
+            cold_iterations: 5,
+            lead_s: 0.1,
+            replan_period_s: 0.25,
+            min_remaining_s: 0.5,
+            deviation_threshold_m: 0.02,
+            slow_obstacle_m_s: 0.1,
+            fast_obstacle_travel_m: 0.1,
+            safety_distance_m: 0.05,
+            follow_plan_within_rad: 0.02,
+            posture_weight: HybridConfig::default().posture_weight,
+        },
+        &RobotConfig::default().home,
+    )
 }
 
 #[test]
