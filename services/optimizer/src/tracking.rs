@@ -5,7 +5,8 @@
 //! `optimizer.mpc_replan_ticks` ticks (or whenever the current plan does not cover now)
 //! the core re-plans from the state (position and velocity) with the obstacles as the
 //! sim reports them, and it answers every tick with the current plan at the next tick's
-//! time. The obstacles are refreshed every [`OBSTACLE_REFRESH_S`] of sim time: the core
+//! time. The obstacles are refreshed every [`OBSTACLE_REFRESH_S`] of sim time, and at
+//! every re-plan while the plan comes within [`NEAR_REFRESH_CLEARANCE_M`] of one: the core
 //! then answers [`TrackingAnswer::NeedSnapshot`], the node performs the `Snapshot` query
 //! and hands the world (or `None`, the sim did not answer: the last obstacles it gave are
 //! kept) to [`TrackingCore::snapshot`], which finishes that tick's answer. The re-plan
@@ -54,6 +55,13 @@ use crate::sensed::{Change, SensedObstacles};
 /// tick cost about as much as the re-plan itself (BENCHMARKS.md, the optimizer node).
 pub const OBSTACLE_REFRESH_S: f64 = 0.05;
 
+/// While the last plan comes within this of an obstacle over its horizon (its
+/// `min_clearance_m`), m, the obstacles are asked for at every re-plan instead of every
+/// [`OBSTACLE_REFRESH_S`]: a near obstacle that starts moving fast (1 m/s onto the hand
+/// from 6 cm) is in contact within 0.05 s, before the next snapshot would show it
+/// (BENCHMARKS.md, session 14: the unannounced sphere near the base).
+pub const NEAR_REFRESH_CLEARANCE_M: f64 = 0.15;
+
 /// One tick's answer: the target to publish on `cmd/<source>` (none for a state that
 /// does not fit the robot), then the status on `status/<source>`.
 #[derive(Debug, Clone, PartialEq)]
@@ -86,6 +94,9 @@ pub struct TrackingCore {
     last_plan_tick: Option<u64>,
     /// Sim time of the last obstacle snapshot asked for, s.
     last_snapshot_s: Option<f64>,
+    /// The last plan's clearance over its horizon, m (`None`: no plan, or no
+    /// obstacles).
+    plan_clearance_m: Option<f64>,
     /// Whether that snapshot was asked at the first state of a run (since the core was
     /// built, reset or saw time go backwards).
     snapshot_at_first_state: bool,
@@ -127,6 +138,7 @@ impl TrackingCore {
             replan_ticks: u64::from(replan_ticks.max(1)),
             last_plan_tick: None,
             last_snapshot_s: None,
+            plan_clearance_m: None,
             snapshot_at_first_state: false,
             answered: None,
             last_status: None,
@@ -226,12 +238,17 @@ impl TrackingCore {
         if due {
             self.last_plan_tick = Some(state.tick);
             // The sim's obstacles, asked for every OBSTACLE_REFRESH_S of sim time (a
-            // Snapshot round trip costs about as much as a re-plan); if the sim does not
-            // answer, the last ones it gave. The snapshot of a run's first state may
-            // predate its world (a scenario adds its obstacles in answer to that state,
-            // and in lockstep they are in the sim before the next one): the re-plan after
-            // it asks again instead of planning blind for 0.05 s.
+            // Snapshot round trip costs about as much as a re-plan), and at every re-plan
+            // while the plan comes within NEAR_REFRESH_CLEARANCE_M of one; if the sim
+            // does not answer, the last ones it gave. The snapshot of a run's first state
+            // may predate its world (a scenario adds its obstacles in answer to that
+            // state, and in lockstep they are in the sim before the next one): the
+            // re-plan after it asks again instead of planning blind for 0.05 s.
+            let near = self
+                .plan_clearance_m
+                .is_some_and(|c| c < NEAR_REFRESH_CLEARANCE_M);
             let refresh = !self.sensed_any
+                || near
                 || self
                     .last_snapshot_s
                     .is_none_or(|t| state.sim_time_s >= t + OBSTACLE_REFRESH_S - 1e-9)
@@ -314,6 +331,7 @@ impl TrackingCore {
                     _ => None,
                 };
                 status.min_distance_m = Some(stats.min_clearance_m);
+                self.plan_clearance_m = Some(stats.min_clearance_m);
             } else {
                 self.problem = Some("no obstacle snapshot from the sim yet: not planning".into());
             }
@@ -371,6 +389,7 @@ impl TrackingCore {
         self.mpc.reset();
         self.last_plan_tick = None;
         self.last_snapshot_s = None;
+        self.plan_clearance_m = None;
         self.degraded = None;
     }
 

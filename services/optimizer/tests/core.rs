@@ -133,6 +133,37 @@ fn the_snapshot_is_asked_for_every_fiftieth_of_a_second_of_sim_time() {
     assert_eq!(asked, vec![0, 1, 13, 25]);
 }
 
+/// While the plan comes within `NEAR_REFRESH_CLEARANCE_M` (0.15 m) of an obstacle, the
+/// sim's world is asked for at every re-plan, not every 0.05 s: a sphere 20 cm beside
+/// the flange (about 10 cm from the hand) is seen every tick, so that one starting
+/// to move fast is planned around a tick later, not up to 12 (the unannounced sphere
+/// near the base hit the hand at 1 m/s before the next snapshot: 1.7 mm of clearance
+/// and 138 limit-violation ticks from the contact, 17.9 mm and none with this).
+#[test]
+fn a_near_obstacle_is_asked_for_at_every_replan() {
+    let mut core = tracking(1);
+    let f = ready_flange();
+    let near = world_at(0, vec![ball("ball", [f[0], f[1] + 0.2, f[2]])]);
+    let asked: Vec<u64> = (0..30)
+        .filter(|&tick| {
+            let (a, asked) = match core.state(&state(tick)) {
+                TrackingAnswer::Publish(a) => (a, false),
+                TrackingAnswer::NeedSnapshot => {
+                    (core.snapshot(Some(&near)).expect("waiting"), true)
+                }
+            };
+            assert!(replanned(&a), "tick {tick} re-plans");
+            let clearance = a.status.min_distance_m.expect("a clearance");
+            assert!(
+                clearance < zenarm_optimizer::tracking::NEAR_REFRESH_CLEARANCE_M,
+                "tick {tick}: {clearance} m"
+            );
+            asked
+        })
+        .collect();
+    assert_eq!(asked, (0..30).collect::<Vec<_>>());
+}
+
 /// Until a snapshot has answered, the MPC does not plan: the measured position is held
 /// and the status says why; the snapshot is asked for again on the next due re-plan.
 #[test]
@@ -548,7 +579,8 @@ fn an_obstacle_appearing_or_going_is_handled() {
     let far = ball("a-far", [0.0, 0.8, 0.3]);
     let f = ready_flange();
     let near = ball("b-near", [f[0], f[1], f[2] + 0.35]);
-    // Snapshots at ticks 0, 1, 13, 25.
+    // Snapshots at ticks 0, 1, 13, then every tick: the near one is within
+    // NEAR_REFRESH_CLEARANCE_M of the plans.
     let world = |tick: u64| match tick {
         0..13 => vec![far.clone()],
         13..25 => vec![far.clone(), near.clone()],
@@ -562,7 +594,7 @@ fn an_obstacle_appearing_or_going_is_handled() {
     };
     assert!(rows(&core).iter().all(|&n| n == 1));
     let clear_far = answers[12].status.min_distance_m.expect("re-planned");
-    let answers = run(&mut core, 13..25, world);
+    let answers = run(&mut core, 13..14, world);
     let change = core.last_change().expect("a snapshot");
     assert_eq!(change.appeared, vec!["b-near".to_owned()]);
     assert!(change.gone.is_empty());
@@ -572,10 +604,13 @@ fn an_obstacle_appearing_or_going_is_handled() {
         clear_both < clear_far - 0.1,
         "{clear_both} vs {clear_far} before"
     );
-    let answers = run(&mut core, 25..31, world);
+    run(&mut core, 14..25, world);
+    assert!(rows(&core).iter().all(|&n| n == 2));
+    let mut answers = run(&mut core, 25..26, world);
     let change = core.last_change().expect("a snapshot");
     assert!(change.appeared.is_empty());
     assert_eq!(change.gone, vec!["a-far".to_owned()]);
+    answers.extend(run(&mut core, 26..31, world));
     assert!(rows(&core).iter().all(|&n| n == 1));
     let ids: Vec<String> = core
         .sensed()
