@@ -93,6 +93,33 @@ fn qp_keeps_clear_of_a_sphere_sweeping_across_the_arm() -> anyhow::Result<()> {
     Ok(())
 }
 
+/// A sphere dropped onto the elbow (or beside it) faster than the dampers allow: the qp
+/// escapes without braking and keeps its clearance, and the flange stays near the task
+/// meanwhile (`relaxation_allowance` 0.5: the escape leaves a share of its speed to the
+/// task). With the least violation alone (0) the escape flung the flange up to 0.64 m
+/// off: 177 mm and 46 mm rms over the runs, against 14 and 5.7 mm now.
+#[test]
+fn qp_escapes_a_dropped_sphere_and_stays_near_the_task() -> anyhow::Result<()> {
+    for name in ["front-circle-dropping-sphere", "front-circle-late-drop"] {
+        let (s, m) = run(name, Strategy::Qp)?;
+        assert_eq!(m.penetration_ticks, 0, "{name}: {m:?}");
+        assert!(
+            number(m.min_clearance_m, "min_clearance_m", &m) >= s.safety_distance_m - 0.002,
+            "{name}: {m:?}"
+        );
+        assert!(
+            number(m.tracking_rms_free_m, "tracking_rms_free_m", &m) <= 0.03,
+            "{name}: {m:?}"
+        );
+        assert!(
+            m.degraded_ticks.is_some_and(|n| n > 0),
+            "{name}: it relaxed"
+        );
+        no_limit_violated_and_no_fallback(&m);
+    }
+    Ok(())
+}
+
 #[test]
 fn the_reports_scenario_under_seed_and_qp() -> anyhow::Result<()> {
     let (s, seed) = run("report-helicopter-tree", Strategy::Seed)?;

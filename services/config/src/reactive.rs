@@ -100,6 +100,12 @@ pub struct HybridConfig {
     /// `qp`'s, there weighted by `qp.tracking_weight`), (s/m)^2: secondary, two orders
     /// below the joint term. Default 0.01.
     pub task_weight: f64,
+    /// `qp.relaxation_allowance` while a plan is followed, in [0, 1): the plan, made
+    /// without a fast obstacle where it lands, may pull the arm into it, so the escape
+    /// keeps more of its speed. Default 0.2 (kinematically, a plan holding the elbow
+    /// where a dropped sphere lands: 61 mm of clearance with 0.2, 56 with 0.3, 27 with
+    /// 0.5; the shipped dropping sphere's tracking 208 -> 73 mm).
+    pub relaxation_allowance: f64,
 }
 
 impl Default for HybridConfig {
@@ -110,6 +116,7 @@ impl Default for HybridConfig {
             position_gain_per_s: 10.0,
             joint_weight: 1.0,
             task_weight: 0.01,
+            relaxation_allowance: 0.2,
         }
     }
 }
@@ -191,12 +198,14 @@ pub struct QpConfig {
     pub escape_acceleration_m_s2: f64,
     /// When the dampers cannot all hold, a relaxed tick may leave this share of the
     /// violation reduction the joint bounds allow this tick unused (and at most the least
-    /// violation itself), for the tick's cost; in [0, 1). Default 0: the least violation,
+    /// violation itself), for the tick's cost; in [0, 1). 0: the least violation,
     /// escaping as fast as the limits permit, which drives every joint that helps even a
-    /// little to its acceleration bound and can throw the flange far off the task (0.49 m
-    /// on a sphere dropped onto the elbow, kinematically; 0.05 m with 0.5). Not safe
-    /// above 0 when the cost pulls into the obstacle (the hybrid following a plan made
-    /// without it: 1.0 cm of clearance with 0.5, against 4.8 cm with 0).
+    /// little to its acceleration bound and throws the flange far off the task (0.63 m on
+    /// a sphere dropped onto the elbow, kinematically; 0.07 m with 0.5). Default 0.5:
+    /// the qp's cost pulls towards the task, not into the obstacle (the dropping sphere's
+    /// tracking 177 -> 14 mm, its clearance 113 -> 96 mm). The hybrid's layer, whose plan
+    /// may pull into an obstacle it was made without, has its own
+    /// ([`HybridConfig::relaxation_allowance`]).
     pub relaxation_allowance: f64,
     /// Obstacle speeds estimated from the sim's witness points are clamped to this, m/s.
     pub max_obstacle_speed_m_s: f64,
@@ -240,7 +249,7 @@ impl Default for QpConfig {
             influence_band_m: 0.15,
             damper_gain_m_s: 0.5,
             escape_acceleration_m_s2: 1.0,
-            relaxation_allowance: 0.0,
+            relaxation_allowance: 0.5,
             max_obstacle_speed_m_s: 2.0,
             max_constraints: 24,
             joint_margin_rad: 0.05,
@@ -323,20 +332,21 @@ impl ReactiveConfig {
         for (name, v) in [
             ("seed.beta", s.beta),
             ("qp.relaxation_allowance", q.relaxation_allowance),
+            ("hybrid.relaxation_allowance", h.relaxation_allowance),
             ("qp.velocity_scale", q.velocity_scale),
             ("qp.acceleration_scale", q.acceleration_scale),
         ] {
-            let ok = if name == "seed.beta" || name == "qp.relaxation_allowance" {
+            let half_open = matches!(
+                name,
+                "seed.beta" | "qp.relaxation_allowance" | "hybrid.relaxation_allowance"
+            );
+            let ok = if half_open {
                 (0.0..1.0).contains(&v)
             } else {
                 v > 0.0 && v <= 1.0
             };
             if !ok {
-                let range = if name == "seed.beta" || name == "qp.relaxation_allowance" {
-                    "[0, 1)"
-                } else {
-                    "(0, 1]"
-                };
+                let range = if half_open { "[0, 1)" } else { "(0, 1]" };
                 return Err((field(name), format!("{v} must be in {range}")));
             }
         }

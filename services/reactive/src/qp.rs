@@ -234,7 +234,10 @@ impl QpController {
         }
         let n = self.robot.dof();
         let dt = self.dt;
-        let c = self.config.clone();
+        let mut c = self.config.clone();
+        if let (Some(h), Some(_)) = (&self.hybrid, plan) {
+            c.relaxation_allowance = h.relaxation_allowance;
+        }
         // `checked_add`: nothing follows tick u64::MAX (a sim's tick never gets there;
         // a bad or hostile state may carry it), so the state after it starts over.
         if self

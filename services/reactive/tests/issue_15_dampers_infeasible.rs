@@ -89,6 +89,25 @@ fn run_qp(
     ticks: u64,
     spheres_at: impl Fn(f64) -> Vec<Sphere>,
 ) -> Vec<Tick> {
+    run_qp_with(
+        controller,
+        config,
+        HybridConfig::default(),
+        task,
+        ticks,
+        spheres_at,
+    )
+}
+
+/// [`run_qp`] with the hybrid layer's settings given.
+fn run_qp_with(
+    controller: &str,
+    config: QpConfig,
+    hybrid: HybridConfig,
+    task: &Task,
+    ticks: u64,
+    spheres_at: impl Fn(f64) -> Vec<Sphere>,
+) -> Vec<Tick> {
     let robot = Robot::panda();
     let hold_still = PlanSample {
         q: ready(),
@@ -97,7 +116,7 @@ fn run_qp(
     let (mut qp, plan) = match controller {
         "qp" => (QpController::new(robot.clone(), config, &ready(), DT), None),
         _ => (
-            QpController::hybrid(robot.clone(), config, HybridConfig::default(), &ready(), DT),
+            QpController::hybrid(robot.clone(), config, hybrid, &ready(), DT),
             Some(&hold_still),
         ),
     };
@@ -490,13 +509,14 @@ fn a_relaxed_tick_is_degraded_on_the_wire_not_a_fallback() {
 /// The shipped dropping-sphere scenario, kinematically: a 5 cm sphere falls at 0.8 m/s
 /// onto the elbow (from z = 1.1 m to 0.78 m over x = 0.09 m between 2.6 s and 3.0 s),
 /// stays until 3.8 s and rises back by 4.6 s, while the flange follows the front circle.
-/// What `relaxation_allowance` trades: with 0 (the default: the least violation, every
-/// helpful joint at its acceleration bound) the clearance stays above 5 cm but the flange
-/// goes 0.49 m off the circle; with 0.5, at most 0.1 m off (measured 0.046 m), 2 cm rms,
-/// the clearance still above 5 cm. Under the hybrid's layer with a plan that holds the
-/// arm where the sphere lands (a plan made without it), the allowance is not safe (its
-/// cost pulls into the sphere: 1.0 cm of clearance with 0.5, measured), hence the default
-/// 0; with it the clearance stays within 3 mm of the safety distance (measured 47.7 mm).
+/// What `relaxation_allowance` trades: with 0 (the least violation, every helpful joint
+/// at its acceleration bound) the clearance stays above 5 cm but the flange goes 0.63 m
+/// off the circle; with 0.5 (the qp's default), at most 0.1 m off (measured 0.068 m), 2
+/// cm rms, the clearance still above 5 cm (97 mm). Under the hybrid's layer with a plan
+/// that holds the arm where the sphere lands (a plan made without it) the cost pulls
+/// into the sphere: 0.5 is not safe there (27 mm of clearance, measured), the hybrid's
+/// own default 0.2 is (61 mm; 72 mm with 0): the clearance stays within 3 mm of the
+/// safety distance with 0 and 0.2, and 0.5 breaks it.
 #[test]
 fn a_relaxed_escape_and_the_relaxation_allowance() {
     let z_at = |t: f64| {
@@ -513,12 +533,28 @@ fn a_relaxed_escape_and_the_relaxation_allowance() {
         1.1
     };
     let task = front_circle();
-    for (controller, allowance) in [("qp", 0.0), ("qp", 0.5), ("hybrid", 0.0)] {
+    for (controller, allowance) in [
+        ("qp", 0.0),
+        ("qp", QpConfig::default().relaxation_allowance),
+        ("hybrid", 0.0),
+        ("hybrid", HybridConfig::default().relaxation_allowance),
+        ("hybrid", 0.5),
+    ] {
+        // The qp's allowance for `qp`, the hybrid layer's for `hybrid`: with a plan the
+        // qp's (its default, 0.5, here) is not used.
         let config = QpConfig {
-            relaxation_allowance: allowance,
+            relaxation_allowance: if controller == "qp" {
+                allowance
+            } else {
+                QpConfig::default().relaxation_allowance
+            },
             ..scenario_config()
         };
-        let run = run_qp(controller, config, &task, 240 * 6, |t| {
+        let hybrid = HybridConfig {
+            relaxation_allowance: allowance,
+            ..HybridConfig::default()
+        };
+        let run = run_qp_with(controller, config, hybrid, &task, 240 * 6, |t| {
             vec![("ball", Vector3::new(0.09, 0.0, z_at(t)), 0.05)]
         });
         let case = format!("{controller}, allowance {allowance}");
@@ -545,9 +581,14 @@ fn a_relaxed_escape_and_the_relaxation_allowance() {
                 assert!(worst <= 0.1, "{case}: the flange went {worst} m off");
                 assert!(rms <= 0.02, "{case}: {rms} m rms off the task");
             }
-            _ => assert!(
+            _ if allowance < 0.5 => assert!(
                 clearance >= SAFETY - 3e-3,
                 "{case}: clearance {clearance} m"
+            ),
+            _ => assert!(
+                clearance < SAFETY - 3e-3,
+                "{case}: not safe at 0.5, the reason for the hybrid's own allowance: \
+                 clearance {clearance} m"
             ),
         }
     }
