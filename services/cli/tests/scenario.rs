@@ -148,6 +148,39 @@ fn every_shipped_scenario_runs_and_its_metrics_match_a_direct_computation() -> a
     Ok(())
 }
 
+/// A realtime run has its obstacles: the sim adds each from the runner's first update
+/// (its shape and pose in one, since a realtime sim keeps the latest update per
+/// obstacle key a tick). The runner used to send the add and the next pose, shapeless,
+/// together at tick 0: the pose overwrote the add, every later pose was rejected ("does
+/// not exist yet") and realtime runs measured the arm against an empty world (no
+/// clearance at all, the free circle's tracking on the static sphere).
+#[test]
+fn a_realtime_run_has_its_obstacles() -> anyhow::Result<()> {
+    let file = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../config/scenarios/front-circle-static-sphere.toml");
+    let mut s = Scenario::load(&file)?;
+    s.duration_s = 2.0;
+    s.script = None;
+    let (m, record) = scenario::run(&Config::default(), &s, Strategy::Qp, true)?;
+    let rejected: Vec<_> = record
+        .events
+        .iter()
+        .filter(|e| {
+            matches!(
+                e.kind,
+                zenarm_messages::SimEventKind::ObstacleRejected { .. }
+            )
+        })
+        .collect();
+    assert!(rejected.is_empty(), "{rejected:?}");
+    // The sphere at (0.6, 0, 0.5) is 0.23 m from the arm at the start.
+    let start = number(m.start_clearance_m, "start_clearance_m");
+    assert!((0.1..0.4).contains(&start), "{m:?}");
+    assert!(m.min_clearance_m.is_some(), "{m:?}");
+    assert_eq!(m.penetration_ticks, 0, "{m:?}");
+    Ok(())
+}
+
 #[test]
 fn the_same_scenario_twice_gives_identical_metrics() -> anyhow::Result<()> {
     let file = Path::new(env!("CARGO_MANIFEST_DIR"))

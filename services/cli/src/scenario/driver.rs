@@ -3,8 +3,8 @@
 //!
 //! Fed the JointState of tick N (once the sim's state and distances of N are both in),
 //! it returns the obstacle updates for tick N+1 (each obstacle posed by its motion at
-//! `(N + 1) dt`, tagged with N+1 in lockstep, the first one with its shape; in realtime
-//! every obstacle is first added with its shape at its start pose at tick 0) and, for the `script` strategy, the JointTarget
+//! `(N + 1) dt`, tagged with N+1 in lockstep; the first one with its shape, in realtime
+//! the first answered, whatever its tick) and, for the `script` strategy, the JointTarget
 //! answering tick N from the script's waypoints. Every other strategy is answered by its
 //! node; the driver plans nothing. The last tick is not answered: the run ends there.
 
@@ -37,6 +37,8 @@ pub struct Driver<'a> {
     last_tick: u64,
     lockstep: bool,
     commands: Commands<'a>,
+    /// Whether a tick has been answered (its updates carried the obstacles' shapes).
+    answered: bool,
 }
 
 impl<'a> Driver<'a> {
@@ -49,6 +51,7 @@ impl<'a> Driver<'a> {
             last_tick: (scenario.duration_s / dt).round() as u64,
             lockstep,
             commands,
+            answered: false,
         }
     }
 
@@ -77,32 +80,28 @@ impl<'a> Driver<'a> {
         let t_next = tick.saturating_add(1) as f64 * dt;
         let obstacles = &self.scenario.obstacles;
         let mut out = TickOutput::default();
-        if tick == 0 && !self.lockstep {
-            // Realtime: add every obstacle with its shape at its start pose first.
-            out.obstacles
-                .extend(obstacles.iter().enumerate().map(|(i, o)| {
-                    let add = ObstacleUpdate {
-                        apply_at_tick: None,
-                        action: ObstacleAction::Set {
-                            pose: Pose::at(o.motion.position(0.0)),
-                            shape: Some(wire_shape(&o.shape)),
-                        },
-                    };
-                    (i, add)
-                }));
-        }
-        // In lockstep the first update of each obstacle carries its shape and is tagged
-        // for tick 1 like every later one: one update per obstacle and tick, so the one
-        // the sim counts as the tick's answer is the pose the tick needs, and the world
-        // the sim reports of tick 0 (to a planner's Snapshot) is the same in every run,
-        // without the obstacles.
+        // The first update of each obstacle carries its shape; one update per obstacle
+        // and tick. In lockstep it is tick 0's, tagged for tick 1 like every later one:
+        // the one the sim counts as the tick's answer is the pose the tick needs, and the
+        // world the sim reports of tick 0 (to a planner's Snapshot) is the same in every
+        // run, without the obstacles. In realtime it is the first tick answered (the
+        // runner may first hear of a later one), untagged. A realtime sim keeps the
+        // latest update per obstacle key a tick: an add with the shape followed by a pose
+        // without it, on the same key, was overwritten, every later pose was rejected
+        // ("does not exist yet") and realtime runs had no obstacles at all.
+        let shaped = if self.lockstep {
+            tick == 0
+        } else {
+            !self.answered
+        };
+        self.answered = true;
         out.obstacles
             .extend(obstacles.iter().enumerate().map(|(i, o)| {
                 let update = ObstacleUpdate {
                     apply_at_tick: self.lockstep.then_some(tick.saturating_add(1)),
                     action: ObstacleAction::Set {
                         pose: Pose::at(o.motion.position(t_next)),
-                        shape: (tick == 0 && self.lockstep).then(|| wire_shape(&o.shape)),
+                        shape: shaped.then(|| wire_shape(&o.shape)),
                     },
                 };
                 (i, update)
@@ -210,12 +209,15 @@ mod tests {
         let s = scenario();
         let mut driver = Driver::new(&s, DT, false, Commands::Node);
         assert!(!driver.commands());
-        let out = driver.tick(&state(&s, 0));
-        assert_eq!(out.obstacles.len(), 2);
-        assert!(out.obstacles.iter().all(|(_, u)| u.apply_at_tick.is_none()));
+        // The first tick answered (here 3: the runner may first hear of a later one)
+        // carries the shape, in one update per obstacle (a realtime sim keeps the latest
+        // per key a tick); the next ones only the pose.
+        let out = driver.tick(&state(&s, 3));
+        let pose = s.obstacles[0].motion.position(4.0 * DT);
+        assert_eq!(out.obstacles, [(0, set(pose, true, &s, None))]);
         assert_eq!(out.command, None);
-        let out = driver.tick(&state(&s, 1));
-        let pose = s.obstacles[0].motion.position(2.0 * DT);
+        let out = driver.tick(&state(&s, 4));
+        let pose = s.obstacles[0].motion.position(5.0 * DT);
         assert_eq!(out.obstacles, [(0, set(pose, false, &s, None))]);
         assert_eq!(out.command, None);
     }
