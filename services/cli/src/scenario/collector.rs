@@ -106,9 +106,9 @@ impl Collector {
         }
     }
 
-    /// The state of the next tick to answer, when its state and distances are both in
-    /// (and the run is not over).
-    pub fn ready(&self) -> Option<&JointState> {
+    /// The state and distances of the next tick to answer, when both are in (and the
+    /// run is not over).
+    pub fn ready(&self) -> Option<(&JointState, &Distances)> {
         if self.done() {
             return None;
         }
@@ -116,7 +116,7 @@ impl Collector {
             self.states.get(&self.expected),
             self.distances.get(&self.expected),
         ) {
-            (Some(s), Some(_)) => Some(s),
+            (Some(s), Some(d)) => Some((s, d)),
             _ => None,
         }
     }
@@ -270,7 +270,7 @@ mod tests {
         assert!(c.ready().is_none(), "no distances yet");
         c.take(Seen::State(state(0, 2.0)));
         c.take(Seen::Distances(distances(0)));
-        assert_eq!(c.ready().map(|s| s.q[0]), Some(1.0));
+        assert_eq!(c.ready().map(|(s, _)| s.q[0]), Some(1.0));
         c.advance();
         assert_eq!(c.expected(), 1);
         // Tick 2 before tick 1: it waits its turn; a late copy of tick 0 is dropped.
@@ -280,9 +280,9 @@ mod tests {
         c.take(Seen::State(state(0, 9.0)));
         c.take(Seen::Distances(distances(1)));
         c.take(Seen::State(state(1, 0.0)));
-        assert_eq!(c.ready().map(|s| s.tick), Some(1));
+        assert_eq!(c.ready().map(|(s, _)| s.tick), Some(1));
         c.advance();
-        assert_eq!(c.ready().map(|s| s.tick), Some(2));
+        assert_eq!(c.ready().map(|(s, _)| s.tick), Some(2));
         c.advance();
         assert!(c.done());
         c.take(Seen::State(state(3, 0.0)));

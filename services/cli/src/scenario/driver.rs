@@ -1,15 +1,15 @@
 //! The scenario driver: what the runner publishes in answer to each tick, as a state
 //! machine without Zenoh.
 //!
-//! Fed the JointState of tick N (once the sim's state and distances of N are both in),
-//! it returns the obstacle updates for tick N+1 (each obstacle posed by its motion at
-//! `(N + 1) dt`, tagged with N+1 in lockstep; the first one with its shape, in realtime
-//! the first answered, whatever its tick) and, for the `script` strategy, the JointTarget
+//! Fed the JointState and Distances of tick N (once both are in), it returns the
+//! obstacle updates for tick N+1 (each obstacle posed by its motion at `(N + 1) dt`,
+//! tagged with N+1 in lockstep; with its shape at tick 0 in lockstep, and in realtime
+//! until the sim's distances show it in the world) and, for the `script` strategy, the JointTarget
 //! answering tick N from the script's waypoints. Every other strategy is answered by its
 //! node; the driver plans nothing. The last tick is not answered: the run ends there.
 
 use zenarm_config::scenario::{Scenario, Script};
-use zenarm_messages::{JointState, JointTarget, ObstacleAction, ObstacleUpdate, Pose};
+use zenarm_messages::{Distances, JointState, JointTarget, ObstacleAction, ObstacleUpdate, Pose};
 
 use zenarm_geometry::wire_shape;
 
@@ -37,8 +37,6 @@ pub struct Driver<'a> {
     last_tick: u64,
     lockstep: bool,
     commands: Commands<'a>,
-    /// Whether a tick has been answered (its updates carried the obstacles' shapes).
-    answered: bool,
 }
 
 impl<'a> Driver<'a> {
@@ -51,7 +49,6 @@ impl<'a> Driver<'a> {
             last_tick: (scenario.duration_s / dt).round() as u64,
             lockstep,
             commands,
-            answered: false,
         }
     }
 
@@ -70,8 +67,9 @@ impl<'a> Driver<'a> {
         !matches!(self.commands, Commands::Node)
     }
 
-    /// What to publish in answer to `state` (nothing at or past the last tick).
-    pub fn tick(&mut self, state: &JointState) -> TickOutput {
+    /// What to publish in answer to `state`, `distances` the sim's of the same tick
+    /// (nothing at or past the last tick).
+    pub fn tick(&mut self, state: &JointState, distances: &Distances) -> TickOutput {
         let tick = state.tick;
         if tick >= self.last_tick {
             return TickOutput::default();
@@ -80,25 +78,25 @@ impl<'a> Driver<'a> {
         let t_next = tick.saturating_add(1) as f64 * dt;
         let obstacles = &self.scenario.obstacles;
         let mut out = TickOutput::default();
-        // The first update of each obstacle carries its shape; one update per obstacle
-        // and tick. In lockstep it is tick 0's, tagged for tick 1 like every later one:
-        // the one the sim counts as the tick's answer is the pose the tick needs, and the
-        // world the sim reports of tick 0 (to a planner's Snapshot) is the same in every
-        // run, without the obstacles. In realtime it is the first tick answered (the
-        // runner may first hear of a later one), untagged. A realtime sim keeps the
-        // latest update per obstacle key a tick: an add with the shape followed by a pose
-        // without it, on the same key, was overwritten, every later pose was rejected
-        // ("does not exist yet") and realtime runs had no obstacles at all.
-        let shaped = if self.lockstep {
-            tick == 0
-        } else {
-            !self.answered
-        };
-        self.answered = true;
+        // One update per obstacle and tick. In lockstep the first carries the shape and
+        // is tick 0's, tagged for tick 1 like every later one: the one the sim counts as
+        // the tick's answer is the pose the tick needs, and the world the sim reports of
+        // tick 0 (to a planner's Snapshot) is the same in every run, without the
+        // obstacles. In realtime (untagged) every update carries the shape until the
+        // sim's distances show the obstacle in its world: a realtime sim keeps the latest
+        // update per obstacle key a tick, so a single shaped update can be overwritten by
+        // the next, shapeless one before the sim applies it (the sim then rejects every
+        // pose, "does not exist yet": realtime runs had no obstacles at all).
+        let lockstep = self.lockstep;
         out.obstacles
             .extend(obstacles.iter().enumerate().map(|(i, o)| {
+                let shaped = if lockstep {
+                    tick == 0
+                } else {
+                    !distances.obstacles.iter().any(|d| d.obstacle_id == o.id)
+                };
                 let update = ObstacleUpdate {
-                    apply_at_tick: self.lockstep.then_some(tick.saturating_add(1)),
+                    apply_at_tick: lockstep.then_some(tick.saturating_add(1)),
                     action: ObstacleAction::Set {
                         pose: Pose::at(o.motion.position(t_next)),
                         shape: shaped.then(|| wire_shape(&o.shape)),
@@ -149,6 +147,27 @@ mod tests {
         }
     }
 
+    /// The sim's distances of `tick` without obstacles.
+    fn empty(tick: u64) -> Distances {
+        Distances {
+            tick,
+            sim_time_s: tick as f64 * DT,
+            obstacles: Vec::new(),
+        }
+    }
+
+    /// The sim's distances of `tick` with the ball in its world.
+    fn with_ball(tick: u64) -> Distances {
+        Distances {
+            obstacles: vec![zenarm_messages::ObstacleDistances {
+                obstacle_id: "ball".into(),
+                closest: 0,
+                capsules: Vec::new(),
+            }],
+            ..empty(tick)
+        }
+    }
+
     fn set(pose: [f64; 3], shape: bool, s: &Scenario, at: Option<u64>) -> ObstacleUpdate {
         ObstacleUpdate {
             apply_at_tick: at,
@@ -170,7 +189,7 @@ mod tests {
         let motion = &s.obstacles[0].motion;
 
         // Tick 0 (lockstep): the ball posed for tick 1, with its shape.
-        let out = driver.tick(&state(&s, 0));
+        let out = driver.tick(&state(&s, 0), &empty(0));
         assert_eq!(
             out.obstacles,
             [(0, set(motion.position(DT), true, &s, Some(1)))]
@@ -191,7 +210,7 @@ mod tests {
         );
 
         // A later tick: one update for the next tick, the command answering this one.
-        let out = driver.tick(&state(&s, 600));
+        let out = driver.tick(&state(&s, 600), &with_ball(600));
         let t = 601.0 * DT;
         assert_eq!(
             out.obstacles,
@@ -201,7 +220,10 @@ mod tests {
         assert_eq!((target.tick, target.q), (600, script.q(t)));
 
         // The last tick ends the run: nothing to answer.
-        assert_eq!(driver.tick(&state(&s, last)), TickOutput::default());
+        assert_eq!(
+            driver.tick(&state(&s, last), &with_ball(last)),
+            TickOutput::default()
+        );
     }
 
     #[test]
@@ -209,15 +231,21 @@ mod tests {
         let s = scenario();
         let mut driver = Driver::new(&s, DT, false, Commands::Node);
         assert!(!driver.commands());
-        // The first tick answered (here 3: the runner may first hear of a later one)
-        // carries the shape, in one update per obstacle (a realtime sim keeps the latest
-        // per key a tick); the next ones only the pose.
-        let out = driver.tick(&state(&s, 3));
+        // Until the sim's distances show the ball, every update carries its shape (one
+        // update per obstacle: a realtime sim keeps the latest per key a tick); then only
+        // the pose.
+        for tick in [0, 1, 2] {
+            let out = driver.tick(&state(&s, tick), &empty(tick));
+            let pose = s.obstacles[0].motion.position((tick + 1) as f64 * DT);
+            assert_eq!(
+                out.obstacles,
+                [(0, set(pose, true, &s, None))],
+                "tick {tick}"
+            );
+            assert_eq!(out.command, None);
+        }
+        let out = driver.tick(&state(&s, 3), &with_ball(3));
         let pose = s.obstacles[0].motion.position(4.0 * DT);
-        assert_eq!(out.obstacles, [(0, set(pose, true, &s, None))]);
-        assert_eq!(out.command, None);
-        let out = driver.tick(&state(&s, 4));
-        let pose = s.obstacles[0].motion.position(5.0 * DT);
         assert_eq!(out.obstacles, [(0, set(pose, false, &s, None))]);
         assert_eq!(out.command, None);
     }

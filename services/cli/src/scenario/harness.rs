@@ -198,13 +198,13 @@ pub fn run(
                 Err(RecvTimeoutError::Disconnected) => anyhow::bail!("the sim's streams closed"),
             }
             // Answer every tick whose state and distances are both in.
-            while let Some(state) = collector.ready() {
+            while let Some((state, distances)) = collector.ready() {
                 if Some(state.tick) == stop_planner_tick {
                     // The planner goes away (its thread ends, its liveliness token goes).
                     nodes.stop("planner");
                 }
                 let compute = Instant::now();
-                let out = driver.tick(state);
+                let out = driver.tick(state, distances);
                 let updates: Vec<(usize, Vec<u8>)> =
                     out.obstacles.iter().map(|(i, u)| (*i, encode(u))).collect();
                 let command = out.command.as_ref().map(encode);
