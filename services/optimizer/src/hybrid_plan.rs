@@ -458,11 +458,11 @@ pub fn start(
 
 /// Knots over which a warm start moved onto an off-plan start fades back to the previous
 /// plan.
-const FADE_KNOTS: usize = 10;
+pub(crate) const FADE_KNOTS: usize = 10;
 
 /// The share of the start's offset a warm start keeps at knot `k`: 1 at the start, 0
 /// from knot `n` on, a half cosine between (no step in velocity at either end).
-fn fade_in(k: usize, n: usize) -> f64 {
+pub(crate) fn fade_in(k: usize, n: usize) -> f64 {
     if k >= n {
         0.0
     } else {

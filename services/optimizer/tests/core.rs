@@ -772,3 +772,30 @@ fn a_replan_that_ends_inside_the_safety_distance_is_followed_and_degraded() {
     assert_eq!(last.status.condition, NodeCondition::Nominal);
     assert!(last.target.is_some());
 }
+
+/// An MPC re-plan from an arm knocked off its plan (joints 2 and 4 0.3 rad off it and
+/// moving at 0.5 rad/s: a contact, or a drive pushed away) is solved: the warm start is
+/// the previous plan moved onto the start, the offset fading out over 10 waypoints. It
+/// was the previous plan itself, whose first waypoint lay beyond the trust region's
+/// reach of every first waypoint the start's acceleration rows allow: the subproblem had
+/// no solution ("the convex subproblem could not be solved"; 295 ticks of following the
+/// old plan on config/scenarios/checks/elbow-drop-fast.toml, 53 now).
+#[test]
+fn an_mpc_replan_from_an_arm_knocked_off_its_plan_is_solved() {
+    let mut mpc = Mpc::new(Robot::panda(), MpcSettings::default());
+    let task = Task::Hold { p: ready_flange() };
+    let stats = mpc.solve(0.0, &PANDA_READY, &[0.0; 7], &task, Vec::new());
+    assert_ne!(stats.status, SolveStatus::Failed, "{stats:?}");
+    let mut q = PANDA_READY.to_vec();
+    let mut qd = vec![0.0; 7];
+    (q[1], qd[1]) = (q[1] + 0.3, 0.5);
+    (q[3], qd[3]) = (q[3] - 0.3, -0.5);
+    let stats = mpc.solve(1.0 / RATE_HZ, &q, &qd, &task, Vec::new());
+    assert_ne!(stats.status, SolveStatus::Failed, "{stats:?}");
+    // It starts where the arm is, at its speed.
+    let (q0, qd0) = mpc.sample(1.0 / RATE_HZ).expect("a plan");
+    for j in 0..7 {
+        assert!((q0[j] - q[j]).abs() < 1e-9, "joint {j}: {} vs {}", q0[j], q[j]);
+        assert!((qd0[j] - qd[j]).abs() < 1e-6, "joint {j}: {} vs {}", qd0[j], qd[j]);
+    }
+}
