@@ -795,7 +795,17 @@ fn an_mpc_replan_from_an_arm_knocked_off_its_plan_is_solved() {
     // It starts where the arm is, at its speed.
     let (q0, qd0) = mpc.sample(1.0 / RATE_HZ).expect("a plan");
     for j in 0..7 {
-        assert!((q0[j] - q[j]).abs() < 1e-9, "joint {j}: {} vs {}", q0[j], q[j]);
-        assert!((qd0[j] - qd[j]).abs() < 1e-6, "joint {j}: {} vs {}", qd0[j], qd[j]);
+        assert!(
+            (q0[j] - q[j]).abs() < 1e-9,
+            "joint {j}: {} vs {}",
+            q0[j],
+            q[j]
+        );
+        assert!(
+            (qd0[j] - qd[j]).abs() < 1e-6,
+            "joint {j}: {} vs {}",
+            qd0[j],
+            qd[j]
+        );
     }
 }
