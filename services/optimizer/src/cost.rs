@@ -32,13 +32,13 @@ impl CostTerms {
 /// offset[j])^2` (no offset: 0). Indices below 0 are the fixed start's past
 /// ([`start_history`]), constants. The posture term is one too: one waypoint, the
 /// posture as its offset.
-pub(crate) struct Stencil {
+pub(crate) struct Stencil<'a> {
     pub(crate) terms: Vec<(isize, f64)>,
     pub(crate) weight: f64,
-    pub(crate) offset: Option<Vec<f64>>,
+    pub(crate) offset: Option<&'a [f64]>,
 }
 
-impl Stencil {
+impl Stencil<'_> {
     /// The term's residual for joint `j` of `x` (before squaring and weighting).
     pub(crate) fn residual(&self, x: &[Vec<f64>], history: &[Vec<f64>; 2], j: usize) -> f64 {
         let value: f64 = self
@@ -46,7 +46,7 @@ impl Stencil {
             .iter()
             .map(|&(k, c)| c * point(x, history, k, j))
             .sum();
-        value - self.offset.as_ref().map_or(0.0, |o| o[j])
+        value - self.offset.map_or(0.0, |o| o[j])
     }
 }
 
@@ -79,7 +79,7 @@ pub(crate) fn point(x: &[Vec<f64>], history: &[Vec<f64>; 2], k: isize, j: usize)
 
 /// The smoothness terms of `problem` over `q_0..q_T` (and, with a fixed start, the
 /// differences that reach back before it).
-pub(crate) fn smoothness_stencils(problem: &Problem) -> Vec<Stencil> {
+pub(crate) fn smoothness_stencils(problem: &Problem) -> Vec<Stencil<'_>> {
     let t = problem.steps() as isize;
     let dt = problem.dt;
     let mut out = Vec::new();
@@ -135,7 +135,7 @@ pub(crate) fn smoothness_stencils(problem: &Problem) -> Vec<Stencil> {
             out.push(Stencil {
                 terms: vec![(k as isize, 1.0)],
                 weight: posture.weight,
-                offset: Some(posture.reference.clone()),
+                offset: Some(&posture.reference),
             });
         }
     }

@@ -9,7 +9,7 @@
 //! velocity; one faster than `slow_obstacle_m_s` only until it has travelled
 //! `fast_obstacle_travel_m`, held there after: a drop or a dash extrapolated over the
 //! whole horizon would sweep the obstacle through the arm's workspace, while where it
-//! stops is the next snapshots' to tell and the reactive layer's to handle now), warm-started from the previous plan at the new knots' times (moved onto a start off it, the offset fading out over [`FADE_KNOTS`] knots). Its first knot is where the arm will be when
+//! stops is the next snapshots' to tell and the reactive layer's to handle now), warm-started from the previous plan at the new knots' times (moved onto a start off it, the offset fading out over 10 knots). Its first knot is where the arm will be when
 //! the plan starts ([`Start`]): while the arm follows the previous plan, the first knot
 //! of that plan's time grid at least `lead_s` after now, with that plan's position,
 //! velocity and acceleration there; else the measured state extrapolated over the lead
@@ -34,6 +34,7 @@ use crate::playback::{Playback, no_further_out};
 use crate::problem::{Posture, Problem};
 use crate::sensed::SensedObstacles;
 use crate::sqp::{QpSolver, SqpSettings, solve};
+use crate::warm_start;
 use zenarm_geometry::Pose;
 
 /// Weight of the plans' tracking term, 1/m^2 per knot: three times the MPC's (1000).
@@ -456,20 +457,6 @@ pub fn start(
     }
 }
 
-/// Knots over which a warm start moved onto an off-plan start fades back to the previous
-/// plan.
-pub(crate) const FADE_KNOTS: usize = 10;
-
-/// The share of the start's offset a warm start keeps at knot `k`: 1 at the start, 0
-/// from knot `n` on, a half cosine between (no step in velocity at either end).
-pub(crate) fn fade_in(k: usize, n: usize) -> f64 {
-    if k >= n {
-        0.0
-    } else {
-        0.5 * (1.0 + (std::f64::consts::PI * k as f64 / n as f64).cos())
-    }
-}
-
 impl PlanJob {
     /// The re-plan of `task` for the arm measured at `arm` with the obstacles as
     /// `sensed` (their predicted path over the plan's knots, [`Sensing::path`]),
@@ -528,27 +515,19 @@ impl PlanJob {
             posture: s.posture.clone(),
         };
         // Warm start: the previous plan at the new knots' times (held past its end),
-        // moved by where the start is off it, the offset fading to nothing over
-        // `FADE_KNOTS` knots: a start from the measured arm, pushed off the plan by the
-        // reactive layer, is then joined to the old plan instead of jumping to it at
-        // knot 1, which the fixed start's acceleration rows and the trust region around
-        // the warm start could not both allow (every subproblem infeasible, the re-plan
-        // failed). A start on the previous plan (its knot) is not moved. Cold: the
-        // start held.
-        let offset: Option<Vec<f64>> = previous.filter(|_| !start.from_plan).map(|p| {
-            let (q, _) = p.sample(t0);
-            start.q.iter().zip(&q).map(|(a, b)| a - b).collect()
-        });
+        // moved onto a start from the measured arm, pushed off the plan by the reactive
+        // layer ([`warm_start`]). A start on the previous plan (its knot) is not moved.
+        // Cold: the start held.
+        let offset: Option<Vec<f64>> = previous
+            .filter(|_| !start.from_plan)
+            .map(|p| warm_start::offset(&start.q, &p.sample(t0).0));
         let initial: Vec<Vec<f64>> = (0..=h)
             .map(|k| match (k, previous) {
                 (0, _) | (_, None) => start.q.clone(),
                 (_, Some(p)) => {
                     let (mut q, _) = p.sample(t0 + k as f64 * s.dt_s);
                     if let Some(offset) = &offset {
-                        let fade = fade_in(k, FADE_KNOTS);
-                        for (v, o) in q.iter_mut().zip(offset) {
-                            *v += fade * o;
-                        }
+                        warm_start::move_by_fading(&mut q, offset, k);
                     }
                     for (v, l) in q.iter_mut().zip(&limits) {
                         *v = l.clamp(*v);

@@ -39,6 +39,7 @@ pub mod serving;
 pub mod sparse;
 pub mod sqp;
 pub mod tracking;
+mod warm_start;
 
 pub use core::{Inbound, Mailbox, OptimizerCore, Output};
 pub use hybrid::{HybridAnswer, HybridCore, HybridOutput, Trigger};

@@ -22,6 +22,7 @@ use zenarm_model::Robot;
 use crate::playback::{Playback, no_further_out};
 use crate::problem::{Obstacle, Problem};
 use crate::sqp::{QpSolver, SqpSettings, solve};
+use crate::warm_start;
 
 /// MPC parameters (units in the names).
 #[derive(Debug, Clone, PartialEq)]
@@ -271,18 +272,13 @@ impl Mpc {
             start_acceleration: start_acceleration.clone(),
             posture: None,
         };
-        // Warm start: the previous plan shifted to now, moved by where a start off it
-        // (the measured arm, pushed or knocked away) is, the offset fading to nothing
-        // over `FADE_KNOTS` waypoints, as the hybrid planner's: warm-started from the old
-        // plan itself, waypoint 1 lay beyond the trust region's reach of every waypoint 1
-        // the start's acceleration rows allow, the subproblem was infeasible and the
-        // re-plan failed (295 ticks on a 1.2 m/s drop onto the elbow,
+        // Warm start: the previous plan shifted to now, moved onto a start off it (the
+        // measured arm, pushed or knocked away: [`warm_start`]; without it the re-plans
+        // failed for 295 ticks of a 1.2 m/s drop onto the elbow,
         // config/scenarios/checks/elbow-drop-fast.toml). Cold: hold the current pose.
         let offset: Option<Vec<f64>> = match following {
             Some(_) => None,
-            None => self
-                .sample(t)
-                .map(|(q, _)| start.iter().zip(&q).map(|(a, b)| a - b).collect()),
+            None => self.sample(t).map(|(q, _)| warm_start::offset(&start, &q)),
         };
         let initial: Vec<Vec<f64>> = (0..=h)
             .map(|k| {
@@ -292,11 +288,7 @@ impl Mpc {
                 match self.sample(t + k as f64 * s.dt_s) {
                     Some((mut q, _)) => {
                         if let Some(offset) = &offset {
-                            let fade =
-                                crate::hybrid_plan::fade_in(k, crate::hybrid_plan::FADE_KNOTS);
-                            for (v, o) in q.iter_mut().zip(offset) {
-                                *v += fade * o;
-                            }
+                            warm_start::move_by_fading(&mut q, offset, k);
                         }
                         for (v, l) in q.iter_mut().zip(&limits) {
                             *v = l.clamp(*v);

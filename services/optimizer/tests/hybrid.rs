@@ -5,6 +5,8 @@
 //! spline it was sampled from, lockstep (synchronous) against realtime (a job), a status
 //! for every state, and the plan dropped on the sim's loss or a reset.
 
+mod common;
+
 use zenarm_config::optimizer::HybridConfig;
 use zenarm_config::scenario::Task;
 use zenarm_config::{Config, RobotConfig, TimeMode};
@@ -72,27 +74,9 @@ fn world(tick: u64, obstacles: Vec<ObstacleState>) -> WorldSnapshot {
     }
 }
 
-/// A short, cheap plan: 1.2 s in knots 0.1 s apart, one warm iteration, five cold ones;
-/// the period as given.
+/// The short plan's settings, the period as given.
 fn settings(replan_period_s: f64) -> HybridSettings {
-    HybridSettings::from_config(
-        &HybridConfig {
-            horizon_s: 1.2,
-            knot_dt_s: 0.1,
-            iterations: 1,
-            cold_iterations: 5,
-            lead_s: 0.1,
-            replan_period_s,
-            min_remaining_s: 0.5,
-            deviation_threshold_m: 0.02,
-            slow_obstacle_m_s: 0.1,
-            fast_obstacle_travel_m: 0.1,
-            safety_distance_m: 0.05,
-            follow_plan_within_rad: 0.02,
-            posture_weight: HybridConfig::default().posture_weight,
-        },
-        &RobotConfig::default().home,
-    )
+    common::short_plan_settings(replan_period_s)
 }
 
 fn hold() -> Task {

@@ -5,15 +5,15 @@
 //! `Nominal` again. Driven through the cores with a stepped sim clock (tick `k` at
 //! `k / 240` s), a failed query handed in as `None` as the node does.
 
-use zenarm_config::RobotConfig;
-use zenarm_config::optimizer::HybridConfig;
+mod common;
+
 use zenarm_config::scenario::Task;
 use zenarm_messages::{
     JointState, NodeCondition, NodeStatus, ObstacleState, Pose, Primitive, Shape, WorldSnapshot,
 };
 use zenarm_model::{PANDA_READY, Robot};
 use zenarm_optimizer::tracking::{TrackingAnswer, TrackingCore};
-use zenarm_optimizer::{HybridAnswer, HybridCore, HybridSettings, Mpc, MpcSettings};
+use zenarm_optimizer::{HybridAnswer, HybridCore, Mpc, MpcSettings};
 
 const RATE_HZ: f64 = 240.0;
 
@@ -103,31 +103,15 @@ fn the_mpc_reports_a_failed_snapshot_as_degraded_until_one_answers() {
     assert!(failed_at.is_some() && recovered_at.is_some());
 }
 
-fn settings() -> HybridSettings {
-    HybridSettings::from_config(
-        &HybridConfig {
-            horizon_s: 1.2,
-            knot_dt_s: 0.1,
-            iterations: 1,
-            cold_iterations: 5,
-            lead_s: 0.1,
-            replan_period_s: 0.25,
-            min_remaining_s: 0.5,
-            deviation_threshold_m: 0.02,
-            slow_obstacle_m_s: 0.1,
-            fast_obstacle_travel_m: 0.1,
-            safety_distance_m: 0.05,
-            follow_plan_within_rad: 0.02,
-            posture_weight: HybridConfig::default().posture_weight,
-        },
-        &RobotConfig::default().home,
-    )
-}
-
 #[test]
 fn the_hybrid_reports_a_failed_snapshot_as_degraded_until_one_answers() {
     let task = Task::Hold { p: ready_flange() };
-    let mut core = HybridCore::new(Robot::panda(), task, settings(), true);
+    let mut core = HybridCore::new(
+        Robot::panda(),
+        task,
+        common::short_plan_settings(0.25),
+        true,
+    );
     let mut failed_at = None;
     let mut recovered_at = None;
     for tick in 0..80 {
