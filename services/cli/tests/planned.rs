@@ -97,3 +97,45 @@ fn mpc_changing_course_for_a_falling_sphere_keeps_the_acceleration_limits() -> a
     assert_eq!(m.fallback_ticks, Some(0), "{m:?}");
     Ok(())
 }
+
+#[test]
+fn mpc_gets_out_of_the_way_of_fast_drops_onto_the_elbow() -> anyhow::Result<()> {
+    // The checks' drops at 1.2 and 1.8 m/s (config/scenarios/checks/), to 5 s. Predicted
+    // at their speed over the whole 1 s horizon they swept through the arm: no re-plan
+    // could keep clear, and the arm was reached (0.04 and 0.08 mm), 231 to 237 ticks over
+    // a limit, 52 to 53 of the braking fallback. A fast obstacle is now predicted 0.25 m
+    // on (optimizer.mpc_fast_obstacle_travel_m) and the re-plans move the arm out of its
+    // way: 47.5 and 27.9 mm (the 1.8 m/s drop lands within the safety distance of where
+    // the elbow can be by then; `qp` keeps 42.5 mm).
+    let checks =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/scenarios/checks");
+    for (file, least_m) in [
+        ("elbow-drop-fast.toml", 0.045),
+        ("elbow-drop-faster.toml", 0.02),
+    ] {
+        let mut s = zenarm_config::scenario::Scenario::load(&checks.join(file))?;
+        s.duration_s = 5.0;
+        let (m, _) = scenario::run(&Config::default(), &s, Strategy::Mpc, false)?;
+        assert_eq!(m.penetration_ticks, 0, "{file}: {m:?}");
+        assert!(
+            number(m.min_clearance_m, "min_clearance_m", &m) >= least_m,
+            "{file}: {m:?}"
+        );
+        for (key, n) in [
+            ("joint_limit_violation_ticks", m.joint_limit_violation_ticks),
+            (
+                "velocity_limit_violation_ticks",
+                m.velocity_limit_violation_ticks,
+            ),
+            (
+                "acceleration_limit_violation_ticks",
+                m.acceleration_limit_violation_ticks,
+            ),
+            ("clamped_commands", m.clamped_commands),
+        ] {
+            assert_eq!(n, 0, "{file}: {key}: {m:?}");
+        }
+        assert_eq!(m.fallback_ticks, Some(0), "{file}: {m:?}");
+    }
+    Ok(())
+}

@@ -25,6 +25,16 @@ pub struct OptimizerConfig {
     pub mpc_replan_ticks: u32,
     /// Minimum capsule-obstacle distance the MPC keeps, m.
     pub mpc_safety_distance_m: f64,
+    /// An obstacle sensed moving up to this speed is predicted at that constant velocity
+    /// over the MPC's whole horizon, m/s. Default 0.3.
+    pub mpc_slow_obstacle_m_s: f64,
+    /// A faster one is predicted to move on at most this far from where it was last
+    /// seen, m, and held there. A 0.7 to 1.8 m/s drop onto the elbow extrapolated over
+    /// the 1 s horizon sweeps the sphere through the arm: no plan keeps clear of that,
+    /// and the MPC's re-plans ended in contact; predicted 0.25 m on, the re-plans (every
+    /// tick, with the obstacle sensed at each while it is near) move the arm out of its
+    /// way (BENCHMARKS.md, session 15). Default 0.25.
+    pub mpc_fast_obstacle_travel_m: f64,
     /// With a task (same format as a scenario's `[task]`), the node is the hybrid's
     /// planner: it plans the task over `hybrid.horizon_s` with the obstacles as sensed
     /// and predicted, re-plans when `[optimizer.hybrid]` says so, and publishes each plan
@@ -197,6 +207,8 @@ impl Default for OptimizerConfig {
             mpc_task: None,
             mpc_replan_ticks: 1,
             mpc_safety_distance_m: 0.05,
+            mpc_slow_obstacle_m_s: 0.3,
+            mpc_fast_obstacle_travel_m: 0.25,
             hybrid_task: None,
             hybrid: HybridConfig::default(),
             max_plan_steps: 2000,
@@ -225,6 +237,15 @@ impl OptimizerConfig {
                 "optimizer.mpc_safety_distance_m".into(),
                 format!("{} must be a distance >= 0", self.mpc_safety_distance_m),
             ));
+        }
+        for (name, value) in [
+            ("mpc_slow_obstacle_m_s", self.mpc_slow_obstacle_m_s),
+            (
+                "mpc_fast_obstacle_travel_m",
+                self.mpc_fast_obstacle_travel_m,
+            ),
+        ] {
+            crate::non_negative(value).map_err(|m| (format!("optimizer.{name}"), m))?;
         }
         if let Some(task) = &self.mpc_task {
             task.check("optimizer.mpc_task")?;

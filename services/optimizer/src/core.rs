@@ -115,6 +115,8 @@ impl<Q> OptimizerCore<Q> {
                 robot.clone(),
                 MpcSettings {
                     safety_distance_m: o.mpc_safety_distance_m,
+                    slow_obstacle_m_s: o.mpc_slow_obstacle_m_s,
+                    fast_obstacle_travel_m: o.mpc_fast_obstacle_travel_m,
                     ..MpcSettings::default()
                 },
             );

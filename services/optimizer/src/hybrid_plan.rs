@@ -359,30 +359,8 @@ impl Sensing<'_> {
         slow_m_s: f64,
         travel_m: f64,
     ) -> Vec<Vec<Pose>> {
-        let ids: Vec<String> = self
-            .obstacles
-            .obstacles()
-            .into_iter()
-            .map(|o| o.id)
-            .collect();
-        // How long each obstacle's prediction moves on, s.
-        let reach: Vec<f64> = ids
-            .iter()
-            .map(|id| self.moving_for(id, slow_m_s, travel_m))
-            .collect();
-        (0..=steps)
-            .map(|k| {
-                let t = t0 + k as f64 * dt;
-                reach
-                    .iter()
-                    .enumerate()
-                    .filter_map(|(o, reach)| {
-                        let at = t.min(self.seen_s + reach);
-                        self.obstacles.path(at, 0.0, 0).first()?.get(o).copied()
-                    })
-                    .collect()
-            })
-            .collect()
+        self.obstacles
+            .path_bounded(t0, dt, steps, slow_m_s, travel_m)
     }
 }
 

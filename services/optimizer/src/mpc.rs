@@ -56,6 +56,12 @@ pub struct MpcSettings {
     /// A re-solve starts from the last plan's position and velocity at that time when
     /// every joint of the arm is within this of it, rad; from the measured state when not.
     pub follow_plan_within_rad: f64,
+    /// Sensed obstacles up to this speed are predicted at their constant velocity over
+    /// the whole horizon, m/s ([`crate::tracking`]; `optimizer.mpc_slow_obstacle_m_s`).
+    pub slow_obstacle_m_s: f64,
+    /// A faster one only this far on from its last sighting, then held, m
+    /// (`optimizer.mpc_fast_obstacle_travel_m`).
+    pub fast_obstacle_travel_m: f64,
 }
 
 impl Default for MpcSettings {
@@ -84,6 +90,8 @@ impl Default for MpcSettings {
             qp_equilibration: false,
             qp_solver: QpSolver::Banded,
             follow_plan_within_rad: 0.005,
+            slow_obstacle_m_s: 0.3,
+            fast_obstacle_travel_m: 0.25,
         }
     }
 }

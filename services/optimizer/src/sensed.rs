@@ -5,7 +5,8 @@
 //! time. An obstacle's velocity is the finite difference of its last two sightings,
 //! `(p_now - p_before) / (t_now - t_before)`, its speed capped at [`MAX_SPEED_M_S`]; its
 //! future is predicted at that constant velocity from its last sighting, its
-//! orientation held ([`SensedObstacles::path`]). Constant velocity is exact for the
+//! orientation held ([`SensedObstacles::path`]; [`SensedObstacles::path_bounded`] stops a
+//! fast one after a given travel). Constant velocity is exact for the
 //! shipped obstacles between the ends of their motion (static or linear) and is what
 //! the issue asks for; a turning obstacle is followed one snapshot late, and every
 //! snapshot says how far the world departed from the prediction
@@ -164,14 +165,45 @@ impl SensedObstacles {
     /// [`SensedObstacles::obstacles`] order (constant velocity from the last sighting,
     /// orientation held), as [`crate::problem::Problem::obstacle_path`] takes them.
     pub fn path(&self, t0: f64, dt: f64, steps: usize) -> Vec<Vec<zenarm_geometry::Pose>> {
+        self.path_bounded(t0, dt, steps, f64::INFINITY, f64::INFINITY)
+    }
+
+    /// As [`SensedObstacles::path`], but an obstacle sensed faster than `slow_m_s` is
+    /// predicted only until it has travelled `travel_m` from its last sighting, and held
+    /// there after: a drop or a dash extrapolated over a whole horizon sweeps the
+    /// obstacle through the arm's workspace (and leaves the planner no feasible plan),
+    /// while where it stops is for the next sightings to show.
+    pub fn path_bounded(
+        &self,
+        t0: f64,
+        dt: f64,
+        steps: usize,
+        slow_m_s: f64,
+        travel_m: f64,
+    ) -> Vec<Vec<zenarm_geometry::Pose>> {
+        // Sim time each track's prediction stops at.
+        let until: Vec<f64> = self
+            .tracks
+            .values()
+            .map(|track| {
+                let [x, y, z] = track.velocity;
+                let speed = (x * x + y * y + z * z).sqrt();
+                if speed > slow_m_s {
+                    track.seen_s + travel_m / speed
+                } else {
+                    f64::INFINITY
+                }
+            })
+            .collect();
         (0..=steps)
             .map(|k| {
                 let t = t0 + k as f64 * dt;
                 self.tracks
                     .values()
-                    .map(|track| {
+                    .zip(&until)
+                    .map(|(track, until)| {
                         pose_from_wire(&Pose {
-                            position: track.position_at(t),
+                            position: track.position_at(t.min(*until)),
                             orientation_xyzw: track.state.pose.orientation_xyzw,
                         })
                     })
@@ -229,6 +261,51 @@ mod tests {
     fn translation(p: &zenarm_geometry::Pose) -> [f64; 3] {
         let t = p.translation;
         [t.x, t.y, t.z]
+    }
+
+    /// A fast obstacle (1.2 m/s down: a drop) is predicted only `travel_m` on from its
+    /// last sighting and held there; a slow one (0.1 m/s) at its velocity all the way;
+    /// unbounded, the drop goes on through the whole horizon (`path`).
+    #[test]
+    fn a_fast_obstacle_is_predicted_only_its_travel_on() {
+        let mut s = SensedObstacles::new();
+        s.observe(
+            1.0,
+            &[ball("drop", [0.1, 0.0, 1.0]), ball("slow", [0.4, 0.0, 0.5])],
+        );
+        s.observe(
+            1.05,
+            &[
+                ball("drop", [0.1, 0.0, 0.94]),
+                ball("slow", [0.4, 0.005, 0.5]),
+            ],
+        );
+        // Knots every 0.05 s over 1 s from the sighting; ids in order: drop, slow.
+        let bounded = s.path_bounded(1.05, 0.05, 20, 0.3, 0.25);
+        let full = s.path(1.05, 0.05, 20);
+        assert_eq!(
+            full,
+            s.path_bounded(1.05, 0.05, 20, f64::INFINITY, f64::INFINITY)
+        );
+        for (k, (b, f)) in bounded.iter().zip(&full).enumerate() {
+            let t = 0.05 * k as f64;
+            // The drop: down at 1.2 m/s until it has fallen 0.25 m (t = 0.208 s), held.
+            let fallen = (1.2 * t).min(0.25);
+            assert!(
+                close(translation(&b[0]), [0.1, 0.0, 0.94 - fallen], 1e-12),
+                "{k}"
+            );
+            assert!(
+                close(translation(&f[0]), [0.1, 0.0, 0.94 - 1.2 * t], 1e-12),
+                "{k}"
+            );
+            // The slow one: the same either way.
+            assert!(
+                close(translation(&b[1]), [0.4, 0.005 + 0.1 * t, 0.5], 1e-12),
+                "{k}"
+            );
+            assert_eq!(b[1], f[1]);
+        }
     }
 
     /// Seen once: at rest, appeared, no deviation; seen again 0.05 s later 5 mm further

@@ -16,8 +16,12 @@
 //! The core knows the obstacles only from those snapshots ([`SensedObstacles`]): each
 //! one's velocity is estimated from its last two snapshots and every re-plan sees the
 //! obstacles moving at that constant velocity over its horizon
-//! ([`Mpc::solve_predicted`], the path keyed to the plan's own start time and step). No
-//! scenario file, no oracle: a sweeping obstacle is predicted, not held where it was.
+//! ([`Mpc::solve_predicted`], the path keyed to the plan's own start time and step), one
+//! faster than `MpcSettings::slow_obstacle_m_s` only until it has travelled
+//! `MpcSettings::fast_obstacle_travel_m`, held there after
+//! ([`SensedObstacles::path_bounded`]): a fast drop extrapolated over the whole horizon
+//! sweeps through the arm and leaves no plan clear of it. No scenario file, no oracle: a
+//! sweeping obstacle is predicted, not held where it was.
 //! Every status carries the re-plans made since the core was built (`replans`).
 //!
 //! - A repeated tick (a waiting lockstep sim re-sends it) gets the same answer again, no
@@ -299,13 +303,17 @@ impl TrackingCore {
         if due {
             if self.sensed_any {
                 let sensed = &self.sensed;
+                let (slow, travel) = {
+                    let s = self.mpc.settings();
+                    (s.slow_obstacle_m_s, s.fast_obstacle_travel_m)
+                };
                 let stats = self.mpc.solve_predicted(
                     state.sim_time_s,
                     &state.q,
                     &state.qd,
                     &self.task,
                     sensed.obstacles(),
-                    |t0, dt, steps| Some(sensed.path(t0, dt, steps)),
+                    |t0, dt, steps| Some(sensed.path_bounded(t0, dt, steps, slow, travel)),
                 );
                 self.replans = self.replans.saturating_add(1);
                 status.replans = self.replans;
