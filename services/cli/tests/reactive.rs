@@ -144,3 +144,23 @@ fn the_reports_scenario_under_seed_and_qp() -> anyhow::Result<()> {
     no_limit_violated_and_no_fallback(&qp);
     Ok(())
 }
+
+#[test]
+fn qp_resolves_the_pinch_without_joint_motion_above_2_hz() -> anyhow::Result<()> {
+    // Two slow spheres pinch the arm: the bound, 1 mrad of joint motion above 2
+    // Hz where the obstacles move no faster than 0.2 m/s. With the dampers' rate at 3.33
+    // 1/s (influence band 0.15 m) the manoeuvre round them reached 1.18 mrad; at 2.5 1/s
+    // (0.2 m, the default since session 15) 0.67.
+    let (s, m) = run("front-circle-pinch", Strategy::Qp)?;
+    assert!(
+        number(m.jitter_peak_above_2hz_rad, "jitter_peak_above_2hz_rad", &m) <= 1e-3,
+        "{m:?}"
+    );
+    assert_eq!(m.penetration_ticks, 0, "{m:?}");
+    assert!(
+        number(m.min_clearance_m, "min_clearance_m", &m) >= s.safety_distance_m - 0.002,
+        "{m:?}"
+    );
+    no_limit_violated_and_no_fallback(&m);
+    Ok(())
+}

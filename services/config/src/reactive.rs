@@ -106,6 +106,12 @@ pub struct HybridConfig {
     /// where a dropped sphere lands: 61 mm of clearance with 0.2, 56 with 0.3, 27 with
     /// 0.5; the shipped dropping sphere's tracking 208 -> 73 mm).
     pub relaxation_allowance: f64,
+    /// `qp.influence_band_m` while a plan is followed, m: the plan keeps its own
+    /// clearance (`optimizer.hybrid.safety_distance_m`) and goes around a slow obstacle
+    /// as planned, so its dampers engage nearer than the `qp`'s, which get the task alone
+    /// round it. Default 0.15 (with the `qp`'s 0.2 the dropping sphere's tracking went
+    /// 73 -> 94 mm, the unannounced sphere's 28 -> 39 mm; BENCHMARKS.md, session 15).
+    pub influence_band_m: f64,
 }
 
 impl Default for HybridConfig {
@@ -117,6 +123,7 @@ impl Default for HybridConfig {
             joint_weight: 1.0,
             task_weight: 0.01,
             relaxation_allowance: 0.2,
+            influence_band_m: 0.15,
         }
     }
 }
@@ -246,7 +253,7 @@ impl Default for QpConfig {
             smoothing_weight: 0.6,
             safety_distance_m: 0.05,
             safety_margin_m: 0.003,
-            influence_band_m: 0.15,
+            influence_band_m: 0.2,
             damper_gain_m_s: 0.5,
             escape_acceleration_m_s2: 1.0,
             relaxation_allowance: 0.5,
@@ -294,6 +301,7 @@ impl ReactiveConfig {
             ("qp.max_correction_m_s", q.max_correction_m_s),
             ("qp.tracking_weight", q.tracking_weight),
             ("qp.influence_band_m", q.influence_band_m),
+            ("hybrid.influence_band_m", h.influence_band_m),
             ("qp.damper_gain_m_s", q.damper_gain_m_s),
             ("qp.escape_acceleration_m_s2", q.escape_acceleration_m_s2),
             ("qp.max_lead_rad", q.max_lead_rad),

@@ -237,6 +237,7 @@ impl QpController {
         let mut c = self.config.clone();
         if let (Some(h), Some(_)) = (&self.hybrid, plan) {
             c.relaxation_allowance = h.relaxation_allowance;
+            c.influence_band_m = h.influence_band_m;
         }
         // `checked_add`: nothing follows tick u64::MAX (a sim's tick never gets there;
         // a bad or hostile state may carry it), so the state after it starts over.

@@ -511,8 +511,9 @@ fn a_relaxed_tick_is_degraded_on_the_wire_not_a_fallback() {
 /// stays until 3.8 s and rises back by 4.6 s, while the flange follows the front circle.
 /// What `relaxation_allowance` trades: with 0 (the least violation, every helpful joint
 /// at its acceleration bound) the clearance stays above 5 cm but the flange goes 0.63 m
-/// off the circle; with 0.5 (the qp's default), at most 0.1 m off (measured 0.068 m), 2
-/// cm rms, the clearance still above 5 cm (97 mm). Under the hybrid's layer with a plan
+/// off the circle; with 0.5 (the qp's default), at most 0.1 m off, under 3 cm rms (2.4
+/// cm with the qp's 0.2 m influence band, 2.0 with 0.15), the clearance still above 5 cm
+/// (97 mm with 0.15). Under the hybrid's layer with a plan
 /// that holds the arm where the sphere lands (a plan made without it) the cost pulls
 /// into the sphere: 0.5 is not safe there (27 mm of clearance, measured), the hybrid's
 /// own default 0.2 is (61 mm; 72 mm with 0): the clearance stays within 3 mm of the
@@ -579,7 +580,7 @@ fn a_relaxed_escape_and_the_relaxation_allowance() {
             ("qp", true) => {
                 assert!(clearance >= SAFETY, "{case}: clearance {clearance} m");
                 assert!(worst <= 0.1, "{case}: the flange went {worst} m off");
-                assert!(rms <= 0.02, "{case}: {rms} m rms off the task");
+                assert!(rms <= 0.03, "{case}: {rms} m rms off the task");
             }
             _ if allowance < 0.5 => assert!(
                 clearance >= SAFETY - 3e-3,
