@@ -139,3 +139,35 @@ fn mpc_gets_out_of_the_way_of_fast_drops_onto_the_elbow() -> anyhow::Result<()> 
     }
     Ok(())
 }
+
+#[test]
+fn mpc_keeps_the_acceleration_limits_as_a_sphere_leaves_into_the_hand() -> anyhow::Result<()> {
+    // The shipped unannounced sphere near the base, to 8 s: at 7.2 s it leaves at 1 m/s
+    // into the hand the MPC went around it by, and the re-plan turns the arm at speed.
+    // The drive's target was within 0.9 of every acceleration limit, but the arm took 2.5
+    // rad/s^2 more on joint 3 (the Coriolis terms the drive leaves uncancelled): 11.25 of
+    // its 10 rad/s^2 on one tick. The drive model now keeps room for the bias the arm
+    // showed on the tick before.
+    let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../config/scenarios/front-circle-unannounced-near-base.toml");
+    let mut s = zenarm_config::scenario::Scenario::load(&file)?;
+    s.duration_s = 8.0;
+    let (m, _) = scenario::run(&Config::default(), &s, Strategy::Mpc, false)?;
+    assert_eq!(m.penetration_ticks, 0, "{m:?}");
+    for (key, n) in [
+        ("joint_limit_violation_ticks", m.joint_limit_violation_ticks),
+        (
+            "velocity_limit_violation_ticks",
+            m.velocity_limit_violation_ticks,
+        ),
+        (
+            "acceleration_limit_violation_ticks",
+            m.acceleration_limit_violation_ticks,
+        ),
+        ("clamped_commands", m.clamped_commands),
+    ] {
+        assert_eq!(n, 0, "{key}: {m:?}");
+    }
+    assert_eq!(m.fallback_ticks, Some(0), "{m:?}");
+    Ok(())
+}

@@ -13,6 +13,17 @@
 //! fraction of every limit: the arm then takes that course change over a few ticks,
 //! along the same joint-space direction.
 //!
+//! The arm does not accelerate at `a` exactly: the drive leaves the Coriolis and
+//! centrifugal terms uncancelled (and a contact pushes). At speed that is several rad/s^2
+//! (joint 3 at 1.2 rad/s on several joints: +2.5 rad/s^2 on every tick, so a target
+//! within 0.9 of its 10 rad/s^2 limit gave 11.25; BENCHMARKS.md, session 15). The model
+//! observes it: at each tick after one it answered, the arm's measured acceleration over
+//! that tick less the `a` its target commanded is the tick's bias `b` (a disturbance
+//! observer; it changes little from one tick to the next), held to half of each limit (more
+//! is a contact, which the drive should resist, not follow), and a target keeps `|a + b|
+//! <= ACCELERATION_FRACTION * limit` where `b` is along `a` (a bias against `a` is not
+//! counted on: the bound stays `|a| <= ACCELERATION_FRACTION * limit` there).
+//!
 //! The MPC tracking core uses it (`TrackingCore::with_drive`). The offline plan's playback
 //! does not: on the report's 10 m/s circle the arm lags the plan at its velocity limits,
 //! and the acceleration there comes from the Coriolis terms the drive leaves uncancelled,
@@ -26,11 +37,21 @@ use zenarm_model::{DriveLaw, JointLimits, Robot};
 /// adds what the drive does not cancel (Coriolis terms, the integrator) on top.
 pub const ACCELERATION_FRACTION: f64 = 0.9;
 
+/// The largest bias taken, as a fraction of each joint's acceleration limit.
+pub const BIAS_FRACTION: f64 = 0.5;
+
 /// The sim's drive law and the joint limits it is bounded by.
 #[derive(Debug, Clone)]
 pub struct DriveModel {
     law: DriveLaw,
     limits: Vec<JointLimits>,
+    /// The sim's tick, s.
+    dt: f64,
+    /// The last tick answered through [`DriveModel::limit`]: the tick, the arm's velocity
+    /// then and the acceleration the drive commands for the target sent.
+    last: Option<(u64, Vec<f64>, Vec<f64>)>,
+    /// The arm's acceleration beyond the drive's over the last tick, per joint, rad/s^2.
+    bias: Vec<f64>,
     /// [`DriveModel::limit`]'s accelerations (kept: no allocation per tick).
     scratch: Vec<f64>,
 }
@@ -44,8 +65,17 @@ impl DriveModel {
                 damping_ratio: config.sim.drive.damping_ratio,
             },
             limits: robot.limits(),
+            dt: 1.0 / config.sim.rate_hz,
+            last: None,
+            bias: Vec::new(),
             scratch: Vec::new(),
         }
+    }
+
+    /// The bias observed at the last [`DriveModel::limit`], rad/s^2 per joint (empty
+    /// before the first; zero when that tick did not follow the one before).
+    pub fn bias(&self) -> &[f64] {
+        &self.bias
     }
 
     /// The acceleration the drive commands for target `(q_t, qd_t)` with the arm at
@@ -54,17 +84,40 @@ impl DriveModel {
         self.law.acceleration(&self.limits, q, qd, q_t, qd_t, a);
     }
 
-    /// Moves the target `(q_t, qd_t)` towards the measured `(q, qd)` (the whole error by
-    /// one factor) until the drive's acceleration is within [`ACCELERATION_FRACTION`] of
-    /// every joint's limit; returns whether it moved it. A target the arm can follow is
-    /// left as it is, bit for bit.
-    pub fn limit(&mut self, q: &[f64], qd: &[f64], q_t: &mut [f64], qd_t: &mut [f64]) -> bool {
+    /// Moves the target `(q_t, qd_t)` for the arm measured at `(q, qd)` on `tick` towards
+    /// that state (the whole error by one factor) until the drive's acceleration plus the
+    /// observed bias where it is along it is within [`ACCELERATION_FRACTION`] of every
+    /// joint's limit; returns
+    /// whether it moved it. A target the arm can follow is left as it is, bit for bit.
+    /// The bias is the arm's acceleration over the tick before less what that tick's
+    /// target commanded, when `tick` follows the last one answered (zero otherwise: the
+    /// first, after a gap or a reset; a repeated tick keeps it).
+    pub fn limit(
+        &mut self,
+        tick: u64,
+        q: &[f64],
+        qd: &[f64],
+        q_t: &mut [f64],
+        qd_t: &mut [f64],
+    ) -> bool {
         let n = q.len();
         if [qd.len(), q_t.len(), qd_t.len(), self.limits.len()]
             .iter()
             .any(|&m| m != n)
         {
             return false;
+        }
+        match &self.last {
+            Some((at, qd0, a0)) if tick == at.wrapping_add(1) && qd0.len() == n => {
+                self.bias = (0..n)
+                    .map(|k| {
+                        let most = BIAS_FRACTION * self.limits[k].acceleration;
+                        ((qd[k] - qd0[k]) / self.dt - a0[k]).clamp(-most, most)
+                    })
+                    .collect();
+            }
+            Some((at, _, _)) if tick == *at && self.bias.len() == n => {}
+            _ => self.bias = vec![0.0; n],
         }
         let mut a = std::mem::take(&mut self.scratch);
         a.clear();
@@ -75,14 +128,18 @@ impl DriveModel {
             self.acceleration(q, qd, q_t, qd_t, &mut a);
             let factor = a
                 .iter()
+                .zip(&self.bias)
                 .zip(&self.limits)
-                .map(|(a, limit)| {
+                .map(|((a, b), limit)| {
+                    // A bias along `a` takes its share of the bound (at least 0.4 of
+                    // the limit is left: |b| is at most half of it). One against `a` is
+                    // not counted on: allowing the drive more for it moved the MPC's
+                    // targets on the report's 10 m/s circle, at the velocity limits,
+                    // 6 mm nearer the tree (BENCHMARKS.md, session 15).
                     let bound = ACCELERATION_FRACTION * limit.acceleration;
-                    if a.abs() > bound {
-                        bound / a.abs()
-                    } else {
-                        1.0
-                    }
+                    let along = if *a >= 0.0 { *b } else { -b };
+                    let room = bound - along.max(0.0);
+                    if a.abs() > room { room / a.abs() } else { 1.0 }
                 })
                 .fold(1.0, f64::min);
             if factor >= 1.0 || !factor.is_finite() {
@@ -94,6 +151,9 @@ impl DriveModel {
             }
             moved = true;
         }
+        // What this tick's target commands, for the next tick's bias.
+        self.acceleration(q, qd, q_t, qd_t, &mut a);
+        self.last = Some((tick, qd.to_vec(), a.clone()));
         self.scratch = a;
         moved
     }
@@ -118,7 +178,7 @@ mod tests {
         let mut q_t: Vec<f64> = q.iter().map(|q| q + 0.001).collect();
         let mut qd_t = vec![0.12; 7];
         let before = (q_t.clone(), qd_t.clone());
-        assert!(!drive.limit(&q, &qd, &mut q_t, &mut qd_t));
+        assert!(!drive.limit(0, &q, &qd, &mut q_t, &mut qd_t));
         assert_eq!((q_t, qd_t), before);
     }
 
@@ -135,7 +195,7 @@ mod tests {
         let mut a = vec![0.0; 7];
         drive.acceleration(&q, &qd, &q_t, &qd_t, &mut a);
         assert!(a[1].abs() > limits[1], "the jump asks too much: {a:?}");
-        assert!(drive.limit(&q, &qd, &mut q_t, &mut qd_t));
+        assert!(drive.limit(0, &q, &qd, &mut q_t, &mut qd_t));
         drive.acceleration(&q, &qd, &q_t, &qd_t, &mut a);
         for k in 0..7 {
             assert!(
@@ -151,5 +211,68 @@ mod tests {
         for k in 0..7 {
             assert!((q_t[k] - q[k] - factor * step[k]).abs() < 1e-15);
         }
+    }
+
+    /// The arm accelerated 2.5 rad/s^2 more on joint 3 than the drive commanded (the
+    /// Coriolis terms at speed): the next target that asks 8.8 rad/s^2 of it, within 0.9
+    /// of its 10 rad/s^2 limit by the law alone, is cut so that law plus bias is; a bias
+    /// against the ask does not loosen the bound; after a gap in the ticks the bias is
+    /// forgotten.
+    #[test]
+    fn the_bias_the_arm_showed_on_the_last_tick_is_kept_room_for() {
+        let (mut drive, limits) = panda();
+        let dt = 1.0 / Config::default().sim.rate_hz;
+        let q = zenarm_model::PANDA_READY.to_vec();
+        let qd = vec![0.5; 7];
+        // Tick 10: a target the arm can follow, commanding `a0`.
+        let (mut q_t, mut qd_t) = (q.clone(), qd.clone());
+        assert!(!drive.limit(10, &q, &qd, &mut q_t, &mut qd_t));
+        let mut a0 = vec![0.0; 7];
+        drive.acceleration(&q, &qd, &q_t, &qd_t, &mut a0);
+        // Tick 11: the arm took `a0` plus 2.5 rad/s^2 on joint 3.
+        let qd1: Vec<f64> = (0..7)
+            .map(|k| qd[k] + dt * (a0[k] + if k == 2 { 2.5 } else { 0.0 }))
+            .collect();
+        let q1: Vec<f64> = q.iter().zip(&qd).map(|(q, v)| q + v * dt).collect();
+        // A target asking 8.8 rad/s^2 of joint 3: the law alone is within its bound.
+        let ask = |qd1: &[f64]| {
+            let mut qd_t = qd1.to_vec();
+            qd_t[2] += 8.8 / 30.0; // 2 z w = 30 1/s
+            (q1.clone(), qd_t)
+        };
+        let (mut q_t, mut qd_t) = ask(&qd1);
+        let mut a = vec![0.0; 7];
+        drive.acceleration(&q1, &qd1, &q_t, &qd_t, &mut a);
+        assert!(a[2] < ACCELERATION_FRACTION * limits[2], "{a:?}");
+        assert!(drive.limit(11, &q1, &qd1, &mut q_t, &mut qd_t));
+        assert!((drive.bias()[2] - 2.5).abs() < 1e-9, "{:?}", drive.bias());
+        drive.acceleration(&q1, &qd1, &q_t, &qd_t, &mut a);
+        assert!(
+            a[2] + 2.5 <= ACCELERATION_FRACTION * limits[2] + 1e-9,
+            "joint 3: {} + 2.5 rad/s^2",
+            a[2]
+        );
+        // A bias against the ask is not counted on: tick 12, the arm took 2.5 rad/s^2
+        // less than commanded; an ask of 9.5 rad/s^2 is cut to the bound all the same.
+        let mut a1 = vec![0.0; 7];
+        drive.acceleration(&q1, &qd1, &q_t, &qd_t, &mut a1);
+        let qd2: Vec<f64> = (0..7)
+            .map(|k| qd1[k] + dt * (a1[k] - if k == 2 { 2.5 } else { 0.0 }))
+            .collect();
+        let q2: Vec<f64> = q1.iter().zip(&qd1).map(|(q, v)| q + v * dt).collect();
+        let (mut q_t, mut qd_t) = (q2.clone(), qd2.clone());
+        qd_t[2] += 9.5 / 30.0;
+        assert!(drive.limit(12, &q2, &qd2, &mut q_t, &mut qd_t));
+        assert!((drive.bias()[2] + 2.5).abs() < 1e-9, "{:?}", drive.bias());
+        drive.acceleration(&q2, &qd2, &q_t, &qd_t, &mut a);
+        assert!(
+            (a[2] - ACCELERATION_FRACTION * limits[2]).abs() < 1e-9,
+            "joint 3: {}",
+            a[2]
+        );
+        // Tick 15 after 12: a gap, no bias; the first ask passes unchanged.
+        let (mut q_t, mut qd_t) = ask(&qd1);
+        assert!(!drive.limit(15, &q1, &qd1, &mut q_t, &mut qd_t));
+        assert!(drive.bias().iter().all(|b| *b == 0.0));
     }
 }

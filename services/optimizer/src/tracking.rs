@@ -349,7 +349,7 @@ impl TrackingCore {
                 // A re-plan that changes course may put the next waypoint further than
                 // the drive can take the arm in one tick within the acceleration limits.
                 if let Some(drive) = &mut self.drive {
-                    drive.limit(&state.q, &state.qd, &mut q, &mut qd);
+                    drive.limit(state.tick, &state.q, &state.qd, &mut q, &mut qd);
                 }
                 (q, qd)
             }
