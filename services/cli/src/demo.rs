@@ -117,7 +117,7 @@ pub fn run(config: &Config) -> anyhow::Result<String> {
          sqp: one offline plan of the whole run by the optimizer node, told the sphere's motion in advance\n\
          (the one planner that knew the future; x real time excludes the plan), played by the node;\n\
          mpc: the optimizer node re-planning every tick from the current state, the sphere as the sim\n\
-         reports it, predicted at constant velocity;\n\
+         reports it, predicted at constant velocity (one faster than 0.3 m/s only 0.25 m on);\n\
          hybrid: the optimizer node plans 3 s ahead with the sphere as sensed and predicted, re-planning\n\
          when the world departs from the prediction; the reactive QP tracks that plan with hard clearance.\n\
          planner p99 us, replans, late ticks: the planner node's own figures from its statuses\n\

@@ -300,51 +300,22 @@ impl Sensing<'_> {
     /// before `t0`. With the poses of `path` after them, the prediction at any time from
     /// the sighting on.
     pub fn lead_in(&self, t0: f64, slow_m_s: f64, travel_m: f64) -> Vec<Vec<TimedPosition>> {
-        let at = |t: f64| {
-            self.obstacles
-                .path(t, 0.0, 0)
-                .into_iter()
-                .next()
-                .unwrap_or_default()
-        };
-        let seen = at(self.seen_s);
-        self.obstacles
-            .obstacles()
-            .into_iter()
-            .enumerate()
-            .map(|(o, obstacle)| {
-                let position = |poses: &[zenarm_geometry::Pose]| {
-                    poses
-                        .get(o)
-                        .map(|p| [p.translation.x, p.translation.y, p.translation.z])
-                };
+        let n = self.obstacles.len();
+        let seen = self.obstacles.positions_at(&vec![self.seen_s; n]);
+        let stops = self.obstacles.stop_times(slow_m_s, travel_m);
+        let at_stop = self.obstacles.positions_at(&stops);
+        (0..n)
+            .map(|o| {
                 let mut samples = Vec::with_capacity(2);
-                if self.seen_s < t0
-                    && let Some(p) = position(&seen)
-                {
-                    samples.push((self.seen_s, p));
-                    let stop = self.seen_s + self.moving_for(&obstacle.id, slow_m_s, travel_m);
-                    if stop < t0
-                        && let Some(p) = position(&at(stop))
-                    {
-                        samples.push((stop, p));
+                if self.seen_s < t0 {
+                    samples.push((self.seen_s, seen[o]));
+                    if stops[o] < t0 {
+                        samples.push((stops[o], at_stop[o]));
                     }
                 }
                 samples
             })
             .collect()
-    }
-
-    /// How long after its sighting obstacle `id`'s prediction moves on, s: for ever at
-    /// up to `slow_m_s`; faster, until it has travelled `travel_m`.
-    fn moving_for(&self, id: &str, slow_m_s: f64, travel_m: f64) -> f64 {
-        let v = self.obstacles.velocity(id).unwrap_or([0.0; 3]);
-        let speed = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-        if speed > slow_m_s {
-            travel_m / speed
-        } else {
-            f64::INFINITY
-        }
     }
 
     /// The obstacles' predicted poses at `t0 + k dt`, `k = 0..=steps`: each at its

@@ -181,20 +181,7 @@ impl SensedObstacles {
         slow_m_s: f64,
         travel_m: f64,
     ) -> Vec<Vec<zenarm_geometry::Pose>> {
-        // Sim time each track's prediction stops at.
-        let until: Vec<f64> = self
-            .tracks
-            .values()
-            .map(|track| {
-                let [x, y, z] = track.velocity;
-                let speed = (x * x + y * y + z * z).sqrt();
-                if speed > slow_m_s {
-                    track.seen_s + travel_m / speed
-                } else {
-                    f64::INFINITY
-                }
-            })
-            .collect();
+        let until = self.stop_times(slow_m_s, travel_m);
         (0..=steps)
             .map(|k| {
                 let t = t0 + k as f64 * dt;
@@ -209,6 +196,35 @@ impl SensedObstacles {
                     })
                     .collect()
             })
+            .collect()
+    }
+
+    /// Sim time each obstacle's bounded prediction stops at ([`SensedObstacles::path_bounded`]:
+    /// its last sighting plus `travel_m` at its speed when faster than `slow_m_s`, else
+    /// never), in [`SensedObstacles::obstacles`] order.
+    pub fn stop_times(&self, slow_m_s: f64, travel_m: f64) -> Vec<f64> {
+        self.tracks
+            .values()
+            .map(|track| {
+                let [x, y, z] = track.velocity;
+                let speed = (x * x + y * y + z * z).sqrt();
+                if speed > slow_m_s {
+                    track.seen_s + travel_m / speed
+                } else {
+                    f64::INFINITY
+                }
+            })
+            .collect()
+    }
+
+    /// Each obstacle's predicted position at its own time `times[i]` (constant velocity
+    /// from its last sighting), in [`SensedObstacles::obstacles`] order (as many as both
+    /// have).
+    pub fn positions_at(&self, times: &[f64]) -> Vec<[f64; 3]> {
+        self.tracks
+            .values()
+            .zip(times)
+            .map(|(track, t)| track.position_at(*t))
             .collect()
     }
 
