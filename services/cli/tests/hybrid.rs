@@ -8,8 +8,7 @@
 
 mod common;
 
-use common::{number, safe_within_limits, short_sweep};
-use std::path::Path;
+use common::{number, safe_within_limits, scenario_path, short_sweep};
 
 use zenarm_cli::scenario::{self, RunOptions, Strategy};
 use zenarm_config::Config;
@@ -88,10 +87,7 @@ fn hybrid_is_back_on_the_task_within_a_second_of_an_unannounced_sphere_leaving()
         "front-circle-unannounced-sphere",
         "front-circle-unannounced-near-base",
     ] {
-        let file = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../config/scenarios")
-            .join(format!("{name}.toml"));
-        let s = Scenario::load(&file)?;
+        let s = Scenario::load(&scenario_path(&format!("{name}.toml")))?;
         let (m, _) = scenario::run(&Config::default(), &s, Strategy::Hybrid, false)?;
         safe_within_limits(&s, &m);
         assert_eq!(m.fallback_ticks, Some(0), "{name}: {m:?}");

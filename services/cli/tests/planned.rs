@@ -7,7 +7,7 @@
 
 mod common;
 
-use common::{number, safe_within_limits, short_sweep};
+use common::{number, safe_within_limits, short_sweep, shortened, within_limits};
 use zenarm_cli::scenario::{self, Strategy};
 use zenarm_config::Config;
 
@@ -88,10 +88,7 @@ fn mpc_changing_course_for_a_falling_sphere_keeps_the_acceleration_limits() -> a
     // elbow and rises from 3.8 s). The re-plans that first see it falling move the next
     // waypoint further than the drive can take the arm within the acceleration limits in
     // one tick (5 ticks over a limit before the target was kept within the drive's reach).
-    let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../config/scenarios/front-circle-dropping-sphere.toml");
-    let mut s = zenarm_config::scenario::Scenario::load(&file)?;
-    s.duration_s = 5.0;
+    let s = shortened("front-circle-dropping-sphere.toml", 5.0)?;
     let (m, _) = scenario::run(&Config::default(), &s, Strategy::Mpc, false)?;
     safe_within_limits(&s, &m);
     assert_eq!(m.fallback_ticks, Some(0), "{m:?}");
@@ -107,34 +104,18 @@ fn mpc_gets_out_of_the_way_of_fast_drops_onto_the_elbow() -> anyhow::Result<()> 
     // on (optimizer.mpc_fast_obstacle_travel_m) and the re-plans move the arm out of its
     // way: 47.5 and 27.9 mm (the 1.8 m/s drop lands within the safety distance of where
     // the elbow can be by then; `qp` keeps 42.5 mm).
-    let checks =
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/scenarios/checks");
     for (file, least_m) in [
-        ("elbow-drop-fast.toml", 0.045),
-        ("elbow-drop-faster.toml", 0.02),
+        ("checks/elbow-drop-fast.toml", 0.045),
+        ("checks/elbow-drop-faster.toml", 0.02),
     ] {
-        let mut s = zenarm_config::scenario::Scenario::load(&checks.join(file))?;
-        s.duration_s = 5.0;
+        let s = shortened(file, 5.0)?;
         let (m, _) = scenario::run(&Config::default(), &s, Strategy::Mpc, false)?;
         assert_eq!(m.penetration_ticks, 0, "{file}: {m:?}");
         assert!(
             number(m.min_clearance_m, "min_clearance_m", &m) >= least_m,
             "{file}: {m:?}"
         );
-        for (key, n) in [
-            ("joint_limit_violation_ticks", m.joint_limit_violation_ticks),
-            (
-                "velocity_limit_violation_ticks",
-                m.velocity_limit_violation_ticks,
-            ),
-            (
-                "acceleration_limit_violation_ticks",
-                m.acceleration_limit_violation_ticks,
-            ),
-            ("clamped_commands", m.clamped_commands),
-        ] {
-            assert_eq!(n, 0, "{file}: {key}: {m:?}");
-        }
+        within_limits(&m);
         assert_eq!(m.fallback_ticks, Some(0), "{file}: {m:?}");
     }
     Ok(())
@@ -148,26 +129,10 @@ fn mpc_keeps_the_acceleration_limits_as_a_sphere_leaves_into_the_hand() -> anyho
     // rad/s^2 more on joint 3 (the Coriolis terms the drive leaves uncancelled): 11.25 of
     // its 10 rad/s^2 on one tick. The drive model now keeps room for the bias the arm
     // showed on the tick before.
-    let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../config/scenarios/front-circle-unannounced-near-base.toml");
-    let mut s = zenarm_config::scenario::Scenario::load(&file)?;
-    s.duration_s = 8.0;
+    let s = shortened("front-circle-unannounced-near-base.toml", 8.0)?;
     let (m, _) = scenario::run(&Config::default(), &s, Strategy::Mpc, false)?;
     assert_eq!(m.penetration_ticks, 0, "{m:?}");
-    for (key, n) in [
-        ("joint_limit_violation_ticks", m.joint_limit_violation_ticks),
-        (
-            "velocity_limit_violation_ticks",
-            m.velocity_limit_violation_ticks,
-        ),
-        (
-            "acceleration_limit_violation_ticks",
-            m.acceleration_limit_violation_ticks,
-        ),
-        ("clamped_commands", m.clamped_commands),
-    ] {
-        assert_eq!(n, 0, "{key}: {m:?}");
-    }
+    within_limits(&m);
     assert_eq!(m.fallback_ticks, Some(0), "{m:?}");
     Ok(())
 }

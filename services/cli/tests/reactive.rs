@@ -2,47 +2,22 @@
 //! shipped scenarios: the issue's acceptance figures for `qp`, and the report's own
 //! scenario under `seed` and `qp`.
 
-use std::path::Path;
+mod common;
 
+use common::{number, safe_within_limits, scenario_path, within_limits};
 use zenarm_cli::scenario::{self, Metrics, Strategy};
 use zenarm_config::Config;
 use zenarm_config::scenario::Scenario;
 
 fn run(name: &str, strategy: Strategy) -> anyhow::Result<(Scenario, Metrics)> {
-    let file = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../config/scenarios")
-        .join(format!("{name}.toml"));
-    let s = Scenario::load(&file)?;
+    let s = Scenario::load(&scenario_path(&format!("{name}.toml")))?;
     let (metrics, _) = scenario::run(&Config::default(), &s, strategy, false)?;
     Ok((s, metrics))
 }
 
-fn number(value: Option<f64>, what: &str, m: &Metrics) -> f64 {
-    value.unwrap_or_else(|| panic!("{what} is null in {m:?}"))
-}
-
-fn no_limit_violated(m: &Metrics) {
-    for (key, n) in [
-        ("joint_limit_violation_ticks", m.joint_limit_violation_ticks),
-        (
-            "velocity_limit_violation_ticks",
-            m.velocity_limit_violation_ticks,
-        ),
-        (
-            "acceleration_limit_violation_ticks",
-            m.acceleration_limit_violation_ticks,
-        ),
-        ("clamped_commands", m.clamped_commands),
-        ("rejected_commands", m.rejected_commands),
-        ("missed_ticks", m.missed_ticks),
-    ] {
-        assert_eq!(n, 0, "{key}: {m:?}");
-    }
-}
-
 /// Every limit held and no tick answered by the braking fallback.
 fn no_limit_violated_and_no_fallback(m: &Metrics) {
-    no_limit_violated(m);
+    within_limits(m);
     assert_eq!(m.fallback_ticks, Some(0), "fallback_ticks: {m:?}");
 }
 
@@ -64,11 +39,7 @@ fn qp_tracks_the_free_front_circle_within_2_mm() -> anyhow::Result<()> {
 #[test]
 fn qp_goes_around_a_static_sphere_on_the_path() -> anyhow::Result<()> {
     let (s, m) = run("front-circle-static-sphere", Strategy::Qp)?;
-    assert_eq!(m.penetration_ticks, 0, "{m:?}");
-    assert!(
-        number(m.min_clearance_m, "min_clearance_m", &m) >= s.safety_distance_m - 0.002,
-        "{m:?}"
-    );
+    safe_within_limits(&s, &m);
     assert!(
         number(m.tracking_rms_free_m, "tracking_rms_free_m", &m) <= 0.005,
         "{m:?}"
@@ -77,7 +48,7 @@ fn qp_goes_around_a_static_sphere_on_the_path() -> anyhow::Result<()> {
         number(m.jitter_peak_above_2hz_rad, "jitter", &m) <= 0.001,
         "{m:?}"
     );
-    no_limit_violated_and_no_fallback(&m);
+    assert_eq!(m.fallback_ticks, Some(0), "fallback_ticks: {m:?}");
     Ok(())
 }
 
@@ -102,11 +73,7 @@ fn qp_keeps_clear_of_a_sphere_sweeping_across_the_arm() -> anyhow::Result<()> {
 fn qp_escapes_a_dropped_sphere_and_stays_near_the_task() -> anyhow::Result<()> {
     for name in ["front-circle-dropping-sphere", "front-circle-late-drop"] {
         let (s, m) = run(name, Strategy::Qp)?;
-        assert_eq!(m.penetration_ticks, 0, "{name}: {m:?}");
-        assert!(
-            number(m.min_clearance_m, "min_clearance_m", &m) >= s.safety_distance_m - 0.002,
-            "{name}: {m:?}"
-        );
+        safe_within_limits(&s, &m);
         assert!(
             number(m.tracking_rms_free_m, "tracking_rms_free_m", &m) <= 0.03,
             "{name}: {m:?}"
@@ -115,7 +82,7 @@ fn qp_escapes_a_dropped_sphere_and_stays_near_the_task() -> anyhow::Result<()> {
             m.degraded_ticks.is_some_and(|n| n > 0),
             "{name}: it relaxed"
         );
-        no_limit_violated_and_no_fallback(&m);
+        assert_eq!(m.fallback_ticks, Some(0), "fallback_ticks: {m:?}");
     }
     Ok(())
 }
@@ -129,11 +96,7 @@ fn the_reports_scenario_under_seed_and_qp() -> anyhow::Result<()> {
     assert!(seed.clamped_commands > 0, "{seed:?}");
     assert!(seed.ticks_below_safety > 0, "{seed:?}");
     // The QP keeps every capsule at the safety distance and every limit.
-    assert_eq!(qp.penetration_ticks, 0);
-    assert!(
-        number(qp.min_clearance_m, "min_clearance_m", &qp) >= s.safety_distance_m - 0.002,
-        "{qp:?}"
-    );
+    safe_within_limits(&s, &qp);
     // The arm reaches the tree's margin about as fast as the dampers and the
     // acceleration limits allow together (since panda_link4's inertia was repaired in
     // issue 14): before issue 15 the hard QP was infeasible there and the fallback braked
@@ -141,7 +104,7 @@ fn the_reports_scenario_under_seed_and_qp() -> anyhow::Result<()> {
     // was one tick here with 4 solver substeps every tick, and none since free motion
     // takes one (issue 17: the sim's integrator); the relaxation and its report are
     // tested where it is forced, in services/reactive/tests/issue_15_dampers_infeasible.rs.
-    no_limit_violated_and_no_fallback(&qp);
+    assert_eq!(qp.fallback_ticks, Some(0), "fallback_ticks: {qp:?}");
     Ok(())
 }
 
@@ -156,11 +119,7 @@ fn qp_resolves_the_pinch_without_joint_motion_above_2_hz() -> anyhow::Result<()>
         number(m.jitter_peak_above_2hz_rad, "jitter_peak_above_2hz_rad", &m) <= 1e-3,
         "{m:?}"
     );
-    assert_eq!(m.penetration_ticks, 0, "{m:?}");
-    assert!(
-        number(m.min_clearance_m, "min_clearance_m", &m) >= s.safety_distance_m - 0.002,
-        "{m:?}"
-    );
-    no_limit_violated_and_no_fallback(&m);
+    safe_within_limits(&s, &m);
+    assert_eq!(m.fallback_ticks, Some(0), "fallback_ticks: {m:?}");
     Ok(())
 }

@@ -1,7 +1,9 @@
-//! What the planning strategies' runner tests share: the short sweep they run and the
-//! safety figures every planning strategy must keep.
+//! What the runner tests share: the scenario files, the short sweep the planning
+//! strategies run and the safety figures every strategy must keep. (Each test binary
+//! uses a part.)
+#![allow(dead_code)]
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use zenarm_cli::scenario::Metrics;
 use zenarm_config::scenario::{Motion, Scenario};
@@ -9,14 +11,25 @@ use zenarm_config::scenario::{Motion, Scenario};
 /// The shipped sweeping sphere, shortened to 5 s: the sphere crosses at 0.2 m/s from
 /// t = 0.5 s (y from -0.5 m to 0.5 m by t = 5.5 s), over the circle's centre at 3 s.
 pub fn short_sweep() -> anyhow::Result<Scenario> {
-    let file = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../config/scenarios/front-circle-sweeping-sphere.toml");
-    let mut s = Scenario::load(&file)?;
-    s.duration_s = 5.0;
+    let mut s = shortened("front-circle-sweeping-sphere.toml", 5.0)?;
     let Motion::Linear { t0_s, t1_s, .. } = &mut s.obstacles[0].motion else {
         anyhow::bail!("the shipped sweep is linear");
     };
     (*t0_s, *t1_s) = (0.5, 5.5);
+    Ok(s)
+}
+
+/// `config/scenarios/<name>` (a shipped scenario, or one of `checks/`).
+pub fn scenario_path(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../config/scenarios")
+        .join(name)
+}
+
+/// That scenario, loaded and cut to `duration_s`.
+pub fn shortened(name: &str, duration_s: f64) -> anyhow::Result<Scenario> {
+    let mut s = Scenario::load(&scenario_path(name))?;
+    s.duration_s = duration_s;
     Ok(s)
 }
 
@@ -25,13 +38,19 @@ pub fn number(value: Option<f64>, what: &str, m: &Metrics) -> f64 {
 }
 
 /// No penetration, the safety distance kept within 2 mm, every limit held, every tick
-/// answered in time.
+/// answered in time ([`within_limits`]).
 pub fn safe_within_limits(s: &Scenario, m: &Metrics) {
     assert_eq!(m.penetration_ticks, 0, "{m:?}");
     assert!(
         number(m.min_clearance_m, "min_clearance_m", m) >= s.safety_distance_m - 0.002,
         "{m:?}"
     );
+    within_limits(m);
+}
+
+/// Every joint, velocity and acceleration limit held, no command clamped or rejected,
+/// every tick answered in time.
+pub fn within_limits(m: &Metrics) {
     for (key, n) in [
         ("joint_limit_violation_ticks", m.joint_limit_violation_ticks),
         (
