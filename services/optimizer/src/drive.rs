@@ -47,13 +47,15 @@ pub struct DriveModel {
     limits: Vec<JointLimits>,
     /// The sim's tick, s.
     dt: f64,
-    /// The last tick answered through [`DriveModel::limit`]: the tick, the arm's velocity
-    /// then and the acceleration the drive commands for the target sent.
-    last: Option<(u64, Vec<f64>, Vec<f64>)>,
+    /// The last tick answered through [`DriveModel::limit`].
+    last_tick: Option<u64>,
+    /// The arm's velocity at that tick, rad/s.
+    last_qd: Vec<f64>,
+    /// The acceleration the drive commands for the target sent then, rad/s^2 (and
+    /// [`DriveModel::limit`]'s accelerations while it works: no allocation per tick).
+    commanded: Vec<f64>,
     /// The arm's acceleration beyond the drive's over the last tick, per joint, rad/s^2.
     bias: Vec<f64>,
-    /// [`DriveModel::limit`]'s accelerations (kept: no allocation per tick).
-    scratch: Vec<f64>,
 }
 
 impl DriveModel {
@@ -66,9 +68,10 @@ impl DriveModel {
             },
             limits: robot.limits(),
             dt: 1.0 / config.sim.rate_hz,
-            last: None,
+            last_tick: None,
+            last_qd: Vec::new(),
+            commanded: Vec::new(),
             bias: Vec::new(),
-            scratch: Vec::new(),
         }
     }
 
@@ -107,19 +110,24 @@ impl DriveModel {
         {
             return false;
         }
-        match &self.last {
-            Some((at, qd0, a0)) if tick == at.wrapping_add(1) && qd0.len() == n => {
-                self.bias = (0..n)
-                    .map(|k| {
-                        let most = BIAS_FRACTION * self.limits[k].acceleration;
-                        ((qd[k] - qd0[k]) / self.dt - a0[k]).clamp(-most, most)
-                    })
-                    .collect();
+        let fits = |m: usize| m == n;
+        let next = self.last_tick.is_some_and(|at| tick == at.wrapping_add(1));
+        if next && fits(self.last_qd.len()) && fits(self.commanded.len()) {
+            self.bias.resize(n, 0.0);
+            let observed = self
+                .bias
+                .iter_mut()
+                .zip(qd.iter().zip(&self.last_qd))
+                .zip(self.commanded.iter().zip(&self.limits));
+            for ((b, (v, v0)), (a0, limit)) in observed {
+                let most = BIAS_FRACTION * limit.acceleration;
+                *b = ((v - v0) / self.dt - a0).clamp(-most, most);
             }
-            Some((at, _, _)) if tick == *at && self.bias.len() == n => {}
-            _ => self.bias = vec![0.0; n],
+        } else if !(self.last_tick == Some(tick) && fits(self.bias.len())) {
+            self.bias.clear();
+            self.bias.resize(n, 0.0);
         }
-        let mut a = std::mem::take(&mut self.scratch);
+        let mut a = std::mem::take(&mut self.commanded);
         a.clear();
         a.resize(n, 0.0);
         let mut moved = false;
@@ -153,8 +161,10 @@ impl DriveModel {
         }
         // What this tick's target commands, for the next tick's bias.
         self.acceleration(q, qd, q_t, qd_t, &mut a);
-        self.last = Some((tick, qd.to_vec(), a.clone()));
-        self.scratch = a;
+        self.commanded = a;
+        self.last_tick = Some(tick);
+        self.last_qd.clear();
+        self.last_qd.extend_from_slice(qd);
         moved
     }
 }
