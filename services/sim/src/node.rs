@@ -1388,13 +1388,17 @@ mod tests {
             Counted::on(&bell, Duration::from_micros(10)),
         ];
         // A flood on the first sim's inbox does not starve the second's few messages.
+        // Served in turn, the 20 need about 40 handled in all: the window leaves each
+        // 1.25 ms (a 10 us sleep on a loaded 2-core machine took more than the 125 us a
+        // 5 ms window left, and the test failed in a CI run), and the flood's 10,000 take
+        // at least 100 ms, so it cannot be drained within it.
         for i in 0..10_000 {
             sims[0].inbox.push(command(i));
         }
         for i in 0..20 {
             sims[1].inbox.push(command(i));
         }
-        serve_until(&mut sims, &bell, Instant::now() + Duration::from_millis(5));
+        serve_until(&mut sims, &bell, Instant::now() + Duration::from_millis(50));
         assert_eq!(
             sims[1].handled, 20,
             "every message of the quiet sim handled"
