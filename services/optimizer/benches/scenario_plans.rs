@@ -14,12 +14,16 @@
 //! cargo bench -p zenarm-optimizer --bench scenario_plans
 //! cargo bench -p zenarm-optimizer --bench scenario_plans -- summary-only   # the table only
 //! SCENARIO_PLANS_BASELINE=1 cargo bench -p zenarm-optimizer --bench scenario_plans -- summary-only
+//! SCENARIO_PLANS_GAUSS_NEWTON=1 cargo bench -p zenarm-optimizer --bench scenario_plans -- summary-only
 //! ```
 //!
 //! `SCENARIO_PLANS_BASELINE` (any value) adds the same table with the SQP's settings
 //! before issue 15 (Clarabel subproblems, no clearance buffer, no second-order
 //! correction, Gauss-Newton tracking everywhere), solved in the same run: the same
 //! figures as the code before the change gave (checked once against it, 2026-12-16).
+//! `SCENARIO_PLANS_GAUSS_NEWTON` adds the table with the Gauss-Newton tracking term near
+//! obstacles too (`obstacle_curvature_residual_m` infinite: the served plans before
+//! session 16, bit-identical to them).
 
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
@@ -35,10 +39,16 @@ use zenarm_optimizer::sqp::cost_terms;
 use zenarm_optimizer::{QpSolver, SqpSettings, solve};
 
 /// The shipped scenarios (`config/scenarios/`).
-const SCENARIOS: [&str; 4] = [
+const SCENARIOS: [&str; 10] = [
+    "front-circle-dropping-sphere",
     "front-circle-free",
+    "front-circle-late-drop",
+    "front-circle-pinch",
+    "front-circle-start-inside-margin",
     "front-circle-static-sphere",
     "front-circle-sweeping-sphere",
+    "front-circle-unannounced-near-base",
+    "front-circle-unannounced-sphere",
     "report-helicopter-tree",
 ];
 
@@ -68,6 +78,16 @@ fn previous_settings() -> SqpSettings {
         clearance_buffer_m: 0.0,
         second_order_correction: false,
         exact_curvature_residual_m: f64::INFINITY,
+        obstacle_curvature_residual_m: f64::INFINITY,
+        ..settings()
+    }
+}
+
+/// The node's settings with the Gauss-Newton tracking term near obstacles, as before
+/// session 16: the baseline `SCENARIO_PLANS_GAUSS_NEWTON` prints in the same run.
+fn gauss_newton_settings() -> SqpSettings {
+    SqpSettings {
+        obstacle_curvature_residual_m: f64::INFINITY,
         ..settings()
     }
 }
@@ -123,6 +143,14 @@ fn bench(c: &mut Criterion) {
             &problems,
             &previous_settings(),
             "the same plans with the SQP before issue 15:",
+        );
+    }
+    if std::env::var_os("SCENARIO_PLANS_GAUSS_NEWTON").is_some() {
+        summary(
+            &robot,
+            &problems,
+            &gauss_newton_settings(),
+            "the same plans with the Gauss-Newton tracking term near obstacles (before session 16):",
         );
     }
     let mut group = c.benchmark_group("scenario_plan");

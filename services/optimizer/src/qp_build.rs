@@ -9,7 +9,7 @@ use zenarm_messages::PlanObjective;
 use zenarm_model::Robot;
 
 use crate::cost::{smoothness_stencils, start_history};
-use crate::evaluate::Evaluator;
+use crate::evaluate::{Evaluator, PairDistance};
 use crate::problem::Problem;
 use crate::report;
 use crate::sparse::Triplets;
@@ -71,6 +71,28 @@ fn tracking_hessian(jacobian: &Matrix6xX<f64>, r: &Vector3<f64>) -> DMatrix<f64>
     eigen.recompose()
 }
 
+/// `J^T J` plus the positive semi-definite part of `sum_i r_i d^2 p_i / dq^2`: the
+/// Gauss-Newton term with the curvature the residual adds where it adds some, none taken
+/// away. Where an obstacle holds the flange centimetres off its target, the Gauss-Newton
+/// term alone has no curvature along the arm's self-motion (`J^T J` has rank 3), which
+/// moves the flange at second order, about the residual times the curvature: the model
+/// took such steps for free and the cost rose (BENCHMARKS.md, "Session 16").
+fn gauss_newton_with_convex_residual_term(
+    jacobian: &Matrix6xX<f64>,
+    r: &Vector3<f64>,
+) -> DMatrix<f64> {
+    let linear = jacobian.fixed_rows::<3>(0).into_owned();
+    let gauss_newton = DMatrix::from_fn(linear.ncols(), linear.ncols(), |i, j| {
+        linear.column(i).dot(&linear.column(j))
+    });
+    let mut residual = SymmetricEigen::new(exact_tracking_hessian(jacobian, r) - &gauss_newton);
+    residual
+        .eigenvalues
+        .iter_mut()
+        .for_each(|e| *e = e.max(0.0));
+    gauss_newton + residual.recompose()
+}
+
 /// `J^T J + sum_i r_i d^2 p_i / dq^2`, unclipped: half the Hessian of `|p(q) - p*|^2`.
 fn exact_tracking_hessian(jacobian: &Matrix6xX<f64>, r: &Vector3<f64>) -> DMatrix<f64> {
     let n = jacobian.ncols();
@@ -115,6 +137,15 @@ pub(crate) fn build_qp_with_rows(
     };
     let mut clearance_rows: Vec<(usize, usize, Vec<f64>, f64)> = Vec::new();
     for k in first..=t {
+        // The waypoint's distances first (the flange's Jacobian below is borrowed from
+        // the evaluator, and the tracking term asks whether an obstacle is near).
+        let pairs = if report_mode {
+            Vec::new()
+        } else {
+            eval.pairs(k, &x[k])
+        };
+        let near =
+            |p: &PairDistance| p.distance < problem.safety_distance_m + settings.active_margin_m;
         let (pos, jac6) = eval.flange(&x[k]);
         let jac = jac6.fixed_rows::<3>(0).into_owned();
         let r = pos - problem.targets[k];
@@ -122,9 +153,16 @@ pub(crate) fn build_qp_with_rows(
         // quadratic form's matrix. Far from the target the residual-times-curvature
         // term the Gauss-Newton model omits is as large as J^T J (a residual of the
         // order of the links' lengths): there it is kept (BENCHMARKS.md, the `sqp`
-        // strategy: the report's helicopter circle, out of reach).
+        // strategy: the report's helicopter circle, out of reach). Held off its target
+        // by an obstacle, its convex part is added (see
+        // `SqpSettings::obstacle_curvature_residual_m`).
         let jtj = if !report_mode && r.norm() > settings.exact_curvature_residual_m {
             tracking_hessian(jac6, &r)
+        } else if !report_mode
+            && r.norm() > settings.obstacle_curvature_residual_m
+            && pairs.iter().any(near)
+        {
+            gauss_newton_with_convex_residual_term(jac6, &r)
         } else {
             jac.transpose() * &jac
         };
@@ -146,12 +184,7 @@ pub(crate) fn build_qp_with_rows(
                 }
             }
         } else {
-            let pairs = eval.pairs(k, &x[k]);
-            for (i, pair) in pairs
-                .iter()
-                .enumerate()
-                .filter(|(_, p)| p.distance < problem.safety_distance_m + settings.active_margin_m)
-            {
+            for (i, pair) in pairs.iter().enumerate().filter(|(_, p)| near(p)) {
                 let g = eval.distance_gradient(pair);
                 clearance_rows.push((k, i, g, pair.distance));
             }
@@ -337,6 +370,20 @@ mod tests {
         let clipped = tracking_hessian(&jac, &r);
         let lowest = SymmetricEigen::new(clipped).eigenvalues.min();
         assert!(lowest > -1e-12, "{lowest}");
+        // The Gauss-Newton term with the residual's convex part: positive
+        // semi-definite, never below the Gauss-Newton term, and not the clipped exact
+        // Hessian (which also lowers the Gauss-Newton term's curvature where the
+        // residual's is negative).
+        let linear = jac.fixed_rows::<3>(0).into_owned();
+        let gauss_newton = linear.transpose() * &linear;
+        let convex = gauss_newton_with_convex_residual_term(&jac, &r);
+        let lowest = SymmetricEigen::new(convex.clone()).eigenvalues.min();
+        assert!(lowest > -1e-12, "{lowest}");
+        let added = SymmetricEigen::new(&convex - &gauss_newton)
+            .eigenvalues
+            .min();
+        assert!(added > -1e-12, "{added}");
+        assert!((&convex - tracking_hessian(&jac, &r)).norm() > 1e-3);
         assert!(
             SymmetricEigen::new(h).eigenvalues.min() < -1e-3,
             "the test has negative curvature to clip"

@@ -437,12 +437,15 @@ pub fn plan(
 /// 1e4 per metre, above the tracking term's pull into an obstacle on the path (`2 w_t
 /// |e|`, a few hundred per metre with the weights plans use), so that the exact penalty
 /// enforces the clearance from the first iterations instead of raising the penalty step
-/// by step, and a stationarity tolerance of 1e-6 (the predicted decrease below which a
-/// plan counts as converged: a few micrometres of tracking at these weights).
+/// by step, a stationarity tolerance of 1e-6 (the predicted decrease below which a
+/// plan counts as converged: a few micrometres of tracking at these weights), and the
+/// residual's convex curvature where an obstacle holds the flange more than 2 cm off
+/// its target ([`SqpSettings::obstacle_curvature_residual_m`]).
 pub fn served_settings() -> SqpSettings {
     SqpSettings {
         penalty: 1e4,
         tolerance: 1e-6,
+        obstacle_curvature_residual_m: 0.02,
         ..SqpSettings::default()
     }
 }

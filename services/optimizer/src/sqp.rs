@@ -103,6 +103,14 @@ pub struct SqpSettings {
     /// waypoint whose flange is farther than this from its target, m; nearer, the
     /// Gauss-Newton term alone (which took fewer iterations on the reachable circles).
     pub exact_curvature_residual_m: f64,
+    /// At a waypoint with an obstacle near (a pair within the safety distance plus the
+    /// active margin) whose flange is farther than this from its target, m, the tracking
+    /// term adds the positive semi-definite part of the residual-times-curvature term to
+    /// the Gauss-Newton one; infinite: never (the MPC's and the hybrid planner's
+    /// default). The served plans take 0.02: on the static sphere the plan's cost at the
+    /// iteration cap fell from 417.9 to 365.4 and the pinch converged in 33 iterations,
+    /// where it stopped at the cap (BENCHMARKS.md, "Session 16").
+    pub obstacle_curvature_residual_m: f64,
 }
 
 impl Default for SqpSettings {
@@ -125,6 +133,7 @@ impl Default for SqpSettings {
             clearance_buffer_m: 1e-5,
             second_order_correction: true,
             exact_curvature_residual_m: 0.5,
+            obstacle_curvature_residual_m: f64::INFINITY,
         }
     }
 }

@@ -292,8 +292,13 @@ fn a_fixed_start_says_the_timing_is_infeasible_and_returns_a_feasible_plan() {
 /// 0.05 s over 13 s, a fixed start at rest, the sphere's track, safety 0.055 m, limits
 /// scaled by 0.6.
 fn sweeping_sphere_plan() -> (Robot, Problem) {
+    scenario_plan("front-circle-sweeping-sphere")
+}
+
+/// The offline `sqp` plan of the shipped scenario `name`, as the node solves it.
+fn scenario_plan(name: &str) -> (Robot, Problem) {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../config/scenarios/front-circle-sweeping-sphere.toml");
+        .join(format!("../../config/scenarios/{name}.toml"));
     let scenario = zenarm_config::scenario::Scenario::load(&path).expect("shipped scenario");
     let robot = Robot::panda();
     let request = zenarm_optimizer::scenario_plan::request(&robot, &scenario);
@@ -325,4 +330,39 @@ fn the_sweeping_sphere_plan_converges_instead_of_stopping_at_the_iteration_cap()
     // The tracking cost of the plan before the change was 11.097 (BENCHMARKS.md).
     let tracking = sqp::cost_terms(&robot, &problem, &solution.waypoints).tracking;
     assert!(tracking < 11.2, "tracking cost {tracking}");
+}
+
+/// Session 16: where obstacles hold the flange centimetres off its target (two spheres
+/// pinching the arm, a sphere on the circle), the Gauss-Newton tracking term has no
+/// curvature along the arm's self-motion, which moves the flange at second order there;
+/// the plans crawled and stopped at the 100-iteration cap. With the residual's convex
+/// curvature near obstacles the pinch converges and the static sphere's plan tracks
+/// better at the cap (tracking cost 396.6 before, 347.2 after), both keeping the safety
+/// distance with exact distances and every limit.
+#[test]
+fn plans_held_off_their_targets_by_obstacles_converge_or_track_better() {
+    let settings = zenarm_optimizer::serving::served_settings();
+    for name in ["front-circle-pinch", "front-circle-static-sphere"] {
+        let (robot, problem) = scenario_plan(name);
+        let solution = solve(&robot, &problem, None, &settings);
+        let (violation, min) = sqp::clearance(&robot, &problem, &solution.waypoints);
+        assert_eq!(violation, 0.0, "{name}: min clearance {min}");
+        assert_eq!(
+            limit_violations(&problem, &solution.waypoints),
+            (0, 0, 0),
+            "{name}"
+        );
+        let tracking = sqp::cost_terms(&robot, &problem, &solution.waypoints).tracking;
+        if name == "front-circle-pinch" {
+            assert_eq!(
+                solution.stats.status,
+                SolveStatus::Converged,
+                "{name}: {} iterations: {}",
+                solution.stats.iterations,
+                solution.stats.detail
+            );
+        } else {
+            assert!(tracking < 370.0, "{name}: tracking cost {tracking}");
+        }
+    }
 }
