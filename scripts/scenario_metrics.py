@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Every shipped scenario under every strategy: run them, and compare two such runs.
+"""Every shipped scenario under every strategy: run them, compare two runs, tabulate one.
 
 A behaviour-preserving change keeps every scenario metric bit-identical except the
 timings (wall-clock figures that differ from run to run). This script is how we show it:
@@ -12,7 +12,9 @@ timings (wall-clock figures that differ from run to run). This script is how we 
 `run` writes `<scenario>.<strategy>.json` per pair (the `--json` output of
 `zenarm scenario run`, lockstep); `compare` exits 1 and names every metric that differs,
 comparing the numbers' JSON text (serde_json prints the shortest text that reads back as
-the same f64, so equal text is equal bits). Only the standard library is needed.
+the same f64, so equal text is equal bits). `table DIR` prints one markdown table per
+scenario, a column per strategy (BENCHMARKS.md's side-by-side tables). Only the standard
+library is needed.
 """
 
 import argparse
@@ -109,6 +111,66 @@ def compare(args):
     return 1 if differ else 0
 
 
+def table(args):
+    """The side-by-side tables of one run: a table per scenario, a column per strategy."""
+    run_dir = pathlib.Path(args.dir)
+    found = {}
+    for path in run_dir.glob("*.json"):
+        scenario, strategy = path.stem.rsplit(".", 1)
+        found.setdefault(scenario, {})[strategy] = json.loads(path.read_text())
+    if not found:
+        print(f"no metrics files in {run_dir}")
+        return 1
+
+    def mm(v):
+        return "–" if v is None else f"{1e3 * v:.1f}"
+
+    def mrad(v):
+        return "–" if v is None else f"{1e3 * v:.2f}"
+
+    def plain(v, digits=None):
+        if v is None:
+            return "–"
+        return f"{v:.{digits}f}" if digits is not None else str(v)
+
+    rows = [
+        ("min clearance, mm", lambda m: mm(m.get("min_clearance_m")), "min_clearance_m"),
+        ("penetration ticks", lambda m: plain(m.get("penetration_ticks")), None),
+        ("ticks below safety", lambda m: plain(m.get("ticks_below_safety")), None),
+        ("tracking RMS, mm", lambda m: mm(m.get("tracking_rms_m")), None),
+        ("tracking RMS free, mm", lambda m: mm(m.get("tracking_rms_free_m")), None),
+        ("jitter > 2 Hz, mrad", lambda m: mrad(m.get("jitter_peak_above_2hz_rad")), None),
+        ("joint / vel / acc violation ticks", lambda m: " / ".join(
+            plain(m.get(k)) for k in ("joint_limit_violation_ticks",
+                                      "velocity_limit_violation_ticks",
+                                      "acceleration_limit_violation_ticks")), None),
+        ("clamped commands", lambda m: plain(m.get("clamped_commands")), None),
+        ("fallback / degraded ticks", lambda m: "–" if m.get("fallback_ticks") is None
+         else f"{m['fallback_ticks']} / {plain(m.get('degraded_ticks'))}", None),
+        ("margin exit, s", lambda m: plain(m.get("margin_exit_s"), 2), "margin_exit_s"),
+        ("recovery, s", lambda m: plain(m.get("recovery_s"), 2), "recovery_s"),
+        ("planner compute p50 / p99, us", lambda m: "–" if m.get("planner_compute_us_p50") is None
+         else f"{m['planner_compute_us_p50']:.0f} / {m['planner_compute_us_p99']:.0f}", None),
+        ("planner replans / late ticks", lambda m: "–" if m.get("planner_replans") is None
+         else f"{m['planner_replans']} / {m['planner_late_ticks']}", None),
+        ("plan status / iterations / solve s", lambda m: "–" if m.get("plan_status") is None
+         else f"{m['plan_status']} / {m['plan_iterations']} / {m['plan_solve_s']:.2f}", None),
+    ]
+    for scenario in sorted(found):
+        by = found[scenario]
+        strategies = [s for s in STRATEGIES if s in by] + sorted(set(by) - set(STRATEGIES))
+        print(f"\n**{scenario}**\n")
+        print("| metric | " + " | ".join(strategies) + " |")
+        print("|---|" + "---|" * len(strategies))
+        for label, cell, only_if in rows:
+            # A row that no strategy has a value for (no obstacle, no start inside the
+            # margin, nothing leaving the path) is left out.
+            if only_if and all(by[s].get(only_if) is None for s in strategies):
+                continue
+            print(f"| {label} | " + " | ".join(cell(by[s]) for s in strategies) + " |")
+    return 0
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -122,8 +184,10 @@ def main():
     c.add_argument("after")
     c.add_argument("--markdown", action="store_true",
                    help="print the differences as one markdown table per file")
+    t = sub.add_parser("table", help="one run's side-by-side tables, in markdown")
+    t.add_argument("dir")
     args = parser.parse_args()
-    sys.exit(run(args) if args.command == "run" else compare(args))
+    sys.exit({"run": run, "compare": compare, "table": table}[args.command](args))
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
 //! The SQP's convex subproblem around the current waypoints, assembled in Clarabel's
 //! form (see [`crate::sqp`] for what each term and row is): the Gauss-Newton tracking
-//! term (with the residual-times-curvature term where the flange is far from its target),
+//! term (with the residual-times-curvature term where the flange is far from its target,
+//! and that term's convex part where an obstacle holds the flange off its target),
 //! the exact smoothness terms, the trust-region box and joint limits, the velocity and
 //! acceleration rows and the linearised clearance rows with their slacks.
 

@@ -3,7 +3,10 @@
 //!
 //! Each iteration, around the current waypoints `X`:
 //! - the flange positions are linearised (`p(q_k + d_k) ~ p_k + J_k d_k`), so the
-//!   tracking term `w_t |p - p*|^2` becomes a Gauss-Newton quadratic;
+//!   tracking term `w_t |p - p*|^2` becomes a Gauss-Newton quadratic (with the
+//!   residual's curvature where the flange is far from its target, and its convex part
+//!   where an obstacle holds it off: [`SqpSettings::exact_curvature_residual_m`],
+//!   [`SqpSettings::obstacle_curvature_residual_m`]);
 //! - the smoothness terms (squared joint velocity, acceleration, jerk by finite
 //!   differences over `dt`) are quadratic in `q` already, kept exact;
 //! - every capsule-obstacle pair closer than `safety + active_margin` at a waypoint gets
