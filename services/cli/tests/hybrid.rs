@@ -4,11 +4,12 @@
 //! workspace. The safety figures and the planner's own figures; and with the planner
 //! stopped mid-run, the reactive node goes on tracking the task alone (as `qp` does,
 //! `Degraded` in its statuses) and keeps every safety figure. And the way back to the
-//! task after an unannounced sphere left the path, on the two shipped scenarios.
+//! task after an unannounced sphere left the path, on the two shipped scenarios, and
+//! after an escape from a sphere dropped onto the elbow.
 
 mod common;
 
-use common::{number, safe_within_limits, scenario_path, short_sweep};
+use common::{number, safe_within_limits, scenario_path, short_sweep, shortened};
 
 use zenarm_cli::scenario::{self, RunOptions, Strategy};
 use zenarm_config::Config;
@@ -95,5 +96,23 @@ fn hybrid_is_back_on_the_task_within_a_second_of_an_unannounced_sphere_leaving()
         let recovery = number(m.recovery_s, "recovery_s", &m);
         assert!(recovery <= 1.0, "{name}: back in {recovery} s: {m:?}");
     }
+    Ok(())
+}
+
+/// Session 16: an escape (the reactive QP relaxing its dampers as a sphere drops onto the
+/// elbow faster than they allow) moves the arm off the plans made before it. Followed on,
+/// they pulled the escaped arm back along their joints and the flange went 300 mm off the
+/// task (tracking RMS 108.5 mm over this run); now the task alone is tracked, as `qp`
+/// does, until a plan made after the escape starts (32.6 mm), and every safety figure
+/// holds.
+#[test]
+fn hybrid_leaves_the_plans_an_escape_moved_the_arm_off() -> anyhow::Result<()> {
+    // The drop at 2.6 to 3.0 s, the sphere over the elbow until 3.8 s and gone at 4.6 s.
+    let s = shortened("front-circle-dropping-sphere.toml", 6.0)?;
+    let (m, _) = scenario::run(&Config::default(), &s, Strategy::Hybrid, false)?;
+    safe_within_limits(&s, &m);
+    assert_eq!(m.fallback_ticks, Some(0), "{m:?}");
+    let rms = number(m.tracking_rms_free_m, "tracking_rms_free_m", &m);
+    assert!(rms < 0.05, "tracking RMS free {rms} m: {m:?}");
     Ok(())
 }

@@ -30,7 +30,9 @@
 //! - **Plans** (strategy `hybrid` only; the others ignore plans and the planner's
 //!   liveliness). Plans and the planner's liveliness are held as `plans.rs` documents
 //!   (by sequence, a newer one from its start time on; valid while the planner is alive,
-//!   the plan has started and not ended, and is at most `max_plan_age_s` old). Tick N is
+//!   the plan has started and not ended, is at most `max_plan_age_s` old, and was
+//!   planned after the last relaxed tick: an escape leaves the plans made before it,
+//!   and the task alone is tracked until a plan from the escaped arm starts). Tick N is
 //!   answered with the current plan's sample at the tick's end (its state's sim time
 //!   plus a tick) when there is a valid plan; else as `qp` would, with a
 //!   `Degraded { detail: "no valid plan: tracking the task alone (<why>)" }` status, so
@@ -339,6 +341,13 @@ impl ReactiveCore {
             .step_with_plan(&state, &distances, &target, sample)
         {
             Ok((joint_target, report)) => {
+                if let (Condition::Relaxed { .. }, Some(plans)) =
+                    (&report.condition, &mut self.plans)
+                {
+                    // An escape: the plans made before it assumed an arm that followed
+                    // them (BENCHMARKS.md, session 16).
+                    plans.escaped(state.tick);
+                }
                 let bytes = encode(&joint_target);
                 self.answered = Some((state.tick, bytes.clone()));
                 let no_plan = match &plan {

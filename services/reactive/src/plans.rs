@@ -14,8 +14,12 @@
 //! - **Validity** at the end of the tick being answered, `t`: the planner's liveliness
 //!   token is present (at first it is not: until it is seen, no plan is followed), a plan
 //!   has started by `t`, it still covers `t` (its last knot is not before `t`), and it is
-//!   no older than `max_plan_age_s` (`t` less the sim time of its `planned_at_tick`).
-//!   Otherwise there is no valid plan, and the reason says which rule failed.
+//!   no older than `max_plan_age_s` (`t` less the sim time of its `planned_at_tick`),
+//!   and it was planned after the last escape: a tick whose QP relaxed its dampers (an
+//!   obstacle the plans did not foresee, closing faster than the dampers allow, or the
+//!   arm inside the safety distance) moved the arm off every plan made before it, which
+//!   assumed an arm that followed them. Otherwise there is no valid plan, and the reason
+//!   says which rule failed.
 //! - The planner's loss (its token gone) and the sim's reset forget every plan.
 
 use zenarm_config::reactive::HybridConfig;
@@ -36,6 +40,9 @@ pub(crate) struct Plans {
     alive: bool,
     /// By ascending sequence; the first is the current plan once it has started.
     plans: Vec<PlannedTrajectory>,
+    /// The last tick the arm escaped an obstacle on (a relaxed tick): plans planned at
+    /// or before it are not followed.
+    escaped_at: Option<u64>,
 }
 
 impl Plans {
@@ -49,6 +56,7 @@ impl Plans {
             dof,
             alive: false,
             plans: Vec::new(),
+            escaped_at: None,
         }
     }
 
@@ -92,6 +100,13 @@ impl Plans {
     /// Forgets every plan (the sim was reset or lost: the plans' times are another run's).
     pub(crate) fn clear(&mut self) {
         self.plans.clear();
+        self.escaped_at = None;
+    }
+
+    /// Tick `tick` escaped an obstacle (the QP relaxed its dampers): the arm left the
+    /// plans made before it.
+    pub(crate) fn escaped(&mut self, tick: u64) {
+        self.escaped_at = Some(tick);
     }
 
     /// The current plan's sequence and sample at sim time `t` (the end of the tick being
@@ -122,6 +137,12 @@ impl Plans {
             return Err(format!(
                 "plan {} is stale: planned {age:.3} s before {t:.3} s (at most {} s)",
                 plan.sequence, self.max_age_s
+            ));
+        }
+        if let Some(tick) = self.escaped_at.filter(|&tick| plan.planned_at_tick <= tick) {
+            return Err(format!(
+                "plan {} was planned at tick {}, before an escape moved the arm off it at tick {tick}",
+                plan.sequence, plan.planned_at_tick
             ));
         }
         match plan.sample(t) {

@@ -17,8 +17,8 @@ use std::time::Duration;
 use common::DT;
 use zenarm_config::{ReactiveConfig, ReactiveStrategy};
 use zenarm_messages::{
-    Distances, JointState, JointTarget, NodeCondition, NodeStatus, PlannedTrajectory, SolveStatus,
-    decode, encode,
+    JointState, JointTarget, NodeCondition, NodeStatus, PlannedTrajectory, SolveStatus, decode,
+    encode,
 };
 use zenarm_model::{PANDA_READY, Robot};
 use zenarm_reactive::{
@@ -125,13 +125,18 @@ impl Run {
     /// `expected` (the plan sample the rules say, or none), moves the arm to the answer,
     /// and returns it with its status.
     fn tick(&mut self, expected: Option<&PlanSample>) -> (JointTarget, NodeStatus) {
+        self.tick_among(expected, &[])
+    }
+
+    /// [`tick`](Self::tick) with `spheres` in the tick's distances.
+    fn tick_among(
+        &mut self,
+        expected: Option<&PlanSample>,
+        spheres: &[common::Sphere],
+    ) -> (JointTarget, NodeStatus) {
         let tick = self.tick;
         let state: JointState = common::state(&self.robot, tick, &self.q, &self.qd);
-        let distances = Distances {
-            tick,
-            sim_time_s: tick as f64 * DT,
-            obstacles: Vec::new(),
-        };
+        let distances = common::sphere_distances(&self.robot, tick, &self.q, spheres);
         self.give(Inbound::State(state.clone()));
         let out = self
             .core
@@ -382,5 +387,57 @@ fn a_plan_that_does_not_fit_or_failed_is_dropped() {
             "{:?}",
             status.condition
         );
+    }
+}
+
+/// Session 16: a tick whose QP relaxed its dampers (an escape: here a sphere appears
+/// around the flange, inside the safety distance) moves the arm off the plans made before
+/// it, which assumed an arm that followed them. Those plans are no longer followed: the
+/// core tracks the task alone, naming the plan and the escape, until a plan made after
+/// the escape starts. Before, the escaped arm was pulled back along the old plan's joints
+/// (on the shipped dropping sphere, the flange 300 mm off the task after the escape).
+#[test]
+fn after_an_escape_the_plans_made_before_it_are_not_followed() {
+    let mut run = Run::new(&config());
+    let sample = |p: &PlannedTrajectory, t: f64| {
+        let (q, qd) = p.sample(t).expect("inside the plan");
+        PlanSample { q, qd }
+    };
+    run.give(Inbound::PlannerAlive);
+    let before = plan(1, 0, 0.0, 3.0, swing);
+    run.give(Inbound::Plan(before.clone()));
+    for _ in 0..20 {
+        let t = run.t_end();
+        let (_, status) = run.tick(Some(&sample(&before, t)));
+        assert_eq!(status.condition, NodeCondition::Nominal);
+    }
+    // A sphere round the flange: the dampers cannot all hold, the QP relaxes them.
+    let frames = run.robot.forward_kinematics(&run.q).expect("fk");
+    let flange = frames[run.robot.end_effector()].translation;
+    let escape = run.tick;
+    let t = run.t_end();
+    let (_, status) = run.tick_among(Some(&sample(&before, t)), &[("ball", flange, 0.05)]);
+    let NodeCondition::Degraded { detail } = &status.condition else {
+        panic!("{:?}", status.condition);
+    };
+    assert!(detail.starts_with("dampers relaxed"), "{detail}");
+    // The sphere gone again: the plan made before the escape is not followed.
+    for _ in 0..10 {
+        let (_, status) = run.tick(None);
+        let detail = no_plan(&status).unwrap_or_else(|| panic!("{:?}", status.condition));
+        assert!(
+            detail.contains(&format!(
+                "before an escape moved the arm off it at tick {escape}"
+            )),
+            "{detail}"
+        );
+    }
+    // A plan made after the escape, from the arm where it is: followed from its start.
+    let after = plan(2, run.tick, run.t_end(), 3.0, swing_back);
+    run.give(Inbound::Plan(after.clone()));
+    for _ in 0..20 {
+        let t = run.t_end();
+        let (_, status) = run.tick(Some(&sample(&after, t)));
+        assert_eq!(status.condition, NodeCondition::Nominal);
     }
 }
