@@ -31,8 +31,9 @@
 //!   liveliness). Plans and the planner's liveliness are held as `plans.rs` documents
 //!   (by sequence, a newer one from its start time on; valid while the planner is alive,
 //!   the plan has started and not ended, is at most `max_plan_age_s` old, and was
-//!   planned after the last relaxed tick: an escape leaves the plans made before it,
-//!   and the task alone is tracked until a plan from the escaped arm starts). Tick N is
+//!   planned after the last escape, a relaxed tick whose dampers took slack: it leaves
+//!   the plans made at or before it, and the task alone is tracked until a plan made
+//!   after it starts). Tick N is
 //!   answered with the current plan's sample at the tick's end (its state's sim time
 //!   plus a tick) when there is a valid plan; else as `qp` would, with a
 //!   `Degraded { detail: "no valid plan: tracking the task alone (<why>)" }` status, so
@@ -45,6 +46,11 @@
 //! the compute time in a status is the node's to measure.
 
 use std::time::Duration;
+
+/// Total damper slack above which a relaxed tick is an escape, m/s: the 1e-6 the QP's
+/// solutions are checked against (`qp.rs`); a relaxation within it moved the arm as the
+/// hard problem would have.
+const ESCAPE_SLACK_M_S: f64 = 1e-6;
 
 use nalgebra::Vector3;
 use zenarm_config::scenario::Task;
@@ -341,12 +347,15 @@ impl ReactiveCore {
             .step_with_plan(&state, &distances, &target, sample)
         {
             Ok((joint_target, report)) => {
-                if let (Condition::Relaxed { .. }, Some(plans)) =
+                if let (Condition::Relaxed { slack_m_s, .. }, Some(plans)) =
                     (&report.condition, &mut self.plans)
                 {
                     // An escape: the plans made before it assumed an arm that followed
-                    // them (BENCHMARKS.md, session 16).
-                    plans.escaped(state.tick);
+                    // them (BENCHMARKS.md, session 16). A relaxation that needed no slack
+                    // (the hard problem failed for the solver's sake) moved nothing.
+                    if *slack_m_s > ESCAPE_SLACK_M_S {
+                        plans.escaped(state.tick);
+                    }
                 }
                 let bytes = encode(&joint_target);
                 self.answered = Some((state.tick, bytes.clone()));

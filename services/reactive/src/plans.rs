@@ -17,10 +17,12 @@
 //!   no older than `max_plan_age_s` (`t` less the sim time of its `planned_at_tick`),
 //!   and it was planned after the last escape: a tick whose QP relaxed its dampers (an
 //!   obstacle the plans did not foresee, closing faster than the dampers allow, or the
-//!   arm inside the safety distance) moved the arm off every plan made before it, which
-//!   assumed an arm that followed them. Otherwise there is no valid plan, and the reason
-//!   says which rule failed.
-//! - The planner's loss (its token gone) and the sim's reset forget every plan.
+//!   arm inside the safety distance) moved the arm off every plan made at or before it,
+//!   which assumed an arm that followed them. Otherwise there is no valid plan, and the
+//!   reason says which rule failed.
+//! - The planner's loss (its token gone) and the sim's reset forget every plan. An escape
+//!   later than the tick being answered is another run's (the sim was reset while the
+//!   core did not see the tick go back, e.g. after a state timeout): it is forgotten.
 
 use zenarm_config::reactive::HybridConfig;
 use zenarm_messages::{PlannedTrajectory, SolveStatus};
@@ -113,6 +115,13 @@ impl Plans {
     /// answered), after handing over to the newest plan that has started; or why there is
     /// no valid plan.
     pub(crate) fn sample(&mut self, t: f64) -> Result<(u64, PlanSample), String> {
+        // An escape after `t` is another run's (see the module docs).
+        if self
+            .escaped_at
+            .is_some_and(|tick| tick as f64 * self.dt > t + TIME_EPS_S)
+        {
+            self.escaped_at = None;
+        }
         if !self.alive {
             return Err(format!("the planner {:?} is not alive", self.planner));
         }
@@ -141,7 +150,7 @@ impl Plans {
         }
         if let Some(tick) = self.escaped_at.filter(|&tick| plan.planned_at_tick <= tick) {
             return Err(format!(
-                "plan {} was planned at tick {}, before an escape moved the arm off it at tick {tick}",
+                "plan {} was planned at tick {}, at or before an escape moved the arm off it at tick {tick}",
                 plan.sequence, plan.planned_at_tick
             ));
         }
@@ -153,5 +162,59 @@ impl Plans {
                 plan.end_time_s()
             )),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const DT: f64 = 0.01;
+
+    fn plan(sequence: u64, planned_at_tick: u64, start_time_s: f64) -> PlannedTrajectory {
+        PlannedTrajectory {
+            sequence,
+            planned_at_tick,
+            start_time_s,
+            dt_s: 0.1,
+            positions: vec![vec![0.0]; 31],
+            velocities: vec![vec![0.0]; 31],
+            status: SolveStatus::Converged,
+            min_clearance_m: 1.0,
+        }
+    }
+
+    fn plans() -> Plans {
+        let mut plans = Plans::new(&HybridConfig::default(), DT, 1);
+        plans.set_alive(true);
+        plans
+    }
+
+    #[test]
+    fn a_plan_made_at_the_escape_is_not_followed_one_made_a_tick_later_is() {
+        let mut p = plans();
+        p.offer(plan(1, 50, 0.55));
+        p.escaped(50);
+        let why = p.sample(0.6).expect_err("planned at the escape's tick");
+        assert!(
+            why.contains(
+                "planned at tick 50, at or before an escape moved the arm off it at tick 50"
+            ),
+            "{why}"
+        );
+        p.offer(plan(2, 51, 0.6));
+        assert_eq!(p.sample(0.6).map(|(sequence, _)| sequence), Ok(2));
+    }
+
+    #[test]
+    fn an_escape_later_than_the_tick_answered_is_another_runs() {
+        // The sim started over without the core seeing its tick go back: the old run's
+        // escape at tick 5000 (50 s) must not hold the new run's plans off.
+        let mut p = plans();
+        p.escaped(5000);
+        p.offer(plan(1, 10, 0.15));
+        assert_eq!(p.sample(0.2).map(|(sequence, _)| sequence), Ok(1));
+        // Forgotten for good: the new run reaching tick 5000 does not bring it back.
+        assert_eq!(p.escaped_at, None);
     }
 }
