@@ -5,7 +5,8 @@
 //! 5 mm, the obstacles' tracks, the velocity and acceleration limits scaled by 0.6 and the
 //! position limits 0.02 rad inside, 100 iterations at most), resolved by
 //! `Problem::from_request` and solved with the node's `served_settings` (penalty 1e4,
-//! tolerance 1e-6).//!
+//! tolerance 1e-6, the convex residual curvature near obstacles above 0.02 m).
+//!
 //! First one solve per scenario, printed: status, iterations, time, final cost, tracking
 //! cost and the plan's exact minimum clearance against the safety distance asked. Then
 //! each plan timed by criterion (10 samples).

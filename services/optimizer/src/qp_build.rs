@@ -74,10 +74,11 @@ fn tracking_hessian(jacobian: &Matrix6xX<f64>, r: &Vector3<f64>) -> DMatrix<f64>
 
 /// `J^T J` plus the positive semi-definite part of `sum_i r_i d^2 p_i / dq^2`: the
 /// Gauss-Newton term with the curvature the residual adds where it adds some, none taken
-/// away. Where an obstacle holds the flange centimetres off its target, the Gauss-Newton
-/// term alone has no curvature along the arm's self-motion (`J^T J` has rank 3), which
-/// moves the flange at second order, about the residual times the curvature: the model
-/// took such steps for free and the cost rose (BENCHMARKS.md, "Session 16").
+/// away; taken at waypoints near an obstacle (`SqpSettings::obstacle_curvature_residual_m`).
+/// Where an obstacle holds the flange centimetres off its target, the Gauss-Newton term
+/// alone has no curvature along the arm's self-motion (`J^T J` has rank 3), which moves
+/// the flange at second order, about the residual times the curvature: the model took
+/// such steps for free and the cost rose (BENCHMARKS.md, "Session 16").
 fn gauss_newton_with_convex_residual_term(
     jacobian: &Matrix6xX<f64>,
     r: &Vector3<f64>,
