@@ -521,9 +521,13 @@ impl SimNode {
             .express(true)
             .wait()
             .map_err(NodeError::zenoh("declare the distances publisher"))?;
+        // Express as the tick's other streams: batched, an event could reach a
+        // subscriber after the status of a later tick, and a scenario run takes the
+        // events that came before its last tick's statuses.
         let events_pub = session
             .declare_publisher(keys::events(&robot)?)
             .congestion_control(congestion)
+            .express(true)
             .wait()
             .map_err(NodeError::zenoh("declare the events publisher"))?;
         let status_pub = session

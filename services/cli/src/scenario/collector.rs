@@ -10,7 +10,7 @@
 
 use std::collections::BTreeMap;
 
-use zenarm_messages::{Distances, JointState, NodeCondition, NodeStatus, SimEvent};
+use zenarm_messages::{Distances, JointState, NodeCondition, NodeStatus, SimEvent, SimEventKind};
 
 use super::metrics::RunRecord;
 
@@ -82,27 +82,48 @@ impl Collector {
 
     /// Files one received message.
     pub fn take(&mut self, seen: Seen) {
+        // Statuses are kept for the run's ticks only: the sim's of the steps to 1..=T,
+        // the controller's and the planner's answers to 0..T-1 (nodes that run on after
+        // the last tick, as in a lockstep run with nothing for the runner to answer,
+        // publish more until they are stopped).
         match seen {
-            Seen::SimStatus(s) => self.statuses.sim(s),
-            Seen::ControllerStatus(s) => {
+            Seen::SimStatus(s) if (1..=self.last_tick).contains(&s.tick) => self.statuses.sim(s),
+            Seen::ControllerStatus(s) if s.tick < self.last_tick => {
                 if self.planner == Planner::IsController {
                     self.statuses.planner(&s);
                 }
                 self.statuses.controller(s);
             }
-            Seen::PlannerStatus(s) => {
+            Seen::PlannerStatus(s) if s.tick < self.last_tick => {
                 if self.planner == Planner::Separate {
                     self.statuses.planner(&s);
                 }
             }
+            Seen::SimStatus(_) | Seen::ControllerStatus(_) | Seen::PlannerStatus(_) => {}
             Seen::State(s) if s.tick >= self.expected => {
                 self.states.entry(s.tick).or_insert(s);
             }
             Seen::Distances(d) if d.tick >= self.expected => {
                 self.distances.entry(d.tick).or_insert(d);
             }
-            Seen::Event(e) => self.record.events.push(e),
-            Seen::State(_) | Seen::Distances(_) => {}
+            Seen::Event(e) if self.of_the_run(&e) => self.record.events.push(e),
+            Seen::State(_) | Seen::Distances(_) | Seen::Event(_) => {}
+        }
+    }
+
+    /// Whether a sim event is the run's: one about a command (a clamp, a rejection) is
+    /// stamped with the tick the sim was at when the command came, the tick it answers,
+    /// and the run's commands answer ticks 0..T-1; the others (a lockstep miss, the
+    /// watchdog) are stamped with the step they came with, and the run's steps make
+    /// ticks 1..=T. The answer to the last state, and its repeats while the sim waits
+    /// for the runner, come after the run and may or may not reach the runner before it
+    /// stops listening.
+    fn of_the_run(&self, event: &SimEvent) -> bool {
+        match event.kind {
+            SimEventKind::CommandClamped { .. } | SimEventKind::CommandRejected { .. } => {
+                event.tick < self.last_tick
+            }
+            _ => event.tick <= self.last_tick,
         }
     }
 
@@ -169,8 +190,8 @@ struct Statuses {
     sim_us: BTreeMap<u64, f64>,
     controller_us: BTreeMap<u64, f64>,
     iterations: BTreeMap<u64, u32>,
-    fallback_ticks: usize,
-    degraded_ticks: usize,
+    /// Whether the first answer of a tick was a fallback, or degraded.
+    fallback: BTreeMap<u64, (bool, bool)>,
     /// The planner's compute time, re-plans and late ticks by tick.
     planner_us: BTreeMap<u64, (f64, u64, u64)>,
 }
@@ -186,12 +207,13 @@ impl Statuses {
         }
         if self.controller_us.insert(s.tick, s.compute_us).is_none() {
             self.iterations.insert(s.tick, s.solver_iterations);
-            if matches!(s.condition, NodeCondition::Fallback { .. }) {
-                self.fallback_ticks += 1;
-            }
-            if matches!(s.condition, NodeCondition::Degraded { .. }) {
-                self.degraded_ticks += 1;
-            }
+            self.fallback.insert(
+                s.tick,
+                (
+                    matches!(s.condition, NodeCondition::Fallback { .. }),
+                    matches!(s.condition, NodeCondition::Degraded { .. }),
+                ),
+            );
         }
     }
 
@@ -223,15 +245,16 @@ impl Statuses {
                 .range(..last_tick)
                 .map(|(_, v)| f64::from(*v))
                 .collect();
-            record.fallback_ticks = Some(self.fallback_ticks);
-            record.degraded_ticks = Some(self.degraded_ticks);
+            let answers = || self.fallback.range(..last_tick).map(|(_, v)| *v);
+            record.fallback_ticks = Some(answers().filter(|(fallback, _)| *fallback).count());
+            record.degraded_ticks = Some(answers().filter(|(_, degraded)| *degraded).count());
         }
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use zenarm_messages::{Pose, SimEventKind};
+    use zenarm_messages::Pose;
 
     use super::*;
 
@@ -297,7 +320,7 @@ mod tests {
     }
 
     #[test]
-    fn statuses_keep_one_figure_per_tick_of_the_run_and_count_fallbacks() {
+    fn statuses_and_events_count_for_the_runs_ticks_only_and_fallbacks_once_a_tick() {
         let mut c = Collector::new(0.5, 2, Planner::None);
         c.command_computed(7.0);
         for tick in 0..=3 {
@@ -323,24 +346,52 @@ mod tests {
         c.take(Seen::ControllerStatus(status(0, 11.0, fallback.clone())));
         c.take(Seen::ControllerStatus(status(0, 12.0, fallback)));
         c.take(Seen::ControllerStatus(status(
+            2,
+            14.0,
+            NodeCondition::Degraded {
+                detail: String::new(),
+            },
+        )));
+        assert!(
+            !c.statuses_complete(2),
+            "the answer to tick 2 (the last) is not one of the run's, tick 1's is missing"
+        );
+        c.take(Seen::ControllerStatus(status(
             1,
             13.0,
             NodeCondition::Nominal,
         )));
-        c.take(Seen::ControllerStatus(status(
-            2,
-            14.0,
-            NodeCondition::Nominal,
-        )));
         assert!(c.statuses_complete(2));
-        c.take(Seen::Event(SimEvent {
-            tick: 1,
-            sim_time_s: 0.5,
-            kind: SimEventKind::LockstepMiss {
-                participant: "qp".into(),
-                total: 1,
-            },
-        }));
+        let miss = |tick| {
+            Seen::Event(SimEvent {
+                tick,
+                sim_time_s: tick as f64 * 0.5,
+                kind: SimEventKind::LockstepMiss {
+                    participant: "qp".into(),
+                    total: 1,
+                },
+            })
+        };
+        let clamp = |tick| {
+            Seen::Event(SimEvent {
+                tick,
+                sim_time_s: tick as f64 * 0.5,
+                kind: SimEventKind::CommandClamped {
+                    source: "qp".into(),
+                    joints_mask: 1,
+                },
+            })
+        };
+        // A miss of the answer to tick 1 comes with the step to 2, the last: the run's.
+        c.take(miss(2));
+        // The clamp of the answer to tick 1 is stamped 1: the run's; that of the answer
+        // to tick 2, the last state, and of its repeats, stamped 2, are not, nor
+        // anything of the step after the last tick: whether they came in before the run
+        // ended is chance.
+        c.take(clamp(1));
+        c.take(clamp(2));
+        c.take(clamp(2));
+        c.take(miss(3));
         let record = c.finish(1.0);
         assert_eq!(record.sim_tick_us, [1.0, 2.0], "steps to ticks 1..=2");
         // A repeated answer's compute time replaces the first's (as before the runner was
@@ -352,7 +403,17 @@ mod tests {
         );
         assert_eq!(record.solver_iterations, [3.0, 3.0]);
         assert_eq!(record.fallback_ticks, Some(1));
-        assert_eq!(record.events.len(), 1);
+        assert_eq!(
+            record.degraded_ticks,
+            Some(0),
+            "tick 2's answer is not the run's"
+        );
+        let ticks: Vec<u64> = record.events.iter().map(|e| e.tick).collect();
+        assert_eq!(
+            ticks,
+            [2, 1],
+            "the miss of the last step, the clamp of tick 1's answer"
+        );
     }
 
     #[test]

@@ -361,13 +361,18 @@ fn put(publisher: &Publisher<'_>, bytes: Vec<u8>) -> anyhow::Result<()> {
 }
 
 /// Takes what arrives within 500 ms, or until the statuses are complete and nothing more
-/// is waiting.
+/// is waiting; never past the 500 ms (nodes that run on after the last tick, as in a
+/// lockstep run with nothing for the runner to answer, may keep the queue from ever
+/// being empty).
 fn drain(rx: &Receiver<Seen>, collector: &mut Collector, controller_ticks: u64) {
     let deadline = Instant::now() + Duration::from_millis(500);
     loop {
         let complete = collector.statuses_complete(controller_ticks);
         let wait = deadline.saturating_duration_since(Instant::now());
-        let seen = if complete || wait.is_zero() {
+        if wait.is_zero() {
+            break;
+        }
+        let seen = if complete {
             match rx.try_recv() {
                 Ok(seen) => seen,
                 Err(_) => break,
@@ -509,5 +514,53 @@ impl RemoveOnDrop {
 impl Drop for RemoveOnDrop {
     fn drop(&mut self) {
         let _ = std::fs::remove_file(&self.0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+
+    use zenarm_messages::{NodeCondition, NodeStatus};
+
+    use super::*;
+
+    /// Nodes that run on after the last tick (a lockstep run with nothing for the runner
+    /// to answer) keep the queue full: the drain still ends, and keeps the run's ticks
+    /// only. Before, it took messages until the queue was empty, and a run of the free
+    /// circle under `qp` once never ended (the runner at 3.6 GB after 8 minutes).
+    #[test]
+    fn the_drain_ends_while_the_nodes_run_on() {
+        let (tx, rx) = channel();
+        let stop = Arc::new(AtomicBool::new(false));
+        let producer = {
+            let stop = stop.clone();
+            std::thread::spawn(move || {
+                let mut tick = 0;
+                while !stop.load(Ordering::Relaxed) {
+                    tick += 1;
+                    let status = NodeStatus {
+                        compute_us: 1.0,
+                        condition: NodeCondition::Nominal,
+                        ..NodeStatus::idle(tick, "")
+                    };
+                    if tx.send(Seen::SimStatus(status)).is_err() {
+                        break;
+                    }
+                }
+            })
+        };
+        let mut collector = Collector::new(0.5, 3, Planner::None);
+        drain(&rx, &mut collector, 0);
+        stop.store(true, Ordering::Relaxed);
+        drop(rx);
+        producer.join().expect("the producer");
+        let record = collector.finish(1.0);
+        assert_eq!(
+            record.sim_tick_us,
+            [1.0, 1.0, 1.0],
+            "the steps to ticks 1..=3"
+        );
     }
 }

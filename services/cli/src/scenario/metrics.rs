@@ -74,7 +74,8 @@ pub struct Metrics {
     /// Run's ticks k >= 2 with any joint's `abs(qd[k] - qd[k-1]) / dt` above its
     /// acceleration limit by more than 1e-9 rad/s^2.
     pub acceleration_limit_violation_ticks: u64,
-    /// CommandClamped events.
+    /// CommandClamped events of the commands answering ticks 0..T-1 (such an event is
+    /// stamped with the tick the sim was at when its command came).
     pub clamped_commands: u64,
     /// Largest wall time the strategy spent computing a tick's command, us (see
     /// `controller_tick_us_p50`).
@@ -85,11 +86,11 @@ pub struct Metrics {
     pub controller_tick_us_p50: Option<f64>,
     /// 99th percentile of the same, us.
     pub controller_tick_us_p99: Option<f64>,
-    /// Ticks the controller node answered with a `Degraded` status (the reactive QP's
+    /// Ticks of 0..T-1 the controller node answered with a `Degraded` status (the reactive QP's
     /// dampers relaxed; the hybrid's reactive layer without a valid plan, tracking the
     /// task alone); `None` for strategies without a controller node.
     pub degraded_ticks: Option<u64>,
-    /// Ticks the controller node answered with a `Fallback` status (the reactive QP's
+    /// Ticks of 0..T-1 the controller node answered with a `Fallback` status (the reactive QP's
     /// braking fallback; the MPC holding or following an old plan after a failed or
     /// infeasible re-plan); `None` for `script`.
     pub fallback_ticks: Option<u64>,
