@@ -183,15 +183,15 @@ impl Collector {
 
 /// Per-tick statuses of the sim, the controller and the planner, one per tick: the first
 /// of the sim's; of the controller's (idle ones aside) the first one's iterations and
-/// fallback, the last one's compute time; of the planner's (idle ones too) the last
+/// condition (a fallback, degraded), the last one's compute time; of the planner's (idle ones too) the last
 /// one's compute time, and with each its cumulative re-plans and late ticks.
 #[derive(Default)]
 struct Statuses {
     sim_us: BTreeMap<u64, f64>,
     controller_us: BTreeMap<u64, f64>,
     iterations: BTreeMap<u64, u32>,
-    /// Whether the first answer of a tick was a fallback, or degraded.
-    fallback: BTreeMap<u64, (bool, bool)>,
+    /// Whether the first answer of a tick was a fallback, and whether degraded.
+    conditions: BTreeMap<u64, (bool, bool)>,
     /// The planner's compute time, re-plans and late ticks by tick.
     planner_us: BTreeMap<u64, (f64, u64, u64)>,
 }
@@ -207,7 +207,7 @@ impl Statuses {
         }
         if self.controller_us.insert(s.tick, s.compute_us).is_none() {
             self.iterations.insert(s.tick, s.solver_iterations);
-            self.fallback.insert(
+            self.conditions.insert(
                 s.tick,
                 (
                     matches!(s.condition, NodeCondition::Fallback { .. }),
@@ -245,7 +245,7 @@ impl Statuses {
                 .range(..last_tick)
                 .map(|(_, v)| f64::from(*v))
                 .collect();
-            let answers = || self.fallback.range(..last_tick).map(|(_, v)| *v);
+            let answers = || self.conditions.range(..last_tick).map(|(_, v)| *v);
             record.fallback_ticks = Some(answers().filter(|(fallback, _)| *fallback).count());
             record.degraded_ticks = Some(answers().filter(|(_, degraded)| *degraded).count());
         }
