@@ -176,22 +176,23 @@ impl Collector {
     /// The record, with the run's wall time (s) and the statuses' figures.
     pub fn finish(mut self, wall_time_s: f64) -> RunRecord {
         self.record.wall_time_s = wall_time_s;
-        self.statuses.into_record(&mut self.record, self.last_tick);
+        self.statuses.into_record(&mut self.record);
         self.record
     }
 }
 
-/// Per-tick statuses of the sim, the controller and the planner, one per tick: the first
-/// of the sim's; of the controller's (idle ones aside) the first one's iterations and
-/// condition (a fallback, degraded), the last one's compute time; of the planner's (idle ones too) the last
-/// one's compute time, and with each its cumulative re-plans and late ticks.
+/// Per-tick statuses of the sim, the controller and the planner of the run's ticks
+/// ([`Collector::take`] keeps no other), one per tick: the first of the sim's; of the
+/// controller's (idle ones aside) the first one's iterations and fallback, the last one's
+/// compute time; of the planner's (idle ones too) the last one's compute time, and with
+/// each its cumulative re-plans and late ticks.
 #[derive(Default)]
 struct Statuses {
     sim_us: BTreeMap<u64, f64>,
     controller_us: BTreeMap<u64, f64>,
     iterations: BTreeMap<u64, u32>,
-    /// Whether the first answer of a tick was a fallback, and whether degraded.
-    conditions: BTreeMap<u64, (bool, bool)>,
+    fallback_ticks: usize,
+    degraded_ticks: usize,
     /// The planner's compute time, re-plans and late ticks by tick.
     planner_us: BTreeMap<u64, (f64, u64, u64)>,
 }
@@ -207,13 +208,12 @@ impl Statuses {
         }
         if self.controller_us.insert(s.tick, s.compute_us).is_none() {
             self.iterations.insert(s.tick, s.solver_iterations);
-            self.conditions.insert(
-                s.tick,
-                (
-                    matches!(s.condition, NodeCondition::Fallback { .. }),
-                    matches!(s.condition, NodeCondition::Degraded { .. }),
-                ),
-            );
+            if matches!(s.condition, NodeCondition::Fallback { .. }) {
+                self.fallback_ticks += 1;
+            }
+            if matches!(s.condition, NodeCondition::Degraded { .. }) {
+                self.degraded_ticks += 1;
+            }
         }
     }
 
@@ -222,32 +222,21 @@ impl Statuses {
             .insert(s.tick, (s.compute_us, s.replans, s.late_ticks));
     }
 
-    /// Moves the figures of the run's ticks into `record`: the sim's steps that produced
-    /// ticks 1..=T, the controller's and the planner's statuses of ticks 0..T (the
-    /// planner's counters: the largest of those statuses', which are cumulative).
-    fn into_record(self, record: &mut RunRecord, last_tick: u64) {
-        let planner: Vec<&(f64, u64, u64)> =
-            self.planner_us.range(..last_tick).map(|(_, v)| v).collect();
+    /// Moves the figures into `record` (the planner's counters: the largest of its
+    /// statuses', which are cumulative).
+    fn into_record(self, record: &mut RunRecord) {
+        let planner: Vec<&(f64, u64, u64)> = self.planner_us.values().collect();
         if !planner.is_empty() {
             record.planner_us = planner.iter().map(|v| v.0).collect();
             record.planner_replans = planner.iter().map(|v| v.1).max();
             record.planner_late_ticks = planner.iter().map(|v| v.2).max();
         }
-        record.sim_tick_us = self.sim_us.range(1..=last_tick).map(|(_, v)| *v).collect();
+        record.sim_tick_us = self.sim_us.into_values().collect();
         if !self.controller_us.is_empty() {
-            record.controller_tick_us = self
-                .controller_us
-                .range(..last_tick)
-                .map(|(_, v)| *v)
-                .collect();
-            record.solver_iterations = self
-                .iterations
-                .range(..last_tick)
-                .map(|(_, v)| f64::from(*v))
-                .collect();
-            let answers = || self.conditions.range(..last_tick).map(|(_, v)| *v);
-            record.fallback_ticks = Some(answers().filter(|(fallback, _)| *fallback).count());
-            record.degraded_ticks = Some(answers().filter(|(_, degraded)| *degraded).count());
+            record.controller_tick_us = self.controller_us.into_values().collect();
+            record.solver_iterations = self.iterations.into_values().map(f64::from).collect();
+            record.fallback_ticks = Some(self.fallback_ticks);
+            record.degraded_ticks = Some(self.degraded_ticks);
         }
     }
 }
@@ -362,25 +351,26 @@ mod tests {
             NodeCondition::Nominal,
         )));
         assert!(c.statuses_complete(2));
-        let miss = |tick| {
+        let event = |tick, kind| {
             Seen::Event(SimEvent {
                 tick,
                 sim_time_s: tick as f64 * 0.5,
-                kind: SimEventKind::LockstepMiss {
-                    participant: "qp".into(),
-                    total: 1,
-                },
+                kind,
             })
         };
+        let miss = |tick| {
+            let kind = SimEventKind::LockstepMiss {
+                participant: "qp".into(),
+                total: 1,
+            };
+            event(tick, kind)
+        };
         let clamp = |tick| {
-            Seen::Event(SimEvent {
-                tick,
-                sim_time_s: tick as f64 * 0.5,
-                kind: SimEventKind::CommandClamped {
-                    source: "qp".into(),
-                    joints_mask: 1,
-                },
-            })
+            let kind = SimEventKind::CommandClamped {
+                source: "qp".into(),
+                joints_mask: 1,
+            };
+            event(tick, kind)
         };
         // A miss of the answer to tick 1 comes with the step to 2, the last: the run's.
         c.take(miss(2));
