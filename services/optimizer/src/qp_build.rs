@@ -67,7 +67,12 @@ pub(crate) struct ClearanceRow {
 /// derivatives of the flange position are `w_min(i,j) x v_max(i,j)` from the linear (`v`)
 /// and angular (`w`) Jacobian columns, as in [`crate::newton`].
 fn tracking_hessian(jacobian: &Matrix6xX<f64>, r: &Vector3<f64>) -> DMatrix<f64> {
-    let mut eigen = SymmetricEigen::new(exact_tracking_hessian(jacobian, r));
+    positive_part(exact_tracking_hessian(jacobian, r))
+}
+
+/// The symmetric `m` with its negative eigenvalues clipped to zero.
+fn positive_part(m: DMatrix<f64>) -> DMatrix<f64> {
+    let mut eigen = SymmetricEigen::new(m);
     eigen.eigenvalues.iter_mut().for_each(|e| *e = e.max(0.0));
     eigen.recompose()
 }
@@ -87,12 +92,8 @@ fn gauss_newton_with_convex_residual_term(
     let gauss_newton = DMatrix::from_fn(linear.ncols(), linear.ncols(), |i, j| {
         linear.column(i).dot(&linear.column(j))
     });
-    let mut residual = SymmetricEigen::new(exact_tracking_hessian(jacobian, r) - &gauss_newton);
-    residual
-        .eigenvalues
-        .iter_mut()
-        .for_each(|e| *e = e.max(0.0));
-    gauss_newton + residual.recompose()
+    let residual = positive_part(exact_tracking_hessian(jacobian, r) - &gauss_newton);
+    gauss_newton + residual
 }
 
 /// `J^T J + sum_i r_i d^2 p_i / dq^2`, unclipped: half the Hessian of `|p(q) - p*|^2`.

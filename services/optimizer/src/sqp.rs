@@ -111,9 +111,10 @@ pub struct SqpSettings {
     /// term adds the positive semi-definite part of the residual-times-curvature term to
     /// the Gauss-Newton one (below `exact_curvature_residual_m`: above it the clipped
     /// exact term is taken, obstacle or not); infinite: never (the MPC's and the hybrid
-    /// planner's default). The test is any pair near, whatever holds the flange off. The served plans take 0.02: on the static sphere the plan's cost at the
-    /// iteration cap fell from 417.9 to 365.4 and the pinch converged in 33 iterations,
-    /// where it stopped at the cap (BENCHMARKS.md, "Session 16").
+    /// planner's default). The test is any pair near, whatever holds the flange off. The
+    /// served plans take 0.02: on the static sphere the plan's cost at the iteration cap
+    /// fell from 417.9 to 365.4 and the pinch converged in 33 iterations, where it
+    /// stopped at the cap (BENCHMARKS.md, "Session 16").
     pub obstacle_curvature_residual_m: f64,
 }
 

@@ -47,11 +47,6 @@
 
 use std::time::Duration;
 
-/// Total damper slack above which a relaxed tick is an escape, m/s: the 1e-6 the QP's
-/// solutions are checked against (`qp.rs`); a relaxation within it moved the arm as the
-/// hard problem would have.
-const ESCAPE_SLACK_M_S: f64 = 1e-6;
-
 use nalgebra::Vector3;
 use zenarm_config::scenario::Task;
 use zenarm_config::{ReactiveConfig, ReactiveStrategy};
@@ -62,6 +57,11 @@ use zenarm_model::Robot;
 
 use crate::plans::Plans;
 use crate::{Condition, Controller, FlangeTarget};
+
+/// Total damper slack above which a relaxed tick is an escape, m/s: the 1e-6 the QP's
+/// solutions are checked against (`qp.rs`); a relaxation within it moved the arm as the
+/// hard problem would have.
+const ESCAPE_SLACK_M_S: f64 = 1e-6;
 
 /// A decoded message, or a change of the sim's liveliness, for [`ReactiveCore::handle`].
 #[derive(Debug, Clone, PartialEq)]

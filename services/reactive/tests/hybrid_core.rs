@@ -77,6 +77,12 @@ fn plan(
     }
 }
 
+/// `p`'s sample at `t`, inside it.
+fn sample(p: &PlannedTrajectory, t: f64) -> PlanSample {
+    let (q, qd) = p.sample(t).expect("inside the plan");
+    PlanSample { q, qd }
+}
+
 /// The hybrid config: no task (the flange holds where it starts: the secondary term pulls
 /// against the plan, weighted 0.01).
 fn config() -> ReactiveConfig {
@@ -238,10 +244,6 @@ fn a_newer_plan_takes_over_at_its_start_time() {
     let p6 = plan(6, 96, 1.0, 4.0, swing_back);
     let p1 = plan(1, 280, 0.0, 4.0, swing);
     run.give(Inbound::Plan(p5.clone()));
-    let sample = |p: &PlannedTrajectory, t: f64| {
-        let (q, qd) = p.sample(t).expect("inside the plan");
-        PlanSample { q, qd }
-    };
     while run.tick < 360 {
         if run.tick == 120 {
             run.give(Inbound::Plan(p6.clone()));
@@ -269,10 +271,6 @@ fn a_newer_plan_takes_over_at_its_start_time() {
 #[test]
 fn without_a_valid_plan_it_tracks_the_task_alone_and_says_why() {
     let mut run = Run::new(&config());
-    let sample = |p: &PlannedTrajectory, t: f64| {
-        let (q, qd) = p.sample(t).expect("inside the plan");
-        PlanSample { q, qd }
-    };
     let alone = |run: &mut Run, why: &str| {
         let (_, status) = run.tick(None);
         let detail = no_plan(&status).unwrap_or_else(|| panic!("{:?}", status.condition));
@@ -399,10 +397,6 @@ fn a_plan_that_does_not_fit_or_failed_is_dropped() {
 #[test]
 fn after_an_escape_the_plans_made_before_it_are_not_followed() {
     let mut run = Run::new(&config());
-    let sample = |p: &PlannedTrajectory, t: f64| {
-        let (q, qd) = p.sample(t).expect("inside the plan");
-        PlanSample { q, qd }
-    };
     run.give(Inbound::PlannerAlive);
     let before = plan(1, 0, 0.0, 3.0, swing);
     run.give(Inbound::Plan(before.clone()));

@@ -86,13 +86,13 @@ pub struct Metrics {
     pub controller_tick_us_p50: Option<f64>,
     /// 99th percentile of the same, us.
     pub controller_tick_us_p99: Option<f64>,
-    /// Ticks of 0..T-1 the controller node answered with a `Degraded` status (the reactive QP's
-    /// dampers relaxed; the hybrid's reactive layer without a valid plan, tracking the
-    /// task alone); `None` for strategies without a controller node.
+    /// Ticks of 0..T-1 the controller node answered with a `Degraded` status (the
+    /// reactive QP's dampers relaxed; the hybrid's reactive layer without a valid plan,
+    /// tracking the task alone); `None` for strategies without a controller node.
     pub degraded_ticks: Option<u64>,
-    /// Ticks of 0..T-1 the controller node answered with a `Fallback` status (the reactive QP's
-    /// braking fallback; the MPC holding or following an old plan after a failed or
-    /// infeasible re-plan); `None` for `script`.
+    /// Ticks of 0..T-1 the controller node answered with a `Fallback` status (the
+    /// reactive QP's braking fallback; the MPC holding or following an old plan after a
+    /// failed or infeasible re-plan); `None` for `script`.
     pub fallback_ticks: Option<u64>,
     /// For each joint, the position over the run's ticks with its mean removed, times a
     /// Hann window; the largest single-sided amplitude-spectrum value above 2 Hz, over all
