@@ -327,6 +327,51 @@ fn lockstep_runs_of_the_same_inputs_are_bit_identical() -> anyhow::Result<()> {
 }
 
 #[test]
+fn a_sim_started_paused_has_the_world_set_up_before_its_first_tick() -> anyhow::Result<()> {
+    let net = LoopbackNet::new()?;
+    let client = net.session()?;
+    let distances: Inbox<Distances> = Inbox::new(&client, &keys::distances(ROBOT)?)?;
+    let mut config = Config::default();
+    config.sim.start_paused = true;
+    let sim = start_sim(&net, &config)?;
+    put(
+        &client,
+        &keys::obstacle(ROBOT, "ball")?,
+        sphere_update([0.6, 0.0, 0.5], None, Some(0.05)),
+    )?;
+    // The update without a tick is applied while paused: tick 0's world has the ball.
+    let snapshot = || match control(&client, ROBOT, &ControlRequest::Snapshot)? {
+        ControlReply::Snapshot(world) => Ok(world),
+        other => anyhow::bail!("{other:?}"),
+    };
+    let deadline = std::time::Instant::now() + WAIT;
+    let mut world = snapshot()?;
+    while !world.obstacles.iter().any(|o| o.id == "ball") {
+        anyhow::ensure!(std::time::Instant::now() < deadline, "no ball: {world:?}");
+        std::thread::sleep(Duration::from_millis(5));
+        world = snapshot()?;
+    }
+    assert!(world.paused && world.tick == 0, "{world:?}");
+    std::thread::sleep(Duration::from_millis(100));
+    let world = snapshot()?;
+    assert!(
+        world.paused && world.tick == 0,
+        "paused from the start: no ticks"
+    );
+    assert_eq!(
+        control(&client, ROBOT, &ControlRequest::Resume)?,
+        ControlReply::Done { tick: 0 }
+    );
+    let first = distances.next_matching(WAIT, |d| d.tick >= 1)?;
+    assert!(
+        min_distance(&first, "ball").is_some(),
+        "the first tick stepped has the ball: {first:?}"
+    );
+    sim.stop()?;
+    Ok(())
+}
+
+#[test]
 fn control_requests_pause_step_reset_and_switch_sources() -> anyhow::Result<()> {
     let net = LoopbackNet::new()?;
     let client = net.session()?;

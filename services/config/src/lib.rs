@@ -219,6 +219,11 @@ pub struct SimConfig {
     /// true (BENCHMARKS.md, "Issue 17": the fleet with one stepping thread and with one
     /// per robot).
     pub shared_thread: bool,
+    /// Start paused: the sim publishes tick 0 and serves what comes in (obstacle
+    /// updates without a tick are applied, snapshots and control requests answered) but
+    /// steps no tick until a `Resume` or `Step` control request. A realtime scenario run
+    /// starts its sim so, to put its obstacles in the world before tick 1. Default false.
+    pub start_paused: bool,
     /// Lockstep mode settings.
     pub lockstep: LockstepConfig,
 }
@@ -241,6 +246,7 @@ impl Default for SimConfig {
             spin_us: 200.0,
             realtime_priority: 0,
             shared_thread: true,
+            start_paused: false,
             lockstep: LockstepConfig::default(),
         }
     }

@@ -172,7 +172,7 @@ impl SimCore {
             world,
             config: config.clone(),
             start,
-            paused: false,
+            paused: config.start_paused,
             step_budget: 0,
             pending: BTreeMap::new(),
             pending_count: 0,

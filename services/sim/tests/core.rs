@@ -168,6 +168,25 @@ fn touching_an_obstacle_begins_and_ends_a_contact() {
 }
 
 #[test]
+fn a_core_started_paused_steps_only_when_resumed_or_stepped() {
+    let config = SimConfig {
+        start_paused: true,
+        ..SimConfig::default()
+    };
+    let mut c = core(&config);
+    assert!(!c.may_step() && c.snapshot().paused && c.tick() == 0);
+    assert_eq!(
+        c.handle_control(ControlRequest::Step { ticks: 1 }),
+        ControlOutcome::ReplyAtTick(1)
+    );
+    assert!(c.may_step());
+    c.step();
+    assert!(!c.may_step(), "one step, then paused again");
+    c.handle_control(ControlRequest::Resume);
+    assert!(c.may_step() && !c.snapshot().paused);
+}
+
+#[test]
 fn pause_step_and_reset() {
     let mut c = core(&SimConfig::default());
     c.step();

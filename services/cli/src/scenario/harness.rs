@@ -22,7 +22,9 @@ use std::sync::mpsc::{Receiver, RecvTimeoutError, channel};
 use std::time::{Duration, Instant};
 
 use zenarm_config::Config;
-use zenarm_messages::{PlanRequest, SolverStats, Trajectory, decode, encode, keys};
+use zenarm_messages::{
+    ControlReply, ControlRequest, PlanRequest, SolverStats, Trajectory, decode, encode, keys,
+};
 use zenarm_model::Robot;
 use zenarm_optimizer::OptimizerNode;
 use zenarm_reactive::ReactiveNode;
@@ -132,11 +134,15 @@ pub fn run(
             .map_err(|e| anyhow::anyhow!("cannot publish on {key}: {e}"))
     };
     let cmd = publisher(keys::cmd(&robot_name, strategy.name())?)?;
-    let obstacles = driver
+    let obstacle_ids: Vec<String> = driver
         .scenario()
         .obstacles
         .iter()
-        .map(|o| publisher(keys::obstacle(&robot_name, &o.id)?))
+        .map(|o| o.id.clone())
+        .collect();
+    let obstacles = obstacle_ids
+        .iter()
+        .map(|id| publisher(keys::obstacle(&robot_name, id)?))
         .collect::<anyhow::Result<Vec<_>>>()?;
 
     // The recorder subscribes before any node runs: waiting until the driver's command
@@ -199,7 +205,8 @@ pub fn run(
             }
             // Answer every tick whose state and distances are both in.
             while let Some((state, distances)) = collector.ready() {
-                if Some(state.tick) == stop_planner_tick {
+                let tick = state.tick;
+                if Some(tick) == stop_planner_tick {
                     // The planner goes away (its thread ends, its liveliness token goes).
                     nodes.stop("planner");
                 }
@@ -218,6 +225,9 @@ pub fn run(
                     put(&cmd, command)?;
                 }
                 collector.advance();
+                if realtime && tick == 0 {
+                    resume_with_obstacles(&session, &robot_name, &obstacle_ids)?;
+                }
             }
         }
         let wall_time_s = start.elapsed().as_secs_f64();
@@ -351,6 +361,61 @@ fn request_plan(
         trajectory.stats.detail
     );
     Ok(trajectory.stats)
+}
+
+/// Realtime: the sim starts paused ([`Strategy::apply`]), so that tick 1, the run's
+/// first, has the scenario's obstacles in its world (a realtime sim keeps its own clock:
+/// started running, it may step tick 1, or several, before the driver's answer to tick 0
+/// reaches it). Once that answer is out, waits until the sim's world (its snapshot, asked
+/// through the same inbox the updates go through) holds every obstacle of `ids`, then
+/// resumes the sim.
+fn resume_with_obstacles(
+    session: &zenoh::Session,
+    robot: &str,
+    ids: &[String],
+) -> anyhow::Result<()> {
+    let deadline = Instant::now() + STALL;
+    loop {
+        let world = zenarm_runtime::world_snapshot(session, robot, Duration::from_secs(1));
+        let missing: Vec<&str> = ids
+            .iter()
+            .filter(|id| {
+                world
+                    .as_ref()
+                    .is_none_or(|w| !w.obstacles.iter().any(|o| &o.id == *id))
+            })
+            .map(String::as_str)
+            .collect();
+        if missing.is_empty() {
+            break;
+        }
+        anyhow::ensure!(
+            Instant::now() < deadline,
+            "the sim's world did not hold the obstacle(s) {} within {STALL:?} of the run's \
+             start (refused? the sim's events say why)",
+            missing.join(", ")
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let key = keys::control(robot)?;
+    let replies = session
+        .get(key.clone())
+        .payload(encode(&ControlRequest::Resume))
+        .timeout(STALL)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("cannot query {key}: {e}"))?;
+    let reply = replies
+        .recv_timeout(STALL)
+        .map_err(|e| anyhow::anyhow!("no reply from {key}: {e}"))?
+        .ok_or_else(|| anyhow::anyhow!("no reply from {key} within {STALL:?}"))?;
+    let sample = reply
+        .result()
+        .map_err(|e| anyhow::anyhow!("{key} answered with an error: {e:?}"))?;
+    match decode::<ControlReply>(&sample.payload().to_bytes()) {
+        Ok(ControlReply::Done { .. }) => Ok(()),
+        Ok(other) => anyhow::bail!("the sim did not resume: {other:?}"),
+        Err(e) => anyhow::bail!("{key} answered with a bad reply: {e}"),
+    }
 }
 
 fn put(publisher: &Publisher<'_>, bytes: Vec<u8>) -> anyhow::Result<()> {

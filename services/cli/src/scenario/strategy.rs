@@ -107,7 +107,8 @@ impl Strategy {
     }
 
     /// Applies the run's overrides to `config`: the time mode (lockstep unless
-    /// `realtime`), the scenario's start, this strategy as the sim's active source (waited
+    /// `realtime`; a realtime sim starts paused, resumed by the runner once its world
+    /// holds the scenario's obstacles), the scenario's start, this strategy as the sim's active source (waited
     /// for in lockstep, as is every obstacle of the scenario, at least 5 s), and for the
     /// reactive strategies the controller, its source, the scenario's task and its safety
     /// distance (the scenario's plus `reactive.qp.safety_margin_m`); for the planning
@@ -122,6 +123,7 @@ impl Strategy {
         } else {
             TimeMode::Lockstep
         };
+        config.sim.start_paused = realtime;
         config.sim.start = scenario.start.clone();
         config.sim.default_source = self.name().to_owned();
         config.sim.lockstep.wait_for_active_source = true;
