@@ -22,7 +22,9 @@
 //!   detail says it), and the task (or the hold) resumes.
 //! - **State timeout.** When no JointState came for longer than `state_timeout_s` (by
 //!   the clock passed in), the core says so once in an `Idle` status and forgets the
-//!   controller's carried state and the last answer; the next answered tick ends it.
+//!   controller's carried state and the last answer (not the last tick's number: a
+//!   tick going back after the timeout, a sim paused and then reset, is still a reset);
+//!   the next answered tick ends it.
 //! - **Sim loss.** When the sim's liveliness token goes away, the core says so in an
 //!   `Idle` status and forgets everything about that sim (pending inputs, last answer,
 //!   hold, the controller's carried state, the hybrid's plans); a new sim is picked up
@@ -124,8 +126,12 @@ pub struct ReactiveCore {
     /// Where the flange was at the first state answered since the last start-over (the
     /// goal when there is neither a FlangeGoal nor a task).
     hold: Option<Vector3<f64>>,
-    /// The last tick answered and its encoded target.
+    /// The last tick answered and its encoded target (forgotten on a state timeout).
     answered: Option<(u64, Vec<u8>)>,
+    /// The last tick answered, kept through a state timeout (forgotten with the sim
+    /// only): a sim reset while the states had stopped (paused, then reset) is still a
+    /// tick going back.
+    last_tick: Option<u64>,
     /// When the last JointState arrived (at first: time zero, when the node starts).
     last_state: Duration,
     /// Whether an `Idle` status has been published since the last answered tick.
@@ -164,6 +170,7 @@ impl ReactiveCore {
             goal: None,
             hold: None,
             answered: None,
+            last_tick: None,
             last_state: Duration::ZERO,
             idle_reported: false,
         }
@@ -218,6 +225,7 @@ impl ReactiveCore {
                 }
                 self.controller.reset();
                 self.answered = None;
+                self.last_tick = None;
                 self.hold = None;
                 self.pending_state = None;
                 self.pending_distances = None;
@@ -281,28 +289,29 @@ impl ReactiveCore {
         };
         self.idle_reported = false;
         let mut notice = None;
-        match &self.answered {
-            Some((tick, bytes)) if *tick == state.tick => {
-                return Some(Command::Repeat(bytes.clone()));
+        if let Some((tick, bytes)) = &self.answered
+            && *tick == state.tick
+        {
+            return Some(Command::Repeat(bytes.clone()));
+        }
+        if let Some(tick) = self.last_tick
+            && tick > state.tick
+        {
+            tracing::info!(
+                from = tick,
+                to = state.tick,
+                "tick went back: starting over"
+            );
+            if self.goal.take().is_some() {
+                let detail = goal_dropped_on_reset(tick, state.tick);
+                tracing::warn!("{detail}");
+                notice = Some(detail);
             }
-            Some((tick, _)) if *tick > state.tick => {
-                tracing::info!(
-                    from = tick,
-                    to = state.tick,
-                    "tick went back: starting over"
-                );
-                if self.goal.take().is_some() {
-                    let detail = goal_dropped_on_reset(*tick, state.tick);
-                    tracing::warn!("{detail}");
-                    notice = Some(detail);
-                }
-                self.controller.reset();
-                self.hold = None;
-                if let Some(plans) = &mut self.plans {
-                    plans.clear();
-                }
+            self.controller.reset();
+            self.hold = None;
+            if let Some(plans) = &mut self.plans {
+                plans.clear();
             }
-            _ => {}
         }
         let t_next = state.tick.saturating_add(1) as f64 * self.dt;
         let target = match (&self.goal, &self.task) {
@@ -359,6 +368,7 @@ impl ReactiveCore {
                 }
                 let bytes = encode(&joint_target);
                 self.answered = Some((state.tick, bytes.clone()));
+                self.last_tick = Some(state.tick);
                 let no_plan = match &plan {
                     Some(Err(why)) => Some(why),
                     _ => None,

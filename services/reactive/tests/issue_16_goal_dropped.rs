@@ -161,3 +161,38 @@ fn a_sim_reset_drops_the_flange_goal_and_says_so() {
         );
     }
 }
+
+/// A sim paused for longer than the state timeout, then reset: the core has reported
+/// itself idle and forgotten its last answer, but the tick going back is still a reset
+/// (before, the goal survived it and steered the new run).
+#[test]
+fn a_sim_reset_after_a_state_timeout_drops_the_flange_goal_too() {
+    for strategy in [ReactiveStrategy::Qp, ReactiveStrategy::Seed] {
+        let config = config(strategy);
+        let mut core = ReactiveCore::new(Robot::panda(), &config, &PANDA_READY, DT);
+        let mut oracle = Controller::new(Robot::panda(), &config, &PANDA_READY, DT);
+        core.handle(Inbound::Goal(GOAL), Duration::ZERO);
+        for tick in 0..5 {
+            let (target, _) = answered(&feed(&mut core, tick, Duration::from_millis(tick)));
+            assert_eq!(target, oracle_step(&mut oracle, tick, &towards_goal()));
+        }
+        let late = Duration::from_millis(4) + core.state_timeout() + Duration::from_millis(1);
+        let idle = core.poll(late).idle.expect("an idle status on the timeout");
+        assert!(
+            matches!(&idle.condition, NodeCondition::Idle { .. }),
+            "{idle:?}"
+        );
+        // The sim is reset while the states had stopped: tick 0 after tick 4.
+        oracle.reset();
+        let (target, condition) = answered(&feed(&mut core, 0, late + Duration::from_millis(1)));
+        assert_eq!(
+            target,
+            oracle_step(&mut oracle, 0, &task_target(0)),
+            "{strategy:?}: the task after the reset"
+        );
+        assert!(
+            matches!(&condition, NodeCondition::Degraded { detail } if detail.contains("flange goal was dropped") && detail.contains("4 -> 0")),
+            "{strategy:?}: {condition:?}"
+        );
+    }
+}
