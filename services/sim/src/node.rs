@@ -837,11 +837,13 @@ fn run_realtime(schedule: &Schedule, mut members: Vec<Member>, bell: &Bell) -> O
             return unhandled;
         }
         if !members.iter().any(|m| m.sim.node.core.may_step()) {
-            serve_until(
-                &mut members,
-                bell,
-                Instant::now() + Duration::from_millis(20),
-            );
+            // All paused: serve what comes until one may step again (a Resume or Step
+            // acts at once), at least every 20 ms back to see who stopped.
+            let until = Instant::now() + Duration::from_millis(20);
+            while Instant::now() < until
+                && !members.iter().any(|m| m.sim.node.core.may_step())
+                && serve_pass(&mut members, bell, until)
+            {}
             origin = Instant::now();
             ticks_since_origin = 0;
             continue;
@@ -954,6 +956,20 @@ fn serve_until(members: &mut [impl Served], bell: &Bell, deadline: Instant) -> u
         }
     }
     handled
+}
+
+/// One pass over the members' inboxes, at most one message each; when none had one,
+/// waits for the bell until `deadline`. False once `deadline` has passed with nothing
+/// served.
+fn serve_pass(members: &mut [impl Served], bell: &Bell, deadline: Instant) -> bool {
+    let mut any = false;
+    for member in members.iter_mut() {
+        if let Some(message) = member.inbox().try_pop() {
+            any = true;
+            member.serve(message);
+        }
+    }
+    any || bell.wait(deadline)
 }
 
 /// Hands the members' inbound messages to them as they come without ever blocking,

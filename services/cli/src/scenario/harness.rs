@@ -185,7 +185,7 @@ pub fn run(
         for p in &obstacles {
             zenarm_runtime::wait_matched(p, STALL)?;
         }
-        let start = Instant::now();
+        let mut start = Instant::now();
         let mut collector = Collector::new(dt, last_tick, planner);
         // In lockstep the sim waits for the runner's answers (its obstacles, a scripted
         // strategy's targets): spin for the next state as the nodes do.
@@ -227,6 +227,8 @@ pub fn run(
                 collector.advance();
                 if realtime && tick == 0 {
                     resume_with_obstacles(&session, &robot_name, &obstacle_ids)?;
+                    // The run's wall time is the sim's running time, from tick 0's answer.
+                    start = Instant::now();
                 }
             }
         }

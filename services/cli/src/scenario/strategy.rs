@@ -108,8 +108,9 @@ impl Strategy {
 
     /// Applies the run's overrides to `config`: the time mode (lockstep unless
     /// `realtime`; a realtime sim starts paused, resumed by the runner once its world
-    /// holds the scenario's obstacles), the scenario's start, this strategy as the sim's active source (waited
-    /// for in lockstep, as is every obstacle of the scenario, at least 5 s), and for the
+    /// holds the scenario's obstacles), the scenario's start, this strategy as the sim's
+    /// active source (waited for in lockstep, as is every obstacle of the scenario, at
+    /// least 5 s), and for the
     /// reactive strategies the controller, its source, the scenario's task and its safety
     /// distance (the scenario's plus `reactive.qp.safety_margin_m`); for the planning
     /// ones the optimizer's source and, for `mpc`, the task and the scenario's safety
