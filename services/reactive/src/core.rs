@@ -309,6 +309,10 @@ impl ReactiveCore {
             }
             self.controller.reset();
             self.hold = None;
+            // The old run's answers and ticks are gone with it, even if this tick's
+            // answer fails (its later ticks are not resets again, nor repeats of the old).
+            self.answered = None;
+            self.last_tick = Some(state.tick);
             if let Some(plans) = &mut self.plans {
                 plans.clear();
             }
