@@ -181,6 +181,28 @@ fn a_realtime_run_has_its_obstacles() -> anyhow::Result<()> {
     Ok(())
 }
 
+/// A realtime run whose sim refuses one of its obstacles (here: over the sim's budget of
+/// obstacle parts) ends at once, saying which and why, instead of running without it.
+#[test]
+fn a_realtime_run_whose_sim_refuses_an_obstacle_says_so() -> anyhow::Result<()> {
+    let file = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../config/scenarios/front-circle-pinch.toml");
+    let mut s = Scenario::load(&file)?;
+    s.duration_s = 1.0;
+    let mut config = Config::default();
+    config.sim.max_obstacle_parts = 1;
+    // The sim's reason, not the runner's stall (its 20 s wait for the world).
+    let error = match scenario::run(&config, &s, Strategy::Script, true) {
+        Ok((m, _)) => panic!("the run went on without an obstacle: {m:?}"),
+        Err(e) => format!("{e:#}"),
+    };
+    assert!(
+        error.contains("refused obstacle") && error.contains("sim.max_obstacle_parts"),
+        "{error}"
+    );
+    Ok(())
+}
+
 #[test]
 fn the_same_scenario_twice_gives_identical_metrics() -> anyhow::Result<()> {
     let file = Path::new(env!("CARGO_MANIFEST_DIR"))

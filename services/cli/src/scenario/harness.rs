@@ -23,7 +23,8 @@ use std::time::{Duration, Instant};
 
 use zenarm_config::Config;
 use zenarm_messages::{
-    ControlReply, ControlRequest, PlanRequest, SolverStats, Trajectory, decode, encode, keys,
+    ControlReply, ControlRequest, PlanRequest, SimEvent, SimEventKind, SolverStats, Trajectory,
+    decode, encode, keys,
 };
 use zenarm_model::Robot;
 use zenarm_optimizer::OptimizerNode;
@@ -226,7 +227,27 @@ pub fn run(
                 }
                 collector.advance();
                 if realtime && tick == 0 {
-                    resume_with_obstacles(&session, &robot_name, &obstacle_ids)?;
+                    // What arrives meanwhile goes to the collector; a refused obstacle
+                    // ends the run at once, with the sim's reason.
+                    let mut watch = || -> anyhow::Result<()> {
+                        while let Ok(seen) = rx.try_recv() {
+                            if let Seen::Event(SimEvent {
+                                kind:
+                                    SimEventKind::ObstacleRejected {
+                                        obstacle_id,
+                                        detail,
+                                    },
+                                ..
+                            }) = &seen
+                                && obstacle_ids.contains(obstacle_id)
+                            {
+                                anyhow::bail!("the sim refused obstacle {obstacle_id}: {detail}");
+                            }
+                            collector.take(seen);
+                        }
+                        Ok(())
+                    };
+                    resume_with_obstacles(&session, &robot_name, &obstacle_ids, &mut watch)?;
                     // The run's wall time is the sim's running time, from tick 0's answer.
                     start = Instant::now();
                 }
@@ -370,14 +391,16 @@ fn request_plan(
 /// started running, it may step tick 1, or several, before the driver's answer to tick 0
 /// reaches it). Once that answer is out, waits until the sim's world (its snapshot, asked
 /// through the same inbox the updates go through) holds every obstacle of `ids`, then
-/// resumes the sim.
+/// resumes the sim. `watch` is called between the snapshots (its error ends the wait).
 fn resume_with_obstacles(
     session: &zenoh::Session,
     robot: &str,
     ids: &[String],
+    watch: &mut dyn FnMut() -> anyhow::Result<()>,
 ) -> anyhow::Result<()> {
     let deadline = Instant::now() + STALL;
     loop {
+        watch()?;
         let world = zenarm_runtime::world_snapshot(session, robot, Duration::from_secs(1));
         let missing: Vec<&str> = ids
             .iter()
@@ -394,7 +417,7 @@ fn resume_with_obstacles(
         anyhow::ensure!(
             Instant::now() < deadline,
             "the sim's world did not hold the obstacle(s) {} within {STALL:?} of the run's \
-             start (refused? the sim's events say why)",
+             start",
             missing.join(", ")
         );
         std::thread::sleep(Duration::from_millis(1));
