@@ -181,25 +181,29 @@ fn a_realtime_run_has_its_obstacles() -> anyhow::Result<()> {
     Ok(())
 }
 
-/// A realtime run whose sim refuses one of its obstacles (here: over the sim's budget of
-/// obstacle parts) ends at once, saying which and why, instead of running without it.
+/// A run whose sim refuses one of its obstacles (here: over the sim's budget of obstacle
+/// parts) ends at once, saying which and why, instead of running without it: in realtime
+/// (before, the runner waited 20 s for a world that would never hold it) and in lockstep
+/// (before, the run went on and its metrics had one obstacle fewer).
 #[test]
-fn a_realtime_run_whose_sim_refuses_an_obstacle_says_so() -> anyhow::Result<()> {
+fn a_run_whose_sim_refuses_an_obstacle_says_so() -> anyhow::Result<()> {
     let file = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../config/scenarios/front-circle-pinch.toml");
     let mut s = Scenario::load(&file)?;
     s.duration_s = 1.0;
     let mut config = Config::default();
     config.sim.max_obstacle_parts = 1;
-    // The sim's reason, not the runner's stall (its 20 s wait for the world).
-    let error = match scenario::run(&config, &s, Strategy::Script, true) {
-        Ok((m, _)) => panic!("the run went on without an obstacle: {m:?}"),
-        Err(e) => format!("{e:#}"),
-    };
-    assert!(
-        error.contains("refused obstacle") && error.contains("sim.max_obstacle_parts"),
-        "{error}"
-    );
+    for realtime in [true, false] {
+        // The sim's reason, not the runner's stall (its 20 s wait for the world).
+        let error = match scenario::run(&config, &s, Strategy::Script, realtime) {
+            Ok((m, _)) => panic!("realtime {realtime}: the run went on without an obstacle: {m:?}"),
+            Err(e) => format!("{e:#}"),
+        };
+        assert!(
+            error.contains("refused obstacle right") && error.contains("sim.max_obstacle_parts"),
+            "realtime {realtime}: {error}"
+        );
+    }
     Ok(())
 }
 

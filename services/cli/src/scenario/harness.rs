@@ -197,7 +197,10 @@ pub fn run(
         });
         while !collector.done() {
             match receiver.recv(&rx, STALL) {
-                Ok(seen) => collector.take(seen),
+                Ok(seen) => {
+                    refused(&seen, &obstacle_ids)?;
+                    collector.take(seen);
+                }
                 Err(RecvTimeoutError::Timeout) => anyhow::bail!(
                     "the sim published nothing for {STALL:?} (at tick {})",
                     collector.expected()
@@ -227,22 +230,11 @@ pub fn run(
                 }
                 collector.advance();
                 if realtime && tick == 0 {
-                    // What arrives meanwhile goes to the collector; a refused obstacle
-                    // ends the run at once, with the sim's reason.
+                    // What arrives meanwhile goes to the collector (a refused obstacle
+                    // ends the run at once, as below).
                     let mut watch = || -> anyhow::Result<()> {
                         while let Ok(seen) = rx.try_recv() {
-                            if let Seen::Event(SimEvent {
-                                kind:
-                                    SimEventKind::ObstacleRejected {
-                                        obstacle_id,
-                                        detail,
-                                    },
-                                ..
-                            }) = &seen
-                                && obstacle_ids.contains(obstacle_id)
-                            {
-                                anyhow::bail!("the sim refused obstacle {obstacle_id}: {detail}");
-                            }
+                            refused(&seen, &obstacle_ids)?;
                             collector.take(seen);
                         }
                         Ok(())
@@ -384,6 +376,26 @@ fn request_plan(
         trajectory.stats.detail
     );
     Ok(trajectory.stats)
+}
+
+/// An error when `seen` says the sim refused one of the scenario's obstacles `ids`: a run
+/// without it is not the scenario's (the sim refuses an obstacle over its budget of parts,
+/// `sim.max_obstacle_parts`, for one).
+fn refused(seen: &Seen, ids: &[String]) -> anyhow::Result<()> {
+    if let Seen::Event(SimEvent {
+        tick,
+        kind:
+            SimEventKind::ObstacleRejected {
+                obstacle_id,
+                detail,
+            },
+        ..
+    }) = seen
+        && ids.contains(obstacle_id)
+    {
+        anyhow::bail!("the sim refused obstacle {obstacle_id} at tick {tick}: {detail}");
+    }
+    Ok(())
 }
 
 /// Realtime: the sim starts paused ([`Strategy::apply`]), so that tick 1, the run's
