@@ -96,17 +96,24 @@ fn oracle_step(oracle: &mut Controller, tick: u64, target: &FlangeTarget) -> Vec
     encode(&t)
 }
 
+/// A core given the goal at time zero, and its oracle, after ticks `0..ticks` answered
+/// (each at `tick` ms) towards the goal.
+fn following_the_goal(strategy: ReactiveStrategy, ticks: u64) -> (ReactiveCore, Controller) {
+    let config = config(strategy);
+    let mut core = ReactiveCore::new(Robot::panda(), &config, &PANDA_READY, DT);
+    let mut oracle = Controller::new(Robot::panda(), &config, &PANDA_READY, DT);
+    core.handle(Inbound::Goal(GOAL), Duration::ZERO);
+    for tick in 0..ticks {
+        let (target, _) = answered(&feed(&mut core, tick, Duration::from_millis(tick)));
+        assert_eq!(target, oracle_step(&mut oracle, tick, &towards_goal()));
+    }
+    (core, oracle)
+}
+
 #[test]
 fn the_sims_loss_drops_the_flange_goal_and_says_so() {
     for strategy in [ReactiveStrategy::Qp, ReactiveStrategy::Seed] {
-        let config = config(strategy);
-        let mut core = ReactiveCore::new(Robot::panda(), &config, &PANDA_READY, DT);
-        let mut oracle = Controller::new(Robot::panda(), &config, &PANDA_READY, DT);
-        core.handle(Inbound::Goal(GOAL), Duration::ZERO);
-        for tick in 0..3 {
-            let (target, _) = answered(&feed(&mut core, tick, Duration::from_millis(tick)));
-            assert_eq!(target, oracle_step(&mut oracle, tick, &towards_goal()));
-        }
+        let (mut core, mut oracle) = following_the_goal(strategy, 3);
         let gone = core.handle(Inbound::SimGone, Duration::from_millis(5));
         let idle = gone.idle.expect("an idle status on the sim's loss");
         assert!(
@@ -128,14 +135,7 @@ fn the_sims_loss_drops_the_flange_goal_and_says_so() {
 #[test]
 fn a_sim_reset_drops_the_flange_goal_and_says_so() {
     for strategy in [ReactiveStrategy::Qp, ReactiveStrategy::Seed] {
-        let config = config(strategy);
-        let mut core = ReactiveCore::new(Robot::panda(), &config, &PANDA_READY, DT);
-        let mut oracle = Controller::new(Robot::panda(), &config, &PANDA_READY, DT);
-        core.handle(Inbound::Goal(GOAL), Duration::ZERO);
-        for tick in 0..5 {
-            let (target, _) = answered(&feed(&mut core, tick, Duration::from_millis(tick)));
-            assert_eq!(target, oracle_step(&mut oracle, tick, &towards_goal()));
-        }
+        let (mut core, mut oracle) = following_the_goal(strategy, 5);
         // The sim is reset: tick 1 after tick 4.
         oracle.reset();
         let (target, condition) = answered(&feed(&mut core, 1, Duration::from_millis(6)));
@@ -168,14 +168,7 @@ fn a_sim_reset_drops_the_flange_goal_and_says_so() {
 #[test]
 fn a_sim_reset_after_a_state_timeout_drops_the_flange_goal_too() {
     for strategy in [ReactiveStrategy::Qp, ReactiveStrategy::Seed] {
-        let config = config(strategy);
-        let mut core = ReactiveCore::new(Robot::panda(), &config, &PANDA_READY, DT);
-        let mut oracle = Controller::new(Robot::panda(), &config, &PANDA_READY, DT);
-        core.handle(Inbound::Goal(GOAL), Duration::ZERO);
-        for tick in 0..5 {
-            let (target, _) = answered(&feed(&mut core, tick, Duration::from_millis(tick)));
-            assert_eq!(target, oracle_step(&mut oracle, tick, &towards_goal()));
-        }
+        let (mut core, mut oracle) = following_the_goal(strategy, 5);
         let late = Duration::from_millis(4) + core.state_timeout() + Duration::from_millis(1);
         let idle = core.poll(late).idle.expect("an idle status on the timeout");
         assert!(

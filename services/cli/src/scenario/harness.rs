@@ -354,20 +354,8 @@ fn request_plan(
     request: &PlanRequest,
 ) -> anyhow::Result<SolverStats> {
     let key = keys::plan(robot)?;
-    let replies = session
-        .get(key.clone())
-        .payload(encode(request))
-        .timeout(PLAN_WAIT)
-        .wait()
-        .map_err(|e| anyhow::anyhow!("cannot query {key}: {e}"))?;
-    let reply = replies
-        .recv_timeout(PLAN_WAIT)
-        .map_err(|e| anyhow::anyhow!("no plan from {key}: {e}"))?
-        .ok_or_else(|| anyhow::anyhow!("no plan from {key} within {PLAN_WAIT:?}"))?;
-    let sample = reply
-        .result()
-        .map_err(|e| anyhow::anyhow!("{key} answered with an error: {e:?}"))?;
-    let trajectory: Trajectory = decode(&sample.payload().to_bytes())
+    let payload = query_one(session, &key, encode(request), PLAN_WAIT)?;
+    let trajectory: Trajectory = decode(&payload)
         .map_err(|e| anyhow::anyhow!("{key} answered with a bad trajectory: {e}"))?;
     anyhow::ensure!(
         !trajectory.waypoints.is_empty(),
@@ -435,24 +423,36 @@ fn resume_with_obstacles(
         std::thread::sleep(Duration::from_millis(1));
     }
     let key = keys::control(robot)?;
-    let replies = session
-        .get(key.clone())
-        .payload(encode(&ControlRequest::Resume))
-        .timeout(STALL)
-        .wait()
-        .map_err(|e| anyhow::anyhow!("cannot query {key}: {e}"))?;
-    let reply = replies
-        .recv_timeout(STALL)
-        .map_err(|e| anyhow::anyhow!("no reply from {key}: {e}"))?
-        .ok_or_else(|| anyhow::anyhow!("no reply from {key} within {STALL:?}"))?;
-    let sample = reply
-        .result()
-        .map_err(|e| anyhow::anyhow!("{key} answered with an error: {e:?}"))?;
-    match decode::<ControlReply>(&sample.payload().to_bytes()) {
+    let payload = query_one(session, &key, encode(&ControlRequest::Resume), STALL)?;
+    match decode::<ControlReply>(&payload) {
         Ok(ControlReply::Done { .. }) => Ok(()),
         Ok(other) => anyhow::bail!("the sim did not resume: {other:?}"),
         Err(e) => anyhow::bail!("{key} answered with a bad reply: {e}"),
     }
+}
+
+/// Queries `key` with `payload` and returns the first reply's payload, waiting at most
+/// `wait`; an error when none comes or it is an error reply.
+fn query_one(
+    session: &zenoh::Session,
+    key: &str,
+    payload: Vec<u8>,
+    wait: Duration,
+) -> anyhow::Result<Vec<u8>> {
+    let replies = session
+        .get(key.to_owned())
+        .payload(payload)
+        .timeout(wait)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("cannot query {key}: {e}"))?;
+    let reply = replies
+        .recv_timeout(wait)
+        .map_err(|e| anyhow::anyhow!("no reply from {key}: {e}"))?
+        .ok_or_else(|| anyhow::anyhow!("no reply from {key} within {wait:?}"))?;
+    let sample = reply
+        .result()
+        .map_err(|e| anyhow::anyhow!("{key} answered with an error: {e:?}"))?;
+    Ok(sample.payload().to_bytes().into_owned())
 }
 
 fn put(publisher: &Publisher<'_>, bytes: Vec<u8>) -> anyhow::Result<()> {
