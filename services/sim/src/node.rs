@@ -839,11 +839,12 @@ fn run_realtime(schedule: &Schedule, mut members: Vec<Member>, bell: &Bell) -> O
         if !members.iter().any(|m| m.sim.node.core.may_step()) {
             // All paused: serve what comes until one may step again (a Resume or Step
             // acts at once), at least every 20 ms back to see who stopped.
-            let until = Instant::now() + Duration::from_millis(20);
-            while Instant::now() < until
-                && !members.iter().any(|m| m.sim.node.core.may_step())
-                && serve_pass(&mut members, bell, until)
-            {}
+            serve_while(
+                &mut members,
+                bell,
+                Instant::now() + Duration::from_millis(20),
+                |members| !members.iter().any(|m| m.sim.node.core.may_step()),
+            );
             origin = Instant::now();
             ticks_since_origin = 0;
             continue;
@@ -938,6 +939,16 @@ impl Served for Member {
 /// member in turn, sleeping on `bell` (rung by every member's inbox) while none waits;
 /// returns how many it handled.
 fn serve_until(members: &mut [impl Served], bell: &Bell, deadline: Instant) -> usize {
+    serve_while(members, bell, deadline, |_| true)
+}
+
+/// [`serve_until`], ending sooner when `more` says no after a round that handled any.
+fn serve_while<M: Served>(
+    members: &mut [M],
+    bell: &Bell,
+    deadline: Instant,
+    more: impl Fn(&[M]) -> bool,
+) -> usize {
     let mut handled = 0;
     while Instant::now() < deadline {
         let mut any = false;
@@ -951,25 +962,14 @@ fn serve_until(members: &mut [impl Served], bell: &Bell, deadline: Instant) -> u
                 member.serve(message);
             }
         }
+        if any && !more(members) {
+            break;
+        }
         if !any && !bell.wait(deadline) {
             break;
         }
     }
     handled
-}
-
-/// One pass over the members' inboxes, at most one message each; when none had one,
-/// waits for the bell until `deadline`. False once `deadline` has passed with nothing
-/// served.
-fn serve_pass(members: &mut [impl Served], bell: &Bell, deadline: Instant) -> bool {
-    let mut any = false;
-    for member in members.iter_mut() {
-        if let Some(message) = member.inbox().try_pop() {
-            any = true;
-            member.serve(message);
-        }
-    }
-    any || bell.wait(deadline)
 }
 
 /// Hands the members' inbound messages to them as they come without ever blocking,
