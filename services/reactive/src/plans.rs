@@ -20,9 +20,8 @@
 //!   arm inside the safety distance) moved the arm off every plan made at or before it,
 //!   which assumed an arm that followed them. Otherwise there is no valid plan, and the
 //!   reason says which rule failed.
-//! - The planner's loss (its token gone) and the sim's reset forget every plan. An escape
-//!   later than the tick being answered is another run's (the sim was reset while the
-//!   core did not see the tick go back, e.g. after a state timeout): it is forgotten.
+//! - The planner's loss (its token gone) and the sim's reset forget every plan and the
+//!   escape (the core sees a reset after a state timeout too: `core.rs`).
 
 use zenarm_config::reactive::HybridConfig;
 use zenarm_messages::{PlannedTrajectory, SolveStatus};
@@ -115,13 +114,6 @@ impl Plans {
     /// answered), after handing over to the newest plan that has started; or why there is
     /// no valid plan.
     pub(crate) fn sample(&mut self, t: f64) -> Result<(u64, PlanSample), String> {
-        // An escape after `t` is another run's (see the module docs).
-        if self
-            .escaped_at
-            .is_some_and(|tick| tick as f64 * self.dt > t + TIME_EPS_S)
-        {
-            self.escaped_at = None;
-        }
         if !self.alive {
             return Err(format!("the planner {:?} is not alive", self.planner));
         }
@@ -204,17 +196,5 @@ mod tests {
         );
         p.offer(plan(2, 51, 0.6));
         assert_eq!(p.sample(0.6).map(|(sequence, _)| sequence), Ok(2));
-    }
-
-    #[test]
-    fn an_escape_later_than_the_tick_answered_is_another_runs() {
-        // The sim started over without the core seeing its tick go back: the old run's
-        // escape at tick 5000 (50 s) must not hold the new run's plans off.
-        let mut p = plans();
-        p.escaped(5000);
-        p.offer(plan(1, 10, 0.15));
-        assert_eq!(p.sample(0.2).map(|(sequence, _)| sequence), Ok(1));
-        // Forgotten for good: the new run reaching tick 5000 does not bring it back.
-        assert_eq!(p.escaped_at, None);
     }
 }

@@ -104,6 +104,8 @@ struct Run {
     /// Where the flange was at the first state (the core's hold without a task).
     hold: Option<FlangeTarget>,
     tick: u64,
+    /// The core's clock, in ticks (it runs on through a sim reset).
+    clock: u64,
     q: Vec<f64>,
     qd: Vec<f64>,
 }
@@ -118,13 +120,17 @@ impl Run {
             hold: None,
             robot,
             tick: 0,
+            clock: 0,
             q,
             qd: vec![0.0; 7],
         }
     }
 
     fn give(&mut self, inbound: Inbound) {
-        assert_eq!(self.core.handle(inbound, ms(self.tick)), Outputs::default());
+        assert_eq!(
+            self.core.handle(inbound, ms(self.clock)),
+            Outputs::default()
+        );
     }
 
     /// Answers the next tick; checks the answer against the oracle stepped with
@@ -146,7 +152,7 @@ impl Run {
         self.give(Inbound::State(state.clone()));
         let out = self
             .core
-            .handle(Inbound::Distances(distances.clone()), ms(tick));
+            .handle(Inbound::Distances(distances.clone()), ms(self.clock));
         let Outputs {
             idle: None,
             command: Some(Command::Answer { target, status }),
@@ -167,6 +173,7 @@ impl Run {
         self.q.clone_from(&target.q);
         self.qd = target.qd.clone().expect("velocities");
         self.tick += 1;
+        self.clock += 1;
         (target, status)
     }
 
@@ -432,6 +439,58 @@ fn after_an_escape_the_plans_made_before_it_are_not_followed() {
     for _ in 0..20 {
         let t = run.t_end();
         let (_, status) = run.tick(Some(&sample(&after, t)));
+        assert_eq!(status.condition, NodeCondition::Nominal);
+    }
+}
+
+/// The sim paused for longer than the state timeout, then reset: the core reports itself
+/// idle, and the tick going back still forgets the old run's escape and plans, so the new
+/// run's plans are followed (before, the escape held off every plan planned before its
+/// tick).
+#[test]
+fn a_reset_after_a_state_timeout_forgets_the_old_runs_escape() {
+    let mut run = Run::new(&config());
+    run.give(Inbound::PlannerAlive);
+    let before = plan(1, 0, 0.0, 3.0, swing);
+    run.give(Inbound::Plan(before.clone()));
+    for _ in 0..20 {
+        let t = run.t_end();
+        run.tick(Some(&sample(&before, t)));
+    }
+    let frames = run.robot.forward_kinematics(&run.q).expect("fk");
+    let flange = frames[run.robot.end_effector()].translation;
+    let t = run.t_end();
+    let (_, status) = run.tick_among(Some(&sample(&before, t)), &[("ball", flange, 0.05)]);
+    assert!(
+        matches!(&status.condition, NodeCondition::Degraded { detail } if detail.starts_with("dampers relaxed")),
+        "{:?}",
+        status.condition
+    );
+    // A second of silence (the state timeout is 0.5 s), then the sim starts over.
+    run.clock += 240;
+    let idle = run
+        .core
+        .poll(ms(run.clock))
+        .idle
+        .expect("the timeout's idle status");
+    assert!(
+        matches!(idle.condition, NodeCondition::Idle { .. }),
+        "{idle:?}"
+    );
+    run.oracle.reset();
+    run.hold = None;
+    run.tick = 0;
+    run.q = PANDA_READY.to_vec();
+    run.qd = vec![0.0; 7];
+    // Tick 0 of the new run: the reset forgets the plans (the task alone).
+    let (_, status) = run.tick(None);
+    assert!(no_plan(&status).is_some(), "{:?}", status.condition);
+    // The planner's first plan of the new run, made at its tick 1.
+    let fresh = plan(2, run.tick, run.t_end(), 3.0, swing);
+    run.give(Inbound::Plan(fresh.clone()));
+    for _ in 0..20 {
+        let t = run.t_end();
+        let (_, status) = run.tick(Some(&sample(&fresh, t)));
         assert_eq!(status.condition, NodeCondition::Nominal);
     }
 }
