@@ -8,6 +8,7 @@ use clap::{Args, Parser, Subcommand};
 use zenarm_config::{Config, TimeMode};
 use zenarm_runtime::{Role, ZenohArgs};
 
+pub mod control;
 pub mod demo;
 pub mod kin;
 pub mod obstacle;
@@ -87,10 +88,25 @@ pub enum Command {
         /// `robot.fleet`; default: the one robot `robot.name`).
         #[arg(long, value_name = "NAMES")]
         robots: Option<String>,
+        /// Start the sims paused (`sim.start_paused`): each publishes tick 0 and steps
+        /// nothing until `zenarm sim resume` or `zenarm sim step`.
+        #[arg(long)]
+        start_paused: bool,
     },
     /// Add, move, remove or sweep obstacles in a running sim.
     #[command(subcommand)]
     Obstacle(obstacle::ObstacleCommand),
+    /// Pause, resume, step or reset a running sim, or choose the command source it
+    /// follows (its `sim/control` queryable).
+    Sim {
+        /// What to ask of the sim.
+        #[command(subcommand)]
+        command: control::SimCommand,
+        /// How long to wait for the sim's reply, s (a step's comes once its ticks are
+        /// done).
+        #[arg(long, default_value_t = 10.0, value_name = "S")]
+        timeout: f64,
+    },
     /// Scenarios: a task and moving obstacles, run end to end with metrics.
     #[command(subcommand)]
     Scenario(ScenarioCommand),
@@ -336,8 +352,14 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             print!("{}", demo::run(&config)?);
             Ok(ExitCode::SUCCESS)
         }
-        Command::Up { only, mode, robots } => {
+        Command::Up {
+            only,
+            mode,
+            robots,
+            start_paused,
+        } => {
             let mut config = load_config(&cli.common)?;
+            config.sim.start_paused |= start_paused;
             let nodes = up::select(only.as_deref())?;
             if let Some(list) = robots {
                 config.robot.fleet = up::robots(&list)?;
@@ -359,6 +381,16 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let result = obstacle::run(&session, &config.robot.name, command);
             let _ = zenoh::Wait::wait(session.close());
             result?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Sim { command, timeout } => {
+            let wait = positive_seconds("--timeout", timeout)?;
+            let request = command.request()?;
+            let config = load_config(&cli.common)?;
+            let session = zenarm_runtime::open(cli.zenoh.to_config(Role::Client)?)?;
+            let result = control::send(&session, &config.robot.name, &request, wait);
+            let _ = zenoh::Wait::wait(session.close());
+            println!("tick {}", result?);
             Ok(ExitCode::SUCCESS)
         }
         Command::Scenario(ScenarioCommand::Run {

@@ -302,3 +302,51 @@ fn the_optimizer_plans_with_the_sims_world_for_the_operator_only() -> anyhow::Re
     kill(&mut router);
     result
 }
+
+#[test]
+fn only_the_operator_controls_the_sim_from_the_command_line() -> anyhow::Result<()> {
+    let (mut router, endpoint) = start_router()?;
+    let mut sim = node("sim", &endpoint)?;
+    let result = (|| -> anyhow::Result<()> {
+        let observer = session_as("acl-client-viewer.json5", &endpoint)?;
+        let states: Inbox<JointState> = Inbox::new(&observer, &keys::state("panda")?)?;
+        zenarm_tests::wait_alive(&observer, "panda", "sim", Duration::from_secs(20))?;
+        let sim_command = |role: &str, args: &[&str]| {
+            zenarm()
+                .args(["--zenoh-config"])
+                .arg(format!("config/zenoh/acl-client-{role}.json5"))
+                .args(["--connect", &endpoint, "sim", "--timeout", "3"])
+                .args(args)
+                .output()
+        };
+        // The obstacle client's Pause goes unanswered, and the sim runs on.
+        let denied = sim_command("obstacles", &["pause"])?;
+        assert_eq!(denied.status.code(), Some(1));
+        let stderr = String::from_utf8_lossy(&denied.stderr);
+        assert!(stderr.contains("no sim answered"), "{stderr}");
+        let _ = states.drain();
+        states.next(Duration::from_secs(5))?;
+        // The operator's is done: the tick it prints stays while paused.
+        let paused = sim_command("operator", &["pause"])?;
+        let text = String::from_utf8_lossy(&paused.stdout).into_owned();
+        anyhow::ensure!(paused.status.success(), "operator's pause: {paused:?}");
+        let again = sim_command("operator", &["step", "3"])?;
+        anyhow::ensure!(again.status.success(), "operator's step: {again:?}");
+        let tick = |t: &str| -> anyhow::Result<u64> {
+            t.trim()
+                .strip_prefix("tick ")
+                .and_then(|n| n.parse().ok())
+                .ok_or_else(|| anyhow::anyhow!("not a tick: {t:?}"))
+        };
+        assert_eq!(
+            tick(&String::from_utf8_lossy(&again.stdout))?,
+            tick(&text)? + 3
+        );
+        let resumed = sim_command("operator", &["resume"])?;
+        anyhow::ensure!(resumed.status.success(), "operator's resume: {resumed:?}");
+        Ok(())
+    })();
+    kill(&mut sim);
+    kill(&mut router);
+    result
+}

@@ -456,3 +456,119 @@ fn up_runs_sim_and_reactive_together_behind_one_endpoint() -> anyhow::Result<()>
     assert!(code.success(), "zenarm up exited with {code:?}");
     Ok(())
 }
+
+/// The tick a `zenarm sim ...` command printed (`tick N`), after asserting it succeeded.
+fn printed_tick(out: &Output) -> u64 {
+    ok(out);
+    let text = String::from_utf8_lossy(&out.stdout);
+    text.trim()
+        .strip_prefix("tick ")
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("not a tick: {text:?}"))
+}
+
+#[test]
+fn a_sim_started_paused_is_stepped_resumed_and_reset_from_the_command_line() -> anyhow::Result<()> {
+    // `zenarm up --start-paused` in its own process; every control request from other
+    // `zenarm sim` processes, as an operator drives it.
+    let net = LoopbackNet::new()?;
+    let mut sim = KillOnDrop(
+        Command::new(env!("CARGO_BIN_EXE_zenarm"))
+            .args([
+                "up",
+                "--only",
+                "sim",
+                "--start-paused",
+                "--listen",
+                "tcp/127.0.0.1:0",
+                "--connect",
+                net.endpoint(),
+            ])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()?,
+    );
+    let result = (|| -> anyhow::Result<()> {
+        zenarm_tests::wait_alive(net.hub(), "panda", "sim", Duration::from_secs(20))?;
+        // Started paused: still at tick 0, however long it took to come up.
+        assert_eq!(printed_tick(&zenarm(&net, &["sim", "pause"])), 0);
+        assert_eq!(printed_tick(&zenarm(&net, &["sim", "step", "5"])), 5);
+        assert_eq!(printed_tick(&zenarm(&net, &["sim", "pause"])), 5);
+        // A step needs a paused sim; the sim's reason is the error.
+        let resumed = printed_tick(&zenarm(&net, &["sim", "resume"]));
+        assert!(resumed >= 5, "{resumed}");
+        let refused = zenarm(&net, &["sim", "step"]);
+        assert_eq!(refused.status.code(), Some(1));
+        let stderr = String::from_utf8_lossy(&refused.stderr);
+        assert!(stderr.contains("paused"), "{stderr}");
+        // Running: time goes on until paused.
+        let deadline = std::time::Instant::now() + Duration::from_secs(10);
+        let paused_at = loop {
+            let tick = printed_tick(&zenarm(&net, &["sim", "pause"]));
+            if tick > resumed {
+                break tick;
+            }
+            ok(&zenarm(&net, &["sim", "resume"]));
+            anyhow::ensure!(
+                std::time::Instant::now() < deadline,
+                "the resumed sim did not advance"
+            );
+        };
+        assert_eq!(printed_tick(&zenarm(&net, &["sim", "pause"])), paused_at);
+        // A reset with three joints of seven is refused, one to the start is done.
+        let refused = zenarm(&net, &["sim", "reset", "--q", "0", "0", "0"]);
+        assert_eq!(refused.status.code(), Some(1));
+        assert!(
+            String::from_utf8_lossy(&refused.stderr).contains("the sim refused"),
+            "{}",
+            String::from_utf8_lossy(&refused.stderr)
+        );
+        assert_eq!(printed_tick(&zenarm(&net, &["sim", "reset"])), 0);
+        assert_eq!(
+            printed_tick(&zenarm(&net, &["sim", "source", "optimizer"])),
+            0
+        );
+        // Requests that can never be valid are usage errors, not sent.
+        for args in [
+            &["sim", "step", "0"][..],
+            &["sim", "source", "bad/name"],
+            &["sim", "reset", "--q", "nan", "0", "0", "0", "0", "0", "0"],
+            &["sim", "--timeout", "0", "pause"],
+        ] {
+            let out = zenarm(&net, args);
+            assert_eq!(
+                out.status.code(),
+                Some(2),
+                "{args:?}: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        Ok(())
+    })();
+    Command::new("kill")
+        .args(["-INT", &sim.0.id().to_string()])
+        .status()?;
+    let status = sim.0.wait()?;
+    result?;
+    assert!(status.success(), "the sim process exited with {status:?}");
+    // No sim any more: the command says so and fails.
+    let out = zenarm(&net, &["sim", "--timeout", "1", "pause"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("no sim answered"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    Ok(())
+}
+
+/// A child process killed when dropped, so that a failed assertion leaves none behind.
+struct KillOnDrop(std::process::Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        // Already waited for on the test's own path: both calls then do nothing.
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
