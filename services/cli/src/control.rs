@@ -87,10 +87,19 @@ pub fn send(
         .wait()
         .map_err(|e| anyhow::anyhow!("cannot query {key}: {e}"))?;
     let reply = replies.recv_timeout(wait).ok().flatten().ok_or_else(|| {
+        // A step is answered once its ticks are done: a lockstep sim takes them only as
+        // fast as its participants answer.
+        let step = match request {
+            ControlRequest::Step { ticks } => format!(
+                ", or it has not done the {ticks} ticks yet (a lockstep sim steps as its \
+                 participants answer; --timeout waits longer)"
+            ),
+            _ => String::new(),
+        };
         anyhow::anyhow!(
             "no sim answered {key} within {wait:?}: is a sim for robot {robot:?} running \
-                 and reachable? (behind an access-controlled router only the operator role may \
-                 control the sim)"
+             and reachable? (behind an access-controlled router only the operator role may \
+             control the sim){step}"
         )
     })?;
     let sample = reply.result().map_err(|e| {
