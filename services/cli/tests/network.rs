@@ -51,6 +51,21 @@ fn eventually(
     }
 }
 
+/// Asserts that `zenarm args` is refused as a usage error (exit 2), without a panic.
+fn is_usage_error(net: &LoopbackNet, args: &[&str]) {
+    let out = zenarm(net, args);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+    assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+}
+
+/// Asserts that a command failed (exit 1, not a usage error) saying `text` on stderr.
+fn fails_with(out: &Output, text: &str) {
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains(text), "{stderr}");
+}
+
 fn ok(out: &Output) {
     assert!(
         out.status.success(),
@@ -170,24 +185,12 @@ fn bad_obstacle_commands_are_usage_errors_and_a_missing_sim_is_a_failure() -> an
             "-1",
         ],
     ] {
-        let out = zenarm(&net, args);
-        assert_eq!(
-            out.status.code(),
-            Some(2),
-            "{args:?}: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        assert!(!String::from_utf8_lossy(&out.stderr).contains("panicked"));
+        is_usage_error(&net, args);
     }
     sim.stop()?;
     // No sim any more: a one-shot command says so and fails.
     let out = zenarm(&net, &["obstacle", "move", "ball", "0.5", "0", "0.5"]);
-    assert_eq!(out.status.code(), Some(1));
-    assert!(
-        String::from_utf8_lossy(&out.stderr).contains("no sim subscribes"),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    fails_with(&out, "no sim subscribes");
     Ok(())
 }
 
@@ -497,10 +500,10 @@ fn a_sim_started_paused_is_stepped_resumed_and_reset_from_the_command_line() -> 
         // A step needs a paused sim; the sim's reason is the error.
         let resumed = printed_tick(&zenarm(&net, &["sim", "resume"]));
         assert!(resumed >= 5, "{resumed}");
-        let refused = zenarm(&net, &["sim", "step"]);
-        assert_eq!(refused.status.code(), Some(1));
-        let stderr = String::from_utf8_lossy(&refused.stderr);
-        assert!(stderr.contains("paused"), "{stderr}");
+        fails_with(
+            &zenarm(&net, &["sim", "step"]),
+            "needs the sim to be paused",
+        );
         // Running: time goes on until paused.
         let deadline = std::time::Instant::now() + Duration::from_secs(10);
         let paused_at = loop {
@@ -516,12 +519,9 @@ fn a_sim_started_paused_is_stepped_resumed_and_reset_from_the_command_line() -> 
         };
         assert_eq!(printed_tick(&zenarm(&net, &["sim", "pause"])), paused_at);
         // A reset with three joints of seven is refused, one to the start is done.
-        let refused = zenarm(&net, &["sim", "reset", "--q", "0", "0", "0"]);
-        assert_eq!(refused.status.code(), Some(1));
-        assert!(
-            String::from_utf8_lossy(&refused.stderr).contains("the sim refused"),
-            "{}",
-            String::from_utf8_lossy(&refused.stderr)
+        fails_with(
+            &zenarm(&net, &["sim", "reset", "--q", "0", "0", "0"]),
+            "the sim refused",
         );
         assert_eq!(printed_tick(&zenarm(&net, &["sim", "reset"])), 0);
         assert_eq!(
@@ -535,13 +535,7 @@ fn a_sim_started_paused_is_stepped_resumed_and_reset_from_the_command_line() -> 
             &["sim", "reset", "--q", "nan", "0", "0", "0", "0", "0", "0"],
             &["sim", "--timeout", "0", "pause"],
         ] {
-            let out = zenarm(&net, args);
-            assert_eq!(
-                out.status.code(),
-                Some(2),
-                "{args:?}: {}",
-                String::from_utf8_lossy(&out.stderr)
-            );
+            is_usage_error(&net, args);
         }
         Ok(())
     })();
@@ -552,12 +546,9 @@ fn a_sim_started_paused_is_stepped_resumed_and_reset_from_the_command_line() -> 
     result?;
     assert!(status.success(), "the sim process exited with {status:?}");
     // No sim any more: the command says so and fails.
-    let out = zenarm(&net, &["sim", "--timeout", "1", "pause"]);
-    assert_eq!(out.status.code(), Some(1));
-    assert!(
-        String::from_utf8_lossy(&out.stderr).contains("no sim answered"),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    fails_with(
+        &zenarm(&net, &["sim", "--timeout", "1", "pause"]),
+        "no sim answered",
     );
     Ok(())
 }
