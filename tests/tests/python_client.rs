@@ -1,6 +1,8 @@
 //! `scripts/move_obstacle.py`, a plain Python Zenoh client packing the wire format with
 //! `struct`, sweeps a sphere through a running sim; the sim's reported distance follows
-//! the script from the start pose to the end pose.
+//! the script from the start pose to the end pose. `scripts/sim_control.py`, the same kind
+//! of client, pauses, steps, resumes and resets a sim started paused, and reports what
+//! the sim refuses.
 //!
 //! Needs the `eclipse-zenoh` Python package (scripts/requirements.txt), so it is ignored
 //! by a plain `cargo test`; `.ci/run` installs the package in a virtual environment and
@@ -89,5 +91,65 @@ fn the_python_sweep_moves_the_obstacle_and_the_distance_follows() -> anyhow::Res
         );
     }
     sim.stop()?;
+    Ok(())
+}
+
+/// `scripts/sim_control.py ARGS` against `net`: (exit code, stdout, stderr).
+fn sim_control(net: &LoopbackNet, args: &[&str]) -> anyhow::Result<(Option<i32>, String, String)> {
+    let python = std::env::var("ZENARM_PYTHON").unwrap_or_else(|_| "python3".into());
+    let out = Command::new(&python)
+        .arg(repo_root().join("scripts/sim_control.py"))
+        .args(["--connect", net.endpoint(), "--timeout", "5"])
+        .args(args)
+        .output()?;
+    Ok((
+        out.status.code(),
+        String::from_utf8_lossy(&out.stdout).trim().to_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    ))
+}
+
+#[test]
+#[ignore = "needs the eclipse-zenoh Python package; .ci/run runs it with ZENARM_PYTHON set"]
+fn the_python_control_script_steps_resumes_and_resets_a_paused_sim() -> anyhow::Result<()> {
+    let net = LoopbackNet::new()?;
+    let mut config = Config::default();
+    config.sim.start_paused = true;
+    let sim = start_sim(&net, &config)?;
+    let client = net.session()?;
+    let states: Inbox<zenarm_messages::JointState> = Inbox::new(&client, &keys::state("panda")?)?;
+    let done = |args: &[&str]| -> anyhow::Result<String> {
+        let (code, stdout, stderr) = sim_control(&net, args)?;
+        anyhow::ensure!(code == Some(0), "{args:?}: exit {code:?}: {stderr}");
+        Ok(stdout)
+    };
+    assert_eq!(done(&["pause"])?, "tick 0");
+    assert_eq!(done(&["step", "3"])?, "tick 3");
+    // The sim published exactly those three ticks' states after tick 0.
+    std::thread::sleep(Duration::from_millis(100));
+    let ticks: Vec<u64> = states.drain().iter().map(|s| s.tick).collect();
+    assert!(ticks.ends_with(&[1, 2, 3]), "{ticks:?}");
+    // Refused by the sim: exit 1 with its reason.
+    let (code, _, stderr) = sim_control(&net, &["reset", "0", "0", "0"])?;
+    assert_eq!(code, Some(1), "{stderr}");
+    assert!(stderr.contains("the sim refused"), "{stderr}");
+    let (code, _, stderr) =
+        sim_control(&net, &["resume"]).and_then(|_| sim_control(&net, &["step"]))?;
+    assert_eq!(code, Some(1), "{stderr}");
+    assert!(stderr.contains("paused"), "{stderr}");
+    // Never valid: exit 2 before anything is sent.
+    for args in [
+        &["step", "0"][..],
+        &["source", "bad/name"],
+        &["reset", "nan"],
+    ] {
+        let (code, _, stderr) = sim_control(&net, args)?;
+        assert_eq!(code, Some(2), "{args:?}: {stderr}");
+    }
+    assert_eq!(done(&["reset"])?, "tick 0");
+    sim.stop()?;
+    let (code, _, stderr) = sim_control(&net, &["pause"])?;
+    assert_eq!(code, Some(1), "{stderr}");
+    assert!(stderr.contains("no sim answered"), "{stderr}");
     Ok(())
 }
