@@ -57,7 +57,8 @@ fn main() -> anyhow::Result<()> {
         loose.safety_distance_m = scenario.safety_distance_m - CLEARANCE_ALLOWANCE_M;
         loose.max_iterations = 400;
         for (label, request) in [("served", &served), ("loosest", &loose)] {
-            let (status, rms, free) = solve_and_measure(&robot, &scenario, request, largest_radius)?;
+            let (status, rms, free) =
+                solve_and_measure(&robot, &scenario, request, largest_radius)?;
             println!(
                 "| {} | {label} | {status} | {:.2} | {free} |",
                 scenario.name,
