@@ -221,8 +221,9 @@ pub struct SimConfig {
     pub shared_thread: bool,
     /// Start paused: the sim publishes tick 0 and serves what comes in (obstacle
     /// updates without a tick are applied, snapshots and control requests answered) but
-    /// steps no tick until a `Resume` or `Step` control request. A realtime scenario run
-    /// starts its sim so, to put its obstacles in the world before tick 1. Default false.
+    /// steps no tick until a `Resume` or `Step` control request (`zenarm sim resume`,
+    /// `zenarm sim step`). A realtime scenario run starts its sim so, to put its obstacles
+    /// in the world before tick 1. `zenarm up --start-paused` sets it. Default false.
     pub start_paused: bool,
     /// Lockstep mode settings.
     pub lockstep: LockstepConfig,
