@@ -468,10 +468,13 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 .map(|d| positive_seconds("--duration", d))
                 .transpose()?;
             let config = load_config(&cli.common)?;
-            let session = zenarm_runtime::open(cli.zenoh.to_config(Role::Client)?)?;
-            let result = record::record(&session, &config, &out, duration);
-            let _ = zenoh::Wait::wait(session.close());
-            let stats = result?;
+            let zenoh_config = cli.zenoh.to_config(Role::Client)?;
+            let stats = record::record(
+                || zenarm_runtime::open(zenoh_config),
+                &config,
+                &out,
+                duration,
+            )?;
             print!("{}", record::summary(&stats));
             if stats.joint_states == 0 {
                 eprintln!(
@@ -501,17 +504,15 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             } else {
                 zenarm_recorder::replay::Pace::Speed(speed)
             };
-            let session = zenarm_runtime::open(cli.zenoh.to_config(Role::Client)?)?;
-            let result = record::replay(
-                &session,
+            let zenoh_config = cli.zenoh.to_config(Role::Client)?;
+            let replayed = record::replay(
+                || zenarm_runtime::open(zenoh_config),
                 &file,
                 pace,
                 wait,
                 cli.common.robot.as_deref(),
                 with_commands,
-            );
-            let _ = zenoh::Wait::wait(session.close());
-            let replayed = result?;
+            )?;
             println!(
                 "replayed {} messages on {} keys{}",
                 replayed.stats.published,

@@ -18,6 +18,7 @@ use zenarm_config::Config;
 use zenarm_recorder::replay::{Pace, ReplayStats};
 use zenarm_recorder::{LogClock, RecordStats, Recorder, live};
 use zenarm_runtime::Shutdown;
+use zenoh::Wait;
 
 use crate::UsageError;
 
@@ -38,17 +39,41 @@ fn recorder(
     )?)
 }
 
-/// Records robot `config.robot.name`'s keys from `session` into `out` for `duration` (or
-/// until Ctrl-C / SIGTERM); returns what was recorded.
+/// Records robot `config.robot.name`'s keys into `out` for `duration` (or until Ctrl-C /
+/// SIGTERM), on the session `open` gives, and closes it; returns what was recorded. `out`
+/// is created first (it must not exist), so that a path that cannot be written fails
+/// before any network; when the session cannot be opened the new, empty file is removed.
 pub fn record(
-    session: &zenoh::Session,
+    open: impl FnOnce() -> anyhow::Result<zenoh::Session>,
     config: &Config,
     out: &Path,
     duration: Option<Duration>,
 ) -> anyhow::Result<RecordStats> {
     let shutdown = Shutdown::on_signals()?;
     let (ctx, writer) = zenarm_recorder::create_mcap(out)?;
-    let recorder = recorder(config, &ctx)?;
+    let session = match open() {
+        Ok(session) => session,
+        Err(e) => {
+            let _ = writer.close();
+            let _ = std::fs::remove_file(out);
+            return Err(e);
+        }
+    };
+    let result = record_on(&session, config, out, duration, &shutdown, &ctx, writer);
+    let _ = session.close().wait();
+    result
+}
+
+fn record_on(
+    session: &zenoh::Session,
+    config: &Config,
+    out: &Path,
+    duration: Option<Duration>,
+    shutdown: &Shutdown,
+    ctx: &std::sync::Arc<zenarm_recorder::foxglove::Context>,
+    writer: zenarm_recorder::McapFile,
+) -> anyhow::Result<RecordStats> {
+    let recorder = recorder(config, ctx)?;
     let tap = live::tap(session, &config.robot.name, recorder)?;
     if let Some(s) = zenarm_runtime::world_snapshot(session, &config.robot.name, SNAPSHOT_WAIT) {
         tap.seed(s);
@@ -125,7 +150,9 @@ pub struct Replayed {
     pub held_back: u64,
 }
 
-/// Republishes the raw messages of `file` on `session` at `pace`; with `robot`, on that
+/// Republishes the raw messages of `file` at `pace`, on the session `open` gives (opened
+/// once the file is read, so that a missing or bad file fails before any network, and
+/// closed at the end); with `robot`, on that
 /// robot's keys instead of the recorded robot's (`zenarm/<recorded>/...` becomes
 /// `zenarm/<robot>/...`). The messages that act on a robot (joint targets, obstacle
 /// updates, flange goals, hybrid plans: [`zenarm_recorder::replay::actuates`]) are held
@@ -133,7 +160,7 @@ pub struct Replayed {
 /// one they were recorded for (`robot` given and different): a recording replayed onto
 /// its own robot's keys must not drive that robot's arm.
 pub fn replay(
-    session: &zenoh::Session,
+    open: impl FnOnce() -> anyhow::Result<zenoh::Session>,
     file: &Path,
     pace: Pace,
     wait_for_subscribers: Duration,
@@ -206,14 +233,19 @@ pub fn replay(
         });
     }
     let shutdown = Shutdown::on_signals()?;
+    let session = open()?;
     let stats = zenarm_recorder::replay::replay_when_matched(
-        session,
+        &session,
         &messages,
         pace,
         &shutdown,
         wait_for_subscribers,
-    )?;
-    Ok(Replayed { stats, held_back })
+    );
+    let _ = session.close().wait();
+    Ok(Replayed {
+        stats: stats?,
+        held_back,
+    })
 }
 
 /// Serves robot `config.robot.name`'s live traffic over the Foxglove WebSocket protocol

@@ -616,3 +616,45 @@ fn scenario_run_plots_writes_png_figures_of_the_documented_sizes() -> anyhow::Re
     }
     Ok(())
 }
+
+/// A loopback endpoint where nothing listens (a port the OS chose, then let go).
+fn endpoint_without_a_router() -> anyhow::Result<String> {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0")?;
+    let port = listener.local_addr()?.port();
+    drop(listener);
+    Ok(format!("tcp/127.0.0.1:{port}"))
+}
+
+#[test]
+fn record_and_replay_report_a_bad_file_before_the_network_and_leave_no_empty_file()
+-> anyhow::Result<()> {
+    let scratch = ScratchDir::new("record-test-bad-files")?;
+    let endpoint = endpoint_without_a_router()?;
+    // Each command fails (exit 1) saying `text`.
+    let fails_saying = |args: &[&str], text: &str| -> anyhow::Result<()> {
+        let out = zenarm()
+            .args(["--connect", &endpoint])
+            .args(args)
+            .output()?;
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{args:?}: {stderr}");
+        assert!(stderr.contains(text), "{args:?}: {stderr}");
+        Ok(())
+    };
+    let record_to = |path: &Path| {
+        let path = path.to_str().unwrap_or_default().to_owned();
+        move |text: &str| fails_saying(&["record", "--out", &path, "--duration", "1"], text)
+    };
+    // The file's own error, not the unreachable router's.
+    let missing = scratch.path().join("missing.mcap");
+    fails_saying(
+        &["replay", missing.to_str().unwrap_or_default()],
+        "cannot read",
+    )?;
+    record_to(&scratch.path().join("no-such-folder").join("run.mcap"))("cannot create")?;
+    // A good path and no router: the router's error, and no empty recording left behind.
+    let out = scratch.path().join("run.mcap");
+    record_to(&out)("Zenoh")?;
+    assert!(!out.exists(), "{} was left behind", out.display());
+    Ok(())
+}
