@@ -377,10 +377,12 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Command::Obstacle(command) => {
             let config = load_config(&cli.common)?;
-            let session = zenarm_runtime::open(cli.zenoh.to_config(Role::Client)?)?;
-            let result = obstacle::run(&session, &config.robot.name, command);
-            let _ = zenoh::Wait::wait(session.close());
-            result?;
+            let zenoh_config = cli.zenoh.to_config(Role::Client)?;
+            obstacle::run(
+                || zenarm_runtime::open(zenoh_config),
+                &config.robot.name,
+                command,
+            )?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Sim { command, timeout } => {

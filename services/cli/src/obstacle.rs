@@ -270,10 +270,28 @@ fn set(pose: [f64; 3], shape: Option<Shape>) -> ObstacleUpdate {
     }
 }
 
-/// Runs an obstacle command on `session` for robot `robot`.
-pub fn run(session: &zenoh::Session, robot: &str, command: ObstacleCommand) -> anyhow::Result<()> {
+/// An obstacle command checked: what it will send.
+enum Checked {
+    /// One update, returned once the sim's world shows it.
+    Apply { id: String, update: ObstacleUpdate },
+    /// A sweep: its first pose (and shape), then a pose every `period`.
+    Sweep {
+        id: String,
+        first: ObstacleUpdate,
+        sweep: Sweep,
+        period: Duration,
+        back_and_forth: bool,
+    },
+}
+
+/// Checks `command` without the network: a usage error for anything the sim would
+/// refuse by the wire's rules (an id, a shape, a number).
+fn check(command: ObstacleCommand) -> Result<Checked, UsageError> {
+    let id_ok =
+        |id: &str| validate_id(id).map_err(|e| UsageError(format!("obstacle id {id:?}: {e}")));
     match command {
         ObstacleCommand::Add { id, shape, at } => {
+            id_ok(&id)?;
             let shape = shape.shape().ok_or_else(|| {
                 UsageError(
                     "give the shape: --sphere R, --box X Y Z, --capsule R L or --cylinder R L"
@@ -284,20 +302,26 @@ pub fn run(session: &zenoh::Session, robot: &str, command: ObstacleCommand) -> a
             update
                 .validate()
                 .map_err(|e| UsageError(format!("invalid obstacle: {e}")))?;
-            ObstaclePublisher::new(session, robot, &id)?.send_applied(&update)
+            Ok(Checked::Apply { id, update })
         }
         ObstacleCommand::Move { id, position } => {
+            id_ok(&id)?;
             let update = set(point(&position), None);
             update
                 .validate()
                 .map_err(|e| UsageError(format!("invalid position: {e}")))?;
-            ObstaclePublisher::new(session, robot, &id)?.send_applied(&update)
+            Ok(Checked::Apply { id, update })
         }
-        ObstacleCommand::Remove { id } => ObstaclePublisher::new(session, robot, &id)?
-            .send_applied(&ObstacleUpdate {
-                apply_at_tick: None,
-                action: ObstacleAction::Remove,
-            }),
+        ObstacleCommand::Remove { id } => {
+            id_ok(&id)?;
+            Ok(Checked::Apply {
+                id,
+                update: ObstacleUpdate {
+                    apply_at_tick: None,
+                    action: ObstacleAction::Remove,
+                },
+            })
+        }
         ObstacleCommand::Sweep {
             id,
             shape,
@@ -307,14 +331,16 @@ pub fn run(session: &zenoh::Session, robot: &str, command: ObstacleCommand) -> a
             back_and_forth,
             rate,
         } => {
+            id_ok(&id)?;
             if !(speed.is_finite() && speed > 0.0) {
                 return Err(UsageError(format!(
                     "--speed {speed} must be a positive number of m/s"
-                ))
-                .into());
+                )));
             }
             if !(rate.is_finite() && rate > 0.0 && rate <= 10_000.0) {
-                return Err(UsageError(format!("--rate {rate} must be in (0, 10000] Hz")).into());
+                return Err(UsageError(format!(
+                    "--rate {rate} must be in (0, 10000] Hz"
+                )));
             }
             let sweep = Sweep::new(point(&from), point(&to), speed, back_and_forth);
             let first = set(sweep.at(0.0), shape.shape());
@@ -324,12 +350,48 @@ pub fn run(session: &zenoh::Session, robot: &str, command: ObstacleCommand) -> a
             set(sweep.at(sweep.duration_s().min(1.0)), None)
                 .validate()
                 .map_err(|e| UsageError(format!("invalid sweep: {e}")))?;
+            Ok(Checked::Sweep {
+                id,
+                first,
+                sweep,
+                period: Duration::from_secs_f64(1.0 / rate),
+                back_and_forth,
+            })
+        }
+    }
+}
+
+/// Runs an obstacle command for robot `robot` on the session `open` gives, and closes
+/// it. The command is checked first: a usage error comes before any network.
+pub fn run(
+    open: impl FnOnce() -> anyhow::Result<zenoh::Session>,
+    robot: &str,
+    command: ObstacleCommand,
+) -> anyhow::Result<()> {
+    let checked = check(command)?;
+    let session = open()?;
+    let result = perform(&session, robot, checked);
+    let _ = session.close().wait();
+    result
+}
+
+fn perform(session: &zenoh::Session, robot: &str, checked: Checked) -> anyhow::Result<()> {
+    match checked {
+        Checked::Apply { id, update } => {
+            ObstaclePublisher::new(session, robot, &id)?.send_applied(&update)
+        }
+        Checked::Sweep {
+            id,
+            first,
+            sweep,
+            period,
+            back_and_forth,
+        } => {
             let publisher = ObstaclePublisher::new(session, robot, &id)?;
             let shutdown = Shutdown::on_signals()?;
             // The first pose (and the shape) surely arrives; the stream of poses after
             // it is a stream: a lost one is replaced by the next.
             publisher.send_applied(&first)?;
-            let period = Duration::from_secs_f64(1.0 / rate);
             let start = Instant::now();
             let mut k: u32 = 1;
             loop {

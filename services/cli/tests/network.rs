@@ -167,8 +167,8 @@ fn add_move_and_remove_an_obstacle() -> anyhow::Result<()> {
 #[test]
 fn bad_obstacle_commands_are_usage_errors_and_a_missing_sim_is_a_failure() -> anyhow::Result<()> {
     let (net, sim, _client) = setup()?;
-    for args in [
-        &["obstacle", "add", "ball", "--at", "0.5", "0", "0.5"][..],
+    let bad: [&[&str]; 8] = [
+        &["obstacle", "add", "ball", "--at", "0.5", "0", "0.5"],
         &[
             "obstacle", "add", "ball", "--sphere", "-0.05", "--at", "0.5", "0", "0.5",
         ],
@@ -180,12 +180,30 @@ fn bad_obstacle_commands_are_usage_errors_and_a_missing_sim_is_a_failure() -> an
             "obstacle", "add", "bad/id", "--sphere", "0.05", "--at", "0.5", "0", "0.5",
         ],
         &["obstacle", "move", "ball", "nan", "0", "0"],
+        &["obstacle", "remove", "bad/id"],
         &[
             "obstacle", "sweep", "ball", "--from", "0", "0", "0", "--to", "1", "0", "0", "--speed",
             "-1",
         ],
-    ] {
+        &[
+            "obstacle", "sweep", "ball", "--from", "0", "0", "0", "--to", "1", "0", "0", "--speed",
+            "1", "--rate", "0",
+        ],
+    ];
+    for args in bad {
         is_usage_error(&net, args);
+    }
+    // With no router at all they are still usage errors: checked before the network.
+    let listener = std::net::TcpListener::bind("127.0.0.1:0")?;
+    let nowhere = format!("tcp/127.0.0.1:{}", listener.local_addr()?.port());
+    drop(listener);
+    for args in bad {
+        let out = Command::new(env!("CARGO_BIN_EXE_zenarm"))
+            .args(["--connect", &nowhere])
+            .args(args)
+            .output()?;
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
     }
     sim.stop()?;
     // No sim any more: a one-shot command says so and fails.
