@@ -148,7 +148,7 @@ pub enum KinematicsError {
         got: usize,
     },
     /// A joint value is NaN or infinite.
-    #[error("joint value {index} is not finite")]
+    #[error("the joint value at index {index} (0-based) is not finite")]
     NonFinite {
         /// Index of the offending value.
         index: usize,
