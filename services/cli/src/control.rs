@@ -80,6 +80,7 @@ pub fn send(
     wait: Duration,
 ) -> anyhow::Result<u64> {
     let key = keys::control(robot)?;
+    let started = std::time::Instant::now();
     let replies = session
         .get(key.clone())
         .payload(encode(request))
@@ -87,18 +88,26 @@ pub fn send(
         .wait()
         .map_err(|e| anyhow::anyhow!("cannot query {key}: {e}"))?;
     let reply = replies.recv_timeout(wait).ok().flatten().ok_or_else(|| {
+        // Zenoh ends a query at once when nothing it can reach serves the key; only a
+        // sim that serves it and does not answer makes the query wait its time out.
+        let waited = started.elapsed() >= wait;
         // A step is answered once its ticks are done: a lockstep sim takes them only as
         // fast as its participants answer.
         let step = match request {
-            ControlRequest::Step { ticks } => format!(
+            ControlRequest::Step { ticks } if waited => format!(
                 ", or it has not done the {ticks} ticks yet (a lockstep sim steps as its \
                  participants answer; --timeout waits longer)"
             ),
             _ => String::new(),
         };
+        let when = if waited {
+            format!(" within {wait:?}")
+        } else {
+            " (nothing reachable serves it)".to_owned()
+        };
         anyhow::anyhow!(
-            "no sim answered {key} within {wait:?}: is a sim for robot {robot:?} running \
-             and reachable? (behind an access-controlled router only the operator role may \
+            "no sim answered {key}{when}: is a sim for robot {robot:?} running and \
+             reachable? (behind an access-controlled router only the operator role may \
              control the sim){step}"
         )
     })?;
