@@ -22,6 +22,7 @@ import math
 import re
 import struct
 import sys
+import time
 
 import zenoh
 
@@ -111,6 +112,7 @@ def main():
     except zenoh.ZError as e:
         print("error: cannot reach %s: %s" % (args.connect, e), file=sys.stderr)
         return 1
+    started = time.monotonic()
     with session:
         replies = session.get(
             key, payload=control_request(args.command, args), timeout=args.timeout
@@ -125,9 +127,14 @@ def main():
                 return 1
             print("tick %d" % tick)
             return 0
+    # Zenoh ends a query at once when nothing reachable serves the key.
+    if time.monotonic() - started >= args.timeout:
+        when = " within %g s" % args.timeout
+    else:
+        when = " (nothing reachable serves it)"
     print(
-        "error: no sim answered %s within %g s: is a sim for robot %r running and reachable?"
-        % (key, args.timeout, args.robot),
+        "error: no sim answered %s%s: is a sim for robot %r running and reachable?"
+        % (key, when, args.robot),
         file=sys.stderr,
     )
     return 1
