@@ -20,7 +20,6 @@ use std::time::Duration;
 
 use clap::Subcommand;
 use zenarm_messages::{ControlReply, ControlRequest, Message, decode, encode, keys};
-use zenoh::Wait;
 
 use crate::UsageError;
 
@@ -81,13 +80,8 @@ pub fn send(
 ) -> anyhow::Result<u64> {
     let key = keys::control(robot)?;
     let started = std::time::Instant::now();
-    let replies = session
-        .get(key.clone())
-        .payload(encode(request))
-        .timeout(wait)
-        .wait()
-        .map_err(|e| anyhow::anyhow!("cannot query {key}: {e}"))?;
-    let reply = replies.recv_timeout(wait).ok().flatten().ok_or_else(|| {
+    let reply = zenarm_runtime::query_first(session, &key, encode(request), wait)?;
+    let payload = reply.ok_or_else(|| {
         // Zenoh ends a query at once when nothing it can reach serves the key; only a
         // sim that serves it and does not answer makes the query wait its time out.
         let waited = started.elapsed() >= wait;
@@ -111,15 +105,7 @@ pub fn send(
              control the sim){step}"
         )
     })?;
-    let sample = reply.result().map_err(|e| {
-        anyhow::anyhow!(
-            "{key} answered with an error: {}",
-            e.payload()
-                .try_to_string()
-                .unwrap_or_else(|_| "(not text)".into())
-        )
-    })?;
-    match decode::<ControlReply>(&sample.payload().to_bytes()) {
+    match decode::<ControlReply>(&payload) {
         Ok(ControlReply::Done { tick }) => Ok(tick),
         Ok(ControlReply::Refused { detail }) => anyhow::bail!("the sim refused: {detail}"),
         Ok(other) => anyhow::bail!("{key} answered with an unexpected reply: {other:?}"),

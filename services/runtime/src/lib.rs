@@ -284,18 +284,40 @@ pub fn world_snapshot(
 ) -> Option<zenarm_messages::WorldSnapshot> {
     use zenarm_messages::{ControlReply, ControlRequest, decode, encode, keys};
     let key = keys::snapshot(robot).ok()?;
-    let replies = session
-        .get(key)
-        .payload(encode(&ControlRequest::Snapshot))
-        .timeout(timeout)
-        .wait()
-        .ok()?;
-    let reply = replies.recv_timeout(timeout).ok()??;
-    let sample = reply.result().ok()?;
-    match decode::<ControlReply>(&sample.payload().to_bytes()).ok()? {
+    let payload = query_first(session, &key, encode(&ControlRequest::Snapshot), timeout).ok()??;
+    match decode::<ControlReply>(&payload).ok()? {
         ControlReply::Snapshot(world) => Some(world),
         _ => None,
     }
+}
+
+/// Queries `key` with `payload` and returns the first reply's payload, waiting at most
+/// `wait`: `None` when no reply came (nothing reachable serves the key, or what serves it
+/// did not answer in time); an error when the query cannot be sent or the reply is an
+/// error reply (its text, when it has one).
+pub fn query_first(
+    session: &zenoh::Session,
+    key: &str,
+    payload: Vec<u8>,
+    wait: Duration,
+) -> anyhow::Result<Option<Vec<u8>>> {
+    let replies = session
+        .get(key.to_owned())
+        .payload(payload)
+        .timeout(wait)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("cannot query {key}: {e}"))?;
+    let Some(reply) = replies.recv_timeout(wait).ok().flatten() else {
+        return Ok(None);
+    };
+    let sample = reply.result().map_err(|e| {
+        let text = e
+            .payload()
+            .try_to_string()
+            .map_or_else(|_| format!("{e:?}"), |t| t.into_owned());
+        anyhow::anyhow!("{key} answered with an error: {text}")
+    })?;
+    Ok(Some(sample.payload().to_bytes().into_owned()))
 }
 
 /// Waits until `publisher` has at least one matching subscriber.

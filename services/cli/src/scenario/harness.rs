@@ -432,27 +432,15 @@ fn resume_with_obstacles(
 }
 
 /// Queries `key` with `payload` and returns the first reply's payload, waiting at most
-/// `wait`; an error when none comes or it is an error reply.
+/// `wait` ([`zenarm_runtime::query_first`]); an error when none comes.
 fn query_one(
     session: &zenoh::Session,
     key: &str,
     payload: Vec<u8>,
     wait: Duration,
 ) -> anyhow::Result<Vec<u8>> {
-    let replies = session
-        .get(key.to_owned())
-        .payload(payload)
-        .timeout(wait)
-        .wait()
-        .map_err(|e| anyhow::anyhow!("cannot query {key}: {e}"))?;
-    let reply = replies
-        .recv_timeout(wait)
-        .map_err(|e| anyhow::anyhow!("no reply from {key}: {e}"))?
-        .ok_or_else(|| anyhow::anyhow!("no reply from {key} within {wait:?}"))?;
-    let sample = reply
-        .result()
-        .map_err(|e| anyhow::anyhow!("{key} answered with an error: {e:?}"))?;
-    Ok(sample.payload().to_bytes().into_owned())
+    zenarm_runtime::query_first(session, key, payload, wait)?
+        .ok_or_else(|| anyhow::anyhow!("no reply from {key} within {wait:?}"))
 }
 
 fn put(publisher: &Publisher<'_>, bytes: Vec<u8>) -> anyhow::Result<()> {
