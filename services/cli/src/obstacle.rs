@@ -144,8 +144,8 @@ struct ObstaclePublisher<'s> {
 }
 
 impl<'s> ObstaclePublisher<'s> {
+    /// For an `id` [`check`] accepted.
     fn new(session: &'s zenoh::Session, robot: &str, id: &str) -> anyhow::Result<Self> {
-        validate_id(id).map_err(|e| UsageError(format!("obstacle id {id:?}: {e}")))?;
         let key = keys::obstacle(robot, id)?;
         let publisher = session
             .declare_publisher(key.clone())
