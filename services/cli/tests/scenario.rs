@@ -83,6 +83,13 @@ fn direct(scenario: &Scenario, record: &RunRecord) -> (Option<f64>, bool, f64) {
     (min_clearance, exact, rms)
 }
 
+/// The path of the shipped scenario `name` (`config/scenarios/<name>.toml`).
+fn shipped_path(name: &str) -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../config/scenarios")
+        .join(format!("{name}.toml"))
+}
+
 #[test]
 fn every_shipped_scenario_runs_and_its_metrics_match_a_direct_computation() -> anyhow::Result<()> {
     let files = scenarios();
@@ -156,8 +163,7 @@ fn every_shipped_scenario_runs_and_its_metrics_match_a_direct_computation() -> a
 /// clearance at all, the free circle's tracking on the static sphere).
 #[test]
 fn a_realtime_run_has_its_obstacles() -> anyhow::Result<()> {
-    let file = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../config/scenarios/front-circle-static-sphere.toml");
+    let file = shipped_path("front-circle-static-sphere");
     let mut s = Scenario::load(&file)?;
     s.duration_s = 2.0;
     s.script = None;
@@ -187,8 +193,7 @@ fn a_realtime_run_has_its_obstacles() -> anyhow::Result<()> {
 /// (before, the run went on and its metrics had one obstacle fewer).
 #[test]
 fn a_run_whose_sim_refuses_an_obstacle_says_so() -> anyhow::Result<()> {
-    let file = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../config/scenarios/front-circle-pinch.toml");
+    let file = shipped_path("front-circle-pinch");
     let mut s = Scenario::load(&file)?;
     s.duration_s = 1.0;
     let mut config = Config::default();
@@ -209,8 +214,7 @@ fn a_run_whose_sim_refuses_an_obstacle_says_so() -> anyhow::Result<()> {
 
 #[test]
 fn the_same_scenario_twice_gives_identical_metrics() -> anyhow::Result<()> {
-    let file = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../config/scenarios/front-circle-sweeping-sphere.toml");
+    let file = shipped_path("front-circle-sweeping-sphere");
     let s = Scenario::load(&file)?;
     let (a, ra) = scenario::run(&Config::default(), &s, Strategy::Script, false)?;
     let (b, rb) = scenario::run(&Config::default(), &s, Strategy::Script, false)?;
@@ -225,8 +229,7 @@ fn the_same_scenario_twice_gives_identical_metrics() -> anyhow::Result<()> {
 
 #[test]
 fn scenario_run_and_demo_refuse_zenoh_options_they_would_ignore() -> anyhow::Result<()> {
-    let file =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/scenarios/front-circle-free.toml");
+    let file = shipped_path("front-circle-free");
     for args in [
         vec![
             "scenario",
@@ -249,8 +252,7 @@ fn scenario_run_and_demo_refuse_zenoh_options_they_would_ignore() -> anyhow::Res
 
 #[test]
 fn the_binary_writes_the_metrics_json_and_refuses_unknown_strategies() -> anyhow::Result<()> {
-    let file = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../config/scenarios/front-circle-static-sphere.toml");
+    let file = shipped_path("front-circle-static-sphere");
     let out_file = std::env::temp_dir().join(format!("zenarm-metrics-{}.json", std::process::id()));
     let out = Command::new(env!("CARGO_BIN_EXE_zenarm"))
         .args(["scenario", "run"])

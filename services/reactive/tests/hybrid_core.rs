@@ -395,15 +395,10 @@ fn a_plan_that_does_not_fit_or_failed_is_dropped() {
     }
 }
 
-/// Session 16: a tick whose QP relaxed its dampers (an escape: here a sphere appears
-/// around the flange, inside the safety distance) moves the arm off the plans made before
-/// it, which assumed an arm that followed them. Those plans are no longer followed: the
-/// core tracks the task alone, naming the plan and the escape, until a plan made after
-/// the escape starts. Before, the escaped arm was pulled back along the old plan's joints
-/// (on the shipped dropping sphere, the flange 300 mm off the task after the escape).
-#[test]
-fn after_an_escape_the_plans_made_before_it_are_not_followed() {
-    let mut run = Run::new(&config());
+/// The planner alive, its plan 1 (made at tick 0) followed for 20 ticks, then a sphere
+/// round the flange: the dampers cannot all hold and the QP relaxes them (an escape).
+/// Returns the escape's tick.
+fn follow_then_escape(run: &mut Run) -> u64 {
     run.give(Inbound::PlannerAlive);
     let before = plan(1, 0, 0.0, 3.0, swing);
     run.give(Inbound::Plan(before.clone()));
@@ -412,7 +407,6 @@ fn after_an_escape_the_plans_made_before_it_are_not_followed() {
         let (_, status) = run.tick(Some(&sample(&before, t)));
         assert_eq!(status.condition, NodeCondition::Nominal);
     }
-    // A sphere round the flange: the dampers cannot all hold, the QP relaxes them.
     let frames = run.robot.forward_kinematics(&run.q).expect("fk");
     let flange = frames[run.robot.end_effector()].translation;
     let escape = run.tick;
@@ -422,6 +416,19 @@ fn after_an_escape_the_plans_made_before_it_are_not_followed() {
         panic!("{:?}", status.condition);
     };
     assert!(detail.starts_with("dampers relaxed"), "{detail}");
+    escape
+}
+
+/// Session 16: a tick whose QP relaxed its dampers (an escape: here a sphere appears
+/// around the flange, inside the safety distance) moves the arm off the plans made before
+/// it, which assumed an arm that followed them. Those plans are no longer followed: the
+/// core tracks the task alone, naming the plan and the escape, until a plan made after
+/// the escape starts. Before, the escaped arm was pulled back along the old plan's joints
+/// (on the shipped dropping sphere, the flange 300 mm off the task after the escape).
+#[test]
+fn after_an_escape_the_plans_made_before_it_are_not_followed() {
+    let mut run = Run::new(&config());
+    let escape = follow_then_escape(&mut run);
     // The sphere gone again: the plan made before the escape is not followed.
     for _ in 0..10 {
         let (_, status) = run.tick(None);
@@ -450,22 +457,7 @@ fn after_an_escape_the_plans_made_before_it_are_not_followed() {
 #[test]
 fn a_reset_after_a_state_timeout_forgets_the_old_runs_escape() {
     let mut run = Run::new(&config());
-    run.give(Inbound::PlannerAlive);
-    let before = plan(1, 0, 0.0, 3.0, swing);
-    run.give(Inbound::Plan(before.clone()));
-    for _ in 0..20 {
-        let t = run.t_end();
-        run.tick(Some(&sample(&before, t)));
-    }
-    let frames = run.robot.forward_kinematics(&run.q).expect("fk");
-    let flange = frames[run.robot.end_effector()].translation;
-    let t = run.t_end();
-    let (_, status) = run.tick_among(Some(&sample(&before, t)), &[("ball", flange, 0.05)]);
-    assert!(
-        matches!(&status.condition, NodeCondition::Degraded { detail } if detail.starts_with("dampers relaxed")),
-        "{:?}",
-        status.condition
-    );
+    follow_then_escape(&mut run);
     // A second of silence (the state timeout is 0.5 s), then the sim starts over.
     run.clock += 240;
     let idle = run
