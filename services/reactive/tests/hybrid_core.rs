@@ -340,11 +340,7 @@ fn without_a_valid_plan_it_tracks_the_task_alone_and_says_why() {
     // A plan again: followed.
     let back = plan(4, run.tick, run.t_end(), 9.0, swing);
     run.give(Inbound::Plan(back.clone()));
-    for _ in 0..20 {
-        let t = run.t_end();
-        let (_, status) = run.tick(Some(&sample(&back, t)));
-        assert_eq!(status.condition, NodeCondition::Nominal);
-    }
+    follow_nominal(&mut run, &back);
 }
 
 /// Without any plan the hybrid answers exactly as `qp` (the same bytes as a `qp`
@@ -395,6 +391,15 @@ fn a_plan_that_does_not_fit_or_failed_is_dropped() {
     }
 }
 
+/// Twenty ticks following plan `p`, each answered `Nominal`.
+fn follow_nominal(run: &mut Run, p: &PlannedTrajectory) {
+    for _ in 0..20 {
+        let t = run.t_end();
+        let (_, status) = run.tick(Some(&sample(p, t)));
+        assert_eq!(status.condition, NodeCondition::Nominal);
+    }
+}
+
 /// The planner alive, its plan 1 (made at tick 0) followed for 20 ticks, then a sphere
 /// round the flange: the dampers cannot all hold and the QP relaxes them (an escape).
 /// Returns the escape's tick.
@@ -402,11 +407,7 @@ fn follow_then_escape(run: &mut Run) -> u64 {
     run.give(Inbound::PlannerAlive);
     let before = plan(1, 0, 0.0, 3.0, swing);
     run.give(Inbound::Plan(before.clone()));
-    for _ in 0..20 {
-        let t = run.t_end();
-        let (_, status) = run.tick(Some(&sample(&before, t)));
-        assert_eq!(status.condition, NodeCondition::Nominal);
-    }
+    follow_nominal(run, &before);
     let frames = run.robot.forward_kinematics(&run.q).expect("fk");
     let flange = frames[run.robot.end_effector()].translation;
     let escape = run.tick;
@@ -443,11 +444,7 @@ fn after_an_escape_the_plans_made_before_it_are_not_followed() {
     // A plan made after the escape, from the arm where it is: followed from its start.
     let after = plan(2, run.tick, run.t_end(), 3.0, swing_back);
     run.give(Inbound::Plan(after.clone()));
-    for _ in 0..20 {
-        let t = run.t_end();
-        let (_, status) = run.tick(Some(&sample(&after, t)));
-        assert_eq!(status.condition, NodeCondition::Nominal);
-    }
+    follow_nominal(&mut run, &after);
 }
 
 /// The sim paused for longer than the state timeout, then reset: the core reports itself
@@ -480,9 +477,5 @@ fn a_reset_after_a_state_timeout_forgets_the_old_runs_escape() {
     // The planner's first plan of the new run, made at its tick 1.
     let fresh = plan(2, run.tick, run.t_end(), 3.0, swing);
     run.give(Inbound::Plan(fresh.clone()));
-    for _ in 0..20 {
-        let t = run.t_end();
-        let (_, status) = run.tick(Some(&sample(&fresh, t)));
-        assert_eq!(status.condition, NodeCondition::Nominal);
-    }
+    follow_nominal(&mut run, &fresh);
 }
