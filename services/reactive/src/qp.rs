@@ -72,11 +72,20 @@
 //!   cannot all hold: an obstacle inside the safety distance, or closing faster than the
 //!   dampers and the acceleration band allow): each damper row gets a slack,
 //!   `n_i^T J_i x - s_i <= rhs_i`, `s_i >= 0`, and the problem is solved lexicographically,
-//!   (1) the least total violation `min sum s_i` within the joint bounds, then (2) the
-//!   tick's cost with `sum s_i` at most that (plus the solver's tolerance, and, with
+//!   (1) with rows of two obstacles or more, the least worst violation `min max s_i`
+//!   within the joint bounds, (2) the least total violation `min sum s_i` with no `s_i`
+//!   above that (plus 1e-6 for rounding and the allowance below), then (3) the tick's
+//!   cost with `sum s_i` at most that (plus the solver's tolerance, and, with
 //!   `relaxation_allowance` eta > 0, plus `min(eta (s_mid - s*), s*)`, `s_mid` the
 //!   violation at the middle of the joint band: a share of this tick's possible
-//!   reduction left to the cost; default 0, see the README for why). This is the L1
+//!   reduction left to the cost, the same share for stage (1)'s bound; see the README)
+//!   and the same bound per row. Stage (1) is for obstacles on opposite sides: pinched
+//!   between two, every motion along the line between them leaves the total violation
+//!   the same, and the least total alone let the cost (the task) carry the arm onto one
+//!   of them (two spheres closing at 0.4 m/s from each side: 32.9 mm where the safety
+//!   distance is 50; BENCHMARKS.md, session 20); the least worst keeps the arm between
+//!   them. With one obstacle it is skipped: tried there, it lengthened the unannounced
+//!   sphere's way back from 0.54 to 1.31 s. Stages (2) and (3) are the L1
 //!   exact penalty `cost + rho sum s_i` in its limit `rho -> infinity`: for any finite
 //!   rho, the penalty is exact (a feasible problem keeps `s = 0` and its solution) only
 //!   when rho exceeds every damper's Lagrange multiplier (Nocedal & Wright, Numerical
@@ -445,6 +454,7 @@ impl QpController {
                     normal_jacobian,
                     rhs,
                     distance_m: pair.distance_m,
+                    obstacle: o,
                 });
             }
             let next = &mut self.witnesses_next[o];

@@ -1,7 +1,7 @@
 //! The QP of one tick and its solve: the joint velocity bounds and damper rows the
 //! controller builds ([`Problem`]), solved by Clarabel as it is, and, when that has no
-//! solution, relaxed (the least total damper violation first, then the tick's cost within
-//! it). See the module docs of [`crate::qp`] for the formulation.
+//! solution, relaxed (with two obstacles or more the least worst damper violation first;
+//! the least total damper violation, then the tick's cost within it). See the module docs of [`crate::qp`] for the formulation.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus};
@@ -17,6 +17,9 @@ pub struct DamperRow {
     pub rhs: f64,
     /// The pair's distance, m.
     pub distance_m: f64,
+    /// Which obstacle the pair's is (its index in the tick's `Distances`): the
+    /// relaxation weighs the obstacles' violations against each other.
+    pub obstacle: usize,
 }
 
 /// The problem of the last tick, for inspection (tests, diagnostics), and its solution's
@@ -91,49 +94,89 @@ impl Problem {
     }
 
     /// Solves the relaxation, always feasible (the joint bounds are never empty): the
-    /// least total damper violation `s*` first, then the best cost with the total
-    /// violation at most `s* + min(eta (s_mid - s*), s*)` (`eta` =
-    /// `relaxation_allowance`, `s_mid` the violation at the middle of the joint band:
-    /// see the module docs). On a feasible problem the first stage finds no violation
-    /// and the second is the hard problem within the solver's tolerance.
+    /// least total damper violation `s*`, then the best cost with the total violation at
+    /// most `s* + min(eta (s_mid - s*), s*)` (`eta` = `relaxation_allowance`, `s_mid` the
+    /// violation at the middle of the joint band: see the module docs). With rows of two
+    /// obstacles or more, first the least worst row's violation `w*`, so that no pair is
+    /// given up for the others: pinched between two obstacles from opposite sides, every
+    /// motion along the line between them leaves the total the same, and the worst pair
+    /// decides how close either comes; then both stages above with no row's violation
+    /// above `w* + min(eta (w_mid - w*), w*)` (`w_mid`: the worst at the band's middle).
+    /// On a feasible problem the first stages find no violation and the last is the
+    /// hard problem within the solver's tolerance.
     pub fn solve_relaxed(&self, c: &QpConfig) -> Result<Solution, SolveFailure> {
-        let least = self.solve_stage(c, Stage::LeastViolation)?;
-        let total: f64 = least.slack.iter().sum();
         let middle: Vec<f64> = self
             .lower
             .iter()
             .zip(&self.upper)
             .map(|(lo, hi)| 0.5 * (lo + hi))
             .collect();
-        let at_middle: f64 = self
+        let at_middle: Vec<f64> = self
             .dampers
             .iter()
             .map(|r| r.excess(&middle).max(0.0))
-            .sum();
-        let allowance = (c.relaxation_allowance * (at_middle - total).max(0.0)).min(total);
+            .collect();
+        // The cost's share of what this tick could reduce (`eta`).
+        let allowance = |least: f64, at_middle: f64| {
+            (c.relaxation_allowance * (at_middle - least).max(0.0)).min(least)
+        };
+        let mut iterations = 0;
+        let cap = if self.obstacles() > 1 {
+            let least_worst = self.solve_stage(c, Stage::LeastWorst)?;
+            iterations += least_worst.iterations;
+            let worst = least_worst.slack.iter().copied().fold(0.0, f64::max);
+            let worst_at_middle = at_middle.iter().copied().fold(0.0, f64::max);
+            // Each stage's optimum is exact to the solver's tolerance; the next may use
+            // a little more (1e-6, relative above 1 m/s), so that it is never infeasible
+            // by a rounding and keeps an interior for Clarabel: bounded by both the
+            // worst and the total within the solver's tolerance alone, the last stage hit
+            // its iteration cap on some ticks.
+            Some(worst + allowance(worst, worst_at_middle) + 1e-6 * (1.0 + worst))
+        } else {
+            None
+        };
+        let least = self.solve_stage(c, Stage::LeastViolation { cap })?;
+        let total: f64 = least.slack.iter().sum();
+        let allowance = allowance(total, at_middle.iter().sum());
         // The first stage's total is exact to the solver's tolerance; the second may use
-        // that much more so that it is never infeasible by a rounding.
-        let budget = total + allowance + c.tolerance * (1.0 + total);
-        let mut best = self.solve_stage(c, Stage::WithinViolation(budget))?;
-        best.iterations += least.iterations;
+        // that much more so that it is never infeasible by a rounding (1e-6 when the rows
+        // are bounded too, for the interior, as above).
+        let rounding = if cap.is_some() { 1e-6 } else { c.tolerance };
+        let budget = total + allowance + rounding * (1.0 + total);
+        let mut best = self.solve_stage(c, Stage::WithinViolation { budget, cap })?;
+        best.iterations += iterations + least.iterations;
         Ok(best)
     }
 
-    /// One Clarabel solve. Variables `x` (the joints) and, when relaxed, one slack `s_r`
-    /// per damper row; rows: `x <= hi`, `-x <= -lo`, `n^T J x [- s_r] <= rhs`, then
-    /// (relaxed) `-s_r <= 0` and (within a violation) `sum s_r <= budget`.
+    /// How many obstacles the damper rows are of (the largest index plus one).
+    fn obstacles(&self) -> usize {
+        self.dampers
+            .iter()
+            .map(|r| r.obstacle + 1)
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// One Clarabel solve. Variables `x` (the joints), when relaxed one slack `s_r` per
+    /// damper row, and for the least worst violation its bound `w`; rows: `x <= hi`,
+    /// `-x <= -lo`, `n^T J x [- s_r] <= rhs`, then (relaxed) `-s_r <= 0`, (with a cap, or
+    /// for the least worst violation) `s_r <= cap` (`s_r - w <= 0`), and (within a
+    /// violation) `sum s_r <= budget`.
     fn solve_stage(&self, c: &QpConfig, stage: Stage) -> Result<Solution, SolveFailure> {
         let n = self.lower.len();
         let rows = self.dampers.len();
-        let (slacks, budget) = match stage {
-            Stage::Hard => (0, None),
-            Stage::LeastViolation => (rows, None),
-            Stage::WithinViolation(b) => (rows, Some(b)),
+        let (slacks, worst, cap, budget) = match stage {
+            Stage::Hard => (0, 0, None, None),
+            Stage::LeastWorst => (rows, 1, None, None),
+            Stage::LeastViolation { cap } => (rows, 0, cap, None),
+            Stage::WithinViolation { budget, cap } => (rows, 0, cap, Some(budget)),
         };
-        // The first stage minimises the violation alone; the others, the tick's cost.
-        let cost = !matches!(stage, Stage::LeastViolation);
-        let vars = n + slacks;
-        let m = 2 * n + rows + slacks + usize::from(budget.is_some());
+        // One bound per row.
+        let groups = if worst > 0 || cap.is_some() { rows } else { 0 };
+        // The violation stages minimise the violation alone; the others, the tick's cost.
+        let cost = matches!(stage, Stage::Hard | Stage::WithinViolation { .. });
+        let vars = n + slacks + worst;
+        let m = 2 * n + rows + slacks + groups + usize::from(budget.is_some());
         let fail = |why: String, iterations| Err(SolveFailure { why, iterations });
         if self.hessian.nrows() != n || self.hessian.ncols() != n || self.linear.len() != n {
             return fail(format!("the cost does not have {n} variables"), 0);
@@ -152,17 +195,23 @@ impl Problem {
             }
             colptr.push(rowval.len());
         }
-        colptr.extend(std::iter::repeat_n(rowval.len(), slacks));
+        colptr.extend(std::iter::repeat_n(rowval.len(), slacks + worst));
         let p = CscMatrix::new(vars, vars, colptr, rowval, nzval);
         let mut q: Vec<f64> = if cost {
             self.linear.iter().copied().collect()
         } else {
             vec![0.0; n]
         };
-        q.extend(std::iter::repeat_n(if cost { 0.0 } else { 1.0 }, slacks));
+        let per_slack = if matches!(stage, Stage::LeastViolation { .. }) {
+            1.0
+        } else {
+            0.0
+        };
+        q.extend(std::iter::repeat_n(per_slack, slacks));
+        q.extend(std::iter::repeat_n(1.0, worst));
         let mut colptr = Vec::with_capacity(vars + 1);
-        let mut rowval = Vec::with_capacity(n * (2 + rows) + 3 * slacks);
-        let mut nzval = Vec::with_capacity(n * (2 + rows) + 3 * slacks);
+        let mut rowval = Vec::with_capacity(n * (2 + rows) + 4 * slacks + groups);
+        let mut nzval = Vec::with_capacity(n * (2 + rows) + 4 * slacks + groups);
         colptr.push(0);
         for j in 0..n {
             rowval.push(j);
@@ -180,9 +229,20 @@ impl Problem {
             nzval.push(-1.0);
             rowval.push(2 * n + rows + r);
             nzval.push(-1.0);
-            if budget.is_some() {
-                rowval.push(2 * n + 2 * rows);
+            if groups > 0 {
+                rowval.push(2 * n + 2 * rows + r);
                 nzval.push(1.0);
+            }
+            if budget.is_some() {
+                rowval.push(2 * n + 2 * rows + groups);
+                nzval.push(1.0);
+            }
+            colptr.push(rowval.len());
+        }
+        if worst > 0 {
+            for g in 0..groups {
+                rowval.push(2 * n + 2 * rows + g);
+                nzval.push(-1.0);
             }
             colptr.push(rowval.len());
         }
@@ -192,6 +252,7 @@ impl Problem {
         b.extend(self.lower.iter().map(|v| -v));
         b.extend(self.dampers.iter().map(|r| r.rhs));
         b.extend(std::iter::repeat_n(0.0, slacks));
+        b.extend(std::iter::repeat_n(cap.unwrap_or(0.0), groups));
         b.extend(budget);
         let cones = [NonnegativeConeT(m)];
         let settings = DefaultSettings {
@@ -219,6 +280,10 @@ impl Problem {
                     let slack = s.get(r).copied().unwrap_or(0.0);
                     violation = violation.max(row.excess(&x) - slack).max(-slack);
                 }
+                let s = &s[..slacks];
+                if let Some(cap) = cap {
+                    violation = violation.max(s.iter().fold(0.0, |w, v| w.max(v - cap)));
+                }
                 if let Some(budget) = budget {
                     violation = violation.max(s.iter().sum::<f64>() - budget);
                 }
@@ -244,7 +309,7 @@ impl Problem {
                     )
                 }
             }
-            status => fail(format!("{status:?}"), iterations),
+            status => fail(format!("{status:?} in {stage:?}"), iterations),
         }
     }
 }
@@ -254,10 +319,21 @@ impl Problem {
 enum Stage {
     /// Every damper row a constraint, the tick's cost.
     Hard,
-    /// Each damper row relaxed by a slack `s_r >= 0`; minimise `sum s_r` alone.
-    LeastViolation,
-    /// Each damper row relaxed, `sum s_r <= budget`; the tick's cost.
-    WithinViolation(f64),
+    /// Each damper row relaxed by a slack `s_r >= 0`; minimise the largest slack alone.
+    LeastWorst,
+    /// Each damper row relaxed, each slack at most `cap`; minimise `sum s_r` alone.
+    LeastViolation {
+        /// The largest slack a row may take (none: no bound).
+        cap: Option<f64>,
+    },
+    /// Each damper row relaxed, each slack at most `cap` and `sum s_r <= budget`; the
+    /// tick's cost.
+    WithinViolation {
+        /// The largest total slack.
+        budget: f64,
+        /// The largest slack a row may take (none: no bound).
+        cap: Option<f64>,
+    },
 }
 
 impl DamperRow {

@@ -313,7 +313,9 @@ fn a_fast_obstacle_enters_the_dampers_where_its_bound_is_zero() {
 /// The relaxation on a feasible problem is the hard problem: no violation found, the
 /// same joint velocities to 1e-9 (both at a 1e-10 solver tolerance). The problem has an
 /// active damper (its multiplier well above 0), an inactive one and active joint bounds,
-/// so a relaxation that gave anything away would show.
+/// so a relaxation that gave anything away would show. (Rows of one obstacle: with two,
+/// the relaxation bounds each row too, with 1e-6 m/s of room for Clarabel's interior, and
+/// the solution moves by about that.)
 #[test]
 fn a_feasible_problem_gives_the_same_solution_with_and_without_the_relaxation() {
     let n = 7;
@@ -334,11 +336,13 @@ fn a_feasible_problem_gives_the_same_solution_with_and_without_the_relaxation() 
                 normal_jacobian: vec![0.5, 0.4, -0.3, 0.2, 0.1, 0.05, 0.0],
                 rhs: -0.01,
                 distance_m: 0.06,
+                obstacle: 0,
             },
             DamperRow {
                 normal_jacobian: vec![0.0, 0.3, 0.3, -0.2, 0.1, 0.0, 0.1],
                 rhs: 0.5,
                 distance_m: 0.15,
+                obstacle: 0,
             },
         ],
         ..Problem::default()
@@ -394,6 +398,7 @@ fn an_infeasible_damper_is_relaxed_by_the_least_violation_and_the_allowance() {
             normal_jacobian: vec![1.0, 0.5, 0.0],
             rhs: -1.0,
             distance_m: 0.0,
+            obstacle: 0,
         }],
         ..Problem::default()
     };
@@ -420,6 +425,65 @@ fn an_infeasible_damper_is_relaxed_by_the_least_violation_and_the_allowance() {
             "eta {allowance}: {:?}",
             relaxed.slack
         );
+    }
+}
+
+/// Pinched between two obstacles, the relaxation keeps the arm between them: the least
+/// worst violation comes first. Two rows with opposite normals that cannot both hold
+/// (`x0 <= -0.1` and `x0 >= 0.1`) leave the same total violation, 0.2 m/s, for every
+/// `x0` between -0.1 and 0.1; the cost pulls `x0` to +0.5. Of two obstacles, the worst
+/// row is least at `x0 = 0`, 0.1 m/s on each. Of one obstacle (both rows its own) the
+/// least total alone decides and the cost takes the arm to the end of the tie, 0.2 m/s
+/// on one row, as the relaxation was before it weighed obstacles against each other.
+#[test]
+fn a_pinch_between_two_obstacles_is_relaxed_evenly_not_onto_one_of_them() {
+    let n = 2;
+    let rows = |second: usize| {
+        vec![
+            DamperRow {
+                normal_jacobian: vec![1.0, 0.0],
+                rhs: -0.1,
+                distance_m: 0.04,
+                obstacle: 0,
+            },
+            DamperRow {
+                normal_jacobian: vec![-1.0, 0.0],
+                rhs: -0.1,
+                distance_m: 0.04,
+                obstacle: second,
+            },
+        ]
+    };
+    let config = QpConfig {
+        relaxation_allowance: 0.0,
+        ..QpConfig::default()
+    };
+    for (second, x0, slack) in [(1, 0.0, [0.1, 0.1]), (0, 0.1, [0.2, 0.0])] {
+        let problem = Problem {
+            hessian: DMatrix::<f64>::identity(n, n),
+            linear: DVector::from_vec(vec![-0.5, 0.0]),
+            lower: vec![-1.0; n],
+            upper: vec![1.0; n],
+            dampers: rows(second),
+            ..Problem::default()
+        };
+        assert!(
+            problem.solve(&config).is_err(),
+            "the hard problem is infeasible"
+        );
+        let relaxed = problem.solve_relaxed(&config).expect("the relaxation");
+        assert!(
+            (relaxed.x[0] - x0).abs() < 1e-5,
+            "obstacles 0 and {second}: {:?}",
+            relaxed.x
+        );
+        for (s, e) in relaxed.slack.iter().zip(slack) {
+            assert!(
+                (s - e).abs() < 1e-5,
+                "obstacles 0 and {second}: {:?}",
+                relaxed.slack
+            );
+        }
     }
 }
 
