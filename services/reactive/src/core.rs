@@ -157,7 +157,7 @@ impl ReactiveCore {
     /// node starts listening.
     pub fn new(robot: Robot, config: &ReactiveConfig, home: &[f64], dt: f64) -> Self {
         let plans = (config.strategy == ReactiveStrategy::Hybrid)
-            .then(|| Plans::new(&config.hybrid, dt, robot.dof()));
+            .then(|| Plans::new(&config.hybrid, dt, robot.dof(), config.qp.safety_distance_m));
         Self {
             plans,
             following: None,

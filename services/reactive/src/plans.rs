@@ -18,8 +18,15 @@
 //!   and it was planned after the last escape: a tick whose QP relaxed its dampers (an
 //!   obstacle the plans did not foresee, closing faster than the dampers allow, or the
 //!   arm inside the safety distance) moved the arm off every plan made at or before it,
-//!   which assumed an arm that followed them. Otherwise there is no valid plan, and the
-//!   reason says which rule failed.
+//!   which assumed an arm that followed them, and its clearance (`min_clearance_m`, the
+//!   obstacles as the planner predicted them) is not below the QP's own hard clearance
+//!   (`qp.safety_distance_m`): a plan the dampers would not let the arm follow sets the
+//!   joint tracking against them (an infeasible plan that stays 29 to 54 mm inside the
+//!   planner's safety distance, between two static spheres, shook the arm at 2 Hz, 30.6
+//!   mrad; BENCHMARKS.md, session 20), where tracking the task alone keeps to the
+//!   dampers. A plan the planner left a little inside its own safety distance (10 mm
+//!   above the QP's in a scenario run) is still followed. Otherwise there is no valid
+//!   plan, and the reason says which rule failed.
 //! - The planner's loss (its token gone) and the sim's reset forget every plan and the
 //!   escape (the core sees a reset after a state timeout too: `core.rs`).
 
@@ -44,12 +51,16 @@ pub(crate) struct Plans {
     /// The last tick the arm escaped an obstacle on (a relaxed tick): plans planned at
     /// or before it are not followed.
     escaped_at: Option<u64>,
+    /// The QP's hard clearance, m: plans that come closer to an obstacle are not
+    /// followed.
+    clearance_m: f64,
 }
 
 impl Plans {
     /// No plan yet, the planner not seen alive; `dt` converts a plan's
-    /// `planned_at_tick` into sim time, `dof` is the robot's joint count.
-    pub(crate) fn new(config: &HybridConfig, dt: f64, dof: usize) -> Self {
+    /// `planned_at_tick` into sim time, `dof` is the robot's joint count, `clearance_m`
+    /// the QP's hard clearance (`qp.safety_distance_m`).
+    pub(crate) fn new(config: &HybridConfig, dt: f64, dof: usize, clearance_m: f64) -> Self {
         Self {
             planner: config.planner.clone(),
             max_age_s: config.max_plan_age_s,
@@ -58,6 +69,7 @@ impl Plans {
             alive: false,
             plans: Vec::new(),
             escaped_at: None,
+            clearance_m,
         }
     }
 
@@ -146,6 +158,12 @@ impl Plans {
                 plan.sequence, plan.planned_at_tick
             ));
         }
+        if plan.min_clearance_m < self.clearance_m {
+            return Err(format!(
+                "plan {} comes within {:.4} m of an obstacle, inside the dampers' {:.4} m",
+                plan.sequence, plan.min_clearance_m, self.clearance_m
+            ));
+        }
         match plan.sample(t) {
             Some((q, qd)) => Ok((plan.sequence, PlanSample { q, qd })),
             None => Err(format!(
@@ -177,7 +195,7 @@ mod tests {
     }
 
     fn plans() -> Plans {
-        let mut plans = Plans::new(&HybridConfig::default(), DT, 1);
+        let mut plans = Plans::new(&HybridConfig::default(), DT, 1, 0.05);
         plans.set_alive(true);
         plans
     }
@@ -195,6 +213,30 @@ mod tests {
             "{why}"
         );
         p.offer(plan(2, 51, 0.6));
+        assert_eq!(p.sample(0.6).map(|(sequence, _)| sequence), Ok(2));
+    }
+
+    /// A plan that comes closer to an obstacle than the QP's hard clearance (0.05 m
+    /// here) is not followed, feasible or not; one a little inside the planner's own
+    /// safety distance but outside the QP's is.
+    #[test]
+    fn a_plan_inside_the_dampers_clearance_is_not_followed() {
+        let mut p = plans();
+        let mut inside = plan(1, 50, 0.55);
+        inside.status = SolveStatus::Infeasible;
+        inside.min_clearance_m = 0.0499;
+        p.offer(inside);
+        let why = p.sample(0.6).expect_err("inside the dampers");
+        assert!(
+            why.contains(
+                "plan 1 comes within 0.0499 m of an obstacle, inside the dampers' 0.0500 m"
+            ),
+            "{why}"
+        );
+        let mut near = plan(2, 51, 0.6);
+        near.status = SolveStatus::Infeasible;
+        near.min_clearance_m = 0.0501;
+        p.offer(near);
         assert_eq!(p.sample(0.6).map(|(sequence, _)| sequence), Ok(2));
     }
 }

@@ -101,8 +101,9 @@
 //!   controller reports such a tick as [`Condition::Relaxed`] with the total slack
 //!   (`Degraded` on the wire: commanding without its whole problem, not braking).
 //! - Fallback, for the solver failing only: when Clarabel returns no solution for the
-//!   relaxation either (iteration limit, numerical trouble) or a point that misses a
-//!   constraint by more than 1e-6, the command brakes along its previous direction as
+//!   relaxation's violation stages either (iteration limit, numerical trouble) or a point
+//!   that misses a constraint by more than 1e-6, the command brakes (a failure of the
+//!   last, cost stage alone leaves the least violation's point, a relaxed tick) along its previous direction as
 //!   fast as the acceleration limits allow, the report says why, and the next tick
 //!   resumes.
 

@@ -103,7 +103,8 @@ impl Problem {
     /// decides how close either comes; then both stages above with no row's violation
     /// above `w* + min(eta (w_mid - w*), w*)` (`w_mid`: the worst at the band's middle).
     /// On a feasible problem the first stages find no violation and the last is the
-    /// hard problem within the solver's tolerance.
+    /// hard problem within the solver's tolerance. When the last stage fails, the least
+    /// violation's point is the answer (an error only when a violation stage fails).
     pub fn solve_relaxed(&self, c: &QpConfig) -> Result<Solution, SolveFailure> {
         let middle: Vec<f64> = self
             .lower
@@ -143,8 +144,21 @@ impl Problem {
         // are bounded too, for the interior, as above).
         let rounding = if cap.is_some() { 1e-6 } else { c.tolerance };
         let budget = total + allowance + rounding * (1.0 + total);
-        let mut best = self.solve_stage(c, Stage::WithinViolation { budget, cap })?;
-        best.iterations += iterations + least.iterations;
+        // A last stage that fails (Clarabel at its iteration cap: bounded by the rows and
+        // the total, its feasible set can be thin) leaves the least violation found: a
+        // command that reduces the violation as fast as the bounds allow, only not the
+        // best for the cost, rather than a brake.
+        let mut best = match self.solve_stage(c, Stage::WithinViolation { budget, cap }) {
+            Ok(mut best) => {
+                best.iterations += least.iterations;
+                best
+            }
+            Err(failure) => Solution {
+                iterations: failure.iterations + least.iterations,
+                ..least
+            },
+        };
+        best.iterations += iterations;
         Ok(best)
     }
 
@@ -309,7 +323,7 @@ impl Problem {
                     )
                 }
             }
-            status => fail(format!("{status:?} in {stage:?}"), iterations),
+            status => fail(format!("{status:?}"), iterations),
         }
     }
 }
