@@ -116,3 +116,21 @@ fn hybrid_leaves_the_plans_an_escape_moved_the_arm_off() -> anyhow::Result<()> {
     assert!(rms < 0.05, "tracking RMS free {rms} m: {m:?}");
     Ok(())
 }
+
+/// Session 20: between two spheres held still either side of the forearm
+/// (`checks/pinch-static-close.toml`, cut to 5 s) the planner finds no feasible plan, and
+/// its plans stay 29 to 54 mm inside its safety distance. Followed, they pulled the arm
+/// against the reactive layer's dampers and the two fought at 2 Hz (11.1 mrad above 2 Hz
+/// over these 5 s; the obstacles are static, so the 1 mrad applies). A plan inside
+/// the QP's own clearance is not followed: the task is tracked as `qp` does (0.46 mrad).
+#[test]
+fn hybrid_does_not_follow_plans_inside_its_dampers_between_two_still_spheres() -> anyhow::Result<()>
+{
+    let s = shortened("checks/pinch-static-close.toml", 5.0)?;
+    let (m, _) = scenario::run(&Config::default(), &s, Strategy::Hybrid, false)?;
+    safe_within_limits(&s, &m);
+    assert_eq!(m.fallback_ticks, Some(0), "{m:?}");
+    let jitter = number(m.jitter_peak_above_2hz_rad, "jitter_peak_above_2hz_rad", &m);
+    assert!(jitter <= 1e-3, "{jitter} rad above 2 Hz: {m:?}");
+    Ok(())
+}

@@ -123,3 +123,20 @@ fn qp_resolves_the_pinch_without_joint_motion_above_2_hz() -> anyhow::Result<()>
     assert_eq!(m.fallback_ticks, Some(0), "fallback_ticks: {m:?}");
     Ok(())
 }
+
+/// Session 20: two spheres pinching the forearm from opposite sides at 0.4 m/s each
+/// (`checks/pinch-fast.toml`, cut to 3 s: they close from t = 1.0 to 1.725 s). The
+/// relaxation's least total violation was the same for every motion between them, and
+/// the task carried the arm onto one: 32.9 mm of clearance under `qp`, 40.7 under
+/// `hybrid`, where the safety distance is 50 mm. The least worst violation first keeps
+/// the arm between them (49.5 and 49.8 mm).
+#[test]
+fn qp_and_hybrid_keep_their_clearance_between_two_spheres_closing_fast() -> anyhow::Result<()> {
+    let s = common::shortened("checks/pinch-fast.toml", 3.0)?;
+    for strategy in [Strategy::Qp, Strategy::Hybrid] {
+        let (m, _) = scenario::run(&Config::default(), &s, strategy, false)?;
+        safe_within_limits(&s, &m);
+        assert_eq!(m.fallback_ticks, Some(0), "{strategy:?}: {m:?}");
+    }
+    Ok(())
+}
