@@ -119,7 +119,8 @@ pub struct HybridConfig {
     /// Weight of the plan's pull towards `robot.home`, per knot and joint, 1/rad^2 (the
     /// tracking term's is 1000 per m^2): the self-motion a detour took returns to the
     /// home posture over a second or so instead of staying, near joint limits, after
-    /// it. 0: no pull. Default 0.1.
+    /// it. 0: no pull. Default 0.03 (0.1 until session 20: it held the self-motion
+    /// that tracking past a still obstacle needs).
     pub posture_weight: f64,
 }
 
@@ -138,7 +139,7 @@ impl Default for HybridConfig {
             fast_obstacle_travel_m: 0.05,
             safety_distance_m: 0.06,
             follow_plan_within_rad: 0.02,
-            posture_weight: 0.1,
+            posture_weight: 0.03,
         }
     }
 }

@@ -796,8 +796,9 @@ fn a_replan_from_an_arm_pushed_off_its_plan_is_solved() {
 /// The plans pull the arm's self-motion back towards `robot.home`
 /// (`posture_weight`): held at a flange position from a posture off home (joints 1
 /// and 3 turned 0.3 rad against each other, the kind of self-motion a detour leaves),
-/// the plan moves the joints most of the way home over its 3 s while the flange stays
-/// within a millimetre of the target. Without the pull nothing moves the self-motion:
+/// the plan moves the joints half the way home over its 3 s (the default weight 0.03;
+/// 0.1 before session 20 moved them further) while the flange stays within a
+/// millimetre of the target. Without the pull nothing moves the self-motion:
 /// it stays where the detour left it, near joint limits as often as not (BENCHMARKS.md,
 /// session 14: the unannounced sphere's way back took 2.2 s, 0.55 s with it).
 #[test]
@@ -840,7 +841,10 @@ fn a_plan_pulls_the_self_motion_back_towards_home() {
     let start = distance(&q_off);
     let pulled = distance(&last_knot(HybridConfig::default().posture_weight));
     let left = distance(&last_knot(0.0));
-    assert!(pulled < 0.5 * start, "{pulled} rad from home, from {start}");
+    assert!(
+        pulled < 0.55 * start,
+        "{pulled} rad from home, from {start}"
+    );
     assert!(
         left > 0.9 * start,
         "without the pull: {left} rad, from {start}"
