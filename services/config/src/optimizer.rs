@@ -110,7 +110,9 @@ pub struct HybridConfig {
     /// 0.05.
     pub fast_obstacle_travel_m: f64,
     /// Minimum capsule-obstacle distance the plan keeps, m (the scenario runner sets
-    /// the scenario's safety distance plus a margin). Default 0.06.
+    /// the scenario's safety distance plus a margin). Keep it above the reactive layer's
+    /// `reactive.qp.safety_distance_m`: a plan that comes closer than that is not
+    /// followed. Default 0.06.
     pub safety_distance_m: f64,
     /// A re-plan starts from the previous plan when every joint of the measured arm is
     /// within this of it, rad; from the measured state, extrapolated over the lead, when
