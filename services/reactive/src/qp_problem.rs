@@ -1,7 +1,8 @@
 //! The QP of one tick and its solve: the joint velocity bounds and damper rows the
 //! controller builds ([`Problem`]), solved by Clarabel as it is, and, when that has no
 //! solution, relaxed (with two obstacles or more the least worst damper violation first;
-//! the least total damper violation, then the tick's cost within it). See the module docs of [`crate::qp`] for the formulation.
+//! the least total damper violation, then the tick's cost within it). See the module
+//! docs of [`crate::qp`] for the formulation.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus};
@@ -17,8 +18,8 @@ pub struct DamperRow {
     pub rhs: f64,
     /// The pair's distance, m.
     pub distance_m: f64,
-    /// Which obstacle the pair's is (its index in the tick's `Distances`): the
-    /// relaxation weighs the obstacles' violations against each other.
+    /// The index of the pair's obstacle in the tick's `Distances`: with rows of two
+    /// obstacles or more the relaxation bounds the worst row first.
     pub obstacle: usize,
 }
 
@@ -185,12 +186,12 @@ impl Problem {
             Stage::LeastViolation { cap } => (rows, 0, cap, None),
             Stage::WithinViolation { budget, cap } => (rows, 0, cap, Some(budget)),
         };
-        // One bound per row.
-        let groups = if worst > 0 || cap.is_some() { rows } else { 0 };
+        // A bound on each row's slack (by `cap`, or by `w`).
+        let bounded = if worst > 0 || cap.is_some() { rows } else { 0 };
         // The violation stages minimise the violation alone; the others, the tick's cost.
         let cost = matches!(stage, Stage::Hard | Stage::WithinViolation { .. });
         let vars = n + slacks + worst;
-        let m = 2 * n + rows + slacks + groups + usize::from(budget.is_some());
+        let m = 2 * n + rows + slacks + bounded + usize::from(budget.is_some());
         let fail = |why: String, iterations| Err(SolveFailure { why, iterations });
         if self.hessian.nrows() != n || self.hessian.ncols() != n || self.linear.len() != n {
             return fail(format!("the cost does not have {n} variables"), 0);
@@ -224,8 +225,8 @@ impl Problem {
         q.extend(std::iter::repeat_n(per_slack, slacks));
         q.extend(std::iter::repeat_n(1.0, worst));
         let mut colptr = Vec::with_capacity(vars + 1);
-        let mut rowval = Vec::with_capacity(n * (2 + rows) + 4 * slacks + groups);
-        let mut nzval = Vec::with_capacity(n * (2 + rows) + 4 * slacks + groups);
+        let mut rowval = Vec::with_capacity(n * (2 + rows) + 4 * slacks + bounded);
+        let mut nzval = Vec::with_capacity(n * (2 + rows) + 4 * slacks + bounded);
         colptr.push(0);
         for j in 0..n {
             rowval.push(j);
@@ -243,18 +244,18 @@ impl Problem {
             nzval.push(-1.0);
             rowval.push(2 * n + rows + r);
             nzval.push(-1.0);
-            if groups > 0 {
+            if bounded > 0 {
                 rowval.push(2 * n + 2 * rows + r);
                 nzval.push(1.0);
             }
             if budget.is_some() {
-                rowval.push(2 * n + 2 * rows + groups);
+                rowval.push(2 * n + 2 * rows + bounded);
                 nzval.push(1.0);
             }
             colptr.push(rowval.len());
         }
         if worst > 0 {
-            for g in 0..groups {
+            for g in 0..bounded {
                 rowval.push(2 * n + 2 * rows + g);
                 nzval.push(-1.0);
             }
@@ -266,7 +267,7 @@ impl Problem {
         b.extend(self.lower.iter().map(|v| -v));
         b.extend(self.dampers.iter().map(|r| r.rhs));
         b.extend(std::iter::repeat_n(0.0, slacks));
-        b.extend(std::iter::repeat_n(cap.unwrap_or(0.0), groups));
+        b.extend(std::iter::repeat_n(cap.unwrap_or(0.0), bounded));
         b.extend(budget);
         let cones = [NonnegativeConeT(m)];
         let settings = DefaultSettings {
