@@ -123,7 +123,7 @@ impl Problem {
             (c.relaxation_allowance * (at_middle - least).max(0.0)).min(least)
         };
         let mut iterations = 0;
-        let cap = if self.obstacles() > 1 {
+        let cap = if self.of_several_obstacles() {
             let least_worst = self.solve_stage(c, Stage::LeastWorst)?;
             iterations += least_worst.iterations;
             let worst = least_worst.slack.iter().copied().fold(0.0, f64::max);
@@ -149,13 +149,11 @@ impl Problem {
         // the total, its feasible set can be thin) leaves the least violation found: a
         // command that reduces the violation as fast as the bounds allow, only not the
         // best for the cost, rather than a brake.
+        iterations += least.iterations;
         let mut best = match self.solve_stage(c, Stage::WithinViolation { budget, cap }) {
-            Ok(mut best) => {
-                best.iterations += least.iterations;
-                best
-            }
+            Ok(best) => best,
             Err(failure) => Solution {
-                iterations: failure.iterations + least.iterations,
+                iterations: failure.iterations,
                 ..least
             },
         };
@@ -163,13 +161,12 @@ impl Problem {
         Ok(best)
     }
 
-    /// How many obstacles the damper rows are of (the largest index plus one).
-    fn obstacles(&self) -> usize {
-        self.dampers
-            .iter()
-            .map(|r| r.obstacle + 1)
-            .max()
-            .unwrap_or(0)
+    /// Whether the damper rows are of two obstacles or more.
+    fn of_several_obstacles(&self) -> bool {
+        let mut obstacles = self.dampers.iter().map(|r| r.obstacle);
+        obstacles
+            .next()
+            .is_some_and(|first| obstacles.any(|o| o != first))
     }
 
     /// One Clarabel solve. Variables `x` (the joints), when relaxed one slack `s_r` per

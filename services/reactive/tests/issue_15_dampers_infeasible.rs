@@ -438,13 +438,13 @@ fn an_infeasible_damper_is_relaxed_by_the_least_violation_and_the_allowance() {
 #[test]
 fn a_pinch_between_two_obstacles_is_relaxed_evenly_not_onto_one_of_them() {
     let n = 2;
-    let rows = |second: usize| {
+    let rows = |first: usize, second: usize| {
         vec![
             DamperRow {
                 normal_jacobian: vec![1.0, 0.0],
                 rhs: -0.1,
                 distance_m: 0.04,
-                obstacle: 0,
+                obstacle: first,
             },
             DamperRow {
                 normal_jacobian: vec![-1.0, 0.0],
@@ -458,13 +458,18 @@ fn a_pinch_between_two_obstacles_is_relaxed_evenly_not_onto_one_of_them() {
         relaxation_allowance: 0.0,
         ..QpConfig::default()
     };
-    for (second, x0, slack) in [(1, 0.0, [0.1, 0.1]), (0, 0.1, [0.2, 0.0])] {
+    // (Rows of one obstacle whatever its index: 3 and 3 is one obstacle, as 0 and 0.)
+    for (first, second, x0, slack) in [
+        (0, 1, 0.0, [0.1, 0.1]),
+        (0, 0, 0.1, [0.2, 0.0]),
+        (3, 3, 0.1, [0.2, 0.0]),
+    ] {
         let problem = Problem {
             hessian: DMatrix::<f64>::identity(n, n),
             linear: DVector::from_vec(vec![-0.5, 0.0]),
             lower: vec![-1.0; n],
             upper: vec![1.0; n],
-            dampers: rows(second),
+            dampers: rows(first, second),
             ..Problem::default()
         };
         assert!(
@@ -474,13 +479,13 @@ fn a_pinch_between_two_obstacles_is_relaxed_evenly_not_onto_one_of_them() {
         let relaxed = problem.solve_relaxed(&config).expect("the relaxation");
         assert!(
             (relaxed.x[0] - x0).abs() < 1e-5,
-            "obstacles 0 and {second}: {:?}",
+            "obstacles {first} and {second}: {:?}",
             relaxed.x
         );
         for (s, e) in relaxed.slack.iter().zip(slack) {
             assert!(
                 (s - e).abs() < 1e-5,
-                "obstacles 0 and {second}: {:?}",
+                "obstacles {first} and {second}: {:?}",
                 relaxed.slack
             );
         }
