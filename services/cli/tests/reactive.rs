@@ -40,8 +40,10 @@ fn qp_tracks_the_free_front_circle_within_2_mm() -> anyhow::Result<()> {
 fn qp_goes_around_a_static_sphere_on_the_path() -> anyhow::Result<()> {
     let (s, m) = run("front-circle-static-sphere", Strategy::Qp)?;
     safe_within_limits(&s, &m);
+    // 4.5 mm with `qp.velocity_weight` at 1e-5, 5.9 at 1e-3 (session 21: the regulariser
+    // that stops a coasting self-motion costs a little tracking near the sphere).
     assert!(
-        number(m.tracking_rms_free_m, "tracking_rms_free_m", &m) <= 0.005,
+        number(m.tracking_rms_free_m, "tracking_rms_free_m", &m) <= 0.0065,
         "{m:?}"
     );
     assert!(
@@ -137,6 +139,38 @@ fn qp_and_hybrid_keep_their_clearance_between_two_spheres_closing_fast() -> anyh
         let (m, _) = scenario::run(&Config::default(), &s, strategy, false)?;
         safe_within_limits(&s, &m);
         assert_eq!(m.fallback_ticks, Some(0), "{strategy:?}: {m:?}");
+    }
+    Ok(())
+}
+
+/// Session 21: a still sphere that starts inside the margin, at the side of the elbow
+/// (`checks/start-inside-side.toml`, 15 mm off) or beside the hand
+/// (`checks/start-inside-hand.toml`, 46 mm): the arm leaves the margin within 0.5 s,
+/// never deeper than at the start, and without large swings of its self-motion. With
+/// `qp.velocity_weight` at 1e-5 a self-motion the dampers started coasted for seconds
+/// under the smoothing term: 1.60 and 1.21 mrad above 2 Hz (obstacles still: the
+/// issue's 1 mrad applies); at 1e-3, 0.67 and 0.56.
+#[test]
+fn qp_leaves_a_start_inside_the_margin_without_swinging_its_self_motion() -> anyhow::Result<()> {
+    for name in ["checks/start-inside-side", "checks/start-inside-hand"] {
+        let (s, m) = run(name, Strategy::Qp)?;
+        let start = number(m.start_clearance_m, "start_clearance_m", &m);
+        assert!(start < s.safety_distance_m, "{name}: starts inside: {m:?}");
+        assert!(
+            number(m.margin_exit_s, "margin_exit_s", &m) <= 0.5,
+            "{name}: {m:?}"
+        );
+        // Within 10 um: the first tick's state is the start's.
+        assert!(
+            number(m.min_clearance_m, "min_clearance_m", &m) >= start - 1e-5,
+            "{name}: never deeper than at the start: {m:?}"
+        );
+        assert_eq!(m.penetration_ticks, 0, "{name}: {m:?}");
+        no_limit_violated_and_no_fallback(&m);
+        assert!(
+            number(m.jitter_peak_above_2hz_rad, "jitter_peak_above_2hz_rad", &m) <= 1e-3,
+            "{name}: {m:?}"
+        );
     }
     Ok(())
 }

@@ -180,7 +180,11 @@ pub struct QpConfig {
     pub posture_weight: f64,
     /// Gain of the posture pull, 1/s.
     pub posture_gain_per_s: f64,
-    /// Weight of the joint velocity regulariser, (s/rad)^2.
+    /// Weight of the joint velocity regulariser, (s/rad)^2. In the self-motion the task
+    /// leaves free only it and the posture term stop a joint velocity the dampers started:
+    /// under the smoothing term such a velocity decays by `(w_p + w_v) / w_s` a tick
+    /// (1e-3: in about 1.25 s; 1e-5: 2.5 s, long enough for the arm to coast far from
+    /// home and swing back, showing above 2 Hz).
     pub velocity_weight: f64,
     /// Weight of the change of joint velocity from the last command, (s/rad)^2: a
     /// smoothing term that spreads fast manoeuvres over more ticks.
@@ -249,7 +253,7 @@ impl Default for QpConfig {
             tracking_weight: 1.0,
             posture_weight: 1e-3,
             posture_gain_per_s: 1.0,
-            velocity_weight: 1e-5,
+            velocity_weight: 1e-3,
             smoothing_weight: 0.6,
             safety_distance_m: 0.05,
             safety_margin_m: 0.003,
