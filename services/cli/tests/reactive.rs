@@ -115,7 +115,8 @@ fn qp_resolves_the_pinch_without_joint_motion_above_2_hz() -> anyhow::Result<()>
     // Two slow spheres pinch the arm: the bound, 1 mrad of joint motion above 2
     // Hz where the obstacles move no faster than 0.2 m/s. With the dampers' rate at 3.33
     // 1/s (influence band 0.15 m) the manoeuvre round them reached 1.18 mrad; at 2.5 1/s
-    // (0.2 m, the default since session 15) 0.67.
+    // (0.2 m, the default since session 15) 0.67; 0.76 with session 21's velocity
+    // regulariser.
     let (s, m) = run("front-circle-pinch", Strategy::Qp)?;
     assert!(
         number(m.jitter_peak_above_2hz_rad, "jitter_peak_above_2hz_rad", &m) <= 1e-3,
