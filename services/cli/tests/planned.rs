@@ -136,3 +136,25 @@ fn mpc_keeps_the_acceleration_limits_as_a_sphere_leaves_into_the_hand() -> anyho
     assert_eq!(m.fallback_ticks, Some(0), "{m:?}");
     Ok(())
 }
+
+/// Session 21: a reach over a box (`checks/reach-over-box.toml`, cut to 4 s) slides the
+/// hand along the box's top and runs joint 7 towards its limit. Each re-plan allowed a
+/// joint that started outside the plan's 0.02 rad margin to stay where it was; the
+/// played-back spline bulged past such a bound between waypoints and the drive carried
+/// the arm further, so the next re-plan's start, and bound, were further out: at 3.2 s
+/// joint 7 met its hard limit (one tick over it, and a -44 rad/s^2 bounce). The playback
+/// now holds the plan's own bounds.
+#[test]
+fn mpc_keeps_a_joint_pressed_towards_its_limit_inside_it() -> anyhow::Result<()> {
+    let s = shortened("checks/reach-over-box.toml", 4.0)?;
+    let (m, _) = scenario::run(&Config::default(), &s, Strategy::Mpc, false)?;
+    assert_eq!(m.joint_limit_violation_ticks, 0, "{m:?}");
+    assert_eq!(m.velocity_limit_violation_ticks, 0, "{m:?}");
+    assert_eq!(m.clamped_commands, 0, "{m:?}");
+    assert_eq!(m.penetration_ticks, 0, "{m:?}");
+    assert!(
+        number(m.min_clearance_m, "min_clearance_m", &m) >= s.safety_distance_m - 0.002,
+        "{m:?}"
+    );
+    Ok(())
+}

@@ -17,7 +17,7 @@ use nalgebra::Vector3;
 use zenarm_config::scenario::Task;
 use zenarm_geometry::Pose;
 use zenarm_messages::{PlanObjective, PlanWeights, SolverStats};
-use zenarm_model::Robot;
+use zenarm_model::{JointLimits, Robot};
 
 use crate::playback::{Playback, no_further_out};
 use crate::problem::{Obstacle, Problem};
@@ -327,10 +327,28 @@ impl Mpc {
                 .map(|j| (w[h][j] - w[h - 1][j]) / s.dt_s)
                 .collect()
         };
+        // Played back within the plan's own position bounds (the margin inside the
+        // joints' limits, or the start where it began outside it): between waypoints on
+        // such a bound the spline bulges past it, by about v dt / 7 from a start moving
+        // at v, and the drive carries the arm further; the next re-plan, from that
+        // measured start, allowed it there, and so on, until the joint met its hard
+        // limit (BENCHMARKS.md, "Session 21"). The velocity limits stay the joints'
+        // own: the plan's scaled ones hold at its waypoints, not between them.
+        let bounds: Vec<JointLimits> = self
+            .robot
+            .limits()
+            .into_iter()
+            .zip(&limits)
+            .map(|(joint, plan)| JointLimits {
+                lower: plan.lower,
+                upper: plan.upper,
+                ..joint
+            })
+            .collect();
         let playback = Playback::with_slopes(
             solution.waypoints,
             s.dt_s,
-            self.robot.limits(),
+            bounds,
             Some(&velocity),
             Some(&end),
         );
