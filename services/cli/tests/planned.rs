@@ -143,14 +143,15 @@ fn mpc_keeps_the_acceleration_limits_as_a_sphere_leaves_into_the_hand() -> anyho
 /// played-back spline bulged past such a bound between waypoints and the drive carried
 /// the arm further, so the next re-plan's start, and bound, were further out: at 3.2 s
 /// joint 7 met its hard limit (one tick over it, and a -44 rad/s^2 bounce). The playback
-/// now holds the plan's own bounds.
+/// now holds the plan's own bounds. And at 0.76 s, making for the reach's first point
+/// from the start pose, joint 3 took 10.09 of its 10 rad/s^2: the arm showed 6.1 rad/s^2
+/// of bias along the drive's acceleration, and the drive model held it to half the limit
+/// (now 0.75).
 #[test]
 fn mpc_keeps_a_joint_pressed_towards_its_limit_inside_it() -> anyhow::Result<()> {
     let s = shortened("checks/reach-over-box.toml", 4.0)?;
     let (m, _) = scenario::run(&Config::default(), &s, Strategy::Mpc, false)?;
-    assert_eq!(m.joint_limit_violation_ticks, 0, "{m:?}");
-    assert_eq!(m.velocity_limit_violation_ticks, 0, "{m:?}");
-    assert_eq!(m.clamped_commands, 0, "{m:?}");
+    within_limits(&m);
     assert_eq!(m.penetration_ticks, 0, "{m:?}");
     assert!(
         number(m.min_clearance_m, "min_clearance_m", &m) >= s.safety_distance_m - 0.002,

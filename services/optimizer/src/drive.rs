@@ -19,8 +19,9 @@
 //! within 0.9 of its 10 rad/s^2 limit gave 11.25; BENCHMARKS.md, session 15). The model
 //! observes it: at each tick after one it answered, the arm's measured acceleration over
 //! that tick less the `a` its target commanded is the tick's bias `b` (a disturbance
-//! observer; it changes little from one tick to the next), held to half of each limit (more
-//! is a contact, which the drive should resist, not follow), and a target keeps `|a + b|
+//! observer; it changes little from one tick to the next), held to [`BIAS_FRACTION`] of
+//! each limit (more is a contact, which the drive should resist, not follow), and a
+//! target keeps `|a + b|
 //! <= ACCELERATION_FRACTION * limit` where `b` is along `a` (a bias against `a` is not
 //! counted on: the bound stays `|a| <= ACCELERATION_FRACTION * limit` there).
 //!
@@ -37,8 +38,12 @@ use zenarm_model::{DriveLaw, JointLimits, Robot};
 /// adds what the drive does not cancel (Coriolis terms, the integrator) on top.
 pub const ACCELERATION_FRACTION: f64 = 0.9;
 
-/// The largest bias taken, as a fraction of each joint's acceleration limit.
-pub const BIAS_FRACTION: f64 = 0.5;
+/// The largest bias taken, as a fraction of each joint's acceleration limit. Half was
+/// too little: making for a reach's first point from the start pose, joint 3 braking
+/// from 1.9 rad/s while the others swung showed 6.1 rad/s^2 of bias along its
+/// acceleration (0.61 of its limit); held to 5, the target asked for 4 and the arm took
+/// 10.09 of its 10 (BENCHMARKS.md, "Session 21").
+pub const BIAS_FRACTION: f64 = 0.75;
 
 /// The sim's drive law and the joint limits it is bounded by.
 #[derive(Debug, Clone)]
@@ -139,8 +144,8 @@ impl DriveModel {
                 .zip(&self.bias)
                 .zip(&self.limits)
                 .map(|((a, b), limit)| {
-                    // A bias along `a` takes its share of the bound (at least 0.4 of
-                    // the limit is left: |b| is at most half of it). One against `a` is
+                    // A bias along `a` takes its share of the bound (at least 0.15 of
+                    // the limit is left: |b| is at most 0.75 of it). One against `a` is
                     // not counted on: allowing the drive more for it moved the MPC's
                     // targets on the report's 10 m/s circle, at the velocity limits,
                     // 6 mm nearer the tree (BENCHMARKS.md, session 15).
