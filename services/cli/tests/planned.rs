@@ -151,11 +151,7 @@ fn mpc_keeps_the_acceleration_limits_as_a_sphere_leaves_into_the_hand() -> anyho
 fn mpc_keeps_a_joint_pressed_towards_its_limit_inside_it() -> anyhow::Result<()> {
     let s = shortened("checks/reach-over-box.toml", 4.0)?;
     let (m, _) = scenario::run(&Config::default(), &s, Strategy::Mpc, false)?;
-    within_limits(&m);
-    assert_eq!(m.penetration_ticks, 0, "{m:?}");
-    assert!(
-        number(m.min_clearance_m, "min_clearance_m", &m) >= s.safety_distance_m - 0.002,
-        "{m:?}"
-    );
+    safe_within_limits(&s, &m);
+    assert_eq!(m.fallback_ticks, Some(0), "{m:?}");
     Ok(())
 }

@@ -70,7 +70,8 @@ fn qp_keeps_clear_of_a_sphere_sweeping_across_the_arm() -> anyhow::Result<()> {
 /// escapes without braking and keeps its clearance, and the flange stays near the task
 /// meanwhile (`relaxation_allowance` 0.5: the escape leaves a share of its speed to the
 /// task). With the least violation alone (0) the escape flung the flange up to 0.64 m
-/// off: 177 mm and 46 mm rms over the runs, against 14 and 5.7 mm now.
+/// off: 177 mm and 46 mm rms over the runs, against 14 and 5.7 mm then (19.5 and 13.3
+/// since session 21's velocity regulariser).
 #[test]
 fn qp_escapes_a_dropped_sphere_and_stays_near_the_task() -> anyhow::Result<()> {
     for name in ["front-circle-dropping-sphere", "front-circle-late-drop"] {
@@ -150,7 +151,8 @@ fn qp_and_hybrid_keep_their_clearance_between_two_spheres_closing_fast() -> anyh
 /// never deeper than at the start, and without large swings of its self-motion. With
 /// `qp.velocity_weight` at 1e-5 a self-motion the dampers started coasted for seconds
 /// under the smoothing term: 1.60 and 1.21 mrad above 2 Hz (obstacles still: the
-/// issue's 1 mrad applies); at 1e-3, 0.67 and 0.56.
+/// issue's 1 mrad applies); at 1e-3, 0.67 and 0.56. Out of the margin in 0.27 and 0.09
+/// s.
 #[test]
 fn qp_leaves_a_start_inside_the_margin_without_swinging_its_self_motion() -> anyhow::Result<()> {
     for name in ["checks/start-inside-side", "checks/start-inside-hand"] {

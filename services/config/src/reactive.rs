@@ -181,10 +181,12 @@ pub struct QpConfig {
     /// Gain of the posture pull, 1/s.
     pub posture_gain_per_s: f64,
     /// Weight of the joint velocity regulariser, (s/rad)^2. In the self-motion the task
-    /// leaves free only it and the posture term stop a joint velocity the dampers started:
-    /// under the smoothing term such a velocity decays by `(w_p + w_v) / w_s` a tick
-    /// (1e-3: in about 1.25 s; 1e-5: 2.5 s, long enough for the arm to coast far from
-    /// home and swing back, showing above 2 Hz).
+    /// leaves free, only it and the posture term stop a joint velocity the dampers
+    /// started: under the smoothing term such a velocity decays by about
+    /// `(w_p + w_v) / w_s` a tick, a time constant of `w_s / ((w_p + w_v) rate)` (with
+    /// the default posture and smoothing weights at 240 Hz: 1.25 s at 1e-3; 2.5 s at
+    /// 1e-5, long enough for the arm to coast far from home and swing back, showing
+    /// above 2 Hz).
     pub velocity_weight: f64,
     /// Weight of the change of joint velocity from the last command, (s/rad)^2: a
     /// smoothing term that spreads fast manoeuvres over more ticks.

@@ -21,9 +21,9 @@
 //! that tick less the `a` its target commanded is the tick's bias `b` (a disturbance
 //! observer; it changes little from one tick to the next), held to [`BIAS_FRACTION`] of
 //! each limit (more is a contact, which the drive should resist, not follow), and a
-//! target keeps `|a + b|
-//! <= ACCELERATION_FRACTION * limit` where `b` is along `a` (a bias against `a` is not
-//! counted on: the bound stays `|a| <= ACCELERATION_FRACTION * limit` there).
+//! target keeps `|a + b| <= ACCELERATION_FRACTION * limit` where `b` is along `a` (a
+//! bias against `a` is not counted on: the bound stays `|a| <= ACCELERATION_FRACTION *
+//! limit` there).
 //!
 //! The MPC tracking core uses it (`TrackingCore::with_drive`). The offline plan's playback
 //! does not: on the report's 10 m/s circle the arm lags the plan at its velocity limits,
@@ -44,6 +44,9 @@ pub const ACCELERATION_FRACTION: f64 = 0.9;
 /// acceleration (0.61 of its limit); held to 5, the target asked for 4 and the arm took
 /// 10.09 of its 10 (BENCHMARKS.md, "Session 21").
 pub const BIAS_FRACTION: f64 = 0.75;
+
+// A bias along `a` must leave the drive some of its bound.
+const _: () = assert!(BIAS_FRACTION < ACCELERATION_FRACTION);
 
 /// The sim's drive law and the joint limits it is bounded by.
 #[derive(Debug, Clone)]
@@ -233,6 +236,38 @@ mod tests {
     /// of its 10 rad/s^2 limit by the law alone, is cut so that law plus bias is; a bias
     /// against the ask does not loosen the bound; after a gap in the ticks the bias is
     /// forgotten.
+    #[test]
+    fn a_bias_is_taken_up_to_three_quarters_of_the_limit() {
+        let (mut drive, limits) = panda();
+        let dt = 1.0 / Config::default().sim.rate_hz;
+        let q = zenarm_model::PANDA_READY.to_vec();
+        let qd = vec![0.5; 7];
+        let (mut q_t, mut qd_t) = (q.clone(), qd.clone());
+        assert!(!drive.limit(10, &q, &qd, &mut q_t, &mut qd_t));
+        let mut a0 = vec![0.0; 7];
+        drive.acceleration(&q, &qd, &q_t, &qd_t, &mut a0);
+        // The arm took `a0` plus 9 rad/s^2 on joint 3 (limit 10): taken as 7.5; 6.1
+        // (seen on checks/reach-over-box) as it is.
+        for (shown, taken) in [(9.0, 7.5), (6.1, 6.1)] {
+            let mut drive = drive.clone();
+            let qd1: Vec<f64> = (0..7)
+                .map(|k| qd[k] + dt * (a0[k] + if k == 2 { shown } else { 0.0 }))
+                .collect();
+            let q1: Vec<f64> = q.iter().zip(&qd).map(|(q, v)| q + v * dt).collect();
+            let (mut q_t, mut qd_t) = (q1.clone(), qd1.clone());
+            qd_t[2] += 8.0 / 30.0; // an ask of 8 rad/s^2 (2 z w = 30 1/s)
+            assert!(drive.limit(11, &q1, &qd1, &mut q_t, &mut qd_t));
+            assert!((drive.bias()[2] - taken).abs() < 1e-9, "{:?}", drive.bias());
+            let mut a = vec![0.0; 7];
+            drive.acceleration(&q1, &qd1, &q_t, &qd_t, &mut a);
+            assert!(
+                a[2] + taken <= ACCELERATION_FRACTION * limits[2] + 1e-9,
+                "joint 3: {} + {taken} rad/s^2",
+                a[2]
+            );
+        }
+    }
+
     #[test]
     fn the_bias_the_arm_showed_on_the_last_tick_is_kept_room_for() {
         let (mut drive, limits) = panda();

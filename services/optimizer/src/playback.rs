@@ -6,9 +6,12 @@
 //! through `q_0..q_T`, by default with zero velocity at both ends (a plan starts and ends
 //! at rest; [`Playback::with_slopes`] takes other end velocities, or none):
 //! position, velocity and acceleration are continuous, so the drive never sees an
-//! acceleration step at a waypoint. Sampled positions are clamped into the joint position
-//! limits (the spline can bulge past waypoints on a limit) and velocities to the joint
-//! velocity limits (a plan built with margin below them never needs either clamp).
+//! acceleration step at a waypoint. Sampled positions are clamped into the position
+//! bounds the playback is given (the spline can bulge past waypoints on a bound; the
+//! joints' limits, or, for the MPC, each plan's own bounds inside them), with the
+//! velocity moving no further out there, and velocities to the joint velocity limits.
+//! A clamp is a kink: the clamped sample's velocity steps and its acceleration
+//! ([`Playback::acceleration`]) is the spline's, unclamped.
 
 use zenarm_model::JointLimits;
 
