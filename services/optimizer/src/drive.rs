@@ -231,21 +231,25 @@ mod tests {
         }
     }
 
-    /// The arm accelerated 2.5 rad/s^2 more on joint 3 than the drive commanded (the
-    /// Coriolis terms at speed): the next target that asks 8.8 rad/s^2 of it, within 0.9
-    /// of its 10 rad/s^2 limit by the law alone, is cut so that law plus bias is; a bias
-    /// against the ask does not loosen the bound; after a gap in the ticks the bias is
-    /// forgotten.
-    #[test]
-    fn a_bias_is_taken_up_to_three_quarters_of_the_limit() {
-        let (mut drive, limits) = panda();
-        let dt = 1.0 / Config::default().sim.rate_hz;
+    /// Tick 10 answered with a target the arm can follow, at `PANDA_READY` moving at 0.5
+    /// rad/s on every joint: the state and the acceleration that target commands.
+    fn a_followable_tick_10(drive: &mut DriveModel) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
         let q = zenarm_model::PANDA_READY.to_vec();
         let qd = vec![0.5; 7];
         let (mut q_t, mut qd_t) = (q.clone(), qd.clone());
         assert!(!drive.limit(10, &q, &qd, &mut q_t, &mut qd_t));
         let mut a0 = vec![0.0; 7];
         drive.acceleration(&q, &qd, &q_t, &qd_t, &mut a0);
+        (q, qd, a0)
+    }
+
+    /// A bias over [`BIAS_FRACTION`] of the limit is taken as that much (more is a
+    /// contact), one under it as it is.
+    #[test]
+    fn a_bias_is_taken_up_to_three_quarters_of_the_limit() {
+        let (mut drive, limits) = panda();
+        let dt = 1.0 / Config::default().sim.rate_hz;
+        let (q, qd, a0) = a_followable_tick_10(&mut drive);
         // The arm took `a0` plus 9 rad/s^2 on joint 3 (limit 10): taken as 7.5; 6.1
         // (seen on checks/reach-over-box) as it is.
         for (shown, taken) in [(9.0, 7.5), (6.1, 6.1)] {
@@ -268,17 +272,17 @@ mod tests {
         }
     }
 
+    /// The arm accelerated 2.5 rad/s^2 more on joint 3 than the drive commanded (the
+    /// Coriolis terms at speed): the next target that asks 8.8 rad/s^2 of it, within 0.9
+    /// of its 10 rad/s^2 limit by the law alone, is cut so that law plus bias is; a bias
+    /// against the ask does not loosen the bound; after a gap in the ticks the bias is
+    /// forgotten.
     #[test]
     fn the_bias_the_arm_showed_on_the_last_tick_is_kept_room_for() {
         let (mut drive, limits) = panda();
         let dt = 1.0 / Config::default().sim.rate_hz;
-        let q = zenarm_model::PANDA_READY.to_vec();
-        let qd = vec![0.5; 7];
         // Tick 10: a target the arm can follow, commanding `a0`.
-        let (mut q_t, mut qd_t) = (q.clone(), qd.clone());
-        assert!(!drive.limit(10, &q, &qd, &mut q_t, &mut qd_t));
-        let mut a0 = vec![0.0; 7];
-        drive.acceleration(&q, &qd, &q_t, &qd_t, &mut a0);
+        let (q, qd, a0) = a_followable_tick_10(&mut drive);
         // Tick 11: the arm took `a0` plus 2.5 rad/s^2 on joint 3.
         let qd1: Vec<f64> = (0..7)
             .map(|k| qd[k] + dt * (a0[k] + if k == 2 { 2.5 } else { 0.0 }))
