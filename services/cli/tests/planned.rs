@@ -155,3 +155,17 @@ fn mpc_keeps_a_joint_pressed_towards_its_limit_inside_it() -> anyhow::Result<()>
     assert_eq!(m.fallback_ticks, Some(0), "{m:?}");
     Ok(())
 }
+
+/// Session 22: from a stretched start (`checks/start-stretched.toml`, cut to 5.5 s) the
+/// MPC runs joint 7 up towards its upper limit at 0.5 rad/s at 4.7 s. The sim's drive
+/// gave that light joint a third of the acceleration its law asked for (its torque left
+/// out the joint damping rapier makes implicit over each substep), so the plans' braking
+/// did not brake it: it met the limit at 0.24 rad/s, -58 rad/s^2 on that tick.
+#[test]
+fn mpc_brakes_a_wrist_running_up_to_its_limit_short_of_it() -> anyhow::Result<()> {
+    let s = shortened("checks/start-stretched.toml", 5.5)?;
+    let (m, _) = scenario::run(&Config::default(), &s, Strategy::Mpc, false)?;
+    safe_within_limits(&s, &m);
+    assert_eq!(m.fallback_ticks, Some(0), "{m:?}");
+    Ok(())
+}

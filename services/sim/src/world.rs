@@ -156,6 +156,8 @@ pub struct World {
     solver_iterations: usize,
     accel: DVector<f64>,
     drive_torque: DVector<f64>,
+    /// Scratch for the drive torque through the implicit joint damping.
+    damped_drive: drives::DampedDriveScratch,
 }
 
 impl std::fmt::Debug for World {
@@ -197,6 +199,7 @@ impl World {
             solver_iterations: settings.solver_iterations,
             accel: DVector::zeros(n),
             drive_torque: DVector::zeros(n),
+            damped_drive: drives::DampedDriveScratch::new(n),
             robot,
             settings,
         };
@@ -269,14 +272,16 @@ impl World {
     /// joint within reach of a limit, or a contact) and `free_motion_solver_iterations`
     /// otherwise; a joint's limit constraint is set up only when it is within reach.
     pub fn step(&mut self) {
-        self.compute_drive_torques();
-        self.apply_torques();
+        // The substeps first: the drive compensates the damping rapier applies implicitly
+        // over each substep.
         let near_a_limit = self.set_limit_constraints();
         self.solver_iterations = if near_a_limit || self.in_contact() {
             self.settings.solver_iterations
         } else {
             self.settings.free_motion_solver_iterations
         };
+        self.compute_drive_torques();
+        self.apply_torques();
         self.physics.params.num_solver_iterations = self.solver_iterations;
         self.physics.step();
         self.tick = self.tick.saturating_add(1);

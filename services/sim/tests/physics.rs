@@ -109,6 +109,53 @@ fn a_step_of_0_3_rad_on_any_joint_settles_within_a_second_inside_the_velocity_li
     }
 }
 
+/// Each joint, a tick after a target 0.05 rad away moving at 0.4 rad/s was set at the
+/// ready pose (the joint moving, so the joint damping acts): the acceleration over the
+/// next tick is the drive law's, on the joint and on every other, within 0.5 rad/s^2, with
+/// one substep a tick (free motion), four (a limit or a contact within reach) and
+/// sixteen. rapier makes the damping implicit over each substep; a drive that left it out
+/// of its torque gave joint 7 about a third of what its law asked.
+#[test]
+fn every_joint_takes_the_acceleration_its_drive_law_asks_for() {
+    use zenarm_model::DriveLaw;
+    let limits = Robot::panda().limits();
+    let drive = SimConfig::default().drive;
+    let law = DriveLaw {
+        natural_frequency: drive.natural_frequency_rad_s,
+        damping_ratio: drive.damping_ratio,
+    };
+    let configs = [1, 4, 16].map(|substeps| SimConfig {
+        solver_iterations: substeps,
+        free_motion_solver_iterations: substeps,
+        ..SimConfig::default()
+    });
+    for (config, joint) in configs.iter().flat_map(|c| (0..7).map(move |j| (c, j))) {
+        let mut w = world_with(config, &PANDA_READY);
+        let mut target = PANDA_READY;
+        target[joint] += 0.05;
+        let mut target_velocity = [0.0; 7];
+        target_velocity[joint] = 0.4;
+        // One tick to get the joint moving, then the tick that is measured.
+        w.set_target(&target, Some(&target_velocity));
+        w.step();
+        let (q, qd) = (w.q().to_vec(), w.qd().to_vec());
+        let mut asked = [0.0; 7];
+        law.acceleration(&limits, &q, &qd, &target, &target_velocity, &mut asked);
+        w.step();
+        for k in 0..7 {
+            let took = (w.qd()[k] - qd[k]) * RATE;
+            assert!(
+                (took - asked[k]).abs() < 0.5,
+                "{} substeps, joint {} stepped, joint {}: asked {:.3} rad/s^2, took {took:.3}",
+                config.solver_iterations,
+                joint + 1,
+                k + 1,
+                asked[k]
+            );
+        }
+    }
+}
+
 fn energy(
     robot: &Robot,
     q: &[f64],
@@ -295,8 +342,9 @@ fn free_motion_takes_the_free_iterations_and_a_limit_or_a_contact_the_full_ones(
 
 /// The price of the free-motion iterations: the 0.3 rad step on every joint against a
 /// reference of 16 iterations every tick. The error is the integrator's, first order in
-/// the substep (measured: 1 iteration 2-3 mrad on joints 1-6 and 16.6 mrad on the light
-/// wrist, joint 7, at the peak of the transient; rapier's 4: 0.4-0.6 and 3.6 mrad);
+/// the substep (measured: 1 iteration 2.9 to 3.0 mrad on joints 1-6 and 1.9 mrad on the
+/// light wrist, joint 7, at the peak of the transient; 16.6 mrad on joint 7 until the
+/// drive took the implicit joint damping of each substep into its torque, session 22);
 /// PyBullet's and MuJoCo's default of one integration step per tick has the same order.
 /// Both settle to the same place.
 #[test]
@@ -330,8 +378,7 @@ fn the_free_motion_iterations_keep_the_step_response_within_the_integrators_erro
             "joint {}: transient {worst:e} rad, settled {settled:e} rad off the reference",
             joint + 1
         );
-        let bound = if joint == 6 { 0.02 } else { 0.004 };
-        assert!(worst < bound, "joint {}: {worst} rad off", joint + 1);
+        assert!(worst < 0.004, "joint {}: {worst} rad off", joint + 1);
         assert!(
             settled < 1e-4,
             "joint {}: settled {settled} rad off",

@@ -6,22 +6,28 @@
 //! torques (equal and opposite on the two bodies of each joint, which rapier maps exactly
 //! onto that joint's degree of freedom):
 //!
-//! `tau = M(q) (w^2 (q* - q) + 2 z w (qd* - qd)) + g(q)`, each joint clamped to its cap,
+//! `tau = M(q) a + g(q)` with `a = w^2 (q* - q) + 2 z w (qd* - qd)`, each joint clamped
+//! to its cap,
 //!
 //! a PD law towards the commanded position and velocity (PyBullet's POSITION_CONTROL
 //! semantics as the study used them: PD towards the target, torque capped per joint),
 //! scaled by the joint-space mass matrix `M(q)` so every joint and pose has the same
 //! closed-loop response, with gravity compensation `g(q)`; both terms come from the URDF
 //! inertials through the model crate. The configured viscous joint damping `c` is applied
-//! by rapier (implicitly), and the drive compensates it with `+ c qd` the way it
-//! compensates gravity: without that, 0.1 N m s/rad on the wrist's ~1e-3 kg m^2 would
-//! make joint 7 crawl towards its target. With the drives off the damping acts alone.
+//! by rapier, implicitly over each substep, and the drive compensates it the way it
+//! compensates gravity: `+ c qd`, and the `M(q) a` term made the torque that changes the
+//! velocities by `dt a` over the tick's substeps through that implicit damping
+//! ([`damped_drive_torque`]; at one substep `(M(q) + dt c) a`). Without the first, 0.1 N m
+//! s/rad on the wrist would make joint 7 crawl towards its target; without the second
+//! (until session 22) joint 7, about 2e-4 kg m^2, took a third of the acceleration its law
+//! asked for. With the drives off the damping acts alone.
 //! When a torque cap is reached the PD acceleration is scaled down as a whole, so the
 //! arm slows down along the same joint-space direction instead of being thrown off it;
 //! likewise the PD's velocity demand is scaled to stay inside the joint velocity limits.
 //! Targets are clamped into the joint limits (rapier's limit constraints are a backstop),
 //! so a target beyond a limit brings the joint to the limit, not through it.
 
+use nalgebra::{DMatrix, DVector};
 use zenarm_geometry::shape::from_na;
 use zenarm_model::{DriveLaw, JointKind};
 
@@ -58,7 +64,16 @@ impl World {
             .mass_matrix_into(&self.frames, &mut self.workspace, &mut self.mass)
             .is_ok()
         {
-            self.mass.mul_to(&self.accel, &mut self.drive_torque);
+            let substeps = self.solver_iterations.max(1);
+            damped_drive_torque(
+                &self.mass,
+                self.settings.joint_damping,
+                self.settings.dt,
+                substeps,
+                &self.accel,
+                &mut self.drive_torque,
+                &mut self.damped_drive,
+            );
         } else {
             self.drive_torque.copy_from(&self.accel);
         }
@@ -132,5 +147,147 @@ impl World {
                 }
             }
         }
+    }
+}
+
+/// Scratch for [`damped_drive_torque`], sized once for the arm (no allocation per tick).
+#[derive(Debug, Clone)]
+pub(crate) struct DampedDriveScratch {
+    factor: DMatrix<f64>,
+    step: DMatrix<f64>,
+    power: DMatrix<f64>,
+    product: DMatrix<f64>,
+    column: Vec<f64>,
+}
+
+impl DampedDriveScratch {
+    pub(crate) fn new(n: usize) -> Self {
+        Self {
+            factor: DMatrix::zeros(n, n),
+            step: DMatrix::zeros(n, n),
+            power: DMatrix::zeros(n, n),
+            product: DMatrix::zeros(n, n),
+            column: vec![0.0; n],
+        }
+    }
+}
+
+/// The drive's torque for a tick of `substeps` substeps of `h = dt / substeps` that
+/// changes the joint velocities by `dt a`, with the viscous joint damping `c` that rapier
+/// makes implicit over each substep (it solves `(M + h c) (v' - v) / h = tau - c v`), the
+/// damping's own `c v` at the tick's start left to the caller's bias torque.
+///
+/// With `A = (M + h c)^-1 M` (symmetric: a function of `M`), the substeps take `v_0` to
+/// `A^n v_0 + (1 - A^n) tau / c`, so `tau = c v_0 + c dt (1 - A^n)^-1 a`; at one substep
+/// that is `(M + dt c) a + c v_0`, without damping `M a + c v_0`. `M a` alone (what the
+/// drive took before) gave the wrist, about 2e-4 kg m^2 about joint 7 against `h c` =
+/// 4e-4 at one substep, a third of the acceleration its law asked for (BENCHMARKS.md,
+/// "Session 22"). Should a factorisation fail (it should not: `M` is positive definite),
+/// `M a`.
+pub(crate) fn damped_drive_torque(
+    mass: &DMatrix<f64>,
+    damping: f64,
+    dt: f64,
+    substeps: usize,
+    a: &DVector<f64>,
+    out: &mut DVector<f64>,
+    scratch: &mut DampedDriveScratch,
+) {
+    let n = mass.nrows();
+    let h = dt / substeps.max(1) as f64;
+    if damping <= 0.0 || h <= 0.0 || !h.is_finite() {
+        mass.mul_to(a, out);
+        return;
+    }
+    if substeps <= 1 {
+        mass.mul_to(a, out);
+        out.axpy(h * damping, a, 1.0);
+        return;
+    }
+    let s = scratch;
+    // A = (M + h c)^-1 M, column by column.
+    s.factor.copy_from(mass);
+    for k in 0..n {
+        s.factor[(k, k)] += h * damping;
+    }
+    if !cholesky_in_place(&mut s.factor) {
+        mass.mul_to(a, out);
+        return;
+    }
+    for j in 0..n {
+        for i in 0..n {
+            s.column[i] = mass[(i, j)];
+        }
+        cholesky_solve_in_place(&s.factor, &mut s.column);
+        for i in 0..n {
+            s.step[(i, j)] = s.column[i];
+        }
+    }
+    // 1 - A^n.
+    s.power.copy_from(&s.step);
+    for _ in 1..substeps {
+        s.power.mul_to(&s.step, &mut s.product);
+        std::mem::swap(&mut s.power, &mut s.product);
+    }
+    for i in 0..n {
+        for j in 0..n {
+            let identity = if i == j { 1.0 } else { 0.0 };
+            s.factor[(i, j)] = identity - s.power[(i, j)];
+        }
+    }
+    if !cholesky_in_place(&mut s.factor) {
+        mass.mul_to(a, out);
+        return;
+    }
+    for i in 0..n {
+        s.column[i] = a[i];
+    }
+    cholesky_solve_in_place(&s.factor, &mut s.column);
+    for i in 0..n {
+        out[i] = damping * dt * s.column[i];
+    }
+}
+
+/// The Cholesky factor `L` of the symmetric positive definite `m` (its lower triangle
+/// read), written over its lower triangle; `false` if `m` is not positive definite.
+fn cholesky_in_place(m: &mut DMatrix<f64>) -> bool {
+    let n = m.nrows();
+    for j in 0..n {
+        let mut d = m[(j, j)];
+        for k in 0..j {
+            d -= m[(j, k)] * m[(j, k)];
+        }
+        if !(d > 0.0) {
+            return false;
+        }
+        let d = d.sqrt();
+        m[(j, j)] = d;
+        for i in j + 1..n {
+            let mut v = m[(i, j)];
+            for k in 0..j {
+                v -= m[(i, k)] * m[(j, k)];
+            }
+            m[(i, j)] = v / d;
+        }
+    }
+    true
+}
+
+/// Solves `L L^T x = b` in place, `L` the lower triangle of `factor`.
+fn cholesky_solve_in_place(factor: &DMatrix<f64>, b: &mut [f64]) {
+    let n = b.len();
+    for i in 0..n {
+        let mut v = b[i];
+        for k in 0..i {
+            v -= factor[(i, k)] * b[k];
+        }
+        b[i] = v / factor[(i, i)];
+    }
+    for i in (0..n).rev() {
+        let mut v = b[i];
+        for k in i + 1..n {
+            v -= factor[(k, i)] * b[k];
+        }
+        b[i] = v / factor[(i, i)];
     }
 }
