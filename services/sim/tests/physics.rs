@@ -142,15 +142,15 @@ fn every_joint_takes_the_acceleration_its_drive_law_asks_for() {
         let mut asked = [0.0; 7];
         law.acceleration(&limits, &q, &qd, &target, &target_velocity, &mut asked);
         w.step();
-        for k in 0..7 {
-            let took = (w.qd()[k] - qd[k]) * RATE;
+        for (k, ((now, before), asked)) in w.qd().iter().zip(&qd).zip(asked).enumerate() {
+            let took = (now - before) * RATE;
             assert!(
-                (took - asked[k]).abs() < 0.5,
+                (took - asked).abs() < 0.5,
                 "{} substeps, joint {} stepped, joint {}: asked {:.3} rad/s^2, took {took:.3}",
                 config.solver_iterations,
                 joint + 1,
                 k + 1,
-                asked[k]
+                asked
             );
         }
     }

@@ -184,6 +184,7 @@ impl DampedDriveScratch {
 /// 4e-4 at one substep, a third of the acceleration its law asked for (BENCHMARKS.md,
 /// "Session 22"). Should a factorisation fail (it should not: `M` is positive definite),
 /// `M a`.
+#[allow(clippy::needless_range_loop)] // element i of a matrix, a vector and the scratch at once
 pub(crate) fn damped_drive_torque(
     mass: &DMatrix<f64>,
     damping: f64,
@@ -274,6 +275,7 @@ fn cholesky_in_place(m: &mut DMatrix<f64>) -> bool {
 }
 
 /// Solves `L L^T x = b` in place, `L` the lower triangle of `factor`.
+#[allow(clippy::needless_range_loop)] // the triangular solves' rows and columns
 fn cholesky_solve_in_place(factor: &DMatrix<f64>, b: &mut [f64]) {
     let n = b.len();
     for i in 0..n {
