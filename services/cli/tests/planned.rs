@@ -82,17 +82,23 @@ fn mpc_runs_twice_in_lockstep_are_bit_identical() -> anyhow::Result<()> {
     Ok(())
 }
 
+/// `name` cut to `duration_s` under `mpc`: no penetration, the safety distance kept, every
+/// limit held, no braking fallback.
+fn mpc_safe_without_fallback(name: &str, duration_s: f64) -> anyhow::Result<()> {
+    let s = shortened(name, duration_s)?;
+    let (m, _) = scenario::run(&Config::default(), &s, Strategy::Mpc, false)?;
+    safe_within_limits(&s, &m);
+    assert_eq!(m.fallback_ticks, Some(0), "{m:?}");
+    Ok(())
+}
+
 #[test]
 fn mpc_changing_course_for_a_falling_sphere_keeps_the_acceleration_limits() -> anyhow::Result<()> {
     // The shipped dropping sphere, to 5 s (it falls at 0.8 m/s from t = 2.6 s onto the
     // elbow and rises from 3.8 s). The re-plans that first see it falling move the next
     // waypoint further than the drive can take the arm within the acceleration limits in
     // one tick (5 ticks over a limit before the target was kept within the drive's reach).
-    let s = shortened("front-circle-dropping-sphere.toml", 5.0)?;
-    let (m, _) = scenario::run(&Config::default(), &s, Strategy::Mpc, false)?;
-    safe_within_limits(&s, &m);
-    assert_eq!(m.fallback_ticks, Some(0), "{m:?}");
-    Ok(())
+    mpc_safe_without_fallback("front-circle-dropping-sphere.toml", 5.0)
 }
 
 #[test]
@@ -149,11 +155,7 @@ fn mpc_keeps_the_acceleration_limits_as_a_sphere_leaves_into_the_hand() -> anyho
 /// (now 0.75).
 #[test]
 fn mpc_keeps_a_joint_pressed_towards_its_limit_inside_it() -> anyhow::Result<()> {
-    let s = shortened("checks/reach-over-box.toml", 4.0)?;
-    let (m, _) = scenario::run(&Config::default(), &s, Strategy::Mpc, false)?;
-    safe_within_limits(&s, &m);
-    assert_eq!(m.fallback_ticks, Some(0), "{m:?}");
-    Ok(())
+    mpc_safe_without_fallback("checks/reach-over-box.toml", 4.0)
 }
 
 /// Session 22: from a stretched start (`checks/start-stretched.toml`, cut to 5.5 s) the
@@ -163,9 +165,5 @@ fn mpc_keeps_a_joint_pressed_towards_its_limit_inside_it() -> anyhow::Result<()>
 /// did not brake it: it met the limit at 0.24 rad/s, -58 rad/s^2 on that tick.
 #[test]
 fn mpc_brakes_a_wrist_running_up_to_its_limit_short_of_it() -> anyhow::Result<()> {
-    let s = shortened("checks/start-stretched.toml", 5.5)?;
-    let (m, _) = scenario::run(&Config::default(), &s, Strategy::Mpc, false)?;
-    safe_within_limits(&s, &m);
-    assert_eq!(m.fallback_ticks, Some(0), "{m:?}");
-    Ok(())
+    mpc_safe_without_fallback("checks/start-stretched.toml", 5.5)
 }
