@@ -108,7 +108,7 @@ fn mpc_gets_out_of_the_way_of_fast_drops_onto_the_elbow() -> anyhow::Result<()> 
     // could keep clear, and the arm was reached (0.04 and 0.08 mm), 231 to 237 ticks over
     // a limit, 52 to 53 of the braking fallback. A fast obstacle is now predicted 0.25 m
     // on (optimizer.mpc_fast_obstacle_travel_m) and the re-plans move the arm out of its
-    // way: 47.5 and 27.9 mm (the 1.8 m/s drop lands within the safety distance of where
+    // way: 48.0 and 28.2 mm (the 1.8 m/s drop lands within the safety distance of where
     // the elbow can be by then; `qp` keeps 42.5 mm).
     for (file, least_m) in [
         ("checks/elbow-drop-fast.toml", 0.045),
@@ -134,13 +134,21 @@ fn mpc_keeps_the_acceleration_limits_as_a_sphere_leaves_into_the_hand() -> anyho
     // The drive's target was within 0.9 of every acceleration limit, but the arm took 2.5
     // rad/s^2 more on joint 3 (the Coriolis terms the drive leaves uncancelled): 11.25 of
     // its 10 rad/s^2 on one tick. The drive model now keeps room for the bias the arm
-    // showed on the tick before.
-    let s = shortened("front-circle-unannounced-near-base.toml", 8.0)?;
-    let (m, _) = scenario::run(&Config::default(), &s, Strategy::Mpc, false)?;
-    assert_eq!(m.penetration_ticks, 0, "{m:?}");
-    within_limits(&m);
-    assert_eq!(m.fallback_ticks, Some(0), "{m:?}");
-    Ok(())
+    // showed on the tick before. Session 23: the sphere, parked after its 1 m/s arrival,
+    // came within 32.9 mm of the arm as it left (safety 50 mm); a fast obstacle's margin
+    // (optimizer.mpc_fast_obstacle_braking_m_s2) keeps the arm further from it.
+    mpc_safe_without_fallback("front-circle-unannounced-near-base.toml", 8.0)
+}
+
+#[test]
+fn mpc_keeps_clear_of_a_fast_obstacle_that_parked_beside_the_path_and_dashes_on()
+-> anyhow::Result<()> {
+    // checks/park-then-dash-at-hand.toml, to 6 s: a sphere arrives at 1 m/s, parks 12 cm
+    // off the circle and at 4.5 s dashes 0.12 m on at 1 m/s into the hand's way. Held
+    // still by the prediction, the parked sphere had the arm at the safety distance from
+    // it, and the dash came within 12.0 mm; with the margin of an obstacle seen fast the
+    // arm is far enough to give way.
+    mpc_safe_without_fallback("checks/park-then-dash-at-hand.toml", 6.0)
 }
 
 /// Session 21: a reach over a box (`checks/reach-over-box.toml`, cut to 4 s) slides the

@@ -35,6 +35,23 @@ pub struct OptimizerConfig {
     /// tick, with the obstacle sensed at each while it is near) move the arm out of its
     /// way (BENCHMARKS.md, session 15). Default 0.25.
     pub mpc_fast_obstacle_travel_m: f64,
+    /// An obstacle seen faster than `mpc_slow_obstacle_m_s` is kept further away by the
+    /// ground an arm giving way at this rate loses before it moves as fast:
+    /// `(v^2 - slow^2) / (2 braking)`, m/s^2, capped at `mpc_fast_obstacle_margin_cap_m`;
+    /// the speed `v` remembered over `mpc_obstacle_speed_memory_s`. A fast obstacle that
+    /// stopped near the arm and started again (the near-base sphere reversing into the
+    /// hand at 1 m/s) came within 33 mm of a 50 mm safety distance (BENCHMARKS.md,
+    /// session 23). 0: no margin. Default 4.
+    pub mpc_fast_obstacle_braking_m_s2: f64,
+    /// The largest such margin, m. Default 0.1.
+    pub mpc_fast_obstacle_margin_cap_m: f64,
+    /// The time constant over which a speed seen is forgotten, s (the remembered speed
+    /// decays as `exp(-t / memory)`). Default 10.
+    pub mpc_obstacle_speed_memory_s: f64,
+    /// The fastest such a margin grows, m/s: an obstacle first seen fast does not put
+    /// the arm inside its margin at once (the plans' push-out took the arm over its
+    /// velocity limits). Default 0.25.
+    pub mpc_fast_obstacle_margin_growth_m_s: f64,
     /// With a task (same format as a scenario's `[task]`), the node is the hybrid's
     /// planner: it plans the task over `hybrid.horizon_s` with the obstacles as sensed
     /// and predicted, re-plans when `[optimizer.hybrid]` says so, and publishes each plan
@@ -212,6 +229,10 @@ impl Default for OptimizerConfig {
             mpc_safety_distance_m: 0.05,
             mpc_slow_obstacle_m_s: 0.3,
             mpc_fast_obstacle_travel_m: 0.25,
+            mpc_fast_obstacle_braking_m_s2: 4.0,
+            mpc_fast_obstacle_margin_cap_m: 0.1,
+            mpc_obstacle_speed_memory_s: 10.0,
+            mpc_fast_obstacle_margin_growth_m_s: 0.25,
             hybrid_task: None,
             hybrid: HybridConfig::default(),
             max_plan_steps: 2000,
@@ -246,6 +267,22 @@ impl OptimizerConfig {
             (
                 "mpc_fast_obstacle_travel_m",
                 self.mpc_fast_obstacle_travel_m,
+            ),
+            (
+                "mpc_fast_obstacle_braking_m_s2",
+                self.mpc_fast_obstacle_braking_m_s2,
+            ),
+            (
+                "mpc_fast_obstacle_margin_cap_m",
+                self.mpc_fast_obstacle_margin_cap_m,
+            ),
+            (
+                "mpc_obstacle_speed_memory_s",
+                self.mpc_obstacle_speed_memory_s,
+            ),
+            (
+                "mpc_fast_obstacle_margin_growth_m_s",
+                self.mpc_fast_obstacle_margin_growth_m_s,
             ),
         ] {
             crate::non_negative(value).map_err(|m| (format!("optimizer.{name}"), m))?;

@@ -117,6 +117,10 @@ impl<Q> OptimizerCore<Q> {
                     safety_distance_m: o.mpc_safety_distance_m,
                     slow_obstacle_m_s: o.mpc_slow_obstacle_m_s,
                     fast_obstacle_travel_m: o.mpc_fast_obstacle_travel_m,
+                    fast_obstacle_braking_m_s2: o.mpc_fast_obstacle_braking_m_s2,
+                    fast_obstacle_margin_cap_m: o.mpc_fast_obstacle_margin_cap_m,
+                    obstacle_speed_memory_s: o.mpc_obstacle_speed_memory_s,
+                    fast_obstacle_margin_growth_m_s: o.mpc_fast_obstacle_margin_growth_m_s,
                     ..MpcSettings::default()
                 },
             );

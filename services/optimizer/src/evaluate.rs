@@ -13,7 +13,10 @@ use crate::problem::Problem;
 #[derive(Debug, Clone)]
 pub(crate) struct PairDistance {
     pub(crate) link: usize,
+    /// To the obstacle's surface less its margin ([`crate::problem::Obstacle::margin_m`]).
     pub(crate) distance: f64,
+    /// That margin, m.
+    pub(crate) margin: f64,
     pub(crate) witness: Vector3<f64>,
     pub(crate) normal: Vector3<f64>,
 }
@@ -79,7 +82,8 @@ impl<'a> Evaluator<'a> {
                 let d = capsule_distance(capsule, i as u16, &pose, &obstacle.geometry.parts);
                 out.push(PairDistance {
                     link: capsule.link_index,
-                    distance: d.distance_m,
+                    distance: d.distance_m - obstacle.margin_m,
+                    margin: obstacle.margin_m,
                     witness: Vector3::from(d.point_on_robot),
                     normal: Vector3::from(d.normal),
                 });
@@ -123,7 +127,8 @@ pub fn distances_and_gradients(
 }
 
 /// Largest clearance violation `max(0, safety - d)` over every waypoint, capsule and
-/// obstacle, exact; and the smallest distance.
+/// obstacle, exact (`d` less the obstacle's margin); and the smallest distance (to the
+/// obstacles' surfaces).
 pub fn clearance(robot: &Robot, problem: &Problem, waypoints: &[Vec<f64>]) -> (f64, f64) {
     let mut eval = Evaluator::new(robot, problem);
     let mut worst: f64 = 0.0;
@@ -131,7 +136,7 @@ pub fn clearance(robot: &Robot, problem: &Problem, waypoints: &[Vec<f64>]) -> (f
     for (k, q) in waypoints.iter().enumerate() {
         for pair in eval.pairs(k, q) {
             worst = worst.max(problem.safety_distance_m - pair.distance);
-            min = min.min(pair.distance);
+            min = min.min(pair.distance + pair.margin);
         }
     }
     (worst.max(0.0), min)

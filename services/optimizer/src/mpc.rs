@@ -62,6 +62,18 @@ pub struct MpcSettings {
     /// A faster one only this far on from its last sighting, then held, m
     /// (`optimizer.mpc_fast_obstacle_travel_m`).
     pub fast_obstacle_travel_m: f64,
+    /// An obstacle seen faster than `slow_obstacle_m_s` is kept further away by
+    /// `(v^2 - slow^2) / (2 braking)`, m/s^2 ([`crate::sensed::SensedObstacles::margins`];
+    /// `optimizer.mpc_fast_obstacle_braking_m_s2`; 0: no margin).
+    pub fast_obstacle_braking_m_s2: f64,
+    /// The largest such margin, m (`optimizer.mpc_fast_obstacle_margin_cap_m`).
+    pub fast_obstacle_margin_cap_m: f64,
+    /// The time constant over which a speed seen is forgotten, s
+    /// (`optimizer.mpc_obstacle_speed_memory_s`).
+    pub obstacle_speed_memory_s: f64,
+    /// The fastest such a margin grows, m/s
+    /// (`optimizer.mpc_fast_obstacle_margin_growth_m_s`).
+    pub fast_obstacle_margin_growth_m_s: f64,
 }
 
 impl Default for MpcSettings {
@@ -92,6 +104,10 @@ impl Default for MpcSettings {
             follow_plan_within_rad: 0.005,
             slow_obstacle_m_s: 0.3,
             fast_obstacle_travel_m: 0.25,
+            fast_obstacle_braking_m_s2: 4.0,
+            fast_obstacle_margin_cap_m: 0.1,
+            obstacle_speed_memory_s: 10.0,
+            fast_obstacle_margin_growth_m_s: 0.25,
         }
     }
 }

@@ -58,6 +58,11 @@ pub struct Obstacle {
     pub geometry: PosedObstacle,
     /// For a sphere: its centre and radius (the report's penalty uses these).
     pub sphere: Option<(Vector3<f64>, f64)>,
+    /// Distance kept from it beyond the problem's safety distance, m (0 from
+    /// [`Obstacle::from_state`]; the MPC's for an obstacle seen moving fast,
+    /// [`crate::sensed::SensedObstacles::margins`]): every distance to it the problem
+    /// measures is its surface's less this.
+    pub margin_m: f64,
 }
 
 impl Obstacle {
@@ -73,6 +78,7 @@ impl Obstacle {
             id: state.id.clone(),
             geometry: PosedObstacle::from_state(state),
             sphere,
+            margin_m: 0.0,
         }
     }
 }

@@ -10,7 +10,10 @@
 //! shipped obstacles between the ends of their motion (static or linear) and is what
 //! the issue asks for; a turning obstacle is followed one snapshot late, and every
 //! snapshot says how far the world departed from the prediction
-//! ([`Change::max_deviation_m`]) so a planner can re-plan when it matters.
+//! ([`Change::max_deviation_m`]) so a planner can re-plan when it matters. With a
+//! [`MarginRule`] each obstacle also carries an extra distance for a planner to keep
+//! from it, from the fastest it has recently been seen moving
+//! ([`SensedObstacles::margins`]).
 //!
 //! Pure: the caller supplies the sim time of each snapshot.
 
@@ -60,6 +63,11 @@ struct Track {
     seen_s: f64,
     /// Estimated velocity, m/s.
     velocity: [f64; 3],
+    /// The fastest it has been seen moving, decayed since ([`MarginRule`]), m/s, as of
+    /// `seen_s`.
+    recent_speed_m_s: f64,
+    /// The extra distance a planner keeps from it, m ([`SensedObstacles::margins`]).
+    margin_m: f64,
 }
 
 impl Track {
@@ -81,15 +89,67 @@ impl Track {
 }
 
 /// The obstacles as last sensed, with their estimated velocities, by id.
+/// The extra distance a planner keeps from an obstacle it has seen moving fast
+/// ([`SensedObstacles::margins`]): one that moved fast and stopped, or keeps moving, may
+/// go on at that speed in any direction, and the constant-velocity prediction holds a
+/// parked one still; an arm that gives way at `braking_m_s2` loses
+/// `(v^2 - slow^2) / (2 braking)` before it moves as fast as an obstacle at `v` (the
+/// part of that below `slow_m_s` the safety distance covers).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MarginRule {
+    /// Speeds up to this get no margin, m/s.
+    pub slow_m_s: f64,
+    /// How fast the arm is taken to give way, m/s^2 (not positive: no margin).
+    pub braking_m_s2: f64,
+    /// The largest margin, m.
+    pub cap_m: f64,
+    /// The time constant over which a speed seen is forgotten, s: the remembered speed
+    /// is the largest of `speed_i exp(-(t - t_i) / memory)` over the sightings `i`.
+    pub memory_s: f64,
+    /// The fastest a margin grows, m/s: an obstacle first seen fast does not put the arm
+    /// inside its margin from one snapshot to the next (the plans' push-out at once took
+    /// the arm over its velocity limits).
+    pub growth_m_s: f64,
+}
+
+impl MarginRule {
+    /// The margin for a remembered speed `v`, m.
+    fn margin(&self, v: f64) -> f64 {
+        if self.braking_m_s2.is_nan() || self.braking_m_s2 <= 0.0 || v <= self.slow_m_s {
+            return 0.0;
+        }
+        let slow = self.slow_m_s.max(0.0);
+        ((v * v - slow * slow) / (2.0 * self.braking_m_s2)).min(self.cap_m)
+    }
+}
+
+/// The obstacles as last sensed, with their estimated velocities, by id.
 #[derive(Debug, Default, Clone)]
 pub struct SensedObstacles {
     tracks: BTreeMap<String, Track>,
+    /// The margins' rule (`None`: every margin 0).
+    margins: Option<MarginRule>,
 }
 
 impl SensedObstacles {
-    /// Nothing sensed yet.
+    /// Nothing sensed yet; no margins.
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// Nothing sensed yet; margins by `rule`.
+    pub fn with_margins(rule: MarginRule) -> Self {
+        Self {
+            margins: Some(rule),
+            ..Self::default()
+        }
+    }
+
+    /// Each obstacle's extra distance for a planner to keep, m, in
+    /// [`SensedObstacles::obstacles`] order ([`MarginRule`]; 0 without one, or for an
+    /// obstacle never seen faster than its `slow_m_s`).
+    pub fn margins(&self) -> Vec<f64> {
+        self.tracks.values().map(|t| t.margin_m).collect()
     }
 
     /// A snapshot of the sim's obstacles at sim time `t` (s): new poses; each obstacle's
@@ -102,7 +162,7 @@ impl SensedObstacles {
         let mut previous = std::mem::take(&mut self.tracks);
         let mut change = Change::default();
         for state in world {
-            let (velocity, deviation) = match previous.get(&state.id) {
+            let (velocity, deviation, recent, margin) = match previous.get(&state.id) {
                 Some(track) => {
                     let predicted = track.position_at(t);
                     let deviation = distance(&predicted, &state.pose.position);
@@ -118,13 +178,32 @@ impl SensedObstacles {
                     } else {
                         [0.0; 3]
                     };
-                    (velocity, deviation)
+                    let (recent, margin) = match &self.margins {
+                        Some(rule) => {
+                            let speed = distance(&velocity, &[0.0; 3]);
+                            let since = (t - track.seen_s).max(0.0);
+                            let decayed = if since.is_finite() && rule.memory_s > 0.0 {
+                                track.recent_speed_m_s * (-since / rule.memory_s).exp()
+                            } else {
+                                0.0
+                            };
+                            let recent = speed.max(decayed);
+                            let grown = if since.is_finite() {
+                                track.margin_m + rule.growth_m_s.max(0.0) * since
+                            } else {
+                                track.margin_m
+                            };
+                            (recent, rule.margin(recent).min(grown))
+                        }
+                        None => (0.0, 0.0),
+                    };
+                    (velocity, deviation, recent, margin)
                 }
                 None => {
                     if !self.tracks.contains_key(&state.id) {
                         change.appeared.push(state.id.clone());
                     }
-                    ([0.0; 3], 0.0)
+                    ([0.0; 3], 0.0, 0.0, 0.0)
                 }
             };
             if deviation.is_finite() && deviation > change.max_deviation_m {
@@ -137,6 +216,8 @@ impl SensedObstacles {
                     obstacle: Obstacle::from_state(state),
                     seen_s: t,
                     velocity,
+                    recent_speed_m_s: recent,
+                    margin_m: margin,
                 },
             );
         }
@@ -322,6 +403,59 @@ mod tests {
             );
             assert_eq!(b[1], f[1]);
         }
+    }
+
+    /// The margins of a [`MarginRule`]: a sphere moving at 1 m/s grows its margin at the
+    /// rule's rate up to the cap ((1 - 0.09) / 8 = 0.114 m is over 0.1), keeps it parked
+    /// while the remembered speed decays (10 s), and loses it once that is under the slow
+    /// speed; one at 0.1 m/s never has one, nor does any without a rule.
+    #[test]
+    fn a_fast_obstacle_keeps_a_margin_that_grows_and_fades() {
+        let rule = MarginRule {
+            slow_m_s: 0.3,
+            braking_m_s2: 4.0,
+            cap_m: 0.1,
+            memory_s: 10.0,
+            growth_m_s: 0.25,
+        };
+        let mut s = SensedObstacles::with_margins(rule);
+        let mut plain = SensedObstacles::new();
+        let world = |t: f64, y: f64| {
+            [
+                ball("fast", [0.4, y, 0.5]),
+                ball("slow", [0.4, 0.1 * t, 0.2]),
+            ]
+        };
+        // Moving on until 2 s, at 1 m/s along y, seen every 0.05 s.
+        for k in 0..=40 {
+            let t = 0.05 * f64::from(k);
+            s.observe(t, &world(t, t));
+            plain.observe(t, &world(t, t));
+            let m = s.margins();
+            assert_eq!(m[1], 0.0, "{t}: the slow one");
+            let expected = (0.0125 * f64::from(k)).min(0.1);
+            assert!(
+                (m[0] - expected).abs() < 1e-9,
+                "{t}: {} vs {expected}",
+                m[0]
+            );
+            assert_eq!(plain.margins(), vec![0.0, 0.0]);
+        }
+        // Parked from 2 s: the remembered speed decays from 1 m/s.
+        let margin_at = |s: &mut SensedObstacles, t: f64| {
+            s.observe(t, &world(t, 2.0));
+            s.margins()[0]
+        };
+        let after = |t: f64| {
+            let v = (-(t - 2.0) / 10.0_f64).exp();
+            ((v * v - 0.09) / 8.0).clamp(0.0, 0.1)
+        };
+        assert!(after(3.0) < 0.1 && after(10.0) > 0.0);
+        for t in [2.05, 3.0, 5.0, 10.0] {
+            let m = margin_at(&mut s, t);
+            assert!((m - after(t)).abs() < 1e-9, "{t}: {m} vs {}", after(t));
+        }
+        assert_eq!(margin_at(&mut s, 20.0), 0.0, "forgotten after 18 s parked");
     }
 
     /// Seen once: at rest, appeared, no deviation; seen again 0.05 s later 5 mm further

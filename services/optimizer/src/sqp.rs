@@ -482,8 +482,14 @@ pub(crate) fn finish(
     let (max_violation, min_clearance) = clearance(robot, problem, &x);
     if !report_mode && max_violation > settings.feasibility_tolerance_m {
         status = SolveStatus::Infeasible;
+        let margins = problem.obstacles.iter().any(|o| o.margin_m > 0.0);
         let infeasible = format!(
-            "a capsule stays {max_violation:.4} m inside the safety distance: no feasible plan found"
+            "a capsule stays {max_violation:.4} m inside the safety distance{}: no feasible plan found",
+            if margins {
+                " and a fast obstacle's margin"
+            } else {
+                ""
+            }
         );
         // What the solver said (a budget that ran out, say) stays beside it.
         detail = if detail.is_empty() {

@@ -21,7 +21,13 @@
 //! `MpcSettings::fast_obstacle_travel_m`, held there after
 //! ([`SensedObstacles::path_bounded`]): a fast drop extrapolated over the whole horizon
 //! sweeps through the arm and leaves no plan clear of it. No scenario file, no oracle: a
-//! sweeping obstacle is predicted, not held where it was.
+//! sweeping obstacle is predicted, not held where it was. An obstacle seen moving faster
+//! than `slow_obstacle_m_s` is kept further away than the safety distance, by the ground
+//! an arm giving way at `MpcSettings::fast_obstacle_braking_m_s2` loses before it moves
+//! as fast ([`MarginRule`], the speed remembered over a few seconds, the margin growing at
+//! most `MpcSettings::fast_obstacle_margin_growth_m_s`): a fast obstacle that stopped near
+//! the arm may start again, and the prediction holds it still (BENCHMARKS.md, session 23:
+//! the near-base sphere that reverses into the hand).
 //! Every status carries the re-plans made since the core was built (`replans`).
 //!
 //! - A repeated tick (a waiting lockstep sim re-sends it) gets the same answer again, no
@@ -52,7 +58,7 @@ use zenarm_messages::{
 
 use crate::drive::DriveModel;
 use crate::mpc::Mpc;
-use crate::sensed::{Change, SensedObstacles};
+use crate::sensed::{Change, MarginRule, SensedObstacles};
 
 /// The MPC's obstacles are refreshed from the sim this often (sim time, s): 20 Hz, while
 /// it re-plans every `optimizer.mpc_replan_ticks` with the last ones. A `Snapshot` every
@@ -135,6 +141,14 @@ impl TrackingCore {
     /// Tracks `task` with `mpc`, re-planning every `replan_ticks` ticks (at least 1) of
     /// `dt` s each.
     pub fn new(mpc: Mpc, task: Task, replan_ticks: u32, dt: f64) -> Self {
+        let s = mpc.settings();
+        let sensed = SensedObstacles::with_margins(MarginRule {
+            slow_m_s: s.slow_obstacle_m_s,
+            braking_m_s2: s.fast_obstacle_braking_m_s2,
+            cap_m: s.fast_obstacle_margin_cap_m,
+            memory_s: s.obstacle_speed_memory_s,
+            growth_m_s: s.fast_obstacle_margin_growth_m_s,
+        });
         Self {
             mpc,
             task,
@@ -146,7 +160,7 @@ impl TrackingCore {
             snapshot_at_first_state: false,
             answered: None,
             last_status: None,
-            sensed: SensedObstacles::new(),
+            sensed,
             sensed_any: false,
             last_change: None,
             replans: 0,
@@ -307,12 +321,19 @@ impl TrackingCore {
                     let s = self.mpc.settings();
                     (s.slow_obstacle_m_s, s.fast_obstacle_travel_m)
                 };
+                // An obstacle seen moving fast is kept further away by its margin
+                // (`MarginRule`): it may move again, the prediction holds it.
+                let mut obstacles = sensed.obstacles();
+                for (o, margin) in obstacles.iter_mut().zip(sensed.margins()) {
+                    o.margin_m = margin;
+                }
+                let margins = obstacles.iter().any(|o| o.margin_m > 0.0);
                 let stats = self.mpc.solve_predicted(
                     state.sim_time_s,
                     &state.q,
                     &state.qd,
                     &self.task,
-                    sensed.obstacles(),
+                    obstacles,
                     |t0, dt, steps| Some(sensed.path_bounded(t0, dt, steps, slow, travel)),
                 );
                 self.replans = self.replans.saturating_add(1);
@@ -333,7 +354,12 @@ impl TrackingCore {
                 // re-plan refines it); its clearance is in the status.
                 self.degraded = match stats.status {
                     SolveStatus::Infeasible => Some(format!(
-                        "following a plan inside the safety distance ({})",
+                        "following a plan inside the safety distance{} ({})",
+                        if margins {
+                            " or a fast obstacle's margin"
+                        } else {
+                            ""
+                        },
                         stats.detail
                     )),
                     _ => None,

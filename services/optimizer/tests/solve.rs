@@ -219,6 +219,40 @@ fn linearised_distances_match_finite_differences() {
     assert!(checked >= 3, "only {checked} pairs near enough to check");
 }
 
+/// An obstacle's margin (`Obstacle::margin_m`, the MPC's for a fast one) moves every
+/// distance the problem measures to it by the margin, and nothing else: the gradients
+/// are the same, a plan's clearance (`sqp::clearance`) is still to the surface, and its
+/// violation counts the margin.
+#[test]
+fn an_obstacles_margin_is_kept_on_top_of_the_safety_distance() {
+    let (robot, problem) = report_problem(true, PlanObjective::Constrained, 0.05);
+    let mut widened = problem.clone();
+    for o in &mut widened.obstacles {
+        o.margin_m = 0.03;
+    }
+    let q = vec![0.1, 0.3, -0.2, -1.8, 0.3, 1.9, 0.4];
+    let plain = sqp::distances_and_gradients(&robot, &problem, 1, &q);
+    let wide = sqp::distances_and_gradients(&robot, &widened, 1, &q);
+    assert_eq!(plain.len(), wide.len());
+    for ((d, g), (dw, gw)) in plain.iter().zip(&wide) {
+        assert!((d - 0.03 - dw).abs() < 1e-12, "{d} vs {dw}");
+        assert_eq!(g, gw);
+    }
+    let waypoints = vec![q.clone(); 3];
+    let (violation, min) = sqp::clearance(&robot, &problem, &waypoints);
+    let (violation_w, min_w) = sqp::clearance(&robot, &widened, &waypoints);
+    assert!((min - min_w).abs() < 1e-12, "{min} vs {min_w}");
+    let expected = (0.05 + 0.03 - min).max(0.0);
+    assert!(
+        expected > 0.0,
+        "the pose must come within the margin ({min} m)"
+    );
+    assert!(
+        (violation_w - expected).abs() < 1e-12,
+        "{violation_w} vs {expected} (without the margin {violation})"
+    );
+}
+
 #[test]
 fn the_reports_objective_from_zeros_ends_at_or_below_slsqps_cost() {
     let (robot, problem) = report_problem(false, PlanObjective::Report, 0.0);
