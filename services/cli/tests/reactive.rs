@@ -145,6 +145,27 @@ fn qp_and_hybrid_keep_their_clearance_between_two_spheres_closing_fast() -> anyh
     Ok(())
 }
 
+/// Session 23: a sphere that arrives at 1 m/s, parks 12 cm off the circle and at 4.5 s
+/// dashes 0.12 m on at 1 m/s into the hand's way (`checks/park-then-dash-at-hand.toml`,
+/// to 6 s). Held to the safety distance by dampers that see only how it moves now, the
+/// arm was reached (-0.1 mm, 4 penetration ticks, 52 ticks over a velocity or an
+/// acceleration limit); with the margin of an obstacle seen fast
+/// (`qp.fast_obstacle_braking_m_s2`) it gives way in time, within every limit, though
+/// not yet by the safety distance (42.9 mm of 50; BENCHMARKS.md, session 23).
+#[test]
+fn qp_gives_way_to_a_fast_obstacle_that_parked_beside_the_path_and_dashes_on() -> anyhow::Result<()>
+{
+    let s = common::shortened("checks/park-then-dash-at-hand.toml", 6.0)?;
+    let (m, _) = scenario::run(&Config::default(), &s, Strategy::Qp, false)?;
+    assert_eq!(m.penetration_ticks, 0, "{m:?}");
+    assert!(
+        number(m.min_clearance_m, "min_clearance_m", &m) >= 0.04,
+        "{m:?}"
+    );
+    no_limit_violated_and_no_fallback(&m);
+    Ok(())
+}
+
 /// Session 21: a still sphere that starts inside the margin, at the side of the elbow
 /// (`checks/start-inside-side.toml`, 15 mm off) or beside the hand
 /// (`checks/start-inside-hand.toml`, 46 mm): the arm leaves the margin within 0.5 s,

@@ -112,6 +112,14 @@ pub struct HybridConfig {
     /// round it. Default 0.15 (with the `qp`'s 0.2 the dropping sphere's tracking went
     /// 73 -> 94 mm, the unannounced sphere's 28 -> 39 mm; BENCHMARKS.md, session 15).
     pub influence_band_m: f64,
+    /// `qp.fast_obstacle_braking_m_s2` in the hybrid's layer, plan or not, m/s^2. Default
+    /// 0: no margin for obstacles seen fast. With the `qp`'s 4 a sphere that parks beside
+    /// the circle and dashes on into the hand stops short of contact (-0.0 -> 30.9 mm on
+    /// `checks/park-then-dash-at-hand`), but the arm goes round the unannounced sphere
+    /// 0.1 m wider and is back on the task 1.28 s after it leaves (0.54 s without; the
+    /// issue's figure is 1 s), and the plans, made without the margin, pull against it
+    /// (BENCHMARKS.md, session 23).
+    pub fast_obstacle_braking_m_s2: f64,
 }
 
 impl Default for HybridConfig {
@@ -124,6 +132,7 @@ impl Default for HybridConfig {
             task_weight: 0.01,
             relaxation_allowance: 0.2,
             influence_band_m: 0.15,
+            fast_obstacle_braking_m_s2: 0.0,
         }
     }
 }
@@ -222,6 +231,21 @@ pub struct QpConfig {
     pub relaxation_allowance: f64,
     /// Obstacle speeds estimated from the sim's witness points are clamped to this, m/s.
     pub max_obstacle_speed_m_s: f64,
+    /// An obstacle seen moving faster than this (the larger of its normal speeds at its
+    /// pairs, each the smaller of two ticks' estimates) gets a margin on top of the safety
+    /// distance, m/s: it may move again at that speed, and the dampers see only how it
+    /// moves now. Default 0.3 (the MPC's `optimizer.mpc_slow_obstacle_m_s`).
+    pub fast_obstacle_slow_m_s: f64,
+    /// The margin is the ground an arm that gives way at this rate loses before it moves
+    /// as fast, `(v^2 - slow^2) / (2 braking)`, m/s^2 (0: no margin). Default 4.
+    pub fast_obstacle_braking_m_s2: f64,
+    /// The largest margin, m. Default 0.1.
+    pub fast_obstacle_margin_cap_m: f64,
+    /// The time constant over which a speed seen is forgotten, s (the remembered speed
+    /// decays as `exp(-t / memory)`). Default 10.
+    pub obstacle_speed_memory_s: f64,
+    /// The fastest a margin grows, m/s. Default 0.25.
+    pub fast_obstacle_margin_growth_m_s: f64,
     /// Most capsule-obstacle constraints per tick (the closest pairs are kept).
     pub max_constraints: u32,
     /// Stay this far inside every joint position limit, rad.
@@ -264,6 +288,11 @@ impl Default for QpConfig {
             escape_acceleration_m_s2: 1.0,
             relaxation_allowance: 0.5,
             max_obstacle_speed_m_s: 2.0,
+            fast_obstacle_slow_m_s: 0.3,
+            fast_obstacle_braking_m_s2: 4.0,
+            fast_obstacle_margin_cap_m: 0.1,
+            obstacle_speed_memory_s: 10.0,
+            fast_obstacle_margin_growth_m_s: 0.25,
             max_constraints: 24,
             joint_margin_rad: 0.05,
             joint_limit_gain_per_s: JOINT_LIMIT_GAIN_PER_S,
@@ -329,10 +358,28 @@ impl ReactiveConfig {
             ("qp.safety_distance_m", q.safety_distance_m),
             ("qp.safety_margin_m", q.safety_margin_m),
             ("qp.max_obstacle_speed_m_s", q.max_obstacle_speed_m_s),
+            ("qp.fast_obstacle_slow_m_s", q.fast_obstacle_slow_m_s),
+            (
+                "qp.fast_obstacle_braking_m_s2",
+                q.fast_obstacle_braking_m_s2,
+            ),
+            (
+                "qp.fast_obstacle_margin_cap_m",
+                q.fast_obstacle_margin_cap_m,
+            ),
+            ("qp.obstacle_speed_memory_s", q.obstacle_speed_memory_s),
+            (
+                "qp.fast_obstacle_margin_growth_m_s",
+                q.fast_obstacle_margin_growth_m_s,
+            ),
             ("qp.joint_margin_rad", q.joint_margin_rad),
             ("qp.joint_limit_gain_per_s", q.joint_limit_gain_per_s),
             ("hybrid.position_gain_per_s", h.position_gain_per_s),
             ("hybrid.task_weight", h.task_weight),
+            (
+                "hybrid.fast_obstacle_braking_m_s2",
+                h.fast_obstacle_braking_m_s2,
+            ),
         ];
         for (name, v) in non_negative {
             crate::non_negative(v).map_err(|m| (field(name), m))?;

@@ -121,6 +121,24 @@ pub use crate::qp_problem::{DamperRow, Problem, Solution, SolveFailure};
 struct ObstacleWitnesses {
     id: String,
     points: Vec<[f64; 3]>,
+    /// Each pair's obstacle normal speed (signed: positive away from the robot), m/s.
+    speeds: Vec<f64>,
+    /// The fastest the obstacle has been seen moving, decayed since, m/s.
+    recent_speed_m_s: f64,
+    /// Its margin on top of the safety distance, m.
+    margin_m: f64,
+}
+
+/// A fast obstacle's margin for a remembered speed `v` (see [`QpConfig`]'s
+/// `fast_obstacle_*`): `(v^2 - slow^2) / (2 braking)`, at most the cap, 0 at or below
+/// the slow speed or without a braking rate.
+fn fast_obstacle_margin(c: &QpConfig, v: f64) -> f64 {
+    let braking = c.fast_obstacle_braking_m_s2;
+    let slow = c.fast_obstacle_slow_m_s.max(0.0);
+    if braking.is_nan() || braking <= 0.0 || v <= slow {
+        return 0.0;
+    }
+    ((v * v - slow * slow) / (2.0 * braking)).min(c.fast_obstacle_margin_cap_m)
 }
 
 /// The QP controller; see the module docs.
@@ -245,6 +263,9 @@ impl QpController {
         let n = self.robot.dof();
         let dt = self.dt;
         let mut c = self.config.clone();
+        if let Some(h) = &self.hybrid {
+            c.fast_obstacle_braking_m_s2 = h.fast_obstacle_braking_m_s2;
+        }
         if let (Some(h), Some(_)) = (&self.hybrid, plan) {
             c.relaxation_allowance = h.relaxation_allowance;
             c.influence_band_m = h.influence_band_m;
@@ -393,24 +414,60 @@ impl QpController {
             .resize_with(distances.obstacles.len(), ObstacleWitnesses::default);
         let safety = c.safety_distance_m;
         let band = c.influence_band_m;
-        let influence = safety + band;
         let inner = safety - c.safety_margin_m;
         for (o, obstacle) in distances.obstacles.iter().enumerate() {
-            let previous = self
-                .witnesses
-                .iter()
-                .find(|w| w.id == obstacle.obstacle_id)
-                .map(|w| w.points.as_slice());
+            let previous = self.witnesses.iter().find(|w| w.id == obstacle.obstacle_id);
+            let next = &mut self.witnesses_next[o];
+            next.speeds.clear();
+            next.speeds
+                .extend(obstacle.capsules.iter().enumerate().map(|(k, pair)| {
+                    let normal = Vector3::from(pair.normal);
+                    previous
+                        .and_then(|w| w.points.get(k))
+                        .map(|p| {
+                            let moved = Vector3::from(pair.point_on_obstacle) - Vector3::from(*p);
+                            (normal.dot(&moved) / dt)
+                                .clamp(-c.max_obstacle_speed_m_s, c.max_obstacle_speed_m_s)
+                        })
+                        .unwrap_or(0.0)
+                }));
+            // How fast it is seen moving: the largest normal speed over its pairs, each
+            // the smaller of this tick's and the last when both are the same way, else 0
+            // (a witness point that jumps, between the parts of a compound obstacle, say,
+            // moves for one tick, or out and back); remembered, decaying, and its margin
+            // grown at a bounded rate.
+            let (recent, margin) = match previous {
+                Some(w) if c.fast_obstacle_braking_m_s2 > 0.0 => {
+                    let seen = next
+                        .speeds
+                        .iter()
+                        .zip(&w.speeds)
+                        .map(|(a, b)| {
+                            if a * b > 0.0 {
+                                a.abs().min(b.abs())
+                            } else {
+                                0.0
+                            }
+                        })
+                        .fold(0.0, f64::max);
+                    let decay = if c.obstacle_speed_memory_s > 0.0 {
+                        (-dt / c.obstacle_speed_memory_s).exp()
+                    } else {
+                        0.0
+                    };
+                    let recent = seen.max(w.recent_speed_m_s * decay);
+                    let grown = w.margin_m + c.fast_obstacle_margin_growth_m_s.max(0.0) * dt;
+                    (recent, fast_obstacle_margin(c, recent).min(grown))
+                }
+                _ => (0.0, 0.0),
+            };
+            next.recent_speed_m_s = recent;
+            next.margin_m = margin;
+            let safety = safety + margin;
+            let influence = safety + band;
             for (k, pair) in obstacle.capsules.iter().enumerate() {
                 let normal = Vector3::from(pair.normal);
-                let obstacle_normal_speed = previous
-                    .and_then(|points| points.get(k))
-                    .map(|p| {
-                        let moved = Vector3::from(pair.point_on_obstacle) - Vector3::from(*p);
-                        (normal.dot(&moved) / dt)
-                            .clamp(-c.max_obstacle_speed_m_s, c.max_obstacle_speed_m_s)
-                    })
-                    .unwrap_or(0.0);
+                let obstacle_normal_speed = next.speeds[k];
                 // An obstacle closing faster than the damper allows at the band's edge is
                 // taken in from where the damper's bound is zero, so the bound tightens
                 // continuously from there instead of stepping to a retreat at the edge.
@@ -458,7 +515,6 @@ impl QpController {
                     obstacle: o,
                 });
             }
-            let next = &mut self.witnesses_next[o];
             next.id.clone_from(&obstacle.obstacle_id);
             next.points.clear();
             next.points

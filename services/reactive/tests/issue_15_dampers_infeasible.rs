@@ -611,13 +611,16 @@ fn a_relaxed_escape_and_the_relaxation_allowance() {
         ("hybrid", 0.5),
     ] {
         // The qp's allowance for `qp`, the hybrid layer's for `hybrid`: with a plan the
-        // qp's (its default, 0.5, here) is not used.
+        // qp's (its default, 0.5, here) is not used. The allowance's trade alone: the
+        // margin of an obstacle seen fast (session 23) widens the dodge on its own (the
+        // qp at 0.5 then 0.1000 m off the circle).
         let config = QpConfig {
             relaxation_allowance: if controller == "qp" {
                 allowance
             } else {
                 QpConfig::default().relaxation_allowance
             },
+            fast_obstacle_braking_m_s2: 0.0,
             ..scenario_config()
         };
         let hybrid = HybridConfig {
