@@ -134,3 +134,21 @@ fn hybrid_does_not_follow_plans_inside_its_dampers_between_two_still_spheres() -
     assert!(jitter <= 1e-3, "{jitter} rad above 2 Hz: {m:?}");
     Ok(())
 }
+
+/// Session 23: the higher, faster circle past two still spheres
+/// (`checks/high-circle-two-static.toml`). The hybrid's plans dodged them with 1.65 mrad
+/// of joint motion above 2 Hz (the figure is 1 mrad where the obstacles move no
+/// faster than 0.2 m/s); in a world where nothing sensed has moved fast the plans carry
+/// a heavier jerk weight (`optimizer.hybrid.slow_world_jerk_weight`): 0.45 mrad.
+#[test]
+fn hybrid_goes_round_two_still_spheres_without_joint_motion_above_2_hz() -> anyhow::Result<()> {
+    let s = Scenario::load(&scenario_path("checks/high-circle-two-static.toml"))?;
+    let (m, _) = scenario::run(&Config::default(), &s, Strategy::Hybrid, false)?;
+    safe_within_limits(&s, &m);
+    assert_eq!(m.fallback_ticks, Some(0), "{m:?}");
+    assert!(
+        number(m.jitter_peak_above_2hz_rad, "jitter_peak_above_2hz_rad", &m) <= 1e-3,
+        "{m:?}"
+    );
+    Ok(())
+}

@@ -141,6 +141,15 @@ pub struct HybridConfig {
     /// it. 0: no pull. Default 0.03 (0.1 until session 20: it held the self-motion
     /// that tracking past a still obstacle needs).
     pub posture_weight: f64,
+    /// The plans' jerk weight, per (rad/s^3)^2 and knot, while every obstacle sensed has
+    /// been slower than `slow_obstacle_m_s` over the last `obstacle_speed_memory_s` (the
+    /// remembered speed decays as `exp(-t / memory)`); 1e-3 otherwise. A smoother dodge
+    /// round a slow obstacle (the jitter figure's class), while an obstacle seen fast,
+    /// though parked since, keeps the agile plans that get the arm back on the task
+    /// within 1 s after it leaves (BENCHMARKS.md, session 23). Default 5e-3.
+    pub slow_world_jerk_weight: f64,
+    /// How long an obstacle's speed is remembered, s (time constant). Default 10.
+    pub obstacle_speed_memory_s: f64,
 }
 
 impl Default for HybridConfig {
@@ -159,6 +168,8 @@ impl Default for HybridConfig {
             safety_distance_m: 0.06,
             follow_plan_within_rad: 0.02,
             posture_weight: 0.03,
+            slow_world_jerk_weight: 5e-3,
+            obstacle_speed_memory_s: 10.0,
         }
     }
 }
@@ -183,6 +194,8 @@ impl HybridConfig {
             ("fast_obstacle_travel_m", self.fast_obstacle_travel_m),
             ("safety_distance_m", self.safety_distance_m),
             ("posture_weight", self.posture_weight),
+            ("slow_world_jerk_weight", self.slow_world_jerk_weight),
+            ("obstacle_speed_memory_s", self.obstacle_speed_memory_s),
         ] {
             crate::non_negative(value).map_err(|m| (field(name), m))?;
         }

@@ -52,7 +52,7 @@ use zenarm_messages::{
 use zenarm_model::Robot;
 
 use crate::hybrid_plan::{HybridSettings, Measured, Plan, PlanJob, PlanResult, Sensing};
-use crate::sensed::SensedObstacles;
+use crate::sensed::{MarginRule, SensedObstacles};
 
 /// The sim's obstacles are asked for this often, s of sim time (as the MPC's).
 pub const OBSTACLE_REFRESH_S: f64 = crate::tracking::OBSTACLE_REFRESH_S;
@@ -160,7 +160,14 @@ impl HybridCore {
             robot,
             task,
             synchronous,
-            sensed: SensedObstacles::new(),
+            // Speeds remembered (for the plans' weights), no margins.
+            sensed: SensedObstacles::with_margins(MarginRule {
+                slow_m_s: settings.slow_obstacle_m_s,
+                braking_m_s2: 0.0,
+                cap_m: 0.0,
+                memory_s: settings.obstacle_speed_memory_s,
+                growth_m_s: 0.0,
+            }),
             sighting: None,
             stale: None,
             last_snapshot_s: None,

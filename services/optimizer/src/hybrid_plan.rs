@@ -92,6 +92,11 @@ pub struct HybridSettings {
     pub qp_solver: QpSolver,
     /// The pull towards the home posture (`None`: `posture_weight` 0).
     pub posture: Option<Posture>,
+    /// The jerk weight while every sensed obstacle has been slower than
+    /// `slow_obstacle_m_s` over the speed memory (`weights.jerk` otherwise).
+    pub slow_world_jerk_weight: f64,
+    /// How long an obstacle's speed is remembered, s (time constant).
+    pub obstacle_speed_memory_s: f64,
 }
 
 impl HybridSettings {
@@ -126,6 +131,8 @@ impl HybridSettings {
                 reference: home.to_vec(),
                 weight: config.posture_weight,
             }),
+            slow_world_jerk_weight: config.slow_world_jerk_weight,
+            obstacle_speed_memory_s: config.obstacle_speed_memory_s,
         }
     }
 
@@ -141,6 +148,30 @@ impl Default for HybridSettings {
             &HybridConfig::default(),
             &zenarm_config::RobotConfig::default().home,
         )
+    }
+}
+
+/// A plan's cost weights: `settings.weights`, with the jerk weight
+/// `slow_world_jerk_weight` when the plan continues the previous one (`from_plan`: the
+/// arm follows its plans) and every obstacle sensed has been slower than
+/// `slow_obstacle_m_s` over the speed memory. Smoother dodges round slow obstacles (the
+/// jitter figure's class: the orbiting sphere of `checks/` 3.71 -> 0.99 mrad); an
+/// obstacle seen fast, parked since or not, keeps the agile plans that get the arm back
+/// on the task within 1 s after it leaves, and so does an arm off its plan (pushed out
+/// of an obstacle's margin at the start: 0.86 -> 2.44 mm of free tracking with the
+/// smoother plans there; BENCHMARKS.md, session 23).
+pub fn plan_weights(
+    settings: &HybridSettings,
+    sensed: &SensedObstacles,
+    from_plan: bool,
+) -> PlanWeights {
+    if from_plan && sensed.slower_than(settings.slow_obstacle_m_s) {
+        PlanWeights {
+            jerk: settings.slow_world_jerk_weight,
+            ..settings.weights
+        }
+    } else {
+        settings.weights
     }
 }
 
@@ -448,7 +479,7 @@ impl PlanJob {
                 .map(|k| Vector3::from(task.target(t0 + k as f64 * s.dt_s)))
                 .collect(),
             dt: s.dt_s,
-            weights: s.weights,
+            weights: plan_weights(s, sensed.obstacles, start.from_plan),
             safety_distance_m: s.safety_distance_m,
             obstacles,
             objective: PlanObjective::Constrained,

@@ -145,6 +145,16 @@ impl SensedObstacles {
         }
     }
 
+    /// Whether every obstacle sensed has been slower than `slow_m_s` of late: its
+    /// remembered speed ([`MarginRule::memory_s`]) at most that (true with none sensed;
+    /// without a rule, only the last estimate counts).
+    pub fn slower_than(&self, slow_m_s: f64) -> bool {
+        self.tracks.values().all(|t| {
+            let [x, y, z] = t.velocity;
+            t.recent_speed_m_s.max((x * x + y * y + z * z).sqrt()) <= slow_m_s
+        })
+    }
+
     /// Each obstacle's extra distance for a planner to keep, m, in
     /// [`SensedObstacles::obstacles`] order ([`MarginRule`]; 0 without one, or for an
     /// obstacle never seen faster than its `slow_m_s`).
@@ -456,6 +466,42 @@ mod tests {
             assert!((m - after(t)).abs() < 1e-9, "{t}: {m} vs {}", after(t));
         }
         assert_eq!(margin_at(&mut s, 20.0), 0.0, "forgotten after 18 s parked");
+    }
+
+    /// `slower_than`: true with nothing sensed and for obstacles never seen faster; false
+    /// once one has moved fast, while its remembered speed is above the slow speed (10 s
+    /// memory: 1 m/s falls under 0.3 m/s 12 s after), without a rule only while it moves.
+    #[test]
+    fn a_world_is_slow_until_an_obstacle_moves_fast_and_for_a_while_after() {
+        let rule = MarginRule {
+            slow_m_s: 0.3,
+            braking_m_s2: 0.0,
+            cap_m: 0.0,
+            memory_s: 10.0,
+            growth_m_s: 0.0,
+        };
+        let mut s = SensedObstacles::with_margins(rule);
+        let mut plain = SensedObstacles::new();
+        assert!(s.slower_than(0.3) && plain.slower_than(0.3));
+        for (t, y) in [(0.0, 0.0), (0.05, 0.0025), (0.1, 0.005)] {
+            s.observe(t, &[ball("ball", [0.4, y, 0.5])]);
+            plain.observe(t, &[ball("ball", [0.4, y, 0.5])]);
+        }
+        assert!(s.slower_than(0.3) && plain.slower_than(0.3), "0.05 m/s");
+        for (t, y) in [(0.15, 0.055), (0.2, 0.105)] {
+            s.observe(t, &[ball("ball", [0.4, y, 0.5])]);
+            plain.observe(t, &[ball("ball", [0.4, y, 0.5])]);
+        }
+        assert!(!s.slower_than(0.3) && !plain.slower_than(0.3), "1 m/s");
+        for t in [0.25, 5.0, 12.0] {
+            s.observe(t, &[ball("ball", [0.4, 0.105, 0.5])]);
+            plain.observe(t, &[ball("ball", [0.4, 0.105, 0.5])]);
+            assert!(plain.slower_than(0.3), "{t}: parked");
+            assert!(!s.slower_than(0.3), "{t}: remembered");
+        }
+        s.observe(12.5, &[ball("ball", [0.4, 0.105, 0.5])]);
+        assert!(s.slower_than(0.3), "forgotten: exp(-12.3 / 10) < 0.3");
+        assert!(!s.slower_than(0.2), "not under 0.2 m/s yet");
     }
 
     /// Seen once: at rest, appeared, no deviation; seen again 0.05 s later 5 mm further

@@ -850,3 +850,37 @@ fn a_plan_pulls_the_self_motion_back_towards_home() {
         "without the pull: {left} rad, from {start}"
     );
 }
+
+/// The plans' weights: the smoother jerk weight only when a re-plan continues the last
+/// plan and nothing sensed has moved faster than the slow speed of late; the agile ones
+/// from a measured start, and once an obstacle has been seen fast, parked since or not.
+#[test]
+fn plans_are_smoother_only_in_a_slow_world_and_on_their_plan() {
+    use zenarm_optimizer::hybrid_plan::plan_weights;
+    use zenarm_optimizer::sensed::MarginRule;
+    let s = zenarm_optimizer::HybridSettings::default();
+    assert!(s.slow_world_jerk_weight > s.weights.jerk);
+    let mut sensed = SensedObstacles::with_margins(MarginRule {
+        slow_m_s: s.slow_obstacle_m_s,
+        braking_m_s2: 0.0,
+        cap_m: 0.0,
+        memory_s: s.obstacle_speed_memory_s,
+        growth_m_s: 0.0,
+    });
+    let ball = |y: f64| ObstacleState {
+        id: "ball".into(),
+        pose: Pose::at([0.45, y, 0.5]),
+        shape: Shape::Primitive(Primitive::Sphere { radius_m: 0.05 }),
+    };
+    sensed.observe(0.0, &[ball(0.5)]);
+    sensed.observe(0.05, &[ball(0.495)]);
+    assert_eq!(
+        plan_weights(&s, &sensed, true).jerk,
+        s.slow_world_jerk_weight
+    );
+    assert_eq!(plan_weights(&s, &sensed, false), s.weights);
+    // 1 m/s, then parked for 2 s.
+    sensed.observe(0.1, &[ball(0.445)]);
+    sensed.observe(2.1, &[ball(0.445)]);
+    assert_eq!(plan_weights(&s, &sensed, true), s.weights);
+}

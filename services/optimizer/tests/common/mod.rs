@@ -22,6 +22,7 @@ pub fn short_plan_settings(replan_period_s: f64) -> HybridSettings {
             safety_distance_m: 0.05,
             follow_plan_within_rad: 0.02,
             posture_weight: HybridConfig::default().posture_weight,
+            ..HybridConfig::default()
         },
         &RobotConfig::default().home,
     )
