@@ -150,14 +150,15 @@ impl World {
     }
 }
 
-/// Scratch for [`damped_drive_torque`], sized once for the arm (no allocation per tick).
+/// Scratch for [`damped_drive_torque`], sized once for the arm (no allocation per tick:
+/// the factorisations take their matrix by value and give it back).
 #[derive(Debug, Clone)]
 pub(crate) struct DampedDriveScratch {
     factor: DMatrix<f64>,
     step: DMatrix<f64>,
     power: DMatrix<f64>,
     product: DMatrix<f64>,
-    column: Vec<f64>,
+    column: DVector<f64>,
 }
 
 impl DampedDriveScratch {
@@ -167,7 +168,7 @@ impl DampedDriveScratch {
             step: DMatrix::zeros(n, n),
             power: DMatrix::zeros(n, n),
             product: DMatrix::zeros(n, n),
-            column: vec![0.0; n],
+            column: DVector::zeros(n),
         }
     }
 }
@@ -184,7 +185,6 @@ impl DampedDriveScratch {
 /// 4e-4 at one substep, a third of the acceleration its law asked for (BENCHMARKS.md,
 /// "Session 22"). Should a factorisation fail (it should not: `M` is positive definite),
 /// `M a`.
-#[allow(clippy::needless_range_loop)] // element i of a matrix, a vector and the scratch at once
 pub(crate) fn damped_drive_torque(
     mass: &DMatrix<f64>,
     damping: f64,
@@ -206,23 +206,15 @@ pub(crate) fn damped_drive_torque(
         return;
     }
     let s = scratch;
-    // A = (M + h c)^-1 M, column by column.
+    // A = (M + h c)^-1 M: M + h c factorised, M solved for in place.
     s.factor.copy_from(mass);
     for k in 0..n {
         s.factor[(k, k)] += h * damping;
     }
-    if !cholesky_in_place(&mut s.factor) {
+    s.step.copy_from(mass);
+    if !factor_and_solve(&mut s.factor, &mut s.step) {
         mass.mul_to(a, out);
         return;
-    }
-    for j in 0..n {
-        for i in 0..n {
-            s.column[i] = mass[(i, j)];
-        }
-        cholesky_solve_in_place(&s.factor, &mut s.column);
-        for i in 0..n {
-            s.step[(i, j)] = s.column[i];
-        }
     }
     // 1 - A^n.
     s.power.copy_from(&s.step);
@@ -230,66 +222,37 @@ pub(crate) fn damped_drive_torque(
         s.power.mul_to(&s.step, &mut s.product);
         std::mem::swap(&mut s.power, &mut s.product);
     }
-    for i in 0..n {
-        for j in 0..n {
-            let identity = if i == j { 1.0 } else { 0.0 };
-            s.factor[(i, j)] = identity - s.power[(i, j)];
-        }
-    }
-    if !cholesky_in_place(&mut s.factor) {
+    s.factor.fill_with_identity();
+    s.factor -= &s.power;
+    s.column.copy_from(a);
+    if !factor_and_solve(&mut s.factor, &mut s.column) {
         mass.mul_to(a, out);
         return;
     }
-    for i in 0..n {
-        s.column[i] = a[i];
-    }
-    cholesky_solve_in_place(&s.factor, &mut s.column);
-    for i in 0..n {
-        out[i] = damping * dt * s.column[i];
-    }
+    out.copy_from(&s.column);
+    *out *= damping * dt;
 }
 
-/// The Cholesky factor `L` of the symmetric positive definite `m` (its lower triangle
-/// read), written over its lower triangle; `false` if `m` is not positive definite.
-fn cholesky_in_place(m: &mut DMatrix<f64>) -> bool {
-    let n = m.nrows();
-    for j in 0..n {
-        let mut d = m[(j, j)];
-        for k in 0..j {
-            d -= m[(j, k)] * m[(j, k)];
+/// Factorises the symmetric positive definite `matrix` (nalgebra's Cholesky, its lower
+/// triangle read) and solves `matrix x = b` for `b` in place. `matrix` holds the factor
+/// after, its storage reused (no allocation); `false`, and `matrix` zeroed, when it is
+/// not positive definite.
+fn factor_and_solve<C: nalgebra::Dim, S: nalgebra::StorageMut<f64, nalgebra::Dyn, C>>(
+    matrix: &mut DMatrix<f64>,
+    b: &mut nalgebra::Matrix<f64, nalgebra::Dyn, C, S>,
+) -> bool {
+    let n = matrix.nrows();
+    let owned = std::mem::replace(matrix, DMatrix::zeros(0, 0));
+    match nalgebra::Cholesky::new(owned) {
+        Some(cholesky) => {
+            cholesky.solve_mut(b);
+            *matrix = cholesky.unpack_dirty();
+            true
         }
-        if d.is_nan() || d <= 0.0 {
-            return false;
+        None => {
+            // The factorisation took the matrix: a rare, failed tick allocates it again.
+            *matrix = DMatrix::zeros(n, n);
+            false
         }
-        let d = d.sqrt();
-        m[(j, j)] = d;
-        for i in j + 1..n {
-            let mut v = m[(i, j)];
-            for k in 0..j {
-                v -= m[(i, k)] * m[(j, k)];
-            }
-            m[(i, j)] = v / d;
-        }
-    }
-    true
-}
-
-/// Solves `L L^T x = b` in place, `L` the lower triangle of `factor`.
-#[allow(clippy::needless_range_loop)] // the triangular solves' rows and columns
-fn cholesky_solve_in_place(factor: &DMatrix<f64>, b: &mut [f64]) {
-    let n = b.len();
-    for i in 0..n {
-        let mut v = b[i];
-        for k in 0..i {
-            v -= factor[(i, k)] * b[k];
-        }
-        b[i] = v / factor[(i, i)];
-    }
-    for i in (0..n).rev() {
-        let mut v = b[i];
-        for k in i + 1..n {
-            v -= factor[(k, i)] * b[k];
-        }
-        b[i] = v / factor[(i, i)];
     }
 }
