@@ -109,7 +109,7 @@ fn mpc_gets_out_of_the_way_of_fast_drops_onto_the_elbow() -> anyhow::Result<()> 
     // a limit, 52 to 53 of the braking fallback. A fast obstacle is now predicted 0.25 m
     // on (optimizer.mpc_fast_obstacle_travel_m) and the re-plans move the arm out of its
     // way: 48.0 and 28.2 mm (the 1.8 m/s drop lands within the safety distance of where
-    // the elbow can be by then; `qp` keeps 42.5 mm).
+    // the elbow can be by then; `qp` keeps 37.6 mm).
     for (file, least_m) in [
         ("checks/elbow-drop-fast.toml", 0.045),
         ("checks/elbow-drop-faster.toml", 0.02),
