@@ -5,11 +5,14 @@
 //! `#[serde(default)]` so a user's file need only hold what it changes, and rejects
 //! unknown fields so a typo is an error rather than a silently ignored setting.
 //! [`Config::validate`] checks ranges and names the offending field and file.
+//! [`fast_obstacle::MarginRule`] is the rule the MPC's and the reactive QP's
+//! `fast_obstacle_*` settings configure, here so that both use the one piece of code.
 
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+pub mod fast_obstacle;
 pub mod optimizer;
 pub mod reactive;
 pub mod scenario;

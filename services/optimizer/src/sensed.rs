@@ -19,6 +19,7 @@
 
 use std::collections::BTreeMap;
 
+pub use zenarm_config::fast_obstacle::MarginRule;
 use zenarm_geometry::pose_from_wire;
 use zenarm_messages::{ObstacleState, Pose};
 
@@ -89,41 +90,6 @@ impl Track {
 }
 
 /// The obstacles as last sensed, with their estimated velocities, by id.
-/// The extra distance a planner keeps from an obstacle it has seen moving fast
-/// ([`SensedObstacles::margins`]): one that moved fast and stopped, or keeps moving, may
-/// go on at that speed in any direction, and the constant-velocity prediction holds a
-/// parked one still; an arm that gives way at `braking_m_s2` loses
-/// `(v^2 - slow^2) / (2 braking)` before it moves as fast as an obstacle at `v` (the
-/// part of that below `slow_m_s` the safety distance covers).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct MarginRule {
-    /// Speeds up to this get no margin, m/s.
-    pub slow_m_s: f64,
-    /// How fast the arm is taken to give way, m/s^2 (not positive: no margin).
-    pub braking_m_s2: f64,
-    /// The largest margin, m.
-    pub cap_m: f64,
-    /// The time constant over which a speed seen is forgotten, s: the remembered speed
-    /// is the largest of `speed_i exp(-(t - t_i) / memory)` over the sightings `i`.
-    pub memory_s: f64,
-    /// The fastest a margin grows, m/s: an obstacle first seen fast does not put the arm
-    /// inside its margin from one snapshot to the next (the plans' push-out at once took
-    /// the arm over its velocity limits).
-    pub growth_m_s: f64,
-}
-
-impl MarginRule {
-    /// The margin for a remembered speed `v`, m.
-    fn margin(&self, v: f64) -> f64 {
-        if self.braking_m_s2.is_nan() || self.braking_m_s2 <= 0.0 || v <= self.slow_m_s {
-            return 0.0;
-        }
-        let slow = self.slow_m_s.max(0.0);
-        ((v * v - slow * slow) / (2.0 * self.braking_m_s2)).min(self.cap_m)
-    }
-}
-
-/// The obstacles as last sensed, with their estimated velocities, by id.
 #[derive(Debug, Default, Clone)]
 pub struct SensedObstacles {
     tracks: BTreeMap<String, Track>,
@@ -189,22 +155,12 @@ impl SensedObstacles {
                         [0.0; 3]
                     };
                     let (recent, margin) = match &self.margins {
-                        Some(rule) => {
-                            let speed = distance(&velocity, &[0.0; 3]);
-                            let since = (t - track.seen_s).max(0.0);
-                            let decayed = if since.is_finite() && rule.memory_s > 0.0 {
-                                track.recent_speed_m_s * (-since / rule.memory_s).exp()
-                            } else {
-                                0.0
-                            };
-                            let recent = speed.max(decayed);
-                            let grown = if since.is_finite() {
-                                track.margin_m + rule.growth_m_s.max(0.0) * since
-                            } else {
-                                track.margin_m
-                            };
-                            (recent, rule.margin(recent).min(grown))
-                        }
+                        Some(rule) => rule.update(
+                            track.recent_speed_m_s,
+                            track.margin_m,
+                            distance(&velocity, &[0.0; 3]),
+                            t - track.seen_s,
+                        ),
                         None => (0.0, 0.0),
                     };
                     (velocity, deviation, recent, margin)

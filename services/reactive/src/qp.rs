@@ -109,6 +109,7 @@
 
 use nalgebra::{DMatrix, DVector, Matrix3xX, Matrix6xX, Vector3};
 use zenarm_config::QpConfig;
+use zenarm_config::fast_obstacle::MarginRule;
 use zenarm_config::reactive::HybridConfig;
 use zenarm_messages::{Distances, JointState, JointTarget};
 use zenarm_model::{Frame, JointLimits, Robot};
@@ -129,16 +130,16 @@ struct ObstacleWitnesses {
     margin_m: f64,
 }
 
-/// A fast obstacle's margin for a remembered speed `v` (see [`QpConfig`]'s
-/// `fast_obstacle_*`): `(v^2 - slow^2) / (2 braking)`, at most the cap, 0 at or below
-/// the slow speed or without a braking rate.
-fn fast_obstacle_margin(c: &QpConfig, v: f64) -> f64 {
-    let braking = c.fast_obstacle_braking_m_s2;
-    let slow = c.fast_obstacle_slow_m_s.max(0.0);
-    if braking.is_nan() || braking <= 0.0 || v <= slow {
-        return 0.0;
+/// The fast-obstacle margin's rule of `c` (its `fast_obstacle_*` and
+/// `obstacle_speed_memory_s`).
+fn margin_rule(c: &QpConfig) -> MarginRule {
+    MarginRule {
+        slow_m_s: c.fast_obstacle_slow_m_s,
+        braking_m_s2: c.fast_obstacle_braking_m_s2,
+        cap_m: c.fast_obstacle_margin_cap_m,
+        memory_s: c.obstacle_speed_memory_s,
+        growth_m_s: c.fast_obstacle_margin_growth_m_s,
     }
-    ((v * v - slow * slow) / (2.0 * braking)).min(c.fast_obstacle_margin_cap_m)
 }
 
 /// The QP controller; see the module docs.
@@ -450,14 +451,7 @@ impl QpController {
                             }
                         })
                         .fold(0.0, f64::max);
-                    let decay = if c.obstacle_speed_memory_s > 0.0 {
-                        (-dt / c.obstacle_speed_memory_s).exp()
-                    } else {
-                        0.0
-                    };
-                    let recent = seen.max(w.recent_speed_m_s * decay);
-                    let grown = w.margin_m + c.fast_obstacle_margin_growth_m_s.max(0.0) * dt;
-                    (recent, fast_obstacle_margin(c, recent).min(grown))
+                    margin_rule(c).update(w.recent_speed_m_s, w.margin_m, seen, dt)
                 }
                 _ => (0.0, 0.0),
             };
