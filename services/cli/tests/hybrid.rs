@@ -135,6 +135,29 @@ fn hybrid_does_not_follow_plans_inside_its_dampers_between_two_still_spheres() -
     Ok(())
 }
 
+/// A sphere going round a circle of its own across the arm at 0.15 m/s
+/// (`checks/circling-sphere-crossing.toml`). Predicted along the tangent over the 3 s
+/// plans, it was put up to 0.37 m from where it would be, and the plans went round
+/// where it never was: 4.60 mrad of joint motion above 2 Hz, 73 mm of tracking RMS away
+/// from it (`optimizer.hybrid.predict_turns = false` gives those back). Predicted along
+/// its arc (`SensedObstacles::with_turns`): 0.36 mrad, 2.4 mm.
+#[test]
+fn hybrid_predicts_a_circling_sphere_along_its_arc() -> anyhow::Result<()> {
+    let s = Scenario::load(&scenario_path("checks/circling-sphere-crossing.toml"))?;
+    let (m, _) = scenario::run(&Config::default(), &s, Strategy::Hybrid, false)?;
+    safe_within_limits(&s, &m);
+    assert_eq!(m.fallback_ticks, Some(0), "{m:?}");
+    assert!(
+        number(m.jitter_peak_above_2hz_rad, "jitter_peak_above_2hz_rad", &m) <= 1e-3,
+        "{m:?}"
+    );
+    assert!(
+        number(m.tracking_rms_free_m, "tracking_rms_free_m", &m) <= 5e-3,
+        "{m:?}"
+    );
+    Ok(())
+}
+
 /// Session 23: the higher, faster circle past two still spheres
 /// (`checks/high-circle-two-static.toml`). The hybrid's plans dodged them with 1.65 mrad
 /// of joint motion above 2 Hz (the figure is 1 mrad where the obstacles move no

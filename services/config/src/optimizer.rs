@@ -126,6 +126,12 @@ pub struct HybridConfig {
     /// the next snapshots to show (and the reactive layer to handle meanwhile). Default
     /// 0.05.
     pub fast_obstacle_travel_m: f64,
+    /// Whether an obstacle that turns steadily (its heading turning at a constant rate
+    /// over its last three sightings) is predicted along that arc instead of the
+    /// tangent: over a 3 s plan a straight line put a sphere going round a 0.25 m circle
+    /// at 0.15 m/s 0.37 m from where it would be, and the plans went round where it
+    /// would never be (BENCHMARKS.md, session 24). Default true.
+    pub predict_turns: bool,
     /// Minimum capsule-obstacle distance the plan keeps, m (the scenario runner sets
     /// the scenario's safety distance plus a margin). Keep it above the reactive layer's
     /// `reactive.qp.safety_distance_m`: a plan that comes closer than that is not
@@ -165,6 +171,7 @@ impl Default for HybridConfig {
             deviation_threshold_m: 0.02,
             slow_obstacle_m_s: 0.3,
             fast_obstacle_travel_m: 0.05,
+            predict_turns: true,
             safety_distance_m: 0.06,
             follow_plan_within_rad: 0.02,
             posture_weight: 0.03,

@@ -161,13 +161,20 @@ impl HybridCore {
             task,
             synchronous,
             // Speeds remembered (for the plans' weights), no margins.
-            sensed: SensedObstacles::with_margins(MarginRule {
-                slow_m_s: settings.slow_obstacle_m_s,
-                braking_m_s2: 0.0,
-                cap_m: 0.0,
-                memory_s: settings.obstacle_speed_memory_s,
-                growth_m_s: 0.0,
-            }),
+            sensed: {
+                let sensed = SensedObstacles::with_margins(MarginRule {
+                    slow_m_s: settings.slow_obstacle_m_s,
+                    braking_m_s2: 0.0,
+                    cap_m: 0.0,
+                    memory_s: settings.obstacle_speed_memory_s,
+                    growth_m_s: 0.0,
+                });
+                if settings.predict_turns {
+                    sensed.with_turns()
+                } else {
+                    sensed
+                }
+            },
             sighting: None,
             stale: None,
             last_snapshot_s: None,

@@ -69,6 +69,9 @@ pub struct HybridSettings {
     /// A faster one is predicted to move at most this far from its last sighting, m
     /// (held there after).
     pub fast_obstacle_travel_m: f64,
+    /// Whether an obstacle that turns steadily is predicted along its arc
+    /// ([`crate::sensed::SensedObstacles::with_turns`]).
+    pub predict_turns: bool,
     /// Minimum capsule-obstacle distance, m.
     pub safety_distance_m: f64,
     /// A re-plan starts from the previous plan while the arm is within this of it on
@@ -114,6 +117,7 @@ impl HybridSettings {
             deviation_threshold_m: config.deviation_threshold_m,
             slow_obstacle_m_s: config.slow_obstacle_m_s,
             fast_obstacle_travel_m: config.fast_obstacle_travel_m,
+            predict_turns: config.predict_turns,
             safety_distance_m: config.safety_distance_m,
             follow_plan_within_rad: config.follow_plan_within_rad,
             weights: PlanWeights {

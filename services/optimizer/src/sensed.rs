@@ -19,6 +19,8 @@
 
 use std::collections::BTreeMap;
 
+use nalgebra::{Rotation3, Vector3};
+
 pub use zenarm_config::fast_obstacle::MarginRule;
 use zenarm_geometry::pose_from_wire;
 use zenarm_messages::{ObstacleState, Pose};
@@ -32,6 +34,17 @@ use crate::problem::Obstacle;
 /// corrects it). Faster than any obstacle the shipped scenarios move (0.1 m/s) or than
 /// the arm can avoid.
 pub const MAX_SPEED_M_S: f64 = 5.0;
+
+/// The fastest turn a prediction follows, rad/s: an estimate above it (a corner in an
+/// obstacle's path read as a turn) predicts a straight line.
+pub const MAX_TURN_RATE_RAD_S: f64 = 2.0;
+
+/// Two successive turn estimates agree when they differ by at most this share of the
+/// larger (a steady turn, not a corner or noise).
+const TURN_AGREEMENT: f64 = 0.2;
+
+/// Below this speed an obstacle's heading, and so its turn, is not estimated, m/s.
+const MIN_TURN_SPEED_M_S: f64 = 0.02;
 
 /// What one snapshot changed.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -62,8 +75,17 @@ struct Track {
     obstacle: Obstacle,
     /// Sim time of the last sighting, s.
     seen_s: f64,
-    /// Estimated velocity, m/s.
+    /// Estimated velocity, m/s: the chord from the sighting before, so the heading
+    /// half an interval back.
     velocity: [f64; 3],
+    /// The time from the sighting before, s (`NAN` for a first sighting).
+    interval_s: f64,
+    /// The turn of the heading between the last two chords, rad/s about its axis
+    /// (`None` when either was too slow to have one, or the interval was not positive).
+    raw_turn: Option<Vector3<f64>>,
+    /// The turn a prediction follows, rad/s: the last two raw turns when they agree and
+    /// are under [`MAX_TURN_RATE_RAD_S`], else none (zero).
+    turn: Vector3<f64>,
     /// The fastest it has been seen moving, decayed since ([`MarginRule`]), m/s, as of
     /// `seen_s`.
     recent_speed_m_s: f64,
@@ -72,8 +94,10 @@ struct Track {
 }
 
 impl Track {
-    /// The predicted position at time `t` (constant velocity from the last sighting).
-    fn position_at(&self, t: f64) -> [f64; 3] {
+    /// The predicted position at time `t`: constant velocity from the last sighting, or
+    /// with `turns`, a steady turn at [`Track::turn`] (a constant speed along a circular
+    /// arc; a line when there is none).
+    fn position_at(&self, t: f64, turns: bool) -> [f64; 3] {
         let since = t - self.seen_s;
         let p = self.state.pose.position;
         let v = self.velocity;
@@ -81,11 +105,58 @@ impl Track {
         if !since.is_finite() {
             return p;
         }
-        [
-            p[0] + v[0] * since,
-            p[1] + v[1] * since,
-            p[2] + v[2] * since,
-        ]
+        let rate = self.turn.norm();
+        if !turns || rate == 0.0 {
+            return [
+                p[0] + v[0] * since,
+                p[1] + v[1] * since,
+                p[2] + v[2] * since,
+            ];
+        }
+        let axis = self.turn / rate;
+        // The chord's heading is half an interval old: turned on to the sighting's.
+        let v = Rotation3::from_scaled_axis(self.turn * (0.5 * self.interval_s)) * Vector3::from(v);
+        let along = axis * axis.dot(&v);
+        let across = v - along;
+        let angle = rate * since;
+        let d = along * since
+            + across * (angle.sin() / rate)
+            + axis.cross(&across) * ((1.0 - angle.cos()) / rate);
+        [p[0] + d.x, p[1] + d.y, p[2] + d.z]
+    }
+}
+
+/// The turn of the heading from chord `a` to chord `b`, whose midpoints are `dt_s`
+/// apart, rad/s about its axis (`None` when either is slower than
+/// [`MIN_TURN_SPEED_M_S`] or `dt_s` is not a positive time).
+fn turn_between(a: [f64; 3], b: [f64; 3], dt_s: f64) -> Option<Vector3<f64>> {
+    let (a, b) = (Vector3::from(a), Vector3::from(b));
+    if !(dt_s > 0.0 && dt_s.is_finite())
+        || a.norm() < MIN_TURN_SPEED_M_S
+        || b.norm() < MIN_TURN_SPEED_M_S
+    {
+        return None;
+    }
+    let cross = a.cross(&b);
+    let angle = cross.norm().atan2(a.dot(&b));
+    if cross.norm() == 0.0 {
+        return Some(Vector3::zeros());
+    }
+    Some(cross.normalize() * (angle / dt_s))
+}
+
+/// The turn a prediction follows, from the last two raw estimates: the newer when they
+/// agree (within [`TURN_AGREEMENT`] of the larger) and it is under
+/// [`MAX_TURN_RATE_RAD_S`], else zero.
+fn steady_turn(previous: Option<Vector3<f64>>, now: Option<Vector3<f64>>) -> Vector3<f64> {
+    match (previous, now) {
+        (Some(a), Some(b))
+            if b.norm() <= MAX_TURN_RATE_RAD_S
+                && (b - a).norm() <= TURN_AGREEMENT * a.norm().max(b.norm()) =>
+        {
+            b
+        }
+        _ => Vector3::zeros(),
     }
 }
 
@@ -95,6 +166,8 @@ pub struct SensedObstacles {
     tracks: BTreeMap<String, Track>,
     /// The margins' rule (`None`: every margin 0).
     margins: Option<MarginRule>,
+    /// Whether predictions follow an obstacle's steady turn ([`SensedObstacles::with_turns`]).
+    turns: bool,
 }
 
 impl SensedObstacles {
@@ -108,6 +181,19 @@ impl SensedObstacles {
         Self {
             margins: Some(rule),
             ..Self::default()
+        }
+    }
+
+    /// The same, predicting an obstacle that turns steadily along its arc (constant
+    /// speed and turn rate, the turn estimated from its last three sightings, two
+    /// estimates that agree) instead of along the tangent: the hybrid's 3 s plans, where
+    /// a straight line put a sphere going round a 0.25 m circle 0.37 m from where it
+    /// would be (BENCHMARKS.md, session 24). Without it, and for an obstacle without a
+    /// steady turn, constant velocity.
+    pub fn with_turns(self) -> Self {
+        Self {
+            turns: true,
+            ..self
         }
     }
 
@@ -140,7 +226,7 @@ impl SensedObstacles {
         for state in world {
             let (velocity, deviation, recent, margin) = match previous.get(&state.id) {
                 Some(track) => {
-                    let predicted = track.position_at(t);
+                    let predicted = track.position_at(t, self.turns);
                     let deviation = distance(&predicted, &state.pose.position);
                     let dt = t - track.seen_s;
                     let velocity = if dt > 0.0 && dt.is_finite() {
@@ -172,6 +258,19 @@ impl SensedObstacles {
                     ([0.0; 3], 0.0, 0.0, 0.0)
                 }
             };
+            let (interval_s, raw_turn, turn) = match previous.get(&state.id) {
+                Some(track) => {
+                    let interval = t - track.seen_s;
+                    // The chords' midpoints are half of each interval apart.
+                    let raw = turn_between(
+                        track.velocity,
+                        velocity,
+                        0.5 * (interval + track.interval_s),
+                    );
+                    (interval, raw, steady_turn(track.raw_turn, raw))
+                }
+                None => (f64::NAN, None, Vector3::zeros()),
+            };
             if deviation.is_finite() && deviation > change.max_deviation_m {
                 change.max_deviation_m = deviation;
             }
@@ -182,6 +281,9 @@ impl SensedObstacles {
                     obstacle: Obstacle::from_state(state),
                     seen_s: t,
                     velocity,
+                    interval_s,
+                    raw_turn,
+                    turn,
                     recent_speed_m_s: recent,
                     margin_m: margin,
                 },
@@ -237,7 +339,7 @@ impl SensedObstacles {
                     .zip(&until)
                     .map(|(track, until)| {
                         pose_from_wire(&Pose {
-                            position: track.position_at(t.min(*until)),
+                            position: track.position_at(t.min(*until), self.turns),
                             orientation_xyzw: track.state.pose.orientation_xyzw,
                         })
                     })
@@ -271,7 +373,7 @@ impl SensedObstacles {
         self.tracks
             .values()
             .zip(times)
-            .map(|(track, t)| track.position_at(*t))
+            .map(|(track, t)| track.position_at(*t, self.turns))
             .collect()
     }
 
@@ -598,5 +700,106 @@ mod tests {
             [1.0, 0.0, 0.0],
             1e-12
         ));
+    }
+
+    /// Sightings every 0.05 s of a sphere on a circle (radius `r` about `c` in the plane
+    /// normal to `axis` through `c`, `w` rad/s), from `t0` to `t1`.
+    fn circling(s: &mut SensedObstacles, c: [f64; 3], r: f64, w: f64, t0: f64, t1: f64) {
+        let at = |t: f64| [c[0] + r * (w * t).cos(), c[1] + r * (w * t).sin(), c[2]];
+        let mut t = t0;
+        while t <= t1 + 1e-9 {
+            s.observe(t, &[ball("a", at(t))]);
+            t += 0.05;
+        }
+    }
+
+    /// A sphere going round a 0.25 m circle at 0.6 rad/s (0.15 m/s): with turns, the
+    /// prediction up to 3 s on is where it will be, within 5 mm; along the tangent it
+    /// is 0.37 m off 3 s on. The same horizontal circle, and a vertical one by points.
+    #[test]
+    fn a_steadily_turning_obstacle_is_predicted_along_its_arc() {
+        let (c, r, w) = ([0.35, 0.0, 0.55], 0.25, 0.6);
+        let truth = |t: f64| [c[0] + r * (w * t).cos(), c[1] + r * (w * t).sin(), c[2]];
+        let mut turning = SensedObstacles::new().with_turns();
+        let mut straight = SensedObstacles::new();
+        circling(&mut turning, c, r, w, 0.0, 1.0);
+        circling(&mut straight, c, r, w, 0.0, 1.0);
+        for dt in [0.5, 1.0, 2.0, 3.0] {
+            let t = 1.0 + dt;
+            let p = turning.positions_at(&[t])[0];
+            assert!(
+                close(p, truth(t), 5e-3),
+                "{dt} s on: {p:?} vs {:?}",
+                truth(t)
+            );
+        }
+        let q = straight.positions_at(&[4.0])[0];
+        assert!(distance(&q, &truth(4.0)) > 0.35, "{q:?}");
+        // The path the planner reads follows the arc too.
+        let path = turning.path(1.0, 0.5, 4);
+        for (k, poses) in path.iter().enumerate() {
+            let t = 1.0 + 0.5 * k as f64;
+            assert!(close(translation(&poses[0]), truth(t), 5e-3), "knot {k}");
+        }
+        // About a horizontal axis (the x-z plane), the other way round.
+        let mut vertical = SensedObstacles::new().with_turns();
+        let at = |t: f64| {
+            [
+                0.5 + 0.18 * (-0.7 * t).cos(),
+                0.1,
+                0.5 + 0.18 * (-0.7 * t).sin(),
+            ]
+        };
+        for k in 0..=20 {
+            let t = 0.05 * k as f64;
+            vertical.observe(t, &[ball("a", at(t))]);
+        }
+        let p = vertical.positions_at(&[3.0])[0];
+        assert!(close(p, at(3.0), 5e-3), "{p:?} vs {:?}", at(3.0));
+    }
+
+    /// A straight line is predicted along it with turns or without; a corner (one
+    /// heading change, then straight again) makes no turn: two estimates must agree; a
+    /// turn faster than [`MAX_TURN_RATE_RAD_S`] makes none either.
+    #[test]
+    fn lines_corners_and_fast_spins_are_predicted_straight() {
+        let mut line = SensedObstacles::new().with_turns();
+        for k in 0..10 {
+            let t = 0.05 * k as f64;
+            line.observe(t, &[ball("a", [0.1 * t, 0.2 * t, 0.5])]);
+        }
+        assert!(close(
+            line.positions_at(&[2.45])[0],
+            [0.245, 0.49, 0.5],
+            1e-12
+        ));
+
+        // Along +x, a right-angle corner at 0.5 s, then along +y.
+        let corner = |t: f64| {
+            if t <= 0.5 {
+                [0.1 * t, 0.0, 0.5]
+            } else {
+                [0.05, 0.1 * (t - 0.5), 0.5]
+            }
+        };
+        let mut s = SensedObstacles::new().with_turns();
+        for k in 0..=12 {
+            let t = 0.05 * k as f64;
+            s.observe(t, &[ball("a", corner(t))]);
+            // Right after the corner's one estimate, and on: straight along +y.
+            let p = s.positions_at(&[t + 1.0])[0];
+            if t >= 0.55 {
+                let v = s.velocity("a").unwrap();
+                let line = [corner(t)[0] + v[0], corner(t)[1] + v[1], 0.5];
+                assert!(close(p, line, 1e-12), "{t}: {p:?} vs {line:?}");
+            }
+        }
+
+        // 3 rad/s round a 5 cm circle: faster than the turns followed.
+        let mut spin = SensedObstacles::new().with_turns();
+        let mut plain = SensedObstacles::new();
+        circling(&mut spin, [0.0, 0.0, 0.5], 0.05, 3.0, 0.0, 0.5);
+        circling(&mut plain, [0.0, 0.0, 0.5], 0.05, 3.0, 0.0, 0.5);
+        assert_eq!(spin.positions_at(&[1.5]), plain.positions_at(&[1.5]));
     }
 }
