@@ -143,14 +143,7 @@ fn hybrid_does_not_follow_plans_inside_its_dampers_between_two_still_spheres() -
 /// its arc (`SensedObstacles::with_turns`): 0.36 mrad, 2.4 mm.
 #[test]
 fn hybrid_predicts_a_circling_sphere_along_its_arc() -> anyhow::Result<()> {
-    let s = Scenario::load(&scenario_path("checks/circling-sphere-crossing.toml"))?;
-    let (m, _) = scenario::run(&Config::default(), &s, Strategy::Hybrid, false)?;
-    safe_within_limits(&s, &m);
-    assert_eq!(m.fallback_ticks, Some(0), "{m:?}");
-    assert!(
-        number(m.jitter_peak_above_2hz_rad, "jitter_peak_above_2hz_rad", &m) <= 1e-3,
-        "{m:?}"
-    );
+    let m = smooth_among_slow_obstacles("checks/circling-sphere-crossing.toml")?;
     assert!(
         number(m.tracking_rms_free_m, "tracking_rms_free_m", &m) <= 5e-3,
         "{m:?}"
@@ -165,7 +158,15 @@ fn hybrid_predicts_a_circling_sphere_along_its_arc() -> anyhow::Result<()> {
 /// a heavier jerk weight (`optimizer.hybrid.slow_world_jerk_weight`): 0.45 mrad.
 #[test]
 fn hybrid_goes_round_two_still_spheres_without_joint_motion_above_2_hz() -> anyhow::Result<()> {
-    let s = Scenario::load(&scenario_path("checks/high-circle-two-static.toml"))?;
+    smooth_among_slow_obstacles("checks/high-circle-two-static.toml")?;
+    Ok(())
+}
+
+/// The hybrid's run of the scenario file `name` (its obstacles no faster than 0.2 m/s),
+/// checked against the figures for that class: safe, within the limits, no
+/// fallback, at most 1 mrad of joint motion above 2 Hz.
+fn smooth_among_slow_obstacles(name: &str) -> anyhow::Result<scenario::Metrics> {
+    let s = Scenario::load(&scenario_path(name))?;
     let (m, _) = scenario::run(&Config::default(), &s, Strategy::Hybrid, false)?;
     safe_within_limits(&s, &m);
     assert_eq!(m.fallback_ticks, Some(0), "{m:?}");
@@ -173,5 +174,5 @@ fn hybrid_goes_round_two_still_spheres_without_joint_motion_above_2_hz() -> anyh
         number(m.jitter_peak_above_2hz_rad, "jitter_peak_above_2hz_rad", &m) <= 1e-3,
         "{m:?}"
     );
-    Ok(())
+    Ok(m)
 }
