@@ -162,6 +162,17 @@ fn hybrid_goes_round_two_still_spheres_without_joint_motion_above_2_hz() -> anyh
     Ok(())
 }
 
+/// Session 25: a sphere sweeping at 0.2 m/s across the upper arm near the shoulder
+/// (`checks/sweep-shoulder.toml`), where no joint moves the arm's surface fast: the
+/// `qp`, whose dampers see the sphere as it is, is relaxed on 220 ticks and has 2.83 mrad
+/// above 2 Hz; the hybrid's plans go round it (0.38 mrad, 23 degraded ticks).
+#[test]
+fn hybrid_passes_a_sphere_sweeping_by_the_shoulder_without_joint_motion_above_2_hz()
+-> anyhow::Result<()> {
+    smooth_among_slow_obstacles("checks/sweep-shoulder.toml")?;
+    Ok(())
+}
+
 /// The hybrid's run of the scenario file `name` (its obstacles no faster than 0.2 m/s),
 /// checked against the figures for that class: safe, within the limits, no
 /// fallback, at most 1 mrad of joint motion above 2 Hz.

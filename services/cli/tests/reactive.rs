@@ -168,15 +168,21 @@ fn qp_gives_way_to_a_fast_obstacle_that_parked_beside_the_path_and_dashes_on() -
 
 /// Session 21: a still sphere that starts inside the margin, at the side of the elbow
 /// (`checks/start-inside-side.toml`, 15 mm off) or beside the hand
-/// (`checks/start-inside-hand.toml`, 46 mm): the arm leaves the margin within 0.5 s,
+/// (`checks/start-inside-hand.toml`, 46 mm), and since session 25 beside the upper arm
+/// near the shoulder, where the arm's surface moves slowly
+/// (`checks/start-inside-upper-arm.toml`, 20 mm): the arm leaves the margin within 0.5 s,
 /// never deeper than at the start, and without large swings of its self-motion. With
 /// `qp.velocity_weight` at 1e-5 a self-motion the dampers started coasted for seconds
 /// under the smoothing term: 1.60 and 1.21 mrad above 2 Hz (obstacles still: the
-/// issue's 1 mrad applies); at 1e-3, 0.67 and 0.56. Out of the margin in 0.27 and 0.09
-/// s.
+/// issue's 1 mrad applies); at 1e-3, 0.67 and 0.56 (the upper arm: 0.26). Out of the
+/// margin in 0.27, 0.09 and 0.43 s.
 #[test]
 fn qp_leaves_a_start_inside_the_margin_without_swinging_its_self_motion() -> anyhow::Result<()> {
-    for name in ["checks/start-inside-side", "checks/start-inside-hand"] {
+    for name in [
+        "checks/start-inside-side",
+        "checks/start-inside-hand",
+        "checks/start-inside-upper-arm",
+    ] {
         let (s, m) = run(name, Strategy::Qp)?;
         let start = number(m.start_clearance_m, "start_clearance_m", &m);
         assert!(start < s.safety_distance_m, "{name}: starts inside: {m:?}");
@@ -184,7 +190,9 @@ fn qp_leaves_a_start_inside_the_margin_without_swinging_its_self_motion() -> any
             number(m.margin_exit_s, "margin_exit_s", &m) <= 0.5,
             "{name}: {m:?}"
         );
-        // Within 10 um: the first tick's state is the start's.
+        // Within 10 um (1.8 and 6.2 um below it beside the hand and the upper arm): in
+        // lockstep tick 0's world has no obstacle, and the answer to it moves the arm
+        // along the task for a tick before the dampers see the sphere.
         assert!(
             number(m.min_clearance_m, "min_clearance_m", &m) >= start - 1e-5,
             "{name}: never deeper than at the start: {m:?}"
