@@ -15,8 +15,14 @@
 //!   obstacle appeared or went (the sensed ids differ from the plan's); an obstacle is
 //!   further than `deviation_threshold_m` from where the plan predicted it; the plan
 //!   covers less than `min_remaining_s` beyond now; `replan_period_s` since the last
-//!   re-plan. A failed re-plan is retried [`OBSTACLE_REFRESH_S`] later. Nothing is
-//!   planned before the first snapshot has answered.
+//!   re-plan. A failed re-plan is retried [`OBSTACLE_REFRESH_S`] later, cold (the
+//!   start held as the first guess, `cold_iterations` and `cold_trust_radius_rad`): a
+//!   retry warm-started from the plan before the failure, ever staler while the arm is
+//!   not following it, failed again and again (59 re-plans in a row, 2.9 s without a
+//!   plan, on the shipped dropping sphere, their subproblems primal infeasible: a joint
+//!   swung off the plan cannot be stopped within the warm start's trust region;
+//!   BENCHMARKS.md, session 25). Nothing is planned before the first snapshot has
+//!   answered.
 //! - **How** ([`crate::hybrid_plan`]): from the state the arm will be in when the new
 //!   plan starts, at least `lead_s` ahead, on the previous plan's grid while the arm
 //!   follows it: the new plan joins the old one without a jump in position or velocity.
@@ -397,6 +403,7 @@ impl HybridCore {
                     qd: &state.qd,
                 },
                 self.plan.as_ref(),
+                trigger != Trigger::Retry,
                 self.epoch,
                 state.tick,
             );

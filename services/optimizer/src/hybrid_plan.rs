@@ -444,8 +444,10 @@ pub fn start(
 impl PlanJob {
     /// The re-plan of `task` for the arm measured at `arm` with the obstacles as
     /// `sensed` (their predicted path over the plan's knots, [`Sensing::path`]),
-    /// warm-started from
-    /// `previous` (cold, the start held, without one).
+    /// starting on `previous`'s grid while the arm follows it ([`start`]), and
+    /// warm-started from `previous` when `warm` (cold, the start held as the first
+    /// guess with the cold iterations and trust radius, without one or when not
+    /// `warm`: the retry of a failed re-plan).
     #[allow(clippy::too_many_arguments)]
     pub fn new(
         robot: &Robot,
@@ -454,6 +456,7 @@ impl PlanJob {
         sensed: Sensing<'_>,
         arm: Measured<'_>,
         previous: Option<&Plan>,
+        warm: bool,
         epoch: u64,
         planned_at_tick: u64,
     ) -> Self {
@@ -475,7 +478,8 @@ impl PlanJob {
         let obstacle_path = (!obstacles.is_empty())
             .then(|| sensed.path(t0, s.dt_s, h, s.slow_obstacle_m_s, s.fast_obstacle_travel_m));
         let lead_in = sensed.lead_in(t0, s.slow_obstacle_m_s, s.fast_obstacle_travel_m);
-        let cold = previous.is_none();
+        let guess = previous.filter(|_| warm);
+        let cold = guess.is_none();
         let problem = Problem {
             start: start.q.clone(),
             free_start: false,
@@ -502,11 +506,11 @@ impl PlanJob {
         // moved onto a start from the measured arm, pushed off the plan by the reactive
         // layer ([`warm_start`]). A start on the previous plan (its knot) is not moved.
         // Cold: the start held.
-        let offset: Option<Vec<f64>> = previous
+        let offset: Option<Vec<f64>> = guess
             .filter(|_| !start.from_plan)
             .map(|p| warm_start::offset(&start.q, &p.sample(t0).0));
         let initial: Vec<Vec<f64>> = (0..=h)
-            .map(|k| match (k, previous) {
+            .map(|k| match (k, guess) {
                 (0, _) | (_, None) => start.q.clone(),
                 (_, Some(p)) => {
                     let (mut q, _) = p.sample(t0 + k as f64 * s.dt_s);

@@ -763,6 +763,7 @@ fn a_replan_from_an_arm_pushed_off_its_plan_is_solved() {
             qd: &qd,
         },
         Some(&previous),
+        true,
         1,
         240,
     );
@@ -883,4 +884,65 @@ fn plans_are_smoother_only_in_a_slow_world_and_on_their_plan() {
     sensed.observe(0.1, &[ball(0.445)]);
     sensed.observe(2.1, &[ball(0.445)]);
     assert_eq!(plan_weights(&s, &sensed, true), s.weights);
+}
+
+/// Session 25: a re-plan that fails is retried cold. The arm swung off the plan and
+/// fast (joint 2 0.1 rad off it at 1.5 rad/s, where the plan holds it still): every
+/// subproblem of the re-plan warm-started from the plan is infeasible within its trust
+/// radius (the joint cannot be stopped inside it), and the retry, warm-started from the
+/// same plan, failed the same way; on the shipped dropping sphere 59 re-plans failed in
+/// a row, 2.9 s without a plan. Retried from the start held (the cold iterations and
+/// trust radius), it is solved.
+#[test]
+fn a_failed_replan_is_retried_cold_and_solved() {
+    let robot = Robot::panda();
+    let s = HybridSettings::from_config(&HybridConfig::default(), &RobotConfig::default().home);
+    let mut core = HybridCore::new(robot, hold(), s, true);
+    step(&mut core, &rest(0), &[]);
+    let first_start = core.plan().expect("a first plan").start_s();
+    let swung = |tick: u64| {
+        let mut q = PANDA_READY.to_vec();
+        let mut qd = vec![0.0; 7];
+        (q[1], qd[1]) = (q[1] + 0.1, 1.5);
+        state_at(tick, q, qd)
+    };
+    // Ticks at rest up to the period's re-plan, then the swung arm until it is done.
+    let mut tick = 1;
+    let failed_at = loop {
+        assert!(tick < 240, "no re-plan failed");
+        let before = core.replans();
+        let state = if tick < 50 { rest(tick) } else { swung(tick) };
+        let out = step(&mut core, &state, &[]);
+        if core.replans() > before && tick >= 50 {
+            let status = out.status.expect("a status");
+            assert!(
+                matches!(status.condition, NodeCondition::Fallback { .. }),
+                "the warm re-plan is expected to fail here: {status:?}"
+            );
+            break tick;
+        }
+        tick += 1;
+    };
+    assert_eq!(core.plan().expect("the plan stands").start_s(), first_start);
+    // The retry, with the arm as it was.
+    for tick in failed_at + 1..failed_at + 60 {
+        let before = core.replans();
+        let out = step(&mut core, &swung(tick), &[]);
+        if core.replans() > before {
+            assert_eq!(core.last_trigger(), Some(Trigger::Retry));
+            let status = out.status.expect("a status");
+            assert!(
+                !matches!(status.condition, NodeCondition::Fallback { .. }),
+                "{status:?}"
+            );
+            let plan = core.plan().expect("a plan");
+            assert!(
+                plan.start_s() > first_start,
+                "a new plan: {}",
+                plan.start_s()
+            );
+            return;
+        }
+    }
+    panic!("no retry within 0.25 s of the failure");
 }
