@@ -102,8 +102,8 @@ pub struct HybridConfig {
     pub knot_dt_s: f64,
     /// SQP iterations of a re-plan warm-started from the previous plan. Default 3.
     pub iterations: u32,
-    /// SQP iterations of a plan made without a previous one (cold, from the arm held
-    /// where it is). Default 30.
+    /// SQP iterations of a plan made without a previous one, or retried after a failed
+    /// re-plan (cold, from the arm held where it is). Default 30.
     pub cold_iterations: u32,
     /// A plan starts at a knot at least this far after the state it is planned from, s
     /// of sim time: it covers the solve (and its delivery) in realtime, so that the plan

@@ -53,7 +53,8 @@ pub struct HybridSettings {
     pub dt_s: f64,
     /// SQP iterations of a re-plan warm-started from the previous plan.
     pub iterations: u32,
-    /// SQP iterations of a plan without a previous one.
+    /// SQP iterations of a plan without a previous one, or of the retry of a failed
+    /// re-plan (cold).
     pub cold_iterations: u32,
     /// A plan starts at least this long after the state it is planned from, s.
     pub lead_s: f64,
@@ -89,7 +90,8 @@ pub struct HybridSettings {
     pub joint_margin_rad: f64,
     /// Trust radius of a warm re-plan, rad (the warm start is close).
     pub trust_radius_rad: f64,
-    /// Trust radius of a cold plan, rad.
+    /// Trust radius of a cold plan (none before it, or the retry of a failed re-plan),
+    /// rad.
     pub cold_trust_radius_rad: f64,
     /// The subproblems' solver.
     pub qp_solver: QpSolver,
