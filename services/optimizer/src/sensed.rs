@@ -224,11 +224,13 @@ impl SensedObstacles {
         let mut previous = std::mem::take(&mut self.tracks);
         let mut change = Change::default();
         for state in world {
-            let (velocity, deviation, recent, margin) = match previous.get(&state.id) {
+            let track = previous.get(&state.id);
+            // The time from the sighting before (`NAN` for a first one).
+            let dt = track.map_or(f64::NAN, |track| t - track.seen_s);
+            let (velocity, deviation, recent, margin) = match track {
                 Some(track) => {
                     let predicted = track.position_at(t, self.turns);
                     let deviation = distance(&predicted, &state.pose.position);
-                    let dt = t - track.seen_s;
                     let velocity = if dt > 0.0 && dt.is_finite() {
                         let p0 = track.state.pose.position;
                         let p1 = state.pose.position;
@@ -245,7 +247,7 @@ impl SensedObstacles {
                             track.recent_speed_m_s,
                             track.margin_m,
                             distance(&velocity, &[0.0; 3]),
-                            t - track.seen_s,
+                            dt,
                         ),
                         None => (0.0, 0.0),
                     };
@@ -258,18 +260,13 @@ impl SensedObstacles {
                     ([0.0; 3], 0.0, 0.0, 0.0)
                 }
             };
-            let (interval_s, raw_turn, turn) = match previous.get(&state.id) {
+            let (raw_turn, turn) = match track {
                 Some(track) => {
-                    let interval = t - track.seen_s;
                     // The chords' midpoints are half of each interval apart.
-                    let raw = turn_between(
-                        track.velocity,
-                        velocity,
-                        0.5 * (interval + track.interval_s),
-                    );
-                    (interval, raw, steady_turn(track.raw_turn, raw))
+                    let raw = turn_between(track.velocity, velocity, 0.5 * (dt + track.interval_s));
+                    (raw, steady_turn(track.raw_turn, raw))
                 }
-                None => (f64::NAN, None, Vector3::zeros()),
+                None => (None, Vector3::zeros()),
             };
             if deviation.is_finite() && deviation > change.max_deviation_m {
                 change.max_deviation_m = deviation;
@@ -281,7 +278,7 @@ impl SensedObstacles {
                     obstacle: Obstacle::from_state(state),
                     seen_s: t,
                     velocity,
-                    interval_s,
+                    interval_s: dt,
                     raw_turn,
                     turn,
                     recent_speed_m_s: recent,
@@ -702,8 +699,8 @@ mod tests {
         ));
     }
 
-    /// Sightings every 0.05 s of a sphere on a circle (radius `r` about `c` in the plane
-    /// normal to `axis` through `c`, `w` rad/s), from `t0` to `t1`.
+    /// Sightings every 0.05 s of a sphere on a horizontal circle (radius `r` about `c`,
+    /// `w` rad/s), from `t0` to `t1`.
     fn circling(s: &mut SensedObstacles, c: [f64; 3], r: f64, w: f64, t0: f64, t1: f64) {
         let at = |t: f64| [c[0] + r * (w * t).cos(), c[1] + r * (w * t).sin(), c[2]];
         let mut t = t0;
